@@ -1,0 +1,34 @@
+# delta_control - the two commands a newcomer needs:  make demo   and   make test
+SHELL := /bin/bash
+PY ?= python3.11
+VENV := .venv
+VPY := $(VENV)/bin/python
+# DDS stays on this machine; each target gets its own domain so parallel runs do not cross-talk.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export PYTHONUNBUFFERED := 1
+
+.PHONY: venv test bench demo validate clean
+
+$(VENV)/.stamp: requirements.txt
+	$(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -r requirements.txt
+	$(VPY) -m pip install -q -e . --no-deps
+	touch $@
+
+venv: $(VENV)/.stamp
+
+test: venv
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} $(VPY) -m pytest -q test
+
+bench: venv
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-62} $(VPY) -m bench
+
+validate: venv
+	$(VPY) -m delta_control.cli validate --out out
+
+demo: venv
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(VPY) -m delta_control.cli demo --out out $(if $(MODE),--mode $(MODE),)
+
+clean:
+	rm -rf build install log out .pytest_cache
