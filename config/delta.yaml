@@ -24,6 +24,7 @@
       gravity: 9.81       # m/s^2, along +z (the base frame's z points down)
       # --- names, limits and workspace margins (not in the paper) ---
       joint_names: [joint_1, joint_2, joint_3]
+      home: [0.0, 0.0, 0.32]  # m, home platform point (the paper's Fig. 4 lines pass through it)
       theta_min: -0.6981317007977318   # rad (-40 deg): arm stop, arm pointing up
       theta_max: 1.7453292519943295    # rad (+100 deg): arm stop, arm pointing down/inward
       serial_margin: 0.05     # -, min |sin(theta2) sin(theta3)| (arm/rod alignment) for a usable point

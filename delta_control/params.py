@@ -86,6 +86,7 @@ class DeltaParams:
     motor_inertia: float
     gravity: float
     joint_names: tuple[str, str, str]
+    home: tuple[float, float, float]
     theta_min: float
     theta_max: float
     serial_margin: float
@@ -128,7 +129,11 @@ class DeltaParams:
         kw: dict[str, Any] = {}
         for n in names:
             v = flat[n]
-            if n == "phi":
+            if n == "home":
+                if not isinstance(v, (list, tuple)) or len(v) != 3:
+                    raise ParameterError(f"{PREFIX}.home: expected [x, y, z] in m, got {v!r}")
+                kw[n] = tuple(_num(f"home[{i}]", x) for i, x in enumerate(v))
+            elif n == "phi":
                 if not isinstance(v, (list, tuple)) or len(v) != 3:
                     raise ParameterError(f"{PREFIX}.phi: expected a list of 3 angles in rad, got {v!r}")
                 kw[n] = tuple(_num(f"phi[{i}]", x) for i, x in enumerate(v))
@@ -192,11 +197,16 @@ class DeltaParams:
             raise ParameterError(f"{PREFIX}.phi: legs must be spread around the base (closest pair "
                                  f"{math.degrees(min(gaps)):.1f} deg apart), got {self.phi}")
         # an assemblable geometry: the home point straight below the base centre must be reachable
-        from .kinematics import home_position  # local import: kinematics imports this module
+        import numpy as np
+        from . import kinematics as kin  # local import: kinematics imports this module
         try:
-            home_position(self)
+            kin.home_position(self)
         except ValueError as e:
             raise ParameterError(f"{PREFIX}: unassemblable geometry: {e}") from None
+        code, *_ = kin.workspace_check(self, np.array([self.home]))
+        if code[0] != 0:
+            raise ParameterError(f"{PREFIX}.home: {list(self.home)} m is not a usable point "
+                                 f"({kin.REASONS[code[0]]})")
         return self
 
     def to_ros_dict(self) -> dict[str, Any]:

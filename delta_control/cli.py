@@ -1,0 +1,59 @@
+"""``delta-control``: one command for the package's offline tools and the demo.
+
+    delta-control validate [--out DIR]            Fig. 5: model vs MuJoCo full, PNG + table
+    delta-control mjcf [--variant full|simplified] > delta.xml
+    delta-control trajectory ...                  validate and publish a target trajectory
+    delta-control record ...                      record a rosbag2 (MCAP) bag
+    delta-control report BAG [--out DIR]          plots and summary of a recorded run
+    delta-control demo [--mode realtime|lockstep] the simulated robot under control, end to end
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _validate(args) -> int:
+    from . import validate
+    return validate.main(args.out, args.params_file)
+
+
+def _mjcf(args) -> int:
+    from .mjcf import SimSettings, build_mjcf
+    from .params import DeltaParams
+    P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
+    sys.stdout.write(build_mjcf(P, args.variant, SimSettings(timestep=args.timestep)))
+    return 0
+
+
+def _forward(module: str, argv: list[str]) -> int:
+    import importlib
+    return importlib.import_module(f"delta_control.{module}").main(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    forwarded = {"trajectory": "trajectory_publisher", "record": "bag_recorder", "report": "report",
+                 "demo": "demo"}
+    if argv and argv[0] in forwarded:
+        return _forward(forwarded[argv[0]], argv[1:])
+    ap = argparse.ArgumentParser(prog="delta-control", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    v = sub.add_parser("validate", help="reproduce the paper's Fig. 5 (model vs MuJoCo full)")
+    v.add_argument("--out", default="out")
+    v.add_argument("--params-file", default=None, help="robot parameter YAML (default: config/delta.yaml)")
+    v.set_defaults(fn=_validate)
+    m = sub.add_parser("mjcf", help="write the MuJoCo model to stdout")
+    m.add_argument("--variant", choices=["full", "simplified"], default="full")
+    m.add_argument("--timestep", type=float, default=2e-4)
+    m.add_argument("--params-file", default=None)
+    m.set_defaults(fn=_mjcf)
+    for name in forwarded:
+        sub.add_parser(name, help=f"see 'delta-control {name} --help'")
+    args = ap.parse_args(argv)
+    return args.fn(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,197 @@
+"""Cartesian trajectory generators for the platform point (plain numpy, no ROS).
+
+A trajectory is an object with ``duration`` (s) and ``sample(t) -> (p, v, a)`` taking an array
+of times (s) and returning (N, 3) arrays in m, m/s, m/s^2 (base frame, z down).  Times outside
+[0, duration] clamp to the end points (at rest).
+
+Motion laws along a path of length L:
+  * :class:`Trapezoid` - the paper's law (Fig. 4): v_max, a_max, infinite jerk at the switches;
+  * :class:`SCurve`    - jerk-limited 7-segment law (v, a, j limits), rest to rest.
+Paths: straight lines, and arc-length parametrised polylines with circular corner blends
+(pick-and-place gates), circles.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+# ------------------------------------------------------------------ 1-D motion laws
+class Profile:
+    """s(t) from 0 to length, rest to rest.  sample(t) -> (s, s_dot, s_ddot)."""
+
+    length: float
+    duration: float
+
+    def sample(self, t):
+        raise NotImplementedError
+
+
+@dataclass
+class Trapezoid(Profile):
+    """Trapezoidal velocity law: accelerate at a_max to v_peak <= v_max, cruise, decelerate."""
+
+    length: float
+    v_max: float
+    a_max: float
+
+    def __post_init__(self):
+        if not (self.length >= 0 and self.v_max > 0 and self.a_max > 0):
+            raise ValueError(f"Trapezoid needs length >= 0, v_max > 0, a_max > 0; got {self}")
+        self.v_peak = min(self.v_max, math.sqrt(self.length * self.a_max))
+        self.t_acc = self.v_peak / self.a_max
+        d_acc = 0.5 * self.a_max * self.t_acc ** 2
+        self.t_cruise = (self.length - 2 * d_acc) / self.v_peak if self.v_peak > 0 else 0.0
+        self.duration = 2 * self.t_acc + self.t_cruise
+        self.switch_times = (self.t_acc, self.t_acc + self.t_cruise, self.duration)
+
+    def sample(self, t):
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        A, V, ta, tc, T = self.a_max, self.v_peak, self.t_acc, self.t_cruise, self.duration
+        s = np.empty_like(t); sd = np.empty_like(t); sdd = np.empty_like(t)
+        m1 = t < ta
+        m3 = t > ta + tc
+        m2 = ~(m1 | m3)
+        s[m1], sd[m1], sdd[m1] = 0.5 * A * t[m1] ** 2, A * t[m1], A
+        d_acc = 0.5 * A * ta ** 2
+        s[m2], sd[m2], sdd[m2] = d_acc + V * (t[m2] - ta), V, 0.0
+        tr = T - t[m3]
+        s[m3], sd[m3], sdd[m3] = self.length - 0.5 * A * tr ** 2, A * tr, -A
+        at_end = t >= T
+        sdd[at_end] = 0.0
+        return s, sd, sdd
+
+
+@dataclass
+class SCurve(Profile):
+    """Jerk-limited rest-to-rest law (7 segments; some may vanish).  Time-optimal for the limits."""
+
+    length: float
+    v_max: float
+    a_max: float
+    j_max: float
+
+    def __post_init__(self):
+        if not (self.length >= 0 and self.v_max > 0 and self.a_max > 0 and self.j_max > 0):
+            raise ValueError(f"SCurve needs positive limits; got {self}")
+        L, v, a, j = self.length, self.v_max, self.a_max, self.j_max
+        # reach v with (possibly reduced) acceleration; shrink v until the accel+decel fit in L
+        def dist(vp):
+            ap = min(a, math.sqrt(vp * j))
+            tj = ap / j
+            ta = vp / ap - tj if ap > 0 else 0.0   # constant-acceleration time
+            return vp * (2 * tj + ta), ap, tj, ta  # accel phase covers vp/2 * (2 tj + ta); x2 for decel
+        vp = v
+        d, ap, tj, ta = dist(vp)
+        if d > L:
+            lo, hi = 0.0, v
+            for _ in range(100):
+                mid = 0.5 * (lo + hi)
+                if dist(mid)[0] > L:
+                    hi = mid
+                else:
+                    lo = mid
+            vp = lo
+            d, ap, tj, ta = dist(vp)
+        self.v_peak, self.a_peak, self.tj, self.ta = vp, ap, tj, ta
+        self.tv = (L - d) / vp if vp > 0 else 0.0
+        T1 = 2 * tj + ta
+        self.duration = 2 * T1 + self.tv
+        # knots of the jerk sequence: +j, 0, -j, 0(cruise), -j, 0, +j
+        durs = [tj, ta, tj, self.tv, tj, ta, tj]
+        jerks = [j, 0.0, -j, 0.0, -j, 0.0, j]
+        knots = [(0.0, 0.0, 0.0, 0.0)]          # (t, s, v, a) at each knot
+        for dt, jj in zip(durs, jerks):
+            t0, s0, v0, a0 = knots[-1]
+            knots.append((t0 + dt, s0 + v0 * dt + a0 * dt ** 2 / 2 + jj * dt ** 3 / 6,
+                          v0 + a0 * dt + jj * dt ** 2 / 2, a0 + jj * dt))
+        self._knots = np.array(knots)
+        self._jerks = np.array(jerks)
+        self.switch_times = tuple(self._knots[1:, 0])
+
+    def sample(self, t):
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        k = np.clip(np.searchsorted(self._knots[:, 0], t, side="right") - 1, 0, 6)
+        t0, s0, v0, a0 = (self._knots[k, c] for c in range(4))
+        jj = self._jerks[k]
+        dt = t - t0
+        s = s0 + v0 * dt + a0 * dt ** 2 / 2 + jj * dt ** 3 / 6
+        sd = v0 + a0 * dt + jj * dt ** 2 / 2
+        sdd = a0 + jj * dt
+        s = np.minimum(s, self.length)
+        return s, sd, sdd
+
+
+# ------------------------------------------------------------------ trajectories
+class Trajectory:
+    duration: float
+
+    def sample(self, t):
+        raise NotImplementedError
+
+    def sample_uniform(self, rate_hz: float):
+        """Sample at a fixed rate from 0 to duration inclusive: (t, p, v, a)."""
+        n = int(math.floor(self.duration * rate_hz + 1e-9)) + 1
+        t = np.arange(n) / rate_hz
+        if t[-1] < self.duration - 1e-12:
+            t = np.r_[t, self.duration]
+        return (t, *self.sample(t))
+
+
+@dataclass
+class LineTrajectory(Trajectory):
+    """Straight line from start to end (m) under a 1-D motion law of the same length."""
+
+    start: np.ndarray
+    end: np.ndarray
+    profile: Profile
+
+    def __post_init__(self):
+        self.start = np.asarray(self.start, dtype=float)
+        self.end = np.asarray(self.end, dtype=float)
+        L = float(np.linalg.norm(self.end - self.start))
+        if abs(L - self.profile.length) > 1e-9:
+            raise ValueError(f"profile length {self.profile.length} != line length {L}")
+        self.direction = (self.end - self.start) / L if L > 0 else np.zeros(3)
+        self.duration = self.profile.duration
+
+    def sample(self, t):
+        s, sd, sdd = self.profile.sample(t)
+        d = self.direction
+        return self.start + s[:, None] * d, sd[:, None] * d, sdd[:, None] * d
+
+
+def paper_line(axis: str = "x", center=(0.0, 0.0, 0.32), length: float = 0.525,
+               v_max: float = 7.0, a_max: float = 100.0) -> LineTrajectory:
+    """The paper's test motion (Fig. 4): a line along x or y through `center`, trapezoidal law."""
+    d = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0])}[axis]
+    c = np.asarray(center, dtype=float)
+    return LineTrajectory(c - d * length / 2, c + d * length / 2, Trapezoid(length, v_max, a_max))
+
+
+@dataclass
+class Concatenation(Trajectory):
+    """Segments played one after the other (each must start where the previous one ends, at rest)."""
+
+    segments: list
+    dwell: float = 0.0
+
+    def __post_init__(self):
+        self.starts = np.cumsum([0.0] + [s.duration + self.dwell for s in self.segments[:-1]])
+        self.duration = float(self.starts[-1] + self.segments[-1].duration)
+
+    def sample(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        p = np.empty((len(t), 3)); v = np.zeros((len(t), 3)); a = np.zeros((len(t), 3))
+        k = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        for i, seg in enumerate(self.segments):
+            m = k == i
+            if m.any():
+                p[m], v[m], a[m] = seg.sample(t[m] - self.starts[i])
+        return p, v, a
+
+    def segment_bounds(self):
+        """(start, end) times of each segment."""
+        return [(float(s0), float(s0 + seg.duration)) for s0, seg in zip(self.starts, self.segments)]
