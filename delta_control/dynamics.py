@@ -41,10 +41,24 @@ def constraint_vectors(params: DeltaParams, p: np.ndarray, theta: np.ndarray) ->
                     axis=-1)
 
 
+CHUNK = 4096   # samples per block: keeps the (N, 3) temporaries in cache for large batches
+
+
 def inverse_dynamics(params: DeltaParams, p, p_dot, p_ddot, f_ext=None) -> InverseDynamicsResult:
     """The paper's procedure (end of section III): IK (4-5), rates (8-9), accelerations (11),
     multipliers (20), torques (21).  Inputs (N, 3); f_ext (N, 3) or (3,) or None."""
     p, p_dot, p_ddot = (np.asarray(x, dtype=float) for x in (p, p_dot, p_ddot))
+    n = len(p)
+    if n > CHUNK:
+        f = None if f_ext is None else np.broadcast_to(np.asarray(f_ext, dtype=float), p.shape)
+        parts = [_inverse_dynamics(params, p[i:i + CHUNK], p_dot[i:i + CHUNK], p_ddot[i:i + CHUNK],
+                                   None if f is None else f[i:i + CHUNK]) for i in range(0, n, CHUNK)]
+        return InverseDynamicsResult(*(np.concatenate([getattr(r, k) for r in parts])
+                                       for k in ("tau", "lam", "theta", "theta_dot", "theta_ddot", "valid")))
+    return _inverse_dynamics(params, p, p_dot, p_ddot, f_ext)
+
+
+def _inverse_dynamics(params: DeltaParams, p, p_dot, p_ddot, f_ext=None) -> InverseDynamicsResult:
     theta_ddot, theta_dot, legs = kin.joint_accelerations(params, p, p_dot, p_ddot)
     theta = legs.theta1
     mp = params.mp_total
@@ -54,14 +68,24 @@ def inverse_dynamics(params: DeltaParams, p, p_dot, p_ddot, f_ext=None) -> Inver
     w[:, 2] -= mp * g
     if f_ext is not None:
         w = w - np.broadcast_to(np.asarray(f_ext, dtype=float), w.shape)
-    D = constraint_vectors(params, p, theta)              # (N, legs, xyz)
-    valid = legs.valid.copy()
-    Dt = np.swapaxes(D, 1, 2)                             # columns d_i
-    Dt_safe = np.where(valid[:, None, None], Dt, np.eye(3))
-    lam = 0.5 * np.linalg.solve(Dt_safe, w[:, :, None])[:, :, 0]
+    # d_i = B_i - M_i (columns of Eq 20's matrix), per component (N, 3 legs)
+    c, s = np.cos(np.asarray(params.phi)), np.sin(np.asarray(params.phi))
+    st, ct = np.sin(theta), np.cos(theta)
+    r = params.b - params.a - params.l1 * ct
+    dx, dy, dz = p[:, 0:1] + r * c, p[:, 1:2] + r * s, p[:, 2:3] - params.l1 * st
+    # Cramer's rule for [d1 d2 d3] x = w, with x = 2 lambda
+    def cross(i, j):
+        return (dy[:, i] * dz[:, j] - dz[:, i] * dy[:, j], dz[:, i] * dx[:, j] - dx[:, i] * dz[:, j],
+                dx[:, i] * dy[:, j] - dy[:, i] * dx[:, j])
+    c23, c31, c12 = cross(1, 2), cross(2, 0), cross(0, 1)
+    det = dx[:, 0] * c23[0] + dy[:, 0] * c23[1] + dz[:, 0] * c23[2]
+    valid = legs.valid & (np.abs(det) > 1e-12)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half_inv = 0.5 / det
+        lam = np.stack([(w[:, 0] * cc[0] + w[:, 1] * cc[1] + w[:, 2] * cc[2]) * half_inv
+                        for cc in (c23, c31, c12)], axis=1)
     lam[~valid] = np.nan
     # Eq 21: tau_i = Ia th_dd - (m1 l1c + m2 l1) g c th - 2 l1 lam_i [(p.e_i + b - a) s th - p3 c th]
-    st, ct = np.sin(theta), np.cos(theta)
     bracket = legs.b1 * st - legs.b3 * ct
     tau = params.arm_inertia * theta_ddot - params.arm_gravity * ct - 2.0 * params.l1 * lam * bracket
     return InverseDynamicsResult(tau, lam, theta, theta_dot, theta_ddot, valid)

@@ -61,68 +61,70 @@ class FastDelta:
         x, y, z = p
         vx, vy, vz = v
         ax, ay, az = a
-        l1, l2, bma = self.l1, self.l2, self.bma
-        th, thd, thdd = [0.0] * 3, [0.0] * 3, [0.0] * 3
-        D = [None] * 3
-        br = [0.0] * 3
-        for i, (c, s) in enumerate(self.legs):
-            # --- IK, Eqs 4-5 (cos/sin of the passive angles straight from their definitions)
-            b1 = c * x + s * y + bma
-            b2 = -s * x + c * y
-            c3 = b2 / l2
-            if not -1.0 < c3 < 1.0:
-                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {i + 1}")
-            s3 = _sqrt(1.0 - c3 * c3)
-            c2 = (b1 * b1 + b2 * b2 + z * z - self.l1sq_l2sq) / (self.two_l1l2 * s3)
-            if not -1.0 < c2 < 1.0:
-                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {i + 1}")
-            s2 = _sqrt(1.0 - c2 * c2)
-            g1 = l1 + l2 * c2 * s3
-            g2 = l2 * s2 * s3
-            t1 = _atan2(-g2 * b1 + g1 * z, g1 * b1 + g2 * z)
-            c1, s1 = _cos(t1), _sin(t1)
-            cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2          # psi = t1 + t2
-            # rod direction u2 (leg frame) and J_x row R u2 (Eq 8)
-            ux, uy, uz = cp * s3, c3, sp * s3
-            rx, ry = ux * c - uy * s, ux * s + uy * c
-            jq = l1 * s2 * s3
-            # leg-frame velocity and acceleration (Eq 9 erratum: R^T p_dot)
-            v1, v2 = c * vx + s * vy, -s * vx + c * vy
-            a1, a2 = c * ax + s * ay, -s * ax + c * ay
-            t1d = (ux * v1 + uy * v2 + uz * vz) / jq                 # Eq 8
-            t3d = -v2 / (l2 * s3)                                   # Eq 9
-            t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / (l2 * s2 * s3) - t1d
-            psid = t1d + t2d
-            # u2_dot . v  (= row i of J_x_dot times p_dot) and J_q_dot (Eq 11 terms)
-            dux = t3d * c3 * cp - psid * s3 * sp
-            duy = -t3d * s3
-            duz = t3d * c3 * sp + psid * s3 * cp
-            jqd = l1 * (c2 * s3 * t2d + s2 * c3 * t3d)
-            t1dd = (dux * v1 + duy * v2 + duz * vz + ux * a1 + uy * a2 + uz * az - jqd * t1d) / jq   # Eq 11
-            th[i], thd[i], thdd[i] = t1, t1d, t1dd
-            D[i] = (l2 * rx, l2 * ry, l2 * uz)                       # d_i = B_i - M_i
-            br[i] = b1 * s1 - z * c1
+        leg = self._leg
+        t1, c1, s1, t1d, t1dd, d1x, d1y, d1z, br1 = leg(self.legs[0], x, y, z, vx, vy, vz, ax, ay, az, 1)
+        t2, c2, s2, t2d, t2dd, d2x, d2y, d2z, br2 = leg(self.legs[1], x, y, z, vx, vy, vz, ax, ay, az, 2)
+        t3, c3, s3, t3d, t3dd, d3x, d3y, d3z, br3 = leg(self.legs[2], x, y, z, vx, vy, vz, ax, ay, az, 3)
         # --- Eq 20: solve [d1 d2 d3] (2 lambda) = mp (a - g e_z) - f by Cramer's rule
         mp = self.mp
         wx, wy, wz = mp * ax, mp * ay, mp * (az - self.g)
         if f is not None:
             wx, wy, wz = wx - f[0], wy - f[1], wz - f[2]
-        (d1x, d1y, d1z), (d2x, d2y, d2z), (d3x, d3y, d3z) = D
         # columns are d_i; det of [d1 d2 d3] = d1 . (d2 x d3)
         cx, cy, cz = d2y * d3z - d2z * d3y, d2z * d3x - d2x * d3z, d2x * d3y - d2y * d3x
         det = d1x * cx + d1y * cy + d1z * cz
         if abs(det) < 1e-12:
             raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m is a parallel singularity")
-        inv = 0.5 / det
-        l1_ = (wx * cx + wy * cy + wz * cz) * inv
-        l2_ = (wx * (d3y * d1z - d3z * d1y) + wy * (d3z * d1x - d3x * d1z) + wz * (d3x * d1y - d3y * d1x)) * inv
-        l3_ = (wx * (d1y * d2z - d1z * d2y) + wy * (d1z * d2x - d1x * d2z) + wz * (d1x * d2y - d1y * d2x)) * inv
-        # --- Eq 21
-        Ia, G, k = self.Ia, self.G, -2.0 * l1
-        tau = (Ia * thdd[0] - G * _cos(th[0]) + k * l1_ * br[0],
-               Ia * thdd[1] - G * _cos(th[1]) + k * l2_ * br[1],
-               Ia * thdd[2] - G * _cos(th[2]) + k * l3_ * br[2])
-        return tuple(th), tuple(thd), tuple(thdd), tau
+        k = -self.l1 / det                     # -2 l1 * (1/2) / det: Eq 21's factor with Cramer's 1/det
+        lam1 = wx * cx + wy * cy + wz * cz
+        lam2 = wx * (d3y * d1z - d3z * d1y) + wy * (d3z * d1x - d3x * d1z) + wz * (d3x * d1y - d3y * d1x)
+        lam3 = wx * (d1y * d2z - d1z * d2y) + wy * (d1z * d2x - d1x * d2z) + wz * (d1x * d2y - d1y * d2x)
+        # --- Eq 21: tau_i = Ia th_dd - (m1 l1c + m2 l1) g c th - 2 l1 lambda_i [b1 s th - p3 c th]
+        Ia, G = self.Ia, self.G
+        return ((t1, t2, t3), (t1d, t2d, t3d), (t1dd, t2dd, t3dd),
+                (Ia * t1dd - G * c1 + k * lam1 * br1,
+                 Ia * t2dd - G * c2 + k * lam2 * br2,
+                 Ia * t3dd - G * c3 + k * lam3 * br3))
+
+    def _leg(self, cs, x, y, z, vx, vy, vz, ax, ay, az, n):
+        """One leg of the pipeline: IK (Eqs 4-5), rates (8-9), acceleration (11), and the
+        constraint vector d_i = B_i - M_i and Eq 21's bracket.  cos/sin of the angles come
+        straight from their definitions (one atan2 for theta1 itself, no other trig)."""
+        c, s = cs
+        l1, l2 = self.l1, self.l2
+        b1 = c * x + s * y + self.bma
+        b2 = -s * x + c * y
+        c3 = b2 / l2
+        if not -1.0 < c3 < 1.0:
+            raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
+        s3 = _sqrt(1.0 - c3 * c3)
+        c2 = (b1 * b1 + b2 * b2 + z * z - self.l1sq_l2sq) / (self.two_l1l2 * s3)
+        if not -1.0 < c2 < 1.0:
+            raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
+        s2 = _sqrt(1.0 - c2 * c2)
+        g1 = l1 + l2 * c2 * s3
+        g2 = l2 * s2 * s3
+        sn, cn = -g2 * b1 + g1 * z, g1 * b1 + g2 * z          # Eq 5's atan2 arguments
+        t1 = _atan2(sn, cn)
+        r = 1.0 / _sqrt(sn * sn + cn * cn)
+        c1, s1 = cn * r, sn * r
+        cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2          # psi = theta1 + theta2
+        ux, uz = cp * s3, sp * s3                               # rod direction u2 = [ux, c3, uz]
+        jq = l1 * s2 * s3                                       # diag(J_q), Eq 8
+        v1, v2 = c * vx + s * vy, -s * vx + c * vy              # R^T p_dot (Eq 9 erratum)
+        t1d = (ux * v1 + c3 * v2 + uz * vz) / jq                # Eq 8
+        t3d = -v2 / (l2 * s3)                                   # Eq 9
+        t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / g2 - t1d
+        psid = t1d + t2d
+        # Eq 11: (u2_dot . v_leg + u2 . a_leg - jq_dot theta_dot) / jq
+        c3t3d, s3psid = c3 * t3d, s3 * psid
+        dux = c3t3d * cp - s3psid * sp
+        duz = c3t3d * sp + s3psid * cp
+        jqd = l1 * (c2 * s3 * t2d + s2 * c3t3d)
+        a1, a2 = c * ax + s * ay, -s * ax + c * ay
+        t1dd = (dux * v1 - t3d * s3 * v2 + duz * vz + ux * a1 + c3 * a2 + uz * az - jqd * t1d) / jq
+        rx, ry = ux * c - c3 * s, ux * s + c3 * c
+        return t1, c1, s1, t1d, t1dd, l2 * rx, l2 * ry, l2 * uz, b1 * s1 - z * c1
 
     # ------------------------------------------------------------ FK
     def fk(self, t1: float, t2: float, t3: float):

@@ -1,0 +1,16 @@
+"""python -m bench [name ...]: run the benchmarks and print their tables (markdown)."""
+import importlib
+import sys
+
+ALL = ["model_bench"]
+
+
+def main(argv):
+    names = argv or ALL
+    for n in names:
+        print(f"\n## bench/{n}.py", flush=True)
+        importlib.import_module(f"bench.{n}").run()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

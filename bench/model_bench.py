@@ -1,0 +1,66 @@
+"""Model benchmark: single-sample IK and the full IK + rates + accelerations + dynamics pipeline
+(the paper's < 0.04 ms claim), batch throughput, and MuJoCo's mj_inverse on the closed chain."""
+import time
+
+import mujoco
+import numpy as np
+
+from delta_control.mjcf import MjDelta
+from delta_control.model import DeltaRobot
+
+from .common import machine, per_call_us, table
+
+
+def run():
+    r = DeltaRobot()
+    f = r.fast
+    p, v, a = (0.05, -0.03, 0.33), (1.0, 2.0, -0.5), (30.0, -20.0, 10.0)
+    th = f.inverse_dynamics(p, v, a)
+    rows = []
+    m, q = per_call_us(lambda: f.ik(*p), 100000)
+    rows.append(("IK, one sample (Eqs 4-5), float path", f"{m:.2f}", f"{q:.2f}"))
+    m, q = per_call_us(lambda: f.inverse_dynamics(p, v, a), 100000)
+    rows.append(("IK + rates + accel + inverse dynamics, one sample (Eqs 4-21)", f"{m:.2f}", f"{q:.2f}"))
+    m, q = per_call_us(lambda: f.joint_space(th[0], th[1]), 50000)
+    rows.append(("FK + M(theta) + h(theta, theta_dot), one sample", f"{m:.2f}", f"{q:.2f}"))
+    m, q = per_call_us(lambda: f.fk(*th[0]), 100000)
+    rows.append(("FK, one sample", f"{m:.2f}", f"{q:.2f}"))
+    P = np.array([p]); V = np.array([v]); A = np.array([a])
+    m, q = per_call_us(lambda: r.inverse_dynamics(P, V, A), 5000)
+    rows.append(("same pipeline through the numpy batch path, N = 1", f"{m:.2f}", f"{q:.2f}"))
+    for variant in ("simplified", "full"):
+        sim = MjDelta(r.params, variant)
+        sim.set_configuration(np.array(th[0]), np.array(p))
+        mujoco.mj_forward(sim.model, sim.data)
+        sim.data.qacc[:] = 1.0
+        m, q = per_call_us(lambda: mujoco.mj_inverse(sim.model, sim.data), 50000)
+        rows.append((f"MuJoCo mj_inverse, closed chain ({variant}, nv={sim.model.nv})", f"{m:.2f}", f"{q:.2f}"))
+    table(f"Model, single sample ({machine()}); paper: < 40 us compiled on a 2.16 GHz dual core",
+          ["call", "median us", "p99 us"], rows)
+    rows = []
+    rng = np.random.default_rng(0)
+    for n in (1000, 100000):
+        Pb = np.c_[rng.uniform(-0.15, 0.15, (n, 2)), rng.uniform(0.26, 0.45, n)]
+        Vb, Ab = rng.normal(0, 2, (n, 3)), rng.normal(0, 60, (n, 3))
+        reps = 200 if n == 1000 else 10
+        for _ in range(3):
+            r.inverse_dynamics(Pb, Vb, Ab)          # warm-up
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            r.inverse_dynamics(Pb, Vb, Ab)
+            ts.append(time.perf_counter() - t0)
+        med = float(np.median(ts))
+        rows.append((f"inverse dynamics batch, N = {n}", f"{med * 1e3:.2f}", f"{n / med:.3g}"))
+        ts = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            r.inverse_kinematics(Pb)
+            ts.append(time.perf_counter() - t0)
+        med = float(np.median(ts))
+        rows.append((f"IK batch, N = {n}", f"{med * 1e3:.2f}", f"{n / med:.3g}"))
+    table("Model, batches (vectorised numpy)", ["call", "median ms", "samples/s"], rows)
+
+
+if __name__ == "__main__":
+    run()
