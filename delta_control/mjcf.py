@@ -60,10 +60,12 @@ def _f(v) -> str:
 class SimSettings:
     """Integrator and constraint settings (justified in docs/modelling.md)."""
 
-    timestep: float = 2e-4          # s: one servo period at 5 kHz
+    # s: half a 5 kHz servo period.  Semi-implicit Euler lets the position lead by ~v dt / 2
+    # (0.70 mm at 7 m/s with dt = 0.2 ms, 0.35 mm at 0.1 ms: measured open loop on the paper's line).
+    timestep: float = 1e-4
     # equality constraints: time constant = 2 timesteps (MuJoCo's refsafe lower bound), critically
-    # damped, impedance near 1 - stiff enough for <= 0.05 mm closure error at 100 m/s^2.
-    eq_solref: tuple[float, float] = (4e-4, 1.0)
+    # damped, impedance near 1: closure error 0.002-0.004 mm on the 7 m/s line (limit 0.05 mm).
+    eq_solref: tuple[float, float] = (2e-4, 1.0)
     eq_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
     rod_radius: float = 0.005       # m, visual and the rod's tiny axial inertia (full variant)
 
@@ -131,6 +133,8 @@ def build_mjcf(params: DeltaParams, variant: str = "full", settings: SimSettings
         arms.append(f'<body name="arm_{n}" pos="{_f(P.a * e)}" quat="{_f(_quat_from_matrix(Rb))}">'
                     + "".join(inner) + "</body>")
         actuators.append(f'<motor name="motor_{n}" joint="{jn}" gear="1"/>')
+        # holding brake: locks the joint where it is when activated at run time (servo_sim)
+        equalities.append(f'<joint name="brake_{n}" joint1="{jn}" polycoef="0 0 0 0 0" active="false" {eq}/>')
         if variant == "simplified":
             sites_tendons.append(f'<spatial name="rod_{n}" width="0.004"><site site="elbow_{n}"/>'
                                  f'<site site="platform_{n}"/></spatial>')
@@ -190,6 +194,8 @@ class MjDelta:
             p_home = np.asarray(params.home, float)
             th_home = kin.inverse_kinematics_legs(params, p_home[None]).theta1[0]
             self._rod = [_rod_frame(params, i, th_home[i], p_home) for i in range(3)]
+        self.loop_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"loop_{i}") for i in (1, 2, 3)])
+        self.brake_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"brake_{i}") for i in (1, 2, 3)])
         self.payload_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")
         self.tcp_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         mujoco.mj_forward(m, self.data)
@@ -233,7 +239,7 @@ class MjDelta:
     def closure_error(self, data: mujoco.MjData | None = None) -> float:
         """Largest loop-closure violation (m) after mj_forward/mj_step: the equality residuals."""
         d = self.data if data is None else data
-        rows = d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        rows = (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & np.isin(d.efc_id[: d.nefc], self.loop_eq)
         if not rows.any():
             return 0.0
         r = d.efc_pos[: d.nefc][rows]
@@ -257,7 +263,7 @@ class MjDelta:
         Ma = np.zeros(m.nv)
         mujoco.mj_mulM(m, d, Ma, np.asarray(qacc, dtype=float))
         rhs = Ma + d.qfrc_bias
-        rows = d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        rows = (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & np.isin(d.efc_id[: d.nefc], self.loop_eq)
         Jc = d.efc_J[: d.nefc * m.nv].reshape(d.nefc, m.nv)[rows]
         S = np.zeros((3, m.nv))
         S[np.arange(3), self.arm_v] = 1.0

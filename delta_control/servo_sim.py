@@ -1,0 +1,288 @@
+"""AC servo drives and the simulated robot behind them (plain Python + MuJoCo, no ROS).
+
+:class:`ServoDrives` models three joint-side servo amplifiers the way a controller sees them:
+torque commands in N m, a drive torque limit, a first-order current-loop lag and an optional
+transport delay, an encoder (counts per motor revolution through the gear) with the drive's own
+filtered velocity estimate, a holding brake, a command watchdog and the states
+DISABLED -> ENABLED -> FAULT (latched until :meth:`reset`).
+
+:class:`DeltaSim` wires the drives to the MuJoCo closed chain and advances one servo period
+per :meth:`step` (several physics substeps if the MuJoCo timestep is shorter).  Everything is
+deterministic: the same commands give bit-identical feedback (lockstep tests rely on it).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .mjcf import MjDelta, SimSettings
+from .params import DeltaParams
+
+DISABLED, ENABLED, FAULT = "disabled", "enabled", "fault"
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Servo drive settings (joint side, SI units).  0 switches an effect off."""
+
+    torque_limit: float = 60.0          # N m, peak joint torque of each drive
+    current_lag: float = 2.5e-4         # s, time constant of the first-order current-loop lag
+    transport_delay: float = 0.0        # s, command-to-torque dead time (whole servo periods)
+    encoder_counts: int = 131072        # counts per motor revolution (17 bit); joint = x gear ratio
+    gear_ratio: float = 25.0            # -, motor revolutions per joint revolution
+    velocity_filter: float = 5e-4       # s, time constant of the drive's velocity estimate
+    viscous: float = 0.0                # N m s/rad, joint-side viscous friction
+    coulomb: float = 0.0                # N m, joint-side Coulomb friction (smoothed over 1e-3 rad/s)
+    command_timeout: float = 0.010      # s of sim time without a valid command -> FAULT
+    fault_action: str = "brake"         # "brake" (engage the holding brake) or "coast" (torque off only)
+
+    def __post_init__(self):
+        for k in ("torque_limit", "gear_ratio"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"drive.{k}: must be > 0, got {getattr(self, k)}")
+        for k in ("current_lag", "transport_delay", "velocity_filter", "viscous", "coulomb", "command_timeout"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"drive.{k}: must be finite and >= 0, got {v}")
+        if self.encoder_counts < 0:
+            raise ValueError(f"drive.encoder_counts: must be >= 0 (0 = ideal), got {self.encoder_counts}")
+        if self.fault_action not in ("brake", "coast"):
+            raise ValueError(f"drive.fault_action: 'brake' or 'coast', got {self.fault_action!r}")
+
+    @classmethod
+    def ideal(cls, **kw) -> "DriveConfig":
+        """No lag, no delay, no quantisation, no friction (an ideal torque source)."""
+        base = dict(current_lag=0.0, transport_delay=0.0, encoder_counts=0, velocity_filter=0.0)
+        base.update(kw)
+        return cls(**base)
+
+
+class ServoDrives:
+    """Three drives: command validation, watchdog, state machine, torque shaping, encoder."""
+
+    def __init__(self, cfg: DriveConfig, period: float):
+        self.cfg, self.period = cfg, period
+        self.state = DISABLED
+        self.fault_reason = ""
+        self.fault_time = math.nan
+        self.rejected = 0
+        self.last_reject = ""
+        self.saturated = 0
+        self.accepted = 0
+        self._cmd = (0.0, 0.0, 0.0)
+        self._last_cmd_t = -math.inf
+        self._applied = [0.0, 0.0, 0.0]
+        n = int(round(cfg.transport_delay / period))
+        self._delay = deque([(0.0, 0.0, 0.0)] * n, maxlen=n) if n > 0 else None
+        self._alpha = 1.0 - math.exp(-period / cfg.current_lag) if cfg.current_lag > 0 else 1.0
+        self._res = 2 * math.pi / (cfg.encoder_counts * cfg.gear_ratio) if cfg.encoder_counts > 0 else 0.0
+        self._beta = 1.0 - math.exp(-period / cfg.velocity_filter) if cfg.velocity_filter > 0 else 1.0
+        self._enc_prev = None
+        self._vel = [0.0, 0.0, 0.0]
+
+    # ------------------------------------------------------------ commands and states
+    def command(self, tau, now: float) -> bool:
+        """Offer a joint torque command (3 values, N m).  Invalid ones are rejected, not applied."""
+        try:
+            vals = tuple(float(x) for x in tau)
+        except (TypeError, ValueError):
+            return self._reject(f"not a sequence of numbers: {tau!r:.60}")
+        if len(vals) != 3:
+            return self._reject(f"expected 3 joint torques, got {len(vals)}")
+        if not all(math.isfinite(v) for v in vals):
+            return self._reject(f"non-finite value in {vals}")
+        self._cmd = vals
+        self._last_cmd_t = now
+        self.accepted += 1
+        return True
+
+    def _reject(self, why: str) -> bool:
+        self.rejected += 1
+        self.last_reject = why
+        return False
+
+    def enable(self, now: float) -> tuple[bool, str]:
+        if self.state == FAULT:
+            return False, f"drives faulted ({self.fault_reason}): reset first"
+        if self.state == ENABLED:
+            return True, "already enabled"
+        self.state = ENABLED
+        self._last_cmd_t = now          # the watchdog starts counting at enable
+        return True, "enabled: brakes released"
+
+    def disable(self) -> tuple[bool, str]:
+        if self.state == FAULT:
+            return True, "faulted: torque already off"
+        self.state = DISABLED
+        self._applied = [0.0, 0.0, 0.0]
+        return True, "disabled: torque off, brakes engaged"
+
+    def reset(self) -> tuple[bool, str]:
+        if self.state != FAULT:
+            return True, f"no fault to reset (state {self.state})"
+        self.state, self.fault_reason = DISABLED, ""
+        return True, "fault cleared: drives disabled, brakes engaged"
+
+    def trip(self, reason: str, now: float = math.nan) -> None:
+        if self.state != FAULT:
+            self.state, self.fault_reason, self.fault_time = FAULT, reason, now
+        self._applied = [0.0, 0.0, 0.0]
+
+    @property
+    def brake_engaged(self) -> bool:
+        return self.state == DISABLED or (self.state == FAULT and self.cfg.fault_action == "brake")
+
+    # ------------------------------------------------------------ one servo period
+    def torque(self, now: float):
+        """Joint torques (N m) to apply during the next period; runs the watchdog."""
+        if self.state == ENABLED and now - self._last_cmd_t > self.cfg.command_timeout + 1e-12:
+            self.trip(f"command timeout: no valid command for {1e3 * (now - self._last_cmd_t):.1f} ms "
+                      f"(limit {1e3 * self.cfg.command_timeout:.1f} ms)", now)
+        if self.state != ENABLED:
+            if self._delay is not None:
+                self._delay.extend([(0.0, 0.0, 0.0)] * len(self._delay))
+            return (0.0, 0.0, 0.0)
+        lim = self.cfg.torque_limit
+        cmd = self._cmd
+        if any(abs(c) > lim for c in cmd):
+            self.saturated += 1
+            cmd = tuple(max(-lim, min(lim, c)) for c in cmd)
+        if self._delay is not None:
+            out = self._delay[0]
+            self._delay.append(cmd)
+            cmd = out
+        a = self._alpha
+        ap = self._applied
+        for i in range(3):
+            ap[i] += a * (cmd[i] - ap[i])
+        return tuple(ap)
+
+    def encoder(self, q: np.ndarray, qd_true: np.ndarray):
+        """(position, velocity estimate) the drive reports: quantised angle, filtered difference."""
+        if self._res > 0:
+            r = self._res
+            pos = [math.floor(x / r + 0.5) * r for x in q]
+        else:
+            pos = [float(x) for x in q]
+        if self._res == 0 and self._beta == 1.0:
+            self._vel = [float(x) for x in qd_true]
+        elif self._enc_prev is not None:
+            b, dt = self._beta, self.period
+            self._vel = [v + b * ((p - pp) / dt - v) for v, p, pp in zip(self._vel, pos, self._enc_prev)]
+        self._enc_prev = pos
+        return pos, list(self._vel)
+
+
+@dataclass
+class Feedback:
+    """What the drives report after a period: sim time (s), encoder position (rad), drive
+    velocity estimate (rad/s), applied torque (N m)."""
+
+    t: float
+    position: list
+    velocity: list
+    effort: list
+    state: str
+
+
+class DeltaSim:
+    """The Delta robot in MuJoCo behind three servo drives.  One :meth:`step` = one servo period."""
+
+    def __init__(self, params: DeltaParams, variant: str = "full", drive: DriveConfig = DriveConfig(),
+                 period: float = 2e-4, settings: SimSettings | None = None, home=None):
+        settings = settings or SimSettings()
+        self.substeps = int(round(period / settings.timestep))
+        if self.substeps < 1 or abs(self.substeps * settings.timestep - period) > 1e-12:
+            raise ValueError(f"servo period {period} s must be a whole multiple of the MuJoCo timestep "
+                             f"{settings.timestep} s")
+        self.params, self.period = params, period
+        self.mj = MjDelta(params, variant, settings)
+        self.model, self.data = self.mj.model, self.mj.data
+        self.mj.set_payload(params.payload)
+        self.drives = ServoDrives(drive, period)
+        m = self.model
+        self._brakes = list(self.mj.brake_eq)
+        self._brake_on = None
+        self.t = 0.0
+        self.steps = 0
+        if home is not None:
+            from .model import DeltaRobot
+            h = np.asarray(home, dtype=float)
+            self.mj.set_configuration(DeltaRobot(params).inverse_kinematics(h), h)
+        mujoco.mj_forward(m, self.data)
+        self._engage_brakes(self.drives.brake_engaged)
+        self._last_tau = (0.0, 0.0, 0.0)
+        self.feedback()
+
+    # ------------------------------------------------------------ brakes: joint equalities toggled at run time
+    def _engage_brakes(self, on: bool) -> None:
+        if on == self._brake_on:
+            return
+        m, d = self.model, self.data
+        for k, e in enumerate(self._brakes):
+            if on:   # lock the joint where it is: q - qpos0 = eq_data[0]
+                j = self.mj.arm_q[k]
+                m.eq_data[e][0] = d.qpos[j] - m.qpos0[j]
+            d.eq_active[e] = 1 if on else 0
+        self._brake_on = on
+
+    # ------------------------------------------------------------ interface
+    def command(self, tau) -> bool:
+        return self.drives.command(tau, self.t)
+
+    def enable(self):
+        ok, msg = self.drives.enable(self.t)
+        self._engage_brakes(self.drives.brake_engaged)
+        return ok, msg
+
+    def disable(self):
+        r = self.drives.disable()
+        self._engage_brakes(self.drives.brake_engaged)
+        return r
+
+    def reset(self):
+        r = self.drives.reset()
+        self._engage_brakes(self.drives.brake_engaged)
+        return r
+
+    def set_payload(self, payload: float) -> None:
+        """Change the payload carried by the platform (kg) - a pick-and-place robot picks things up."""
+        if not (math.isfinite(payload) and payload >= 0):
+            raise ValueError(f"payload must be finite and >= 0 kg, got {payload}")
+        self.mj.set_payload(payload)
+
+    def step(self, n: int = 1) -> Feedback:
+        m, d, dr = self.model, self.data, self.drives
+        cfg = dr.cfg
+        arm_v = self.mj.arm_v
+        for _ in range(n):
+            tau = dr.torque(self.t)
+            self._engage_brakes(dr.brake_engaged)
+            d.ctrl[:3] = tau
+            if cfg.viscous or cfg.coulomb:
+                qd = d.qvel[arm_v]
+                d.qfrc_applied[arm_v] = -cfg.viscous * qd - cfg.coulomb * np.tanh(qd / 1e-3)
+            for _ in range(self.substeps):
+                mujoco.mj_step(m, d)
+            self.steps += 1
+            self.t = self.steps * self.period
+            self._last_tau = tau
+        return self.feedback()
+
+    def feedback(self) -> Feedback:
+        d = self.data
+        pos, vel = self.drives.encoder(d.qpos[self.mj.arm_q], d.qvel[self.mj.arm_v])
+        return Feedback(self.t, pos, vel, list(self._last_tau), self.drives.state)
+
+    def platform_position(self) -> np.ndarray:
+        return self.mj.platform_position()
+
+    def joint_state_true(self):
+        return self.data.qpos[self.mj.arm_q].copy(), self.data.qvel[self.mj.arm_v].copy()
+
+    def closure_error(self) -> float:
+        return self.mj.closure_error()
