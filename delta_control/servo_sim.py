@@ -34,7 +34,7 @@ class DriveConfig:
     transport_delay: float = 0.0        # s, command-to-torque dead time (whole servo periods)
     encoder_counts: int = 131072        # counts per motor revolution (17 bit); joint = x gear ratio
     gear_ratio: float = 25.0            # -, motor revolutions per joint revolution
-    velocity_filter: float = 5e-4       # s, time constant of the drive's velocity estimate
+    velocity_filter: float = 1e-4       # s, time constant of the drive's velocity estimate
     viscous: float = 0.0                # N m s/rad, joint-side viscous friction
     coulomb: float = 0.0                # N m, joint-side Coulomb friction (smoothed over 1e-3 rad/s)
     command_timeout: float = 0.010      # s of sim time without a valid command -> FAULT
@@ -216,7 +216,7 @@ class DeltaSim:
         mujoco.mj_forward(m, self.data)
         self._engage_brakes(self.drives.brake_engaged)
         self._last_tau = (0.0, 0.0, 0.0)
-        self.feedback()
+        self._sample_encoder()
 
     # ------------------------------------------------------------ brakes: joint equalities toggled at run time
     def _engage_brakes(self, on: bool) -> None:
@@ -271,12 +271,18 @@ class DeltaSim:
             self.steps += 1
             self.t = self.steps * self.period
             self._last_tau = tau
+            self._sample_encoder()
         return self.feedback()
 
-    def feedback(self) -> Feedback:
+    def _sample_encoder(self) -> None:
+        """Read the encoders once per servo period (the velocity estimator advances here only)."""
         d = self.data
-        pos, vel = self.drives.encoder(d.qpos[self.mj.arm_q], d.qvel[self.mj.arm_v])
-        return Feedback(self.t, pos, vel, list(self._last_tau), self.drives.state)
+        self._enc = self.drives.encoder(d.qpos[self.mj.arm_q], d.qvel[self.mj.arm_v])
+
+    def feedback(self) -> Feedback:
+        """The drives' latest report; reading it has no side effects."""
+        pos, vel = self._enc
+        return Feedback(self.t, list(pos), list(vel), list(self._last_tau), self.drives.state)
 
     def platform_position(self) -> np.ndarray:
         return self.mj.platform_position()

@@ -195,3 +195,96 @@ class Concatenation(Trajectory):
     def segment_bounds(self):
         """(start, end) times of each segment."""
         return [(float(s0), float(s0 + seg.duration)) for s0, seg in zip(self.starts, self.segments)]
+
+
+# ------------------------------------------------------------------ interpolation of sampled trajectories
+def hermite_sample(t_pts, p, v=None, a=None, t=None):
+    """Interpolate a point trajectory (times t_pts (M,), p (M, D), optional v, a) at times t.
+
+    With accelerations: quintic Hermite per segment (C2, exact for quintic data); with
+    velocities only: cubic Hermite (C1); positions only: cubic Hermite with Catmull-Rom rates
+    and rest at both ends.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
+    """
+    t_pts = np.asarray(t_pts, dtype=float)
+    p = np.asarray(p, dtype=float)
+    M, D = p.shape
+    if M == 1:
+        n = len(np.atleast_1d(t))
+        return np.repeat(p, n, 0), np.zeros((n, D)), np.zeros((n, D))
+    if v is None:
+        v = np.zeros_like(p)
+        v[1:-1] = (p[2:] - p[:-2]) / (t_pts[2:] - t_pts[:-2])[:, None]
+    v = np.asarray(v, dtype=float)
+    quintic = a is not None
+    a = np.asarray(a, dtype=float) if quintic else np.zeros_like(p)
+    t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), t_pts[0], t_pts[-1])
+    k = np.clip(np.searchsorted(t_pts, t, side="right") - 1, 0, M - 2)
+    h = (t_pts[k + 1] - t_pts[k])[:, None]
+    s = ((t - t_pts[k]) / h[:, 0])[:, None]
+    p0, p1, v0, v1, a0, a1 = p[k], p[k + 1], v[k] * h, v[k + 1] * h, a[k] * h * h, a[k + 1] * h * h
+    if quintic:
+        # quintic Hermite basis on s in [0, 1] (derivatives w.r.t. s, scaled by h)
+        s2, s3, s4, s5 = s * s, s ** 3, s ** 4, s ** 5
+        H = [1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+             10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * s3 - s4 + 0.5 * s5]
+        dH = [-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
+              30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 1.5 * s2 - 4 * s3 + 2.5 * s4]
+        ddH = [-60 * s + 180 * s2 - 120 * s3, -36 * s + 96 * s2 - 60 * s3, 1 - 9 * s + 18 * s2 - 10 * s3,
+               60 * s - 180 * s2 + 120 * s3, -24 * s + 84 * s2 - 60 * s3, 3 * s - 12 * s2 + 10 * s3]
+        c = (p0, v0, a0, p1, v1, a1)
+        pos = sum(Hi * ci for Hi, ci in zip(H, c))
+        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
+        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
+    else:
+        s2, s3 = s * s, s ** 3
+        c = (p0, v0, p1, v1)
+        H = [2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2]
+        dH = [6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s]
+        ddH = [12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2]
+        pos = sum(Hi * ci for Hi, ci in zip(H, c))
+        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
+        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
+    return pos, vel, acc
+
+
+@dataclass
+class SampledTrajectory(Trajectory):
+    """A trajectory given as points (time_from_start, p[, v[, a]]), interpolated by Hermite splines."""
+
+    t_pts: np.ndarray
+    p: np.ndarray
+    v: np.ndarray | None = None
+    a: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.duration = float(self.t_pts[-1])
+
+    def sample(self, t):
+        return hermite_sample(self.t_pts, self.p, self.v, self.a, t)
+
+
+def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=1000.0) -> SampledTrajectory:
+    """Jerk-limited, time-optimal point-to-point move in Cartesian space from any state (ruckig),
+    resampled to points at `rate_hz` (with velocities and accelerations)."""
+    from ruckig import InputParameter, Result, Ruckig, Synchronization
+    from ruckig import Trajectory as RTraj
+    inp = InputParameter(3)
+    inp.current_position = [float(x) for x in start_p]
+    inp.current_velocity = [float(x) for x in start_v]
+    inp.current_acceleration = [float(x) for x in start_a]
+    inp.target_position = [float(x) for x in goal]
+    inp.target_velocity = [0.0, 0.0, 0.0]
+    inp.target_acceleration = [0.0, 0.0, 0.0]
+    inp.max_velocity = [v_max] * 3
+    inp.max_acceleration = [a_max] * 3
+    inp.max_jerk = [j_max] * 3
+    inp.synchronization = Synchronization.Phase     # straight line when starting at rest
+    traj = RTraj(3)
+    res = Ruckig(3).calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise ValueError(f"ruckig could not plan the move: {res}")
+    T = max(traj.duration, 1.0 / rate_hz)
+    n = int(math.ceil(T * rate_hz))
+    ts = np.linspace(0.0, T, n + 1)
+    P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
+    return SampledTrajectory(ts, P, V, A)

@@ -202,3 +202,20 @@ def test_payload_change_changes_the_gravity_load():
     assert sims[1] > 1e-4               # 1 kg more sags down (+z)
     with pytest.raises(ValueError):
         sims and DeltaSim(P, "simplified").set_payload(-1.0)
+
+
+def test_reading_feedback_has_no_side_effects():
+    """Regression: the velocity estimator once advanced on every read, so a second read in the
+    same period saw zero motion and the estimate collapsed (the closed loop went unstable)."""
+    a = DeltaSim(P, "simplified", DriveConfig(command_timeout=1.0))
+    b = DeltaSim(P, "simplified", DriveConfig(command_timeout=1.0))
+    for s in (a, b):
+        s.enable()
+    for _ in range(40):
+        for s in (a, b):
+            s.command([2.0, 2.0, 2.0])
+            s.step()
+        for _ in range(3):
+            b.feedback()
+    assert a.feedback().velocity == b.feedback().velocity
+    assert abs(a.feedback().velocity[0] - a.joint_state_true()[1][0]) < 0.05 * abs(a.joint_state_true()[1][0])

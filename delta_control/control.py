@@ -1,0 +1,503 @@
+"""The controller core (plain Python, no ROS): 5 kHz PID + 1 kHz dynamics, states, trajectories.
+
+Modes (same PID gains in all three):
+  ``pid``              tau = u_pid                                   (no model while tracking)
+  ``pid_ff``           tau = u_pid + tau_ff(p_d, p_dot_d, p_ddot_d)  (the paper: Eqs 4-21 at 1 kHz)
+  ``computed_torque``  tau = M(q) (q_ddot_d + M0^-1 u_pid) + h(q, q_dot), M and h on the measured
+                       state at 1 kHz, u_pid at 5 kHz; M0 = M at home makes the gains comparable.
+States: IDLE (not commanding; drives disabled), HOLD (PID on a frozen position plus gravity
+feedforward - never a silent zero torque), TRACKING, FAULT (latched; commands stop until reset).
+
+Trajectories are validated in full before anything moves (finite, increasing times, workspace
+and singularity margins, joint speed/acceleration limits, predicted torque from one batch
+inverse-dynamics call, a start that matches the current reference) and sampled once at the
+PID rate; the ticks then only index arrays and run the PID.  Units: SI, rad.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import kinematics as kin
+from .kinematics import REASONS, WorkspaceError
+from .model import DeltaRobot
+from .pid import JointPID, PidGains
+from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
+
+MODES = ("pid", "pid_ff", "computed_torque")
+IDLE, HOLD, TRACKING, FAULT = "IDLE", "HOLD", "TRACKING", "FAULT"
+
+
+class TrajectoryRejected(ValueError):
+    """A target trajectory failed validation; the message says what and where."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    mode: str = "pid_ff"
+    update_rate: int = 5000               # Hz, PID
+    dynamics_rate: int = 1000             # Hz, feedforward / M, h
+    gains: tuple = (PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 0.0),) * 3
+    torque_limit: float = 60.0            # N m, clamp on the total command (the drive limit)
+    torque_margin: float = 0.95           # predicted |tau_ff| must stay below margin * torque_limit
+    feedback_timeout: float = 0.010       # s without new feedback -> FAULT
+    start_tolerance: float = 0.002        # m, trajectory start vs current reference position
+    velocity_tolerance: float = 0.05      # m/s, trajectory start vs current reference velocity
+    auto_approach: bool = True            # from HOLD: prepend a jerk-limited move to a far start
+    max_cartesian_velocity: float = 10.0  # m/s
+    max_cartesian_acceleration: float = 150.0  # m/s^2
+    approach_velocity: float = 0.5        # m/s, ~/goal and approach moves
+    approach_acceleration: float = 5.0    # m/s^2
+    approach_jerk: float = 200.0          # m/s^3
+    max_duration: float = 60.0            # s, longest trajectory accepted (memory: 5 kHz samples)
+    ff_interpolation: bool = True         # pid_ff: interpolate tau_ff between 1 kHz updates
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode: one of {MODES}, got {self.mode!r}")
+        if not (isinstance(self.update_rate, int) and isinstance(self.dynamics_rate, int)
+                and self.update_rate > 0 and self.dynamics_rate > 0):
+            raise ValueError(f"update_rate/dynamics_rate: positive integers (Hz), got "
+                             f"{self.update_rate!r}/{self.dynamics_rate!r}")
+        if self.update_rate % self.dynamics_rate:
+            raise ValueError(f"dynamics_rate {self.dynamics_rate} Hz must divide update_rate {self.update_rate} Hz")
+        for k in ("torque_limit", "feedback_timeout", "start_tolerance", "velocity_tolerance",
+                  "max_cartesian_velocity", "max_cartesian_acceleration", "approach_velocity",
+                  "approach_acceleration", "approach_jerk", "max_duration"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{k}: must be finite and > 0, got {v}")
+        if not 0 < self.torque_margin <= 1:
+            raise ValueError(f"torque_margin: in (0, 1], got {self.torque_margin}")
+        if len(self.gains) != 3:
+            raise ValueError("gains: need one set per joint (3)")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.update_rate
+
+    @property
+    def decimation(self) -> int:
+        return self.update_rate // self.dynamics_rate
+
+
+@dataclass
+class Reference:
+    """Desired motion sampled at the PID rate, starting at controller time t0 (s)."""
+
+    t0: float
+    q: np.ndarray                 # (n, 3) rad
+    qd: np.ndarray                # (n, 3) rad/s
+    qdd: np.ndarray               # (n, 3) rad/s^2
+    p: np.ndarray | None = None   # (n, 3) m, Cartesian desired (None for joint trajectories)
+    pd: np.ndarray | None = None
+    pdd: np.ndarray | None = None
+    label: str = ""
+    peak_tau: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def n(self) -> int:
+        return len(self.q)
+
+
+class ControllerCore:
+    """Call :meth:`tick` at the PID rate with the latest feedback; it returns the torque command
+    (N m, 3) or None when the controller must not command (IDLE, FAULT)."""
+
+    def __init__(self, robot: DeltaRobot, cfg: ControllerConfig):
+        self.robot, self.cfg = robot, cfg
+        self.fast = robot.fast
+        self.P = robot.params
+        self.pid = JointPID(cfg.gains, cfg.dt)
+        self.state = IDLE
+        self.reason = "waiting for enable"
+        self.ref: Reference | None = None
+        self.hold_q = None
+        self.hold_tau = (0.0, 0.0, 0.0)
+        self.ticks = 0
+        self.ff = (0.0, 0.0, 0.0)          # feedforward held / interpolated between 1 kHz updates
+        self._ff_next = (0.0, 0.0, 0.0)
+        self._Mh = None                    # computed torque: (M, h) from the last 1 kHz update
+        self._ff_k = -10 ** 9              # reference index of the last feedforward update
+        home = np.array(self.P.home)
+        M0, _ = robot.joint_space(robot.inverse_kinematics(home), np.zeros(3))
+        self.M0_diag = tuple(float(M0[i, i]) for i in range(3))
+        self.last_fb_t = -math.inf
+        self.last_tau = (0.0, 0.0, 0.0)
+        self.last_u = (0.0, 0.0, 0.0)
+        self.last_des = (None, None)
+        self.events: list[str] = []        # human-readable log lines for the shell to print
+        self.rejected = 0
+        self.accepted = 0
+
+    # ------------------------------------------------------------ states
+    def _event(self, msg: str) -> None:
+        self.events.append(msg)
+
+    def enable(self, now: float, q, v) -> tuple[bool, str]:
+        """IDLE -> HOLD at the measured position, bumpless (gravity feedforward, PID at rest)."""
+        if self.state == FAULT:
+            return False, f"in FAULT ({self.reason}): reset first"
+        if self.state in (HOLD, TRACKING):
+            return True, f"already {self.state}"
+        self._hold_at(q, v, now)
+        self.reason = "enabled: holding the measured position"
+        self._event(self.reason)
+        return True, self.reason
+
+    def disable(self) -> tuple[bool, str]:
+        self.state, self.ref, self.reason = IDLE, None, "disabled by request"
+        self._event(self.reason)
+        return True, self.reason
+
+    def fault(self, reason: str) -> None:
+        if self.state != FAULT:
+            self.state, self.ref, self.reason = FAULT, None, reason
+            self._event(f"FAULT: {reason}")
+
+    def reset(self, now: float, q, v) -> tuple[bool, str]:
+        """FAULT -> HOLD, re-seeding the reference from the measured state (no jump)."""
+        if self.state != FAULT:
+            return True, f"no fault to reset (state {self.state})"
+        self._hold_at(q, v, now)
+        self.reason = "fault reset: holding the measured position"
+        self._event(self.reason)
+        return True, self.reason
+
+    def _hold_at(self, q, v, now: float) -> None:
+        q = tuple(float(x) for x in q)
+        self.hold_q = q
+        p = self.fast.fk(*q)
+        self.hold_tau = self.fast.inverse_dynamics(p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))[3]
+        self.pid.reset(v_meas=v)
+        self.ref = None
+        self.state = HOLD
+        self.ff = self._ff_next = self.hold_tau
+        self.last_fb_t = now
+
+    # ------------------------------------------------------------ trajectories
+    def current_reference_state(self, now: float):
+        """Desired Cartesian (p, v, a) right now (m, m/s, m/s^2)."""
+        if self.state == TRACKING and self.ref is not None:
+            k = min(max(int(round((now - self.ref.t0) * self.cfg.update_rate)), 0), self.ref.n - 1)
+            if self.ref.p is not None:
+                return self.ref.p[k].copy(), self.ref.pd[k].copy(), self.ref.pdd[k].copy()
+            q, qd = self.ref.q[k], self.ref.qd[k]
+            J = self.robot.jacobian(self.robot.forward_kinematics(q))
+            return self.robot.forward_kinematics(q), np.linalg.solve(J, qd), np.zeros(3)
+        if self.hold_q is not None:
+            return np.array(self.fast.fk(*self.hold_q)), np.zeros(3), np.zeros(3)
+        raise TrajectoryRejected("controller has no position yet (no feedback / not enabled)")
+
+    def submit_cartesian(self, t_pts, p, v=None, a=None, now: float = 0.0, label: str = "cartesian"):
+        """Validate and start a platform trajectory (times from start, s; points m, m/s, m/s^2)."""
+        try:
+            ref = self._build_cartesian(np.asarray(t_pts, float), p, v, a, now, label)
+        except TrajectoryRejected as e:
+            self.rejected += 1
+            self._event(f"trajectory rejected: {e}")
+            return False, f"rejected: {e}"
+        return self._start(ref, now)
+
+    def submit_joint(self, t_pts, q, qd=None, qdd=None, now: float = 0.0, label: str = "joint"):
+        """Validate and start a joint-space trajectory (rad, rad/s, rad/s^2)."""
+        try:
+            ref = self._build_joint(np.asarray(t_pts, float), q, qd, qdd, now, label)
+        except TrajectoryRejected as e:
+            self.rejected += 1
+            self._event(f"trajectory rejected: {e}")
+            return False, f"rejected: {e}"
+        return self._start(ref, now)
+
+    def submit_goal(self, goal, now: float = 0.0):
+        """Plan a jerk-limited move (ruckig) from the current reference state to `goal` (m)."""
+        try:
+            g = np.asarray(goal, dtype=float).reshape(3)
+            if not np.isfinite(g).all():
+                raise TrajectoryRejected(f"goal {g} is not finite")
+            code, reason = self.robot.workspace_check(g)
+            if code:
+                raise TrajectoryRejected(f"goal {np.round(g, 4).tolist()} m is not usable ({reason})")
+            p0, v0, a0 = self.current_reference_state(now)
+            c = self.cfg
+            vl, al, jl = c.approach_velocity, c.approach_acceleration, c.approach_jerk
+            if np.linalg.norm(v0) > vl or np.linalg.norm(a0) > al:
+                # preempting a fast motion: brake and redirect within the trajectory limits,
+                # not the gentle approach limits (which would overshoot the workspace)
+                vl, al = c.max_cartesian_velocity / math.sqrt(3), c.max_cartesian_acceleration / math.sqrt(3)
+                jl = 100.0 * al
+            mv = ruckig_move(p0, v0, a0, g, vl, al, jl, rate_hz=c.dynamics_rate)
+            ref = self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
+        except TrajectoryRejected as e:
+            self.rejected += 1
+            self._event(f"goal rejected: {e}")
+            return False, f"rejected: {e}"
+        return self._start(ref, now)
+
+    def _start(self, ref: Reference, now: float):
+        if self.state not in (HOLD, TRACKING):
+            self.rejected += 1
+            msg = f"rejected: controller is {self.state} ({self.reason}); enable or reset first"
+            self._event(msg)
+            return False, msg
+        preempt = self.state == TRACKING
+        ref.t0 = now
+        self.ref = ref
+        self._ff_k = -10 ** 9
+        self.state = TRACKING
+        self.accepted += 1
+        dur = (ref.n - 1) * self.cfg.dt
+        msg = (f"{'preempted by' if preempt else 'tracking'} {ref.label}: {dur:.3f} s, "
+               f"peak predicted torque {np.round(ref.peak_tau, 2).tolist()} N m")
+        self.reason = msg
+        self._event(msg)
+        return True, msg
+
+    def _check_points(self, t_pts, arrays, names, dim_name):
+        if t_pts.ndim != 1 or len(t_pts) == 0:
+            raise TrajectoryRejected("empty trajectory (no points)")
+        if not np.isfinite(t_pts).all():
+            raise TrajectoryRejected("time_from_start contains NaN/inf")
+        if t_pts[0] < 0:
+            raise TrajectoryRejected(f"time_from_start must be >= 0, first point has {t_pts[0]} s")
+        dt = np.diff(t_pts)
+        if (dt <= 0).any():
+            i = int(np.flatnonzero(dt <= 0)[0]) + 1
+            raise TrajectoryRejected(f"time_from_start must increase strictly: point {i} at {t_pts[i]:.6f} s "
+                                     f"follows {t_pts[i - 1]:.6f} s")
+        if t_pts[-1] > self.cfg.max_duration:
+            raise TrajectoryRejected(f"duration {t_pts[-1]:.1f} s exceeds max_duration {self.cfg.max_duration} s")
+        out = []
+        for arr, name in zip(arrays, names):
+            if arr is None or (hasattr(arr, "__len__") and len(arr) == 0):
+                out.append(None)
+                continue
+            try:
+                x = np.asarray(arr, dtype=float)
+            except (TypeError, ValueError):
+                raise TrajectoryRejected(f"{name}: not numeric") from None
+            if x.shape != (len(t_pts), 3):
+                raise TrajectoryRejected(f"{name}: expected {len(t_pts)} points x 3 {dim_name}, got shape {x.shape}")
+            if not np.isfinite(x).all():
+                i = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
+                raise TrajectoryRejected(f"{name}: point {i} contains NaN/inf")
+            out.append(x)
+        if out[0] is None:
+            raise TrajectoryRejected("positions missing")
+        if out[1] is None and out[2] is not None:
+            out[2] = None     # accelerations without velocities: cubic from positions only
+        return out
+
+    def _prefix_current(self, t_pts, p, v, a, now, label):
+        """JTC semantics: a first point after t = 0 means 'move there from the current state'."""
+        p0, v0, a0 = self.current_reference_state(now)
+        t_pts = np.r_[0.0, t_pts]
+        p = np.vstack([p0, p])
+        v = None if v is None else np.vstack([v0, v])
+        a = None if a is None else np.vstack([a0, a])
+        return t_pts, p, v, a
+
+    def _build_cartesian(self, t_pts, p, v, a, now, label, allow_prefix=True) -> Reference:
+        c, robot = self.cfg, self.robot
+        p, v, a = self._check_points(t_pts, (p, v, a), ("positions", "velocities", "accelerations"), "(x, y, z) m")
+        if t_pts[0] > 0 and allow_prefix:
+            t_pts, p, v, a = self._prefix_current(t_pts, p, v, a, now, label)
+        # the start must continue the current reference (smooth preemption) or, from HOLD, be near
+        p_now, v_now, _ = self.current_reference_state(now)
+        d = float(np.linalg.norm(p[0] - p_now))
+        v_start = np.zeros(3) if v is None else v[0]
+        if d > c.start_tolerance or np.linalg.norm(v_start - v_now) > c.velocity_tolerance:
+            if self.state == HOLD and c.auto_approach and np.linalg.norm(v_start) <= c.velocity_tolerance:
+                code, reason = robot.workspace_check(p[0])
+                if code:
+                    raise TrajectoryRejected(f"start {np.round(p[0], 4).tolist()} m is not usable ({reason})")
+                mv = ruckig_move(p_now, np.zeros(3), np.zeros(3), p[0], c.approach_velocity,
+                                 c.approach_acceleration, c.approach_jerk, rate_hz=c.dynamics_rate)
+                label = f"{label} (after a {mv.duration:.3f} s approach move of {1e3 * d:.1f} mm)"
+                vv = np.zeros_like(p) if v is None else v
+                aa = np.zeros_like(p) if a is None else a
+                t_pts = np.r_[mv.t_pts, mv.t_pts[-1] + t_pts[1:] - t_pts[0] if len(t_pts) > 1 else []]
+                p = np.vstack([mv.p, p[1:]]); v = np.vstack([mv.v, vv[1:]]); a = np.vstack([mv.a, aa[1:]])
+            else:
+                raise TrajectoryRejected(
+                    f"start {np.round(p[0], 4).tolist()} m (v {np.round(v_start, 3).tolist()} m/s) is "
+                    f"{1e3 * d:.1f} mm / {np.linalg.norm(v_start - v_now):.3f} m/s from the current reference "
+                    f"{np.round(p_now, 4).tolist()} m (v {np.round(v_now, 3).tolist()}); tolerance "
+                    f"{1e3 * c.start_tolerance:.1f} mm / {c.velocity_tolerance} m/s"
+                    + ("" if self.state == HOLD else " (a moving trajectory is only preempted by one that continues it)"))
+        T = float(t_pts[-1] - t_pts[0])
+        n = int(round(T * c.update_rate)) + 1
+        ts = t_pts[0] + np.arange(n) * c.dt
+        P_, V_, A_ = hermite_sample(t_pts, p, v, a, ts)
+        sp = np.linalg.norm(V_, axis=1)
+        if sp.max() > c.max_cartesian_velocity * (1 + 1e-9):
+            k = int(np.argmax(sp))
+            raise TrajectoryRejected(f"speed {sp[k]:.2f} m/s at t={ts[k]:.4f} s exceeds {c.max_cartesian_velocity} m/s")
+        ac = np.linalg.norm(A_, axis=1)
+        if ac.max() > c.max_cartesian_acceleration * (1 + 1e-9):
+            k = int(np.argmax(ac))
+            raise TrajectoryRejected(f"acceleration {ac[k]:.1f} m/s^2 at t={ts[k]:.4f} s exceeds "
+                                     f"{c.max_cartesian_acceleration} m/s^2")
+        code, legs, _, _ = kin.workspace_check(self.P, P_)
+        if code.any():
+            k = int(np.flatnonzero(code)[0])
+            raise TrajectoryRejected(f"point at t={ts[k]:.4f} s, p={np.round(P_[k], 4).tolist()} m is not usable "
+                                     f"({REASONS[code[k]]}; {np.count_nonzero(code)} of {n} samples)")
+        qdd, qd, _ = kin.joint_accelerations(self.P, P_, V_, A_, legs)
+        q = legs.theta1
+        self._check_joint_limits(ts, qd, qdd)
+        # predicted feedforward at the dynamics rate: one batch call
+        sl = slice(0, n, c.decimation)
+        tau = dyn.inverse_dynamics(self.P, P_[sl], V_[sl], A_[sl]).tau
+        peak = self._check_torque(ts[sl], tau)
+        return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak)
+
+    def _build_joint(self, t_pts, q, qd, qdd, now, label) -> Reference:
+        c = self.cfg
+        q, qd, qdd = self._check_points(t_pts, (q, qd, qdd), ("positions", "velocities", "accelerations"), "joints rad")
+        if t_pts[0] > 0:
+            qn = np.array(self.hold_q if self.state == HOLD else self.last_des[0] if self.last_des[0] is not None
+                          else self.hold_q, dtype=float)
+            t_pts = np.r_[0.0, t_pts]
+            q = np.vstack([qn, q])
+            qd = None if qd is None else np.vstack([np.zeros(3) if self.state == HOLD else self.last_des[1], qd])
+            qdd = None if qdd is None else np.vstack([np.zeros(3), qdd])
+        q_now = np.array(self.hold_q if self.state == HOLD or self.last_des[0] is None else self.last_des[0])
+        if np.abs(q[0] - q_now).max() > c.start_tolerance / self.P.l1:
+            raise TrajectoryRejected(f"start {np.round(q[0], 4).tolist()} rad is {np.abs(q[0] - q_now).max():.4f} rad "
+                                     f"from the current reference {np.round(q_now, 4).tolist()} rad")
+        T = float(t_pts[-1] - t_pts[0])
+        n = int(round(T * c.update_rate)) + 1
+        ts = t_pts[0] + np.arange(n) * c.dt
+        Q, QD, QDD = hermite_sample(t_pts, q, qd, qdd, ts)
+        lo, hi = self.P.theta_min, self.P.theta_max
+        bad = ((Q < lo) | (Q > hi)).any(axis=1)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise TrajectoryRejected(f"joint angles {np.round(Q[k], 4).tolist()} rad at t={ts[k]:.4f} s leave the "
+                                     f"limits [{lo:.3f}, {hi:.3f}] rad")
+        P_, ok = kin.forward_kinematics(self.P, Q)
+        code, *_ = kin.workspace_check(self.P, np.where(ok[:, None], P_, np.nan))
+        if code.any():
+            k = int(np.flatnonzero(code)[0])
+            raise TrajectoryRejected(f"joint point at t={ts[k]:.4f} s maps to a non-usable platform point "
+                                     f"({REASONS[code[k]]})")
+        self._check_joint_limits(ts, QD, QDD)
+        sl = slice(0, n, c.decimation)
+        js = dyn.joint_space_terms(self.P, Q[sl], QD[sl])
+        tau = np.einsum("nij,nj->ni", js.M, QDD[sl]) + js.h
+        peak = self._check_torque(ts[sl], tau)
+        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak)
+
+    def _check_joint_limits(self, ts, qd, qdd):
+        P = self.P
+        if np.abs(qd).max() > P.max_velocity:
+            k, j = np.unravel_index(np.argmax(np.abs(qd)), qd.shape)
+            raise TrajectoryRejected(f"joint {j + 1} speed {qd[k, j]:.2f} rad/s at t={ts[k]:.4f} s exceeds "
+                                     f"the limit {P.max_velocity} rad/s")
+        if np.abs(qdd).max() > P.max_acceleration:
+            k, j = np.unravel_index(np.argmax(np.abs(qdd)), qdd.shape)
+            raise TrajectoryRejected(f"joint {j + 1} acceleration {qdd[k, j]:.1f} rad/s^2 at t={ts[k]:.4f} s "
+                                     f"exceeds the limit {P.max_acceleration} rad/s^2")
+
+    def _check_torque(self, ts, tau):
+        lim = self.cfg.torque_margin * min(self.cfg.torque_limit, self.P.drive_torque_limit)
+        peak = np.abs(tau).max(axis=0)
+        if (peak > lim).any():
+            k, j = np.unravel_index(np.argmax(np.abs(tau)), tau.shape)
+            raise TrajectoryRejected(f"predicted feedforward torque {tau[k, j]:.2f} N m on joint {j + 1} at "
+                                     f"t={ts[k]:.4f} s exceeds {lim:.1f} N m ({100 * self.cfg.torque_margin:.0f} % "
+                                     f"of the drive limit)")
+        return peak
+
+    # ------------------------------------------------------------ the 5 kHz tick
+    def tick(self, now: float, q, v, fb_time: float):
+        """One PID tick at controller time `now` (s) with feedback (q rad, v rad/s) stamped
+        `fb_time` (s, same clock).  Returns the torque command (3-tuple, N m) or None."""
+        st = self.state
+        if st == IDLE or st == FAULT:
+            return None
+        if now - fb_time > self.cfg.feedback_timeout:
+            self.fault(f"stale feedback: newest joint feedback is {1e3 * (now - fb_time):.1f} ms old "
+                       f"(limit {1e3 * self.cfg.feedback_timeout:.1f} ms); commands stopped")
+            return None
+        c = self.cfg
+        tick_ff = self.ticks % c.decimation == 0
+        self.ticks += 1
+        ref = self.ref
+        if st == TRACKING:
+            k = int(round((now - ref.t0) * c.update_rate))
+            if k >= ref.n:
+                self.hold_q = tuple(float(x) for x in ref.q[-1])
+                self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))[3]
+                self.state, self.ref = HOLD, None
+                self.reason = "trajectory finished: holding its last point"
+                self._event(self.reason)
+                return self._hold_tick(q, v, tick_ff)
+            k = max(k, 0)
+            qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
+            self.last_des = (qr, vr)
+            u = self.pid.update(qr, vr, q, v)
+            mode = c.mode
+            if mode == "pid":
+                tau = u
+            elif mode == "pid_ff":
+                # 1 kHz: a new feedforward every `decimation` ticks of this reference
+                if not (0 <= k - self._ff_k < c.decimation):
+                    self.ff = self._ff_at(k)
+                    if c.ff_interpolation:
+                        self._ff_next = self._ff_at(min(k + c.decimation, ref.n - 1))
+                    self._ff_k = k
+                if c.ff_interpolation:
+                    w = (k - self._ff_k) / c.decimation
+                    f0, f1 = self.ff, self._ff_next
+                    ff = (f0[0] + w * (f1[0] - f0[0]), f0[1] + w * (f1[1] - f0[1]), f0[2] + w * (f1[2] - f0[2]))
+                else:
+                    ff = self.ff
+                tau = (u[0] + ff[0], u[1] + ff[1], u[2] + ff[2])
+            else:  # computed torque
+                if tick_ff or self._Mh is None:
+                    M, h, _ = self.fast.joint_space(tuple(q), tuple(v))
+                    self._Mh = (M, h)
+                M, h = self._Mh
+                qdd = ref.qdd[k]
+                m0 = self.M0_diag
+                acc = (qdd[0] + u[0] / m0[0], qdd[1] + u[1] / m0[1], qdd[2] + u[2] / m0[2])
+                tau = tuple(M[r][0] * acc[0] + M[r][1] * acc[1] + M[r][2] * acc[2] + h[r] for r in range(3))
+            self.last_u = tuple(u)
+        else:
+            tau = self._hold_tick(q, v, tick_ff)
+        lim = c.torque_limit
+        tau = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])), max(-lim, min(lim, tau[2])))
+        self.last_tau = tau
+        return tau
+
+    def _hold_tick(self, q, v, tick_ff):
+        u = self.pid.update(self.hold_q, (0.0, 0.0, 0.0), q, v)
+        g = self.hold_tau
+        self.last_u = tuple(u)
+        self.ff = g
+        self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
+        lim = self.cfg.torque_limit
+        tau = (max(-lim, min(lim, u[0] + g[0])), max(-lim, min(lim, u[1] + g[1])), max(-lim, min(lim, u[2] + g[2])))
+        self.last_tau = tau
+        return tau
+
+    def _ff_at(self, k: int):
+        r = self.ref
+        if r.p is not None:
+            return self.fast.inverse_dynamics(r.p[k].tolist(), r.pd[k].tolist(), r.pdd[k].tolist())[3]
+        M, h, _ = self.fast.joint_space(tuple(r.q[k].tolist()), tuple(r.qd[k].tolist()))
+        a = r.qdd[k]
+        return tuple(M[i][0] * a[0] + M[i][1] * a[1] + M[i][2] * a[2] + h[i] for i in range(3))
+
+    def desired_cartesian(self, now: float):
+        """(p, v) desired now, or None."""
+        try:
+            p, v, _ = self.current_reference_state(now)
+            return p, v
+        except TrajectoryRejected:
+            return None

@@ -1,0 +1,66 @@
+"""Deterministic closed loop in one process: the sim core and the controller core wired
+directly (no ROS), one servo period per controller tick.  Used by tests and benchmarks."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .control import ControllerCore
+from .servo_sim import DeltaSim
+
+
+@dataclass
+class Log:
+    t: list = field(default_factory=list)
+    q: list = field(default_factory=list)          # measured (encoder) rad
+    q_des: list = field(default_factory=list)
+    p: list = field(default_factory=list)          # true platform point (sim) m
+    p_des: list = field(default_factory=list)
+    tau: list = field(default_factory=list)        # commanded N m
+    ff: list = field(default_factory=list)         # feedforward part N m
+    state: list = field(default_factory=list)
+
+    def arrays(self):
+        return {k: np.array(v) if k != "state" else v for k, v in self.__dict__.items()}
+
+
+class LockstepRunner:
+    def __init__(self, sim: DeltaSim, core: ControllerCore):
+        self.sim, self.core = sim, core
+        self.log = Log()
+
+    def enable(self):
+        fb = self.sim.feedback()
+        ok, msg = self.core.enable(self.sim.t, fb.position, fb.velocity)
+        self.run(1)                        # first hold command before the drives open their brakes
+        self.sim.enable()
+        return ok, msg
+
+    def run(self, n: int, record: bool = True):
+        sim, core, log = self.sim, self.core, self.log
+        for _ in range(n):
+            fb = sim.feedback()
+            tau = core.tick(sim.t, fb.position, fb.velocity, fb.t)
+            if tau is not None:
+                sim.command(tau)
+            if record:
+                log.t.append(sim.t)
+                log.q.append(fb.position)
+                log.q_des.append(core.last_des[0] if core.last_des[0] is not None else [np.nan] * 3)
+                log.p.append(sim.platform_position())
+                d = core.desired_cartesian(sim.t)
+                log.p_des.append(d[0] if d is not None else np.full(3, np.nan))
+                log.tau.append(tau if tau is not None else (np.nan,) * 3)
+                log.ff.append(core.ff)
+                log.state.append(core.state)
+            sim.step()
+        return self.log
+
+    def run_until_idle(self, max_ticks: int, record: bool = True):
+        """Run until the controller leaves TRACKING (or max_ticks)."""
+        for _ in range(max_ticks):
+            self.run(1, record)
+            if self.core.state != "TRACKING":
+                break
+        return self.log

@@ -1,0 +1,212 @@
+"""Controller core in deterministic lockstep with the simulated robot (no ROS)."""
+import math
+
+import numpy as np
+import pytest
+
+from delta_control.control import FAULT, HOLD, IDLE, TRACKING, ControllerConfig, ControllerCore
+from delta_control.lockstep import LockstepRunner
+from delta_control.model import DeltaRobot
+from delta_control.pid import JointPID, PidGains
+from delta_control.servo_sim import DeltaSim, DriveConfig
+from delta_control.trajectory import paper_line
+
+ROBOT = DeltaRobot()
+P = ROBOT.params
+
+
+def make(mode="pid_ff", home=None, variant="full", drive=DriveConfig(), **cfg):
+    sim = DeltaSim(P, variant, drive, home=home)
+    core = ControllerCore(ROBOT, ControllerConfig(mode=mode, **cfg))
+    run = LockstepRunner(sim, core)
+    assert run.enable()[0]
+    run.run(50)
+    return sim, core, run
+
+
+def track(mode, axis="x"):
+    tr = paper_line(axis, center=P.home)
+    t, p, v, a = tr.sample_uniform(1000)
+    sim, core, run = make(mode, home=p[0])
+    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    assert ok, msg
+    i0 = len(run.log.t)
+    run.run_until_idle(5000)
+    L = run.log.arrays()
+    e = np.linalg.norm(L["p"][i0:] - L["p_des"][i0:], axis=1)
+    return float(np.sqrt(np.mean(e ** 2))), float(e.max()), core, sim
+
+
+# ------------------------------------------------------------------ PID unit behaviour
+def test_pid_integral_does_not_wind_up_in_saturation():
+    g = PidGains(p=100.0, i=1000.0, d=0.0, i_clamp=50.0, u_clamp=5.0, d_filter=0.0)
+    pid = JointPID((g, g, g), 2e-4)
+    for _ in range(5000):
+        u = pid.update((1.0, 1.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    assert u == [5.0, 5.0, 5.0]
+    assert max(pid.integ) < 1.0       # without the conditional integration it would sit at 50 N m
+    # the error reverses: the output leaves saturation at once
+    u = pid.update((-0.05, -0.05, -0.05), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    assert u[0] < 0
+
+
+def test_pid_derivative_acts_on_measurement_no_kick():
+    g = PidGains(p=0.0, i=0.0, d=10.0, i_clamp=1.0, u_clamp=100.0, d_filter=1e-3)
+    pid = JointPID((g, g, g), 2e-4)
+    u = pid.update((1.0, 1.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))   # set-point step
+    assert u == [0.0, 0.0, 0.0]
+    u = pid.update((1.0, 1.0, 1.0), (0, 0, 0), (0, 0, 0), (1.0, 1.0, 1.0))   # measured motion
+    assert u[0] < 0 and u[0] > -10.0                                        # filtered
+
+
+def test_bumpless_enable_and_hold_keeps_the_arms_up():
+    sim, core, run = make()
+    assert core.state == HOLD
+    p0 = sim.platform_position()
+    run.run(5000)                                   # 1 s
+    assert np.linalg.norm(sim.platform_position() - p0) < 0.05e-3
+    L = run.log.arrays()
+    g = ROBOT.inverse_dynamics(np.array(P.home), np.zeros(3), np.zeros(3))
+    assert np.allclose(L["tau"][0], g, atol=0.5)   # first command = gravity, not zero
+
+
+# ------------------------------------------------------------------ closed-loop tracking (the paper's lines)
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_pid_ff_tracks_the_7ms_line_and_beats_pid_5x(axis):
+    rms_ff, max_ff, core, sim = track("pid_ff", axis)
+    rms_pid, _, _, _ = track("pid", axis)
+    assert rms_ff <= 0.5e-3
+    assert rms_pid >= 5 * rms_ff
+    assert core.state == HOLD                      # ends holding the last point
+    end = paper_line(axis, center=P.home).end
+    assert np.linalg.norm(sim.platform_position() - end) < 0.5e-3
+
+
+def test_computed_torque_tracks_the_line():
+    rms, mx, _, _ = track("computed_torque", "x")
+    assert rms <= 0.5e-3 and mx < 1.5e-3
+
+
+def test_step_response_of_a_goal_move_settles():
+    sim, core, run = make()
+    goal = np.array(P.home) + np.array([0.03, -0.02, 0.02])
+    ok, msg = core.submit_goal(goal, now=sim.t)
+    assert ok, msg
+    run.run_until_idle(20000)
+    run.run(500)
+    assert core.state == HOLD
+    assert np.linalg.norm(sim.platform_position() - goal) < 0.05e-3
+
+
+def test_disturbance_rejection_payload_picked_up():
+    sim, core, run = make()
+    p0 = sim.platform_position()
+    sim.set_payload(P.payload + 1.0)                 # 1 kg more than the model assumes
+    run.run(250)
+    sag = np.linalg.norm(sim.platform_position() - p0)
+    run.run(5000)
+    assert sag < 1.0e-3                               # stiff: < 1 mm peak deviation
+    assert np.linalg.norm(sim.platform_position() - p0) < 0.05e-3   # integral removes it
+
+
+# ------------------------------------------------------------------ validation: every rejection leaves the robot holding
+def line_points():
+    t, p, v, a = paper_line("x", center=P.home).sample_uniform(1000)
+    return t, p, v, a
+
+
+def rejected(core, sim, *args, **kw):
+    before = core.state
+    ok, msg = core.submit_cartesian(*args, now=sim.t, **kw)
+    assert not ok and msg.startswith("rejected")
+    assert core.state == before
+    return msg
+
+
+def test_rejections_name_the_problem_and_nothing_moves():
+    t, p, v, a = line_points()
+    sim, core, run = make(home=p[0], auto_approach=False)
+    p_bad = p.copy(); p_bad[10, 1] = np.nan
+    assert "NaN" in rejected(core, sim, t, p_bad, v, a)
+    t_bad = t.copy(); t_bad[5] = t_bad[4]
+    assert "increase strictly" in rejected(core, sim, t_bad, p, v, a)
+    assert "empty" in rejected(core, sim, np.array([]), np.zeros((0, 3)))
+    assert "shape" in rejected(core, sim, t, p[:, :2])
+    assert "shape" in rejected(core, sim, t, p, v[:-1], a)
+    far = p + np.array([0.0, 0.0, 0.3])
+    assert "from the current reference" in rejected(core, sim, t, far, v, a)
+    # out of the workspace (start ok, path leaves it)
+    ts = np.linspace(0.0, 2.0, 201)
+    out = np.repeat(p[:1], len(ts), 0)
+    out[:, 2] += 0.4 * (1 - np.cos(np.pi * ts / 2.0)) / 2          # slowly down, past the reach
+    assert "not usable" in rejected(core, sim, ts, out)
+    # too fast for the limits: the same line in half the time
+    assert "exceeds" in rejected(core, sim, t / 2, p, v * 2, a * 4)
+    p0 = sim.platform_position()
+    run.run(500)
+    assert core.state == HOLD and np.linalg.norm(sim.platform_position() - p0) < 0.05e-3
+
+
+def test_predicted_torque_beyond_the_drive_limit_is_rejected():
+    t, p, v, a = line_points()
+    sim, core, run = make(home=p[0], torque_limit=30.0)
+    msg = rejected(core, sim, t, p, v, a)
+    assert "predicted feedforward torque" in msg and "joint" in msg
+
+
+def test_singularity_margin_is_enforced():
+    sim, core, run = make()
+    ok, msg = core.submit_goal([0.0, 0.0, 0.566], now=sim.t)     # arm and rod nearly aligned
+    assert not ok and ("serial_singularity" in msg or "unreachable" in msg)
+
+
+def test_far_start_from_hold_gets_an_approach_move():
+    t, p, v, a = line_points()
+    sim, core, run = make()                                     # at home, 0.26 m from the line start
+    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    assert ok and "approach" in msg
+    run.run_until_idle(40000)
+    assert np.linalg.norm(sim.platform_position() - p[-1]) < 0.5e-3
+
+
+def test_preemption_continues_smoothly_or_is_refused():
+    t, p, v, a = line_points()
+    sim, core, run = make(home=p[0])
+    assert core.submit_cartesian(t, p, v, a, now=sim.t)[0]
+    run.run(200)                                                # 40 ms in, moving at ~4 m/s
+    # a trajectory that does not continue the motion is refused; the running one goes on
+    msg = core.submit_cartesian(t[:50], np.repeat(sim.platform_position()[None], 50, 0), now=sim.t)[1]
+    assert "rejected" in msg and core.state == TRACKING
+    # a goal preempts from the current reference state (p, v, a): no jump in the command
+    tau_before = np.array(core.last_tau)
+    ok, msg = core.submit_goal(np.array(P.home), now=sim.t)
+    assert ok and core.state == TRACKING
+    run.run(1)
+    assert np.abs(np.array(core.last_tau) - tau_before).max() < 8.0
+    run.run_until_idle(40000)
+    assert np.linalg.norm(sim.platform_position() - np.array(P.home)) < 0.5e-3
+
+
+def test_stale_feedback_faults_and_reset_reseeds():
+    sim, core, run = make()
+    fb = sim.feedback()
+    assert core.tick(sim.t + 0.005, fb.position, fb.velocity, fb.t) is not None
+    assert core.tick(sim.t + 0.011, fb.position, fb.velocity, fb.t) is None
+    assert core.state == FAULT and "stale feedback" in core.reason
+    assert core.tick(sim.t + 0.012, fb.position, fb.velocity, sim.t + 0.012) is None   # latched
+    ok, _ = core.submit_goal(np.array(P.home), now=sim.t)
+    assert not ok
+    ok, msg = core.reset(sim.t, fb.position, fb.velocity)
+    assert ok and core.state == HOLD and core.hold_q == tuple(fb.position)
+
+
+def test_idle_and_fault_never_command():
+    core = ControllerCore(ROBOT, ControllerConfig())
+    assert core.state == IDLE and core.tick(0.0, [0, 0, 0], [0, 0, 0], 0.0) is None
+
+
+@pytest.mark.parametrize("kw,match", [(dict(mode="bang"), "mode"), (dict(update_rate=5000, dynamics_rate=3000), "divide"),
+                                      (dict(feedback_timeout=-1.0), "feedback_timeout"), (dict(torque_margin=2.0), "torque_margin")])
+def test_bad_config_is_named(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ControllerConfig(**kw)
