@@ -25,6 +25,10 @@ setup(
     entry_points={
         "console_scripts": [
             "delta-control = delta_control.cli:main",
+            "mujoco_servo = delta_control.mujoco_servo_node:main",
+            "controller = delta_control.controller_node:main",
+            "trajectory_publisher = delta_control.trajectory_publisher:main",
+            "bag_recorder = delta_control.bag_recorder:main",
         ],
     },
 )

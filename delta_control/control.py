@@ -54,6 +54,10 @@ class ControllerConfig:
     approach_jerk: float = 200.0          # m/s^3
     max_duration: float = 60.0            # s, longest trajectory accepted (memory: 5 kHz samples)
     ff_interpolation: bool = True         # pid_ff: interpolate tau_ff between 1 kHz updates
+    # per-joint limits (ros2_control joint_limits.<joint>.*); None = the robot parameters' values
+    max_joint_velocity: tuple | None = None       # rad/s
+    max_joint_acceleration: tuple | None = None   # rad/s^2
+    max_joint_effort: tuple | None = None         # N m
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -97,6 +101,7 @@ class Reference:
     pdd: np.ndarray | None = None
     label: str = ""
     peak_tau: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    after_tracking: bool = False      # validated against a running trajectory (a preemption)
 
     @property
     def n(self) -> int:
@@ -132,6 +137,7 @@ class ControllerCore:
         self.events: list[str] = []        # human-readable log lines for the shell to print
         self.rejected = 0
         self.accepted = 0
+        self.did_ff = False
 
     # ------------------------------------------------------------ states
     def _event(self, msg: str) -> None:
@@ -192,53 +198,80 @@ class ControllerCore:
             return np.array(self.fast.fk(*self.hold_q)), np.zeros(3), np.zeros(3)
         raise TrajectoryRejected("controller has no position yet (no feedback / not enabled)")
 
-    def submit_cartesian(self, t_pts, p, v=None, a=None, now: float = 0.0, label: str = "cartesian"):
-        """Validate and start a platform trajectory (times from start, s; points m, m/s, m/s^2)."""
+    # Validation (prepare_*) and start (install) are split so that a node can validate in its
+    # I/O thread and hand the finished Reference to the real-time thread; `start` is the
+    # controller time (s) at which the trajectory's t = 0 will be played.
+    def prepare_cartesian(self, t_pts, p, v=None, a=None, start: float = 0.0, label: str = "cartesian") -> Reference:
+        """Validate a platform trajectory (times from start, s; points m, m/s, m/s^2); raises TrajectoryRejected."""
+        return self._counted(lambda: self._build_cartesian(np.asarray(t_pts, float), p, v, a, start, label))
+
+    def prepare_joint(self, t_pts, q, qd=None, qdd=None, start: float = 0.0, label: str = "joint") -> Reference:
+        """Validate a joint-space trajectory (rad, rad/s, rad/s^2); raises TrajectoryRejected."""
+        return self._counted(lambda: self._build_joint(np.asarray(t_pts, float), q, qd, qdd, start, label))
+
+    def prepare_goal(self, goal, start: float = 0.0) -> Reference:
+        """Plan a jerk-limited move (ruckig) from the reference state at `start` to `goal` (m)."""
+        return self._counted(lambda: self._build_goal(goal, start))
+
+    def _counted(self, fn):
         try:
-            ref = self._build_cartesian(np.asarray(t_pts, float), p, v, a, now, label)
+            return fn()
         except TrajectoryRejected as e:
             self.rejected += 1
             self._event(f"trajectory rejected: {e}")
-            return False, f"rejected: {e}"
-        return self._start(ref, now)
+            raise
+
+    def install(self, ref: Reference, now: float):
+        """Start a prepared reference (real-time thread).  Returns (ok, message)."""
+        return self._start(ref, ref.t0 if ref.t0 <= now + 0.5 * self.cfg.dt else now)
+
+    def submit_cartesian(self, t_pts, p, v=None, a=None, now: float = 0.0, label: str = "cartesian"):
+        """prepare + install at `now` (single-threaded use: lockstep, tests)."""
+        return self._submit(lambda: self.prepare_cartesian(t_pts, p, v, a, now, label), now)
 
     def submit_joint(self, t_pts, q, qd=None, qdd=None, now: float = 0.0, label: str = "joint"):
-        """Validate and start a joint-space trajectory (rad, rad/s, rad/s^2)."""
-        try:
-            ref = self._build_joint(np.asarray(t_pts, float), q, qd, qdd, now, label)
-        except TrajectoryRejected as e:
-            self.rejected += 1
-            self._event(f"trajectory rejected: {e}")
-            return False, f"rejected: {e}"
-        return self._start(ref, now)
+        return self._submit(lambda: self.prepare_joint(t_pts, q, qd, qdd, now, label), now)
 
     def submit_goal(self, goal, now: float = 0.0):
-        """Plan a jerk-limited move (ruckig) from the current reference state to `goal` (m)."""
+        return self._submit(lambda: self.prepare_goal(goal, now), now)
+
+    def _submit(self, prep, now):
         try:
-            g = np.asarray(goal, dtype=float).reshape(3)
-            if not np.isfinite(g).all():
-                raise TrajectoryRejected(f"goal {g} is not finite")
-            code, reason = self.robot.workspace_check(g)
-            if code:
-                raise TrajectoryRejected(f"goal {np.round(g, 4).tolist()} m is not usable ({reason})")
-            p0, v0, a0 = self.current_reference_state(now)
-            c = self.cfg
-            vl, al, jl = c.approach_velocity, c.approach_acceleration, c.approach_jerk
-            if np.linalg.norm(v0) > vl or np.linalg.norm(a0) > al:
-                # preempting a fast motion: brake and redirect within the trajectory limits,
-                # not the gentle approach limits (which would overshoot the workspace)
-                vl, al = c.max_cartesian_velocity / math.sqrt(3), c.max_cartesian_acceleration / math.sqrt(3)
-                jl = 100.0 * al
-            mv = ruckig_move(p0, v0, a0, g, vl, al, jl, rate_hz=c.dynamics_rate)
-            ref = self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
+            ref = prep()
         except TrajectoryRejected as e:
-            self.rejected += 1
-            self._event(f"goal rejected: {e}")
             return False, f"rejected: {e}"
         return self._start(ref, now)
 
+    def _build_goal(self, goal, now):
+        """Plan the ruckig move and validate it like any Cartesian trajectory."""
+        try:
+            g = np.asarray(goal, dtype=float).reshape(3)
+        except (TypeError, ValueError):
+            raise TrajectoryRejected(f"goal must be 3 numbers (x, y, z) m, got {goal!r}") from None
+        if not np.isfinite(g).all():
+            raise TrajectoryRejected(f"goal {g} is not finite")
+        code, reason = self.robot.workspace_check(g)
+        if code:
+            raise TrajectoryRejected(f"goal {np.round(g, 4).tolist()} m is not usable ({reason})")
+        p0, v0, a0 = self.current_reference_state(now)
+        c = self.cfg
+        vl, al, jl = c.approach_velocity, c.approach_acceleration, c.approach_jerk
+        if np.linalg.norm(v0) > vl or np.linalg.norm(a0) > al:
+            # preempting a fast motion: brake and redirect within the trajectory limits,
+            # not the gentle approach limits (which would overshoot the workspace)
+            vl, al = c.max_cartesian_velocity / math.sqrt(3), c.max_cartesian_acceleration / math.sqrt(3)
+            jl = 100.0 * al
+        mv = ruckig_move(p0, v0, a0, g, vl, al, jl, rate_hz=c.dynamics_rate)
+        return self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
+
     def _start(self, ref: Reference, now: float):
-        if self.state not in (HOLD, TRACKING):
+        if self.state not in (HOLD, TRACKING) or (ref.after_tracking != (self.state == TRACKING)):
+            if self.state in (HOLD, TRACKING):
+                self.rejected += 1
+                msg = (f"rejected: validated while {'TRACKING' if ref.after_tracking else 'HOLD'} but the "
+                       f"controller is now {self.state}; resend")
+                self._event(msg)
+                return False, msg
             self.rejected += 1
             msg = f"rejected: controller is {self.state} ({self.reason}); enable or reset first"
             self._event(msg)
@@ -353,7 +386,8 @@ class ControllerCore:
         sl = slice(0, n, c.decimation)
         tau = dyn.inverse_dynamics(self.P, P_[sl], V_[sl], A_[sl]).tau
         peak = self._check_torque(ts[sl], tau)
-        return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak)
+        return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak,
+                         after_tracking=self.state == TRACKING)
 
     def _build_joint(self, t_pts, q, qd, qdd, now, label) -> Reference:
         c = self.cfg
@@ -390,26 +424,31 @@ class ControllerCore:
         js = dyn.joint_space_terms(self.P, Q[sl], QD[sl])
         tau = np.einsum("nij,nj->ni", js.M, QDD[sl]) + js.h
         peak = self._check_torque(ts[sl], tau)
-        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak)
+        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=self.state == TRACKING)
+
+    def _limits(self, given, robot_value):
+        return np.full(3, robot_value) if given is None else np.minimum(np.asarray(given, float), robot_value)
 
     def _check_joint_limits(self, ts, qd, qdd):
-        P = self.P
-        if np.abs(qd).max() > P.max_velocity:
-            k, j = np.unravel_index(np.argmax(np.abs(qd)), qd.shape)
-            raise TrajectoryRejected(f"joint {j + 1} speed {qd[k, j]:.2f} rad/s at t={ts[k]:.4f} s exceeds "
-                                     f"the limit {P.max_velocity} rad/s")
-        if np.abs(qdd).max() > P.max_acceleration:
-            k, j = np.unravel_index(np.argmax(np.abs(qdd)), qdd.shape)
-            raise TrajectoryRejected(f"joint {j + 1} acceleration {qdd[k, j]:.1f} rad/s^2 at t={ts[k]:.4f} s "
-                                     f"exceeds the limit {P.max_acceleration} rad/s^2")
+        P, c = self.P, self.cfg
+        for arr, lim, what, unit in ((qd, self._limits(c.max_joint_velocity, P.max_velocity), "speed", "rad/s"),
+                                     (qdd, self._limits(c.max_joint_acceleration, P.max_acceleration),
+                                      "acceleration", "rad/s^2")):
+            over = np.abs(arr) / lim
+            if over.max() > 1.0:
+                k, j = np.unravel_index(np.argmax(over), arr.shape)
+                raise TrajectoryRejected(f"joint {j + 1} {what} {arr[k, j]:.2f} {unit} at t={ts[k]:.4f} s exceeds "
+                                         f"the limit {lim[j]:g} {unit}")
 
     def _check_torque(self, ts, tau):
-        lim = self.cfg.torque_margin * min(self.cfg.torque_limit, self.P.drive_torque_limit)
+        c = self.cfg
+        lim = c.torque_margin * self._limits(c.max_joint_effort, min(c.torque_limit, self.P.drive_torque_limit))
         peak = np.abs(tau).max(axis=0)
-        if (peak > lim).any():
-            k, j = np.unravel_index(np.argmax(np.abs(tau)), tau.shape)
+        over = np.abs(tau) / lim
+        if over.max() > 1.0:
+            k, j = np.unravel_index(np.argmax(over), tau.shape)
             raise TrajectoryRejected(f"predicted feedforward torque {tau[k, j]:.2f} N m on joint {j + 1} at "
-                                     f"t={ts[k]:.4f} s exceeds {lim:.1f} N m ({100 * self.cfg.torque_margin:.0f} % "
+                                     f"t={ts[k]:.4f} s exceeds {lim[j]:.1f} N m ({100 * c.torque_margin:.0f} % "
                                      f"of the drive limit)")
         return peak
 
@@ -427,6 +466,7 @@ class ControllerCore:
         c = self.cfg
         tick_ff = self.ticks % c.decimation == 0
         self.ticks += 1
+        self.did_ff = False
         ref = self.ref
         if st == TRACKING:
             k = int(round((now - ref.t0) * c.update_rate))
@@ -447,6 +487,7 @@ class ControllerCore:
             elif mode == "pid_ff":
                 # 1 kHz: a new feedforward every `decimation` ticks of this reference
                 if not (0 <= k - self._ff_k < c.decimation):
+                    self.did_ff = True
                     self.ff = self._ff_at(k)
                     if c.ff_interpolation:
                         self._ff_next = self._ff_at(min(k + c.decimation, ref.n - 1))
@@ -460,6 +501,7 @@ class ControllerCore:
                 tau = (u[0] + ff[0], u[1] + ff[1], u[2] + ff[2])
             else:  # computed torque
                 if tick_ff or self._Mh is None:
+                    self.did_ff = True
                     M, h, _ = self.fast.joint_space(tuple(q), tuple(v))
                     self._Mh = (M, h)
                 M, h = self._Mh

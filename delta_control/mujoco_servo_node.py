@@ -1,0 +1,287 @@
+"""``mujoco_servo``: the MuJoCo Delta robot behind simulated AC servo drives, as a ROS 2 node.
+
+    ros2 run delta_control mujoco_servo --ros-args --params-file config/delta.yaml \\
+        --params-file config/servo.yaml [-p mode:=lockstep]
+
+Topics
+  sub  /delta/servo/effort_command    std_msgs/Float64MultiArray  3 joint torques, N m
+  pub  /delta/servo/joint_feedback    sensor_msgs/JointState      encoder position, drive velocity
+                                                                  estimate, applied torque (rate Hz)
+  pub  /delta/servo/platform_position geometry_msgs/PointStamped  true platform point (evaluation)
+  pub  /clock                          rosgraph_msgs/Clock         lockstep: the sim owns time
+  pub  /diagnostics                    diagnostic_msgs/DiagnosticArray  drive state, faults, RTF
+Services
+  /delta/servo/enable (std_srvs/SetBool)  true: release brakes, torque on; false: torque off, brakes
+  /delta/servo/reset  (std_srvs/Trigger)  clear a latched fault (drives stay disabled)
+Modes
+  realtime  physics paced by a 5 kHz deadline loop; the newest command is held between arrivals
+            (like real drives).  A host stall pauses the sim (counted) instead of bursting.
+  lockstep  one servo period per received command, answered by the new feedback: deterministic.
+"""
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+
+import numpy as np
+
+from .params import ParameterError
+
+
+def _build(node, ros):
+    from .mjcf import SimSettings
+    from .rt_loop import LoopOptions
+    from .servo_sim import DeltaSim, DriveConfig
+    P = ros.declare_robot(node)
+    mode = ros.choice(node, "mode", "realtime", ("realtime", "lockstep"), "realtime | lockstep")
+    rate = ros.number(node, "rate", 5000, 1, 20000, integer=True, description="servo rate, Hz")
+    variant = ros.choice(node, "variant", "full", ("full", "simplified"))
+    ts = ros.number(node, "physics_timestep", 1e-4, 1e-6, 1e-2, description="MuJoCo timestep, s")
+    period = 1.0 / rate
+    if abs(round(period / ts) * ts - period) > 1e-12:
+        raise ParameterError(f"physics_timestep {ts} s must divide the servo period {period} s")
+    d = DriveConfig()
+    try:
+        drive = DriveConfig(
+            torque_limit=ros.number(node, "drive.torque_limit", P.drive_torque_limit, 0.0),
+            current_lag=ros.number(node, "drive.current_lag", d.current_lag, 0.0),
+            transport_delay=ros.number(node, "drive.transport_delay", d.transport_delay, 0.0),
+            encoder_counts=ros.number(node, "drive.encoder_counts", d.encoder_counts, 0, integer=True),
+            gear_ratio=P.gear_ratio,
+            velocity_filter=ros.number(node, "drive.velocity_filter", d.velocity_filter, 0.0),
+            viscous=ros.number(node, "drive.viscous", d.viscous, 0.0),
+            coulomb=ros.number(node, "drive.coulomb", d.coulomb, 0.0),
+            command_timeout=ros.number(node, "drive.command_timeout", d.command_timeout, 0.0),
+            fault_action=ros.choice(node, "drive.fault_action", d.fault_action, ("brake", "coast")))
+    except ValueError as e:
+        raise ParameterError(str(e)) from None
+    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
+                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
+    cfg = dict(mode=mode, rate=rate, period=period,
+               platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
+               publish_clock=ros.flag(node, "publish_clock", mode == "lockstep"),
+               diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
+               start_enabled=ros.flag(node, "start_enabled", False),
+               republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001))
+    sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
+    return P, sim, cfg, opts
+
+
+class ServoNode:
+    """Imperative shell around :class:`servo_sim.DeltaSim`; all sim access happens on the loop thread."""
+
+    def __init__(self, args=None):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+        from rcl_interfaces.msg import SetParametersResult
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import SetBool, Trigger
+
+        from . import ros_common as ros
+        self.rclpy, self.ros = rclpy, ros
+        self.node = rclpy.create_node("mujoco_servo", automatically_declare_parameters_from_overrides=False)
+        self.log = self.node.get_logger()
+        self.P, self.sim, self.cfg, self.opts = _build(self.node, ros)
+        # the hot path lives on a node no executor spins: polled from the loop thread
+        self.rt_node = rclpy.create_node("_mujoco_servo_rt")
+        lock = self.cfg["mode"] == "lockstep"
+        self.cmd_sub = ros.PolledSubscription(self.rt_node, Float64MultiArray, "/delta/servo/effort_command",
+                                              ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME)
+        self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
+        self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
+        self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg["publish_clock"] else None
+        self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.node.create_service(SetBool, "/delta/servo/enable", self._srv_enable)
+        self.node.create_service(Trigger, "/delta/servo/reset", self._srv_reset)
+        self.node.add_on_set_parameters_callback(self._on_params)
+        self.node.create_timer(self.cfg["diagnostics_period"], self._publish_diagnostics)
+        self._SetParametersResult = SetParametersResult
+        self._msgs = (JointState, PointStamped, Clock, DiagnosticArray)
+        self.ops: queue.Queue = queue.Queue()
+        self.fb_msg = JointState()
+        self.fb_msg.name = list(self.P.joint_names)
+        self.plat_msg = PointStamped()
+        self.plat_msg.header.frame_id = "delta_base"
+        self.clock_msg = Clock()
+        self.published = 0
+        self.commands = 0
+        self.skipped_prev = 0
+        self.wall0 = time.monotonic()
+        self.sim_t0 = 0.0
+        self._last_reject_logged = 0.0
+        self._stop = threading.Event()
+        self.loop = None
+        if self.cfg["start_enabled"]:
+            self.sim.enable()
+        self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
+                      f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
+
+    # ------------------------------------------------------------ loop-thread operations
+    def _run_op(self, fn, timeout=2.0):
+        """Run fn on the loop thread between two periods and return its result."""
+        done = threading.Event()
+        box = {}
+
+        def op():
+            box["r"] = fn()
+            done.set()
+        self.ops.put(op)
+        if not done.wait(timeout):
+            return False, "servo loop did not answer"
+        return box["r"]
+
+    def _drain_ops(self):
+        while True:
+            try:
+                op = self.ops.get_nowait()
+            except queue.Empty:
+                return
+            op()
+
+    def _srv_enable(self, req, resp):
+        ok, msg = self._run_op(self.sim.enable if req.data else self.sim.disable)
+        resp.success, resp.message = bool(ok), msg
+        (self.log.info if ok else self.log.warn)(f"enable({req.data}): {msg}")
+        return resp
+
+    def _srv_reset(self, req, resp):
+        ok, msg = self._run_op(self.sim.reset)
+        resp.success, resp.message = bool(ok), msg
+        self.log.info(f"reset: {msg}")
+        return resp
+
+    def _on_params(self, params):
+        for p in params:
+            if p.name == "robot.payload":
+                v = p.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < 100):
+                    return self._SetParametersResult(successful=False, reason=f"robot.payload: 0 <= kg < 100, got {v!r}")
+                self.ops.put(lambda v=float(v): self.sim.set_payload(v))
+                self.log.info(f"payload changed to {v} kg")
+        return self._SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------ I/O
+    def _apply(self, msg) -> None:
+        ok = self.sim.command(msg.data)
+        self.commands += 1
+        if not ok:
+            now = time.monotonic()
+            if now - self._last_reject_logged > 1.0:
+                self._last_reject_logged = now
+                self.log.warn(f"rejected effort command ({self.sim.drives.rejected} so far): "
+                              f"{self.sim.drives.last_reject}; holding the last valid command")
+
+    def _publish(self, fb, stamp_sim: bool):
+        m = self.fb_msg
+        if stamp_sim:
+            s = int(round(fb.t * 1e9))
+            m.header.stamp.sec, m.header.stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
+        else:
+            m.header.stamp = self.node.get_clock().now().to_msg()
+        m.position, m.velocity, m.effort = fb.position, fb.velocity, fb.effort
+        self.fb_pub.publish(m)
+        self.published += 1
+        if self.clock_pub is not None:
+            self.clock_msg.clock = m.header.stamp
+            self.clock_pub.publish(self.clock_msg)
+        if self.sim.steps % self.cfg["platform_decimation"] == 0:
+            pm = self.plat_msg
+            pm.header.stamp = m.header.stamp
+            x, y, z = self.sim.platform_position()
+            pm.point.x, pm.point.y, pm.point.z = float(x), float(y), float(z)
+            self.plat_pub.publish(pm)
+
+    def _tick_realtime(self, _start_ns):
+        self._drain_ops()
+        msg, n = self.cmd_sub.take_latest()
+        if msg is not None:
+            self._apply(msg)
+        fb = self.sim.step()
+        self._publish(fb, stamp_sim=False)
+
+    def _run_lockstep(self):
+        """Advance one period per command; republish the state while no command comes."""
+        sim = self.sim
+        self._publish(sim.feedback(), stamp_sim=True)
+        last_pub = time.monotonic()
+        while not self._stop.is_set():
+            self._drain_ops()
+            msg = self.cmd_sub.take()
+            if msg is None:
+                now = time.monotonic()
+                if now - last_pub > self.cfg["republish_period"]:
+                    self._publish(sim.feedback(), stamp_sim=True)
+                    last_pub = now
+                time.sleep(20e-6)
+                continue
+            self._apply(msg)
+            self._publish(sim.step(), stamp_sim=True)
+            last_pub = time.monotonic()
+
+    # ------------------------------------------------------------ diagnostics
+    def _publish_diagnostics(self):
+        DiagnosticArray = self._msgs[3]
+        sim, dr = self.sim, self.sim.drives
+        wall = time.monotonic() - self.wall0
+        vals = {"state": dr.state, "fault_reason": dr.fault_reason, "sim_time_s": sim.t,
+                "real_time_factor": sim.t / wall if wall > 0 else 0.0, "feedback_published": self.published,
+                "commands_received": self.commands, "commands_accepted": dr.accepted,
+                "commands_rejected": dr.rejected, "last_rejection": dr.last_reject,
+                "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
+                "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"]}
+        if self.loop is not None:
+            st = self.loop.stats.summary()
+            vals.update({f"loop_{k}": v for k, v in st.items()})
+        level = 2 if dr.state == "fault" else (1 if dr.rejected else 0)
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [self.ros.diag_status("delta_control: servo drives", "mujoco_servo", level,
+                                           f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else ""),
+                                           vals)]
+        self.diag_pub.publish(arr)
+
+    # ------------------------------------------------------------ lifecycle
+    def start(self):
+        from .rt_loop import DeadlineLoop
+        if self.cfg["mode"] == "realtime":
+            self.loop = DeadlineLoop(self.cfg["period"], self._tick_realtime, self.opts, name="servo-loop").start()
+            self._thread = self.loop._thread
+        else:
+            self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)
+            self._thread.start()
+
+    def stop(self):
+        self._stop.set()
+        if self.loop is not None:
+            self.loop.stop()
+        self._thread.join(1.0)
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def loop_error(self):
+        return None if self.loop is None else self.loop.error
+
+    def spun_nodes(self):
+        return [self.node]
+
+    def all_nodes(self):
+        return [self.node, self.rt_node]
+
+    def shutdown_report(self):
+        self.log.info(f"stopped: {self.published} feedback messages published, "
+                      f"{self.sim.drives.rejected} commands rejected, sim time {self.sim.t:.3f} s")
+
+
+def main(argv=None) -> int:
+    from .ros_common import spin_node
+    return spin_node("mujoco_servo", ServoNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""Thin rclpy helpers shared by the nodes: parameters, QoS, polled subscriptions, diagnostics.
+
+QoS (documented in README):
+  * hot topics (effort command, joint feedback, 5 kHz): publishers RELIABLE, KEEP_LAST 10, so a
+    reliable reader (lockstep, a recorder) can subscribe; realtime readers take BEST_EFFORT and
+    only the newest sample; lockstep readers take RELIABLE (a lost sample would stall lockstep).
+  * state topics (/joint_states, ~/reference, platform, error, 1 kHz): RELIABLE, KEEP_LAST 10.
+  * ~/status: RELIABLE, TRANSIENT_LOCAL, depth 1 (late joiners see the current state).
+  * /diagnostics: the ROS default (RELIABLE, KEEP_LAST 10).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .params import DeltaParams, ParameterError, default_config_path, robot_section
+
+HOT_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+HOT_SUB_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+HOT_SUB_LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_DYN = ParameterDescriptor(dynamic_typing=True)
+
+
+def declare(node, name: str, default: Any, description: str = "", read_only: bool = False):
+    d = ParameterDescriptor(dynamic_typing=True, description=description, read_only=read_only)
+    node.declare_parameter(name, default, d)
+    return node.get_parameter(name).value
+
+
+def declare_robot(node) -> DeltaParams:
+    """Declare every ``robot.*`` parameter (defaults: the packaged config/delta.yaml) and build
+    the validated dataclass.  Raises ParameterError naming the bad key."""
+    import yaml
+    path = default_config_path()
+    defaults = robot_section(yaml.safe_load(path.read_text()), str(path))
+    flat = {}
+    for k, v in defaults.items():
+        flat[k] = declare(node, f"robot.{k}", v, read_only=(k != "payload"))
+    return DeltaParams.from_mapping(flat, source=f"node {node.get_name()} parameters")
+
+
+def number(node, name: str, default: float, lo: float | None = None, hi: float | None = None,
+           integer: bool = False, description: str = ""):
+    v = declare(node, name, default, description)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+        raise ParameterError(f"{name}: expected a finite number, got {v!r}")
+    if integer and (not float(v).is_integer()):
+        raise ParameterError(f"{name}: expected an integer, got {v!r}")
+    if lo is not None and v < lo or hi is not None and v > hi:
+        raise ParameterError(f"{name}: {v} outside [{lo}, {hi}]")
+    return int(v) if integer else float(v)
+
+
+def choice(node, name: str, default: str, options: tuple[str, ...], description: str = "") -> str:
+    v = declare(node, name, default, description)
+    if v not in options:
+        raise ParameterError(f"{name}: one of {list(options)}, got {v!r}")
+    return v
+
+
+def flag(node, name: str, default: bool, description: str = "") -> bool:
+    v = declare(node, name, default, description)
+    if not isinstance(v, bool):
+        raise ParameterError(f"{name}: expected true/false, got {v!r}")
+    return v
+
+
+class PolledSubscription:
+    """A subscription read from the real-time loop with take_message, never by an executor.
+
+    Create it on a node that no executor spins; the loop drains it without blocking
+    (measured here: ~2 us per empty take, no executor hop, no lost samples to GIL contention).
+    """
+
+    def __init__(self, node, msg_type, topic: str, qos: QoSProfile):
+        self.sub = node.create_subscription(msg_type, topic, lambda _m: None, qos)
+        self._type = msg_type
+
+    def take(self):
+        """The next queued message, or None."""
+        h = self.sub.handle
+        with h:
+            r = h.take_message(self._type, False)
+        return None if r is None else r[0]
+
+    def take_latest(self):
+        """(newest message or None, number of messages drained)."""
+        last, n = None, 0
+        while True:
+            m = self.take()
+            if m is None:
+                return last, n
+            last, n = m, n + 1
+
+
+def diag_status(name: str, hardware_id: str, level: int, message: str, values: dict):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    st = DiagnosticStatus()
+    st.level = bytes([level]) if isinstance(DiagnosticStatus().level, bytes) else level
+    st.name, st.hardware_id, st.message = name, hardware_id, message
+    st.values = [KeyValue(key=str(k), value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+    return st
+
+
+def fail_startup(node_name: str, err: Exception) -> int:
+    """Print a parameter error the way a user needs it, and return the exit code."""
+    sys.stderr.write(f"[{node_name}] invalid parameters, not starting: {err}\n")
+    return 2
+
+
+def spin_node(name: str, make, argv=None) -> int:
+    """Run a node with a real-time thread: our own SIGINT/SIGTERM handling stops the loop
+    thread BEFORE the rclpy context goes away (rclpy's handler would pull it from under a
+    publishing loop), an executor spins the I/O node, and a dead loop thread ends the process."""
+    import signal
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    prev = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        try:
+            node = make()
+        except (ParameterError, ValueError) as e:
+            return fail_startup(name, e)
+        ex = SingleThreadedExecutor()
+        for n in node.spun_nodes():
+            ex.add_node(n)
+        node.start()
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+            if not node.alive():
+                node.log.fatal(f"{name}: real-time loop died: {node.loop_error()!r}; exiting")
+                code = 1
+                break
+        node.stop()
+        node.shutdown_report()
+        ex.shutdown(timeout_sec=0.5)
+        for n in node.all_nodes():
+            n.destroy_node()
+        return code
+    finally:
+        for s, h in prev.items():
+            signal.signal(s, h)
+        if rclpy.ok():
+            rclpy.shutdown()

@@ -1,0 +1,195 @@
+"""A periodic loop on absolute deadlines for a dedicated thread (no ROS).
+
+Each cycle sleeps until ``deadline - spin_margin``, then spins on ``perf_counter_ns`` to the
+deadline, runs the work, and schedules the next deadline one period later.  A cycle that ends
+after its successor's deadline skips the missed deadlines (counted) - the loop never catches up
+in bursts.  Measured on this machine (shared/research/measurements.md): this "hybrid" loop holds
+the same rate as an empty loop, where a plain rclpy timer reaches ~3.5-3.8 kHz of 5 kHz.
+
+:class:`LoopStats` keeps ring buffers of period, lateness and work time for percentiles.
+"""
+from __future__ import annotations
+
+import ctypes
+import gc
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+_now = time.perf_counter_ns
+
+
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    """Linux prctl(PR_SET_TIMERSLACK): sleeps wake closer to their deadline (default slack 50 us)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        return libc.prctl(29, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except OSError:
+        return False
+
+
+class LoopStats:
+    """Ring buffers (last `size` cycles) plus running counters."""
+
+    def __init__(self, period_ns: int, size: int = 20000):
+        self.period_ns = period_ns
+        self.size = size
+        self.period = np.zeros(size)      # us, start-to-start
+        self.late = np.zeros(size)        # us, start - deadline
+        self.work = np.zeros(size)        # us
+        self.i = 0
+        self.cycles = 0
+        self.missed = 0                   # deadlines skipped
+        self.t_first = None
+        self.t_last = None
+        self._prev_start = None
+
+    def record(self, start: int, deadline: int, end: int) -> None:
+        i = self.i
+        if self._prev_start is not None:
+            self.period[i] = (start - self._prev_start) / 1e3
+        else:
+            self.period[i] = self.period_ns / 1e3
+            self.t_first = start
+        self.late[i] = (start - deadline) / 1e3
+        self.work[i] = (end - start) / 1e3
+        self._prev_start = start
+        self.t_last = start
+        self.i = (i + 1) % self.size
+        self.cycles += 1
+
+    def reset_window(self) -> None:
+        self.i, self.cycles, self.missed = 0, 0, 0
+        self.t_first = self.t_last = self._prev_start = None
+
+    def summary(self) -> dict:
+        n = min(self.cycles, self.size)
+        if n < 2:
+            return {"cycles": self.cycles, "rate_hz": 0.0}
+        per, late, work = self.period[:n], self.late[:n], self.work[:n]
+        span = (self.t_last - self.t_first) / 1e9 if self.t_last and self.t_first else 0.0
+        return {
+            "cycles": self.cycles,
+            "missed": self.missed,
+            "rate_hz": (self.cycles - 1) / span if span > 0 else 0.0,
+            "target_hz": 1e9 / self.period_ns,
+            "period_p50_us": float(np.percentile(per, 50)),
+            "period_p99_us": float(np.percentile(per, 99)),
+            "period_max_us": float(per.max()),
+            "late_p50_us": float(np.percentile(late, 50)),
+            "late_p99_us": float(np.percentile(late, 99)),
+            "within_50us_pct": float(100.0 * np.mean(late <= 50.0)),
+            "late_ticks": int(np.count_nonzero(late > 50.0)),
+            "work_p50_us": float(np.percentile(work, 50)),
+            "work_p99_us": float(np.percentile(work, 99)),
+            "work_max_us": float(work.max()),
+        }
+
+
+@dataclass
+class LoopOptions:
+    spin_margin_us: float = 150.0     # busy-wait this long before each deadline (0 = sleep only)
+    timer_slack_ns: int = 1           # prctl timer slack for the loop thread (0 = leave as is)
+    gc_mode: str = "freeze"           # "default" | "freeze" (freeze startup objects, raise thresholds) | "disable"
+    switch_interval_us: float = 0.0   # sys.setswitchinterval (0 = leave CPython's 5 ms)
+    sched_fifo: int = 0               # SCHED_FIFO priority for the loop thread (0 = no change)
+    cpu: int = -1                     # pin the loop thread to a CPU (-1 = no change)
+
+    def __post_init__(self):
+        if self.gc_mode not in ("default", "freeze", "disable"):
+            raise ValueError(f"loop.gc_mode: default|freeze|disable, got {self.gc_mode!r}")
+        if self.spin_margin_us < 0:
+            raise ValueError("loop.spin_margin_us must be >= 0")
+
+
+class DeadlineLoop:
+    """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``."""
+
+    def __init__(self, period_s: float, work, options: LoopOptions = LoopOptions(), name: str = "rt-loop"):
+        self.period_ns = int(round(period_s * 1e9))
+        self.work = work
+        self.opt = options
+        self.name = name
+        self.stats = LoopStats(self.period_ns)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.notes: list[str] = []
+        self.error: BaseException | None = None
+
+    def _setup_thread(self) -> None:
+        o = self.opt
+        if o.timer_slack_ns:
+            if not set_timer_slack_ns(o.timer_slack_ns):
+                self.notes.append("timer slack not set")
+        if o.gc_mode == "freeze":
+            gc.collect()
+            gc.freeze()
+            gc.set_threshold(50000, 50, 1000)
+        elif o.gc_mode == "disable":
+            gc.disable()
+        if o.switch_interval_us > 0:
+            sys.setswitchinterval(o.switch_interval_us * 1e-6)
+        if o.cpu >= 0:
+            try:
+                os.sched_setaffinity(0, {o.cpu})
+            except OSError as e:
+                self.notes.append(f"affinity not set: {e}")
+        if o.sched_fifo > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(o.sched_fifo))
+            except (OSError, PermissionError) as e:
+                self.notes.append(f"SCHED_FIFO not permitted: {e}")
+
+    def run(self) -> None:
+        """The loop body (call in the thread that should own it)."""
+        self._setup_thread()
+        period, margin = self.period_ns, int(self.opt.spin_margin_us * 1e3)
+        stats, work, stop = self.stats, self.work, self._stop
+        sleep = time.sleep
+        deadline = _now() + period
+        try:
+            while not stop.is_set():
+                rem = deadline - margin - _now()
+                if rem > 0:
+                    sleep(rem * 1e-9)
+                while _now() < deadline:
+                    pass
+                start = _now()
+                work(start)
+                end = _now()
+                stats.record(start, deadline, end)
+                deadline += period
+                if end > deadline:                      # overran into the next slot(s): skip them
+                    skipped = (end - deadline) // period + 1
+                    stats.missed += skipped
+                    deadline += skipped * period
+        except BaseException as e:   # surfaced to the owner: a dead control loop must not be silent
+            self.error = e
+            raise
+
+    def start(self) -> "DeadlineLoop":
+        self._thread = threading.Thread(target=self.run, name=self.name, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+
+def empty_loop_baseline(period_s: float, seconds: float, options: LoopOptions = LoopOptions()) -> dict:
+    """The same deadline loop with no work: the machine's own limit, for side-by-side figures."""
+    loop = DeadlineLoop(period_s, lambda t: None, options, name="empty-loop")
+    loop.start()
+    time.sleep(seconds)
+    loop.stop()
+    return loop.stats.summary()
