@@ -146,7 +146,10 @@ class ServoNode:
     def _srv_enable(self, req, resp):
         ok, msg = self._run_op(self.sim.enable if req.data else self.sim.disable)
         resp.success, resp.message = bool(ok), msg
-        (self.log.info if ok else self.log.warn)(f"enable({req.data}): {msg}")
+        if ok:       # rclpy binds a severity to each call site: one call per severity
+            self.log.info(f"enable({req.data}): {msg}")
+        else:
+            self.log.warn(f"enable({req.data}) refused: {msg}")
         return resp
 
     def _srv_reset(self, req, resp):

@@ -1,0 +1,38 @@
+# Controller parameters (ros2_control-style names).  Robot geometry, masses and the robot-wide
+# limits come from config/delta.yaml (pass both files).  SI units, radians.
+controller:
+  ros__parameters:
+    mode: pid_ff                 # pid | pid_ff (the paper) | computed_torque
+    loop_mode: realtime          # realtime (5 kHz deadline thread) | lockstep (one tick per feedback)
+    update_rate: 5000            # Hz, PID
+    dynamics_rate: 1000          # Hz, feedforward / M(q), h(q, q_dot); must divide update_rate
+    state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
+    diagnostics_rate: 1.0        # Hz, /diagnostics
+    feedback_timeout: 0.010      # s of running loop without new joint feedback -> FAULT
+    lockstep_feedback_timeout: 2.0   # s (wall) without feedback in lockstep -> FAULT
+    start_tolerance: 0.002       # m, trajectory start vs current reference
+    velocity_tolerance: 0.05     # m/s, the same for velocity (preemption)
+    auto_approach: true          # from HOLD, prepend a jerk-limited move to a far trajectory start
+    torque_margin: 0.95          # predicted |tau_ff| must stay below this fraction of max_effort
+    max_cartesian_velocity: 10.0     # m/s
+    max_cartesian_acceleration: 150.0  # m/s^2
+    max_duration: 60.0           # s
+    ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
+    start_lead: 0.005            # s from validation to the start of a trajectory (header.stamp 0)
+    base_frame: delta_base
+    platform_joint: platform     # the one joint name of ~/cartesian_trajectory
+    goal:                        # ~/goal moves and approach moves (ruckig, jerk-limited)
+      max_velocity: 0.5
+      max_acceleration: 5.0
+      max_jerk: 200.0
+    gains:                       # per joint: u = p e + i int(e) + d (v_ref - v_meas)
+      joint_1: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
+      joint_2: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
+      joint_3: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
+    joint_limits:                # may only tighten robot.* limits; omitted keys default to them
+      joint_1: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
+      joint_2: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
+      joint_3: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
+    loop:
+      spin_margin_us: 150.0      # busy-wait before each deadline (measured: best p99 at 150 us)
+      gc_mode: freeze

@@ -1,0 +1,25 @@
+# MuJoCo servo hardware parameters.  Robot geometry/masses come from config/delta.yaml.
+mujoco_servo:
+  ros__parameters:
+    mode: realtime               # realtime | lockstep
+    rate: 5000                   # Hz, servo period = feedback rate
+    variant: full                # full (distributed rod mass) | simplified (the paper's point masses)
+    physics_timestep: 0.0001     # s, MuJoCo step (2 per servo period; see docs/modelling.md)
+    platform_rate: 1000          # Hz, /delta/servo/platform_position
+    diagnostics_rate: 1.0
+    start_enabled: false
+    drive:
+      torque_limit: 60.0         # N m joint side
+      current_lag: 0.00025       # s, first-order current loop
+      transport_delay: 0.0       # s
+      encoder_counts: 131072     # per motor revolution (x gear ratio 25 on the joint)
+      velocity_filter: 0.0001    # s
+      viscous: 0.0               # N m s/rad
+      coulomb: 0.0               # N m
+      command_timeout: 0.010     # s of sim time without a valid command -> FAULT
+      fault_action: brake        # brake | coast
+    lockstep:
+      republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
+    loop:
+      spin_margin_us: 150.0
+      gc_mode: freeze

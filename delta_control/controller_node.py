@@ -1,0 +1,585 @@
+"""``controller``: 5 kHz PID with 1 kHz Delta dynamics feedforward, as a ROS 2 node.
+
+    ros2 run delta_control controller --ros-args --params-file config/delta.yaml \\
+        --params-file config/controller.yaml
+
+Subscribes  /delta/servo/joint_feedback (sensor_msgs/JointState)
+            ~/cartesian_trajectory (trajectory_msgs/MultiDOFJointTrajectory, one joint: the platform)
+            ~/joint_trajectory (trajectory_msgs/JointTrajectory)
+            ~/goal (geometry_msgs/PointStamped: a jerk-limited move planned here)
+Publishes   /delta/servo/effort_command (std_msgs/Float64MultiArray, update_rate)
+            /joint_states (measured), ~/reference (desired q, q_dot; effort = feedforward),
+            ~/platform (FK of the measured joints), ~/platform_desired, ~/tracking_error
+            (all state_publish_rate), ~/status (std_msgs/String, latched), /diagnostics
+Services    ~/enable (std_srvs/SetBool): true = HOLD here + drives on; false = drives off, IDLE
+            ~/reset (std_srvs/Trigger): clear faults (drives and controller), re-seed from the
+            measured state, enable, HOLD
+The core (:mod:`control`) runs on a dedicated deadline thread (realtime) or once per received
+feedback (lockstep); validation of incoming trajectories runs in the executor thread.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import queue
+import sys
+import threading
+import time
+
+import numpy as np
+
+from .params import ParameterError
+
+JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
+
+
+def _build(node, ros):
+    from .control import MODES, ControllerConfig
+    from .model import DeltaRobot
+    from .pid import PidGains
+    from .rt_loop import LoopOptions
+    P = ros.declare_robot(node)
+    d = ControllerConfig()
+    gains = []
+    for j, name in enumerate(P.joint_names):
+        g0 = d.gains[j]
+        try:
+            gains.append(PidGains(**{k: ros.number(node, f"gains.{name}.{k}", getattr(g0, k), 0.0)
+                                     for k in ("p", "i", "d", "i_clamp", "u_clamp", "d_filter")}))
+        except ValueError as e:
+            raise ParameterError(f"gains.{name}: {e}") from None
+    lim = {k: [] for k in JOINT_LIMIT_KEYS}
+    robot_lim = {"max_velocity": P.max_velocity, "max_acceleration": P.max_acceleration,
+                 "max_effort": P.drive_torque_limit}
+    for name in P.joint_names:
+        for k in JOINT_LIMIT_KEYS:
+            has = ros.flag(node, f"joint_limits.{name}.has_{k[4:]}_limits", True)
+            v = ros.number(node, f"joint_limits.{name}.{k}", robot_lim[k], 0.0)
+            if v > robot_lim[k]:
+                raise ParameterError(f"joint_limits.{name}.{k}: {v} exceeds the robot's {robot_lim[k]} "
+                                     "(robot.* in config/delta.yaml); joint limits may only tighten it")
+            lim[k].append(v if has else robot_lim[k])
+    update_rate = ros.number(node, "update_rate", 5000, 1, 20000, integer=True, description="PID rate, Hz")
+    dynamics_rate = ros.number(node, "dynamics_rate", 1000, 1, 20000, integer=True, description="feedforward rate, Hz")
+    if update_rate % dynamics_rate:
+        raise ParameterError(f"dynamics_rate: {dynamics_rate} Hz must divide update_rate {update_rate} Hz")
+    state_rate = ros.number(node, "state_publish_rate", 1000, 1, update_rate, integer=True)
+    if update_rate % state_rate:
+        raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
+    try:
+        cfg = ControllerConfig(
+            mode=ros.choice(node, "mode", d.mode, MODES), update_rate=update_rate, dynamics_rate=dynamics_rate,
+            gains=tuple(gains), torque_limit=min(lim["max_effort"]),
+            torque_margin=ros.number(node, "torque_margin", d.torque_margin, 0.0, 1.0),
+            feedback_timeout=ros.number(node, "feedback_timeout", d.feedback_timeout, 0.0),
+            start_tolerance=ros.number(node, "start_tolerance", d.start_tolerance, 0.0),
+            velocity_tolerance=ros.number(node, "velocity_tolerance", d.velocity_tolerance, 0.0),
+            auto_approach=ros.flag(node, "auto_approach", d.auto_approach),
+            max_cartesian_velocity=ros.number(node, "max_cartesian_velocity", d.max_cartesian_velocity, 0.0),
+            max_cartesian_acceleration=ros.number(node, "max_cartesian_acceleration", d.max_cartesian_acceleration, 0.0),
+            approach_velocity=ros.number(node, "goal.max_velocity", d.approach_velocity, 0.0),
+            approach_acceleration=ros.number(node, "goal.max_acceleration", d.approach_acceleration, 0.0),
+            approach_jerk=ros.number(node, "goal.max_jerk", d.approach_jerk, 0.0),
+            max_duration=ros.number(node, "max_duration", d.max_duration, 0.0),
+            ff_interpolation=ros.flag(node, "ff_interpolation", d.ff_interpolation),
+            max_joint_velocity=tuple(lim["max_velocity"]), max_joint_acceleration=tuple(lim["max_acceleration"]),
+            max_joint_effort=tuple(lim["max_effort"]))
+    except ValueError as e:
+        raise ParameterError(str(e)) from None
+    shell = dict(
+        loop_mode=ros.choice(node, "loop_mode", "realtime", ("realtime", "lockstep")),
+        state_decimation=update_rate // state_rate,
+        lockstep_feedback_timeout=ros.number(node, "lockstep_feedback_timeout", 2.0, 0.0),
+        diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
+        base_frame=ros.declare(node, "base_frame", "delta_base"),
+        platform_joint=ros.declare(node, "platform_joint", "platform"),
+        start_lead=ros.number(node, "start_lead", 0.005, 0.0, 1.0, description="s between validation and start"))
+    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
+                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
+    return DeltaRobot(P), cfg, shell, opts
+
+
+def _dur(d) -> float:
+    return d.sec + d.nanosec * 1e-9
+
+
+class ControllerNode:
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped, Vector3Stamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, String
+        from std_srvs.srv import SetBool, Trigger
+        from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+        from . import ros_common as ros
+        from .control import ControllerCore
+        self.rclpy, self.ros = rclpy, ros
+        self.node = rclpy.create_node("controller")
+        self.log = self.node.get_logger()
+        self.robot, self.cfg, self.shell, self.opts = _build(self.node, ros)
+        self.core = ControllerCore(self.robot, self.cfg)
+        self.P = self.robot.params
+        lock = self.shell["loop_mode"] == "lockstep"
+        base = self.node.get_fully_qualified_name()            # e.g. /controller
+        self.rt_node = rclpy.create_node("_controller_rt")
+        self.fb_sub = ros.PolledSubscription(self.rt_node, JointState, "/delta/servo/joint_feedback",
+                                             ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME)
+        self.cmd_pub = self.rt_node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", ros.HOT_PUB)
+        self.js_pub = self.rt_node.create_publisher(JointState, "/joint_states", ros.STATE)
+        self.ref_pub = self.rt_node.create_publisher(JointState, f"{base}/reference", ros.STATE)
+        self.plat_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform", ros.STATE)
+        self.pdes_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform_desired", ros.STATE)
+        self.err_pub = self.rt_node.create_publisher(Vector3Stamped, f"{base}/tracking_error", ros.STATE)
+        self.status_pub = self.node.create_publisher(String, "~/status", ros.LATCHED)
+        self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.node.create_subscription(MultiDOFJointTrajectory, "~/cartesian_trajectory", self._on_cartesian, 10)
+        self.node.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_joint, 10)
+        self.node.create_subscription(PointStamped, "~/goal", self._on_goal, 10)
+        self.node.create_service(SetBool, "~/enable", self._srv_enable)
+        self.node.create_service(Trigger, "~/reset", self._srv_reset)
+        # servo service clients on a node of their own with its own executor thread (see _call)
+        from rclpy.executors import SingleThreadedExecutor
+        self.client_node = rclpy.create_node("_controller_clients")
+        self.servo_enable = self.client_node.create_client(SetBool, "/delta/servo/enable")
+        self.servo_reset = self.client_node.create_client(Trigger, "/delta/servo/reset")
+        self._client_ex = SingleThreadedExecutor()
+        self._client_ex.add_node(self.client_node)
+        self.node.create_timer(self.shell["diagnostics_period"], self._publish_diagnostics)
+        self.node.create_timer(0.05, self._publish_status)
+        self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
+        # preallocated messages for the loop
+        self.cmd_msg = Float64MultiArray()
+        self.js_msg = JointState(); self.js_msg.name = list(self.P.joint_names)
+        self.ref_msg = JointState(); self.ref_msg.name = list(self.P.joint_names)
+        self.plat_msg = PointStamped(); self.plat_msg.header.frame_id = self.shell["base_frame"]
+        self.pdes_msg = PointStamped(); self.pdes_msg.header.frame_id = self.shell["base_frame"]
+        self.err_msg = Vector3Stamped(); self.err_msg.header.frame_id = self.shell["base_frame"]
+        self.ops: queue.Queue = queue.Queue()
+        self.pending = collections.deque()
+        self.fb = None                 # (q, v, stamp_s)
+        self.fb_count = 0
+        self.stale_ticks = 0
+        self.commands = 0
+        self.t0_ns = time.perf_counter_ns()
+        self.now = 0.0
+        self.fb_age = collections.deque(maxlen=5000)       # s, stamp age at receipt (realtime)
+        self.tick_us = collections.deque(maxlen=20000)
+        self.ff_us = collections.deque(maxlen=5000)
+        self.fresh = 0
+        self._last_status = None
+        self._stop = threading.Event()
+        self.loop = None
+        self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
+                      f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
+
+    # ------------------------------------------------------------ loop-thread plumbing
+    def _run_op(self, fn, timeout=2.0):
+        done, box = threading.Event(), {}
+
+        def op():
+            box["r"] = fn()
+            done.set()
+        self.ops.put(op)
+        if not done.wait(timeout):
+            return False, "controller loop did not answer (no feedback in lockstep?)"
+        return box["r"]
+
+    def _service_ops(self):
+        while True:
+            try:
+                self.ops.get_nowait()()
+            except queue.Empty:
+                break
+        while self.pending:
+            ref = self.pending[0]
+            if ref.t0 > self.now + 0.5 * self.cfg.dt:
+                break
+            self.pending.popleft()
+            self.core.install(ref, self.now)
+
+    def _take_feedback(self):
+        msg, n = self.fb_sub.take_latest()
+        if msg is None:
+            return None
+        if len(msg.position) != 3 or len(msg.velocity) != 3:
+            self._note_bad_feedback(f"joint feedback with {len(msg.position)} positions / {len(msg.velocity)} velocities")
+            return None
+        q, v = msg.position.tolist(), msg.velocity.tolist()
+        if not all(np.isfinite(q + v)):
+            self._note_bad_feedback("joint feedback with NaN/inf")
+            return None
+        return q, v, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+    def _note_bad_feedback(self, what):
+        self.core._event(f"ignored {what}")
+
+    def _command(self, tau, stamp):
+        self.cmd_msg.data = list(tau)
+        self.cmd_pub.publish(self.cmd_msg)
+        self.commands += 1
+
+    def _publish_states(self, phase: int):
+        """Spread the 1 kHz state topics over the ticks of one state period."""
+        core, fb = self.core, self.fb
+        if fb is None:
+            return
+        stamp = self.node.get_clock().now().to_msg() if self.shell["loop_mode"] == "realtime" else self._sim_stamp
+        if phase == 0:
+            m = self.js_msg
+            m.header.stamp = stamp
+            m.position, m.velocity, m.effort = fb[0], fb[1], list(core.last_tau)
+            self.js_pub.publish(m)
+        elif phase == 1 and core.last_des[0] is not None and core.state in ("HOLD", "TRACKING"):
+            m = self.ref_msg
+            m.header.stamp = stamp
+            m.position, m.velocity, m.effort = list(core.last_des[0]), list(core.last_des[1]), list(core.ff)
+            self.ref_pub.publish(m)
+        elif phase == 2 or (phase == 0 and self.shell["state_decimation"] == 1):
+            try:
+                x, y, z = self.robot.fast.fk(*fb[0])
+            except Exception:
+                return
+            m = self.plat_msg
+            m.header.stamp = stamp
+            m.point.x, m.point.y, m.point.z = x, y, z
+            self.plat_pub.publish(m)
+            d = core.desired_cartesian(self.now) if core.state in ("HOLD", "TRACKING") else None
+            if d is not None:
+                pd = d[0]
+                m2 = self.pdes_msg
+                m2.header.stamp = stamp
+                m2.point.x, m2.point.y, m2.point.z = float(pd[0]), float(pd[1]), float(pd[2])
+                self.pdes_pub.publish(m2)
+                e = self.err_msg
+                e.header.stamp = stamp
+                e.vector.x, e.vector.y, e.vector.z = float(pd[0] - x), float(pd[1] - y), float(pd[2] - z)
+                self.err_pub.publish(e)
+
+    def _step_core(self, now, q, v, fb_time):
+        t0 = time.perf_counter_ns()
+        tau = self.core.tick(now, q, v, fb_time)
+        dt = (time.perf_counter_ns() - t0) / 1e3
+        self.tick_us.append(dt)
+        if self.core.did_ff:
+            self.ff_us.append(dt)
+        return tau
+
+    # ------------------------------------------------------------ realtime loop (5 kHz deadline thread)
+    def _tick_realtime(self, start_ns):
+        self.now = now = (start_ns - self.t0_ns) * 1e-9
+        self._service_ops()
+        f = self._take_feedback()
+        if f is not None:
+            self.fb = f
+            self.fb_count += 1
+            self.stale_ticks = 0
+            self.fresh += 1
+            wall = time.time()
+            self.fb_age.append(wall - f[2])
+        else:
+            self.stale_ticks += 1
+        if self.fb is None:
+            return
+        # staleness counted in ticks this loop actually ran: a host stall freezes both
+        # processes and must not read as a dead servo
+        tau = self._step_core(now, self.fb[0], self.fb[1], now - self.stale_ticks * self.cfg.dt)
+        if tau is not None:
+            self._command(tau, None)
+        k = self.core.ticks % self.shell["state_decimation"]
+        if k < 3:
+            self._publish_states(k)
+
+    # ------------------------------------------------------------ lockstep loop (one tick per feedback)
+    def _run_lockstep(self):
+        from builtin_interfaces.msg import Time
+        self._sim_stamp = Time()
+        last_new = time.monotonic()
+        last_stamp = -1.0
+        commanded_stamp = -1.0
+        n = 0
+        while not self._stop.is_set():
+            f = self._take_feedback()
+            if f is None:
+                self._service_ops()
+                if (self.core.state in ("HOLD", "TRACKING")
+                        and time.monotonic() - last_new > self.shell["lockstep_feedback_timeout"]):
+                    self.core.fault(f"stale feedback: no joint feedback for {time.monotonic() - last_new:.2f} s "
+                                    f"(lockstep limit {self.shell['lockstep_feedback_timeout']} s); commands stopped")
+                # a state that was never answered (e.g. enable happened after it arrived): answer it now
+                if self.fb is not None and commanded_stamp < last_stamp and self.core.state in ("HOLD", "TRACKING"):
+                    f = self.fb
+                else:
+                    time.sleep(20e-6)
+                    continue
+            stamp = f[2]
+            if stamp > last_stamp:
+                last_new = time.monotonic()
+            self.fb, last_stamp = f, max(last_stamp, stamp)
+            self.fb_count += 1
+            if stamp <= commanded_stamp:
+                continue                       # a republished state we already answered
+            self.now = stamp
+            s = int(round(stamp * 1e9))
+            self._sim_stamp.sec, self._sim_stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
+            self._service_ops()
+            tau = self._step_core(stamp, f[0], f[1], stamp)
+            if tau is not None:
+                self._command(tau, stamp)
+                commanded_stamp = stamp
+            k = n % self.shell["state_decimation"]
+            n += 1
+            if k < 3:
+                self._publish_states(k)
+
+    # ------------------------------------------------------------ targets (executor thread)
+    def _reject(self, what, msg):
+        self.log.error(f"{what} rejected: {msg}; robot keeps {self.core.state}")
+        self._status_text = f"{self.core.state}: {what} rejected: {msg}"
+
+    def _start_time(self, header):
+        lead = self.shell["start_lead"]
+        t = self.now + lead
+        st = header.stamp.sec + header.stamp.nanosec * 1e-9
+        if st > 0 and self.shell["loop_mode"] == "realtime":
+            delay = st - time.time()
+            if delay > lead:
+                t = self.now + delay
+        return t
+
+    def _prepare(self, what, fn):
+        from .control import TrajectoryRejected
+        try:
+            ref = fn()
+        except TrajectoryRejected as e:
+            self._reject(what, str(e))
+            return
+        except Exception as e:            # a malformed message must not kill the node
+            self._reject(what, f"{type(e).__name__}: {e}")
+            return
+        if self.shell["loop_mode"] == "realtime" and ref.t0 < self.now:
+            self._reject(what, f"validation took longer than start_lead ({self.shell['start_lead'] * 1e3:.1f} ms); "
+                               "resend with a later header.stamp")
+            return
+        self.pending.clear()              # the newest target wins
+        self.pending.append(ref)
+        self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * self.cfg.dt:.3f} s, starts in "
+                      f"{1e3 * (ref.t0 - self.now):.1f} ms")
+
+    def _on_cartesian(self, msg):
+        def fn():
+            from .control import TrajectoryRejected
+            if self.shell["loop_mode"] == "lockstep" and self.fb is None:
+                raise TrajectoryRejected("no feedback yet")
+            if msg.header.frame_id not in ("", self.shell["base_frame"]):
+                raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not the base frame "
+                                         f"{self.shell['base_frame']!r}")
+            if len(msg.joint_names) != 1:
+                raise TrajectoryRejected(f"expected one joint (the platform, {self.shell['platform_joint']!r}), "
+                                         f"got {list(msg.joint_names)}")
+            pts = msg.points
+            t = np.array([_dur(pt.time_from_start) for pt in pts])
+            if any(len(pt.transforms) != 1 for pt in pts):
+                raise TrajectoryRejected("every point needs exactly one transform (the platform)")
+            p = np.array([[pt.transforms[0].translation.x, pt.transforms[0].translation.y,
+                           pt.transforms[0].translation.z] for pt in pts]).reshape(-1, 3)
+            nv = {len(pt.velocities) for pt in pts}
+            na = {len(pt.accelerations) for pt in pts}
+            if not nv <= {0, 1} or len(nv) > 1 or not na <= {0, 1} or len(na) > 1:
+                raise TrajectoryRejected("velocities/accelerations must be given for every point or for none")
+            v = np.array([[pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z]
+                          for pt in pts]) if nv == {1} else None
+            a = np.array([[pt.accelerations[0].linear.x, pt.accelerations[0].linear.y,
+                           pt.accelerations[0].linear.z] for pt in pts]) if na == {1} else None
+            return self.core.prepare_cartesian(t, p, v, a, start=self._start_time(msg.header),
+                                               label=f"cartesian trajectory ({len(pts)} points)")
+        self._prepare("cartesian trajectory", fn)
+
+    def _on_joint(self, msg):
+        def fn():
+            from .control import TrajectoryRejected
+            names = list(msg.joint_names)
+            if sorted(names) != sorted(self.P.joint_names):
+                raise TrajectoryRejected(f"joint_names {names} must be {list(self.P.joint_names)} (any order)")
+            order = [names.index(n) for n in self.P.joint_names]
+            pts = msg.points
+            t = np.array([_dur(pt.time_from_start) for pt in pts])
+
+            def col(field):
+                lens = {len(getattr(pt, field)) for pt in pts}
+                if lens == {0}:
+                    return None
+                if lens != {3}:
+                    raise TrajectoryRejected(f"{field}: every point needs 3 values (or none), got lengths {sorted(lens)}")
+                return np.array([[getattr(pt, field)[i] for i in order] for pt in pts])
+            q = col("positions")
+            if q is None:
+                raise TrajectoryRejected("positions missing")
+            return self.core.prepare_joint(t, q, col("velocities"), col("accelerations"),
+                                           start=self._start_time(msg.header),
+                                           label=f"joint trajectory ({len(pts)} points)")
+        self._prepare("joint trajectory", fn)
+
+    def _on_goal(self, msg):
+        def fn():
+            from .control import TrajectoryRejected
+            if msg.header.frame_id not in ("", self.shell["base_frame"]):
+                raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not {self.shell['base_frame']!r}")
+            return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell["start_lead"])
+        self._prepare("goal", fn)
+
+    # ------------------------------------------------------------ services (async: they call the servo)
+    def _call(self, client, req, what, timeout=2.0):
+        """Call a servo service and wait (bounded).  The clients live on their own node, spun by
+        their own executor thread, so this wait never starves the main executor's work."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            return False, f"{what}: service {client.srv_name} not available"
+        done = threading.Event()
+        fut = client.call_async(req)
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            fut.cancel()
+            return False, f"{what}: no answer from {client.srv_name} within {timeout} s"
+        r = fut.result()
+        return r.success, r.message
+
+    def _srv_enable(self, req, resp):
+        if req.data:
+            if self.fb is None:
+                resp.success, resp.message = False, "no joint feedback from the servo yet"
+                return resp
+            ok, msg = self._run_op(lambda: self.core.enable(self.now, self.fb[0], self.fb[1]))
+            if not ok:
+                resp.success, resp.message = False, msg
+                return resp
+            ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives")
+            if not ok:
+                self._run_op(self.core.disable)
+                resp.success, resp.message = False, f"drives did not enable: {smsg}; controller back to IDLE"
+                return resp
+            resp.success, resp.message = True, f"{msg}; drives: {smsg}"
+        else:
+            ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+            self._run_op(self.core.disable)
+            resp.success, resp.message = ok, f"controller IDLE; drives: {smsg}"
+        self.log.info(f"enable({req.data}): {resp.message}")
+        return resp
+
+    def _srv_reset(self, req, resp):
+        if self.fb is None:
+            resp.success, resp.message = False, "no joint feedback from the servo yet"
+            return resp
+        ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
+        ok, msg = self._run_op(lambda: self.core.reset(self.now, self.fb[0], self.fb[1])
+                               if self.core.state == "FAULT" else self.core.enable(self.now, self.fb[0], self.fb[1]))
+        if ok:
+            ok_e, msg_e = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives")
+            if not ok_e:
+                self._run_op(self.core.disable)
+                ok, msg = False, f"drives did not enable after reset: {msg_e}"
+            else:
+                msg = f"{msg}; drives: {msg_d}; {msg_e}"
+        resp.success, resp.message = ok, msg
+        self.log.info(f"reset: {msg}")
+        return resp
+
+    # ------------------------------------------------------------ status and diagnostics (executor thread)
+    def _publish_status(self):
+        ev = self.core.events
+        while ev:
+            line = ev.pop(0)
+            # rclpy binds a severity to each call site: one call per severity
+            if line.startswith(("FAULT", "trajectory rejected", "goal rejected", "rejected")):
+                self.log.error(line)
+            else:
+                self.log.info(line)
+        text = f"{self.core.state}: {self.core.reason}"
+        if text != self._last_status:
+            self._last_status = text
+            self.status_pub.publish(self._String(data=text))
+
+    def loop_statistics(self) -> dict:
+        out = {}
+        if self.loop is not None:
+            out.update({f"pid_{k}": v for k, v in self.loop.stats.summary().items()})
+        ticks = np.array(self.tick_us)
+        ffs = np.array(self.ff_us)
+        ages = np.array(self.fb_age)
+        if len(ticks):
+            out["core_tick_p50_us"], out["core_tick_p99_us"] = float(np.percentile(ticks, 50)), float(np.percentile(ticks, 99))
+        if len(ffs):
+            out["ff_tick_p50_us"], out["ff_tick_p99_us"] = float(np.percentile(ffs, 50)), float(np.percentile(ffs, 99))
+        if len(ages):
+            out["feedback_age_p50_us"] = float(1e6 * np.percentile(ages, 50))
+            out["feedback_age_p99_us"] = float(1e6 * np.percentile(ages, 99))
+        if "pid_rate_hz" in out:
+            out["ff_rate_hz"] = out["pid_rate_hz"] / self.cfg.decimation
+        out["fresh_feedback_pct"] = 100.0 * self.fresh / max(1, self.loop.stats.cycles if self.loop else self.fb_count)
+        return out
+
+    def _publish_diagnostics(self):
+        c = self.core
+        vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell["loop_mode"],
+                "commands_published": self.commands, "feedback_received": self.fb_count,
+                "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected}
+        vals.update(self.loop_statistics())
+        level = 2 if c.state == "FAULT" else 0
+        arr = self._DiagArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [self.ros.diag_status("delta_control: controller", "controller", level,
+                                           f"{c.state}: {c.reason}", vals)]
+        self.diag_pub.publish(arr)
+        # the JSON line is for scripts (the demo); humans read /diagnostics
+        self.last_stats_json = json.dumps(vals)
+
+    # ------------------------------------------------------------ lifecycle
+    def start(self):
+        from .rt_loop import DeadlineLoop
+        threading.Thread(target=self._spin_clients, name="servo-clients", daemon=True).start()
+        if self.shell["loop_mode"] == "realtime":
+            self.loop = DeadlineLoop(self.cfg.dt, self._tick_realtime, self.opts, name="pid-loop").start()
+            self._thread = self.loop._thread
+        else:
+            self._thread = threading.Thread(target=self._run_lockstep, name="pid-lockstep", daemon=True)
+            self._thread.start()
+
+    def _spin_clients(self):
+        while not self._stop.is_set() and self.rclpy.ok():
+            try:
+                self._client_ex.spin_once(timeout_sec=0.05)
+            except Exception:       # context shut down under us at exit
+                return
+
+    def stop(self):
+        self._stop.set()
+        if self.loop is not None:
+            self.loop.stop()
+        self._thread.join(1.0)
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def loop_error(self):
+        return None if self.loop is None else self.loop.error
+
+    def spun_nodes(self):
+        return [self.node]
+
+    def all_nodes(self):
+        return [self.node, self.rt_node, self.client_node]
+
+    def shutdown_report(self):
+        self._publish_status()
+        s = self.loop_statistics()
+        self.log.info(f"stopped in {self.core.state}: {self.commands} commands published; "
+                      + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()))
+
+
+def main(argv=None) -> int:
+    from .ros_common import spin_node
+    return spin_node("controller", ControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
