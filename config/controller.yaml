@@ -18,7 +18,7 @@ controller:
     max_cartesian_acceleration: 150.0  # m/s^2
     max_duration: 60.0           # s
     ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
-    start_lead: 0.005            # s from validation to the start of a trajectory (header.stamp 0)
+    start_lead: 0.05             # s from receipt to the start of a preempting trajectory (header.stamp 0)
     base_frame: delta_base
     platform_joint: platform     # the one joint name of ~/cartesian_trajectory
     goal:                        # ~/goal moves and approach moves (ruckig, jerk-limited)

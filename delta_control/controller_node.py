@@ -93,7 +93,8 @@ def _build(node, ros):
         diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
         base_frame=ros.declare(node, "base_frame", "delta_base"),
         platform_joint=ros.declare(node, "platform_joint", "platform"),
-        start_lead=ros.number(node, "start_lead", 0.005, 0.0, 1.0, description="s between validation and start"))
+        start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
+                              description="s from receipt to the start of a preempting trajectory"))
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
     return DeltaRobot(P), cfg, shell, opts
@@ -358,10 +359,13 @@ class ControllerNode:
         except Exception as e:            # a malformed message must not kill the node
             self._reject(what, f"{type(e).__name__}: {e}")
             return
-        if self.shell["loop_mode"] == "realtime" and ref.t0 < self.now:
-            self._reject(what, f"validation took longer than start_lead ({self.shell['start_lead'] * 1e3:.1f} ms); "
-                               "resend with a later header.stamp")
-            return
+        if ref.t0 < self.now:
+            if ref.after_tracking:
+                # a preemption must start exactly where the running reference will be
+                self._reject(what, f"validation took longer than start_lead ({self.shell['start_lead'] * 1e3:.1f} ms) "
+                                   "while preempting a moving trajectory; resend with a later header.stamp")
+                return
+            ref.t0 = self.now       # from HOLD the robot is at rest: starting late changes nothing
         self.pending.clear()              # the newest target wins
         self.pending.append(ref)
         self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * self.cfg.dt:.3f} s, starts in "
@@ -536,7 +540,8 @@ class ControllerNode:
     # ------------------------------------------------------------ lifecycle
     def start(self):
         from .rt_loop import DeadlineLoop
-        threading.Thread(target=self._spin_clients, name="servo-clients", daemon=True).start()
+        self._client_thread = threading.Thread(target=self._spin_clients, name="servo-clients", daemon=True)
+        self._client_thread.start()
         if self.shell["loop_mode"] == "realtime":
             self.loop = DeadlineLoop(self.cfg.dt, self._tick_realtime, self.opts, name="pid-loop").start()
             self._thread = self.loop._thread
@@ -556,6 +561,7 @@ class ControllerNode:
         if self.loop is not None:
             self.loop.stop()
         self._thread.join(1.0)
+        self._client_thread.join(1.0)
 
     def alive(self) -> bool:
         return self._thread.is_alive()

@@ -201,9 +201,11 @@ class Concatenation(Trajectory):
 def hermite_sample(t_pts, p, v=None, a=None, t=None):
     """Interpolate a point trajectory (times t_pts (M,), p (M, D), optional v, a) at times t.
 
-    With accelerations: quintic Hermite per segment (C2, exact for quintic data); with
-    velocities only: cubic Hermite (C1); positions only: cubic Hermite with Catmull-Rom rates
-    and rest at both ends.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
+    Positions and velocities: cubic Hermite through (p, v) - with v missing, Catmull-Rom rates and
+    rest at both ends.  Accelerations: where given, LINEAR interpolation of the given values (a
+    quintic through sampled data overshoots by up to ~37 % next to an acceleration step such as
+    the trapezoid's, which the feedforward would turn into torque spikes); otherwise the cubic's
+    own second derivative.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
     """
     t_pts = np.asarray(t_pts, dtype=float)
     p = np.asarray(p, dtype=float)
@@ -215,35 +217,19 @@ def hermite_sample(t_pts, p, v=None, a=None, t=None):
         v = np.zeros_like(p)
         v[1:-1] = (p[2:] - p[:-2]) / (t_pts[2:] - t_pts[:-2])[:, None]
     v = np.asarray(v, dtype=float)
-    quintic = a is not None
-    a = np.asarray(a, dtype=float) if quintic else np.zeros_like(p)
     t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), t_pts[0], t_pts[-1])
     k = np.clip(np.searchsorted(t_pts, t, side="right") - 1, 0, M - 2)
     h = (t_pts[k + 1] - t_pts[k])[:, None]
     s = ((t - t_pts[k]) / h[:, 0])[:, None]
-    p0, p1, v0, v1, a0, a1 = p[k], p[k + 1], v[k] * h, v[k + 1] * h, a[k] * h * h, a[k + 1] * h * h
-    if quintic:
-        # quintic Hermite basis on s in [0, 1] (derivatives w.r.t. s, scaled by h)
-        s2, s3, s4, s5 = s * s, s ** 3, s ** 4, s ** 5
-        H = [1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
-             10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * s3 - s4 + 0.5 * s5]
-        dH = [-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
-              30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 1.5 * s2 - 4 * s3 + 2.5 * s4]
-        ddH = [-60 * s + 180 * s2 - 120 * s3, -36 * s + 96 * s2 - 60 * s3, 1 - 9 * s + 18 * s2 - 10 * s3,
-               60 * s - 180 * s2 + 120 * s3, -24 * s + 84 * s2 - 60 * s3, 3 * s - 12 * s2 + 10 * s3]
-        c = (p0, v0, a0, p1, v1, a1)
-        pos = sum(Hi * ci for Hi, ci in zip(H, c))
-        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
-        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
+    p0, p1, v0, v1 = p[k], p[k + 1], v[k] * h, v[k + 1] * h
+    s2, s3 = s * s, s ** 3
+    pos = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
+    vel = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * v1) / h
+    if a is not None:
+        a = np.asarray(a, dtype=float)
+        acc = (1 - s) * a[k] + s * a[k + 1]
     else:
-        s2, s3 = s * s, s ** 3
-        c = (p0, v0, p1, v1)
-        H = [2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2]
-        dH = [6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s]
-        ddH = [12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2]
-        pos = sum(Hi * ci for Hi, ci in zip(H, c))
-        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
-        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
+        acc = ((12 * s - 6) * p0 + (6 * s - 4) * v0 + (-12 * s + 6) * p1 + (6 * s - 2) * v1) / (h * h)
     return pos, vel, acc
 
 
@@ -288,3 +274,126 @@ def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=10
     ts = np.linspace(0.0, T, n + 1)
     P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
     return SampledTrajectory(ts, P, V, A)
+
+
+# ------------------------------------------------------------------ pick-and-place, circle, waypoints
+@dataclass
+class AxisMoves(Trajectory):
+    """Independent 1-D moves per axis that may overlap in time: a list of
+    (axis 0/1/2, start time s, distance m (signed), Profile).  Overlapping the vertical and
+    horizontal moves rounds the corners of a pick-and-place gate smoothly."""
+
+    start: np.ndarray
+    moves: list
+
+    def __post_init__(self):
+        self.start = np.asarray(self.start, dtype=float)
+        self.duration = max(t0 + prof.duration for _, t0, _, prof in self.moves)
+
+    def sample(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        p = np.repeat(self.start[None], len(t), 0)
+        v = np.zeros_like(p); a = np.zeros_like(p)
+        for axis, t0, dist, prof in self.moves:
+            s, sd, sdd = prof.sample(t - t0)
+            sign = 1.0 if dist >= 0 else -1.0
+            p[:, axis] += sign * s
+            v[:, axis] += sign * sd
+            a[:, axis] += sign * sdd
+        return p, v, a
+
+
+def pick_and_place(center=(0.0, 0.0, 0.40), up: float = 0.025, across: float = 0.305, cycles: int = 1,
+                   v_max: float = 4.0, a_max: float = 100.0, j_max: float = 5000.0, overlap: float = 0.6,
+                   dwell: float = 0.05, axis: int = 0) -> Concatenation:
+    """The industry's 25/305/25 mm cycle: up `up`, across `across` (along `axis`), down, dwell,
+    and back, `cycles` times.  Base frame z points down, so 'up' is -z.  Each horizontal move
+    starts when the lift has done `overlap` of its time and the descent starts that much before
+    the horizontal move ends: smooth (jerk-limited) corners, rest at pick and place."""
+    if cycles < 1:
+        raise ValueError("cycles must be >= 1")
+    c = np.asarray(center, dtype=float)
+    e = np.eye(3)[axis]
+    pick, place = c - e * across / 2, c + e * across / 2
+    zprof = SCurve(up, v_max, a_max, j_max)
+    xprof = SCurve(across, v_max, a_max, j_max)
+    t_x = overlap * zprof.duration
+    t_down = t_x + xprof.duration - overlap * zprof.duration
+
+    def leg(start, sign):
+        return AxisMoves(start, [(2, 0.0, -up, zprof), (axis, t_x, sign * across, xprof), (2, t_down, up, zprof)])
+    segs = []
+    for _ in range(cycles):
+        segs += [leg(pick, +1.0), leg(place, -1.0)]
+    return Concatenation(segs, dwell=dwell)
+
+
+@dataclass
+class CircleTrajectory(Trajectory):
+    """A horizontal circle (radius m, about `center`), angle under an S-curve law: rest to rest,
+    `revolutions` turns, peak speed <= v_max.  Starts and ends at center + radius * e_x."""
+
+    center: np.ndarray
+    radius: float
+    v_max: float = 1.0
+    a_max: float = 20.0
+    j_max: float = 1000.0
+    revolutions: float = 1.0
+
+    def __post_init__(self):
+        self.center = np.asarray(self.center, dtype=float)
+        if self.radius <= 0:
+            raise ValueError("radius must be > 0")
+        # tangential limits; the centripetal v^2/r is checked by validation against the robot limits
+        self.profile = SCurve(2 * math.pi * self.radius * self.revolutions, self.v_max, self.a_max, self.j_max)
+        self.duration = self.profile.duration
+
+    def sample(self, t):
+        s, sd, sdd = self.profile.sample(t)
+        r = self.radius
+        th, w, al = s / r, sd / r, sdd / r
+        c, sn = np.cos(th), np.sin(th)
+        p = self.center + np.stack([r * c, r * sn, np.zeros_like(c)], axis=1)
+        v = np.stack([-r * sn * w, r * c * w, np.zeros_like(c)], axis=1)
+        a = np.stack([-r * (c * w * w + sn * al), r * (-sn * w * w + c * al), np.zeros_like(c)], axis=1)
+        return p, v, a
+
+
+def waypoints(points, v_max: float = 1.0, a_max: float = 20.0, j_max: float = 1000.0, dwell: float = 0.0) -> Concatenation:
+    """Straight S-curve lines through a list of points (m), at rest at each point."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
+        raise ValueError(f"waypoints: need >= 2 points of (x, y, z), got shape {pts.shape}")
+    segs = []
+    for a, b in zip(pts[:-1], pts[1:]):
+        L = float(np.linalg.norm(b - a))
+        if L == 0:
+            continue
+        segs.append(LineTrajectory(a, b, SCurve(L, v_max, a_max, j_max)))
+    return Concatenation(segs, dwell=dwell)
+
+
+def load_waypoints(path) -> np.ndarray:
+    """Points from a CSV (x,y,z per line, '#' comments, optional header) or YAML (list, or {points: [...]})."""
+    import yaml
+    from pathlib import Path
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        doc = yaml.safe_load(text)
+        pts = doc["points"] if isinstance(doc, dict) else doc
+    else:
+        pts = []
+        for line in text.splitlines():
+            line = line.split("#")[0].strip()
+            if not line:
+                continue
+            try:
+                pts.append([float(x) for x in line.replace(";", ",").split(",")])
+            except ValueError:
+                if pts:
+                    raise ValueError(f"{path}: bad line {line!r}") from None
+    arr = np.asarray(pts, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{path}: expected rows of x, y, z (m), got shape {arr.shape}")
+    return arr

@@ -1,0 +1,196 @@
+"""``trajectory_publisher`` (also ``delta-control trajectory``): generate, validate and publish a
+target trajectory for the controller.
+
+    trajectory_publisher line --axis x [--center 0 0 0.32] [--length 0.525] [--vmax 7] [--amax 100]
+    trajectory_publisher scurve --start X Y Z --end X Y Z [--vmax 2] [--amax 50] [--jmax 2000]
+    trajectory_publisher pick-place [--cycles 3] [--center 0 0 0.40] [--vmax 4] [--amax 100] [--jmax 5000]
+    trajectory_publisher circle [--center 0 0 0.35] [--radius 0.1] [--vmax 1] [--revolutions 2]
+    trajectory_publisher waypoints FILE.csv|FILE.yaml [--vmax 1] ...
+Common: --rate 1000 (points per second sent), --dry-run (validate and print only),
+        --joint-space (send trajectory_msgs/JointTrajectory instead of the Cartesian one),
+        --topic, --params-file FILE (robot and controller limits), --wait (until it finishes).
+
+Validation is the controller's own (the same code, offline): workspace and singularity margins,
+speed/acceleration limits, and the feedforward torque predicted by one batch inverse-dynamics
+call, against the drive limit.  A trajectory that fails is not published (exit code 3).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+
+def make_trajectory(args):
+    from . import trajectory as tj
+    if args.kind == "line":
+        return tj.LineTrajectory(*_line_ends(args), tj.Trapezoid(args.length, args.vmax, args.amax)), "paper line"
+    if args.kind == "scurve":
+        a, b = np.array(args.start, float), np.array(args.end, float)
+        return tj.LineTrajectory(a, b, tj.SCurve(float(np.linalg.norm(b - a)), args.vmax, args.amax, args.jmax)), "S-curve line"
+    if args.kind == "pick-place":
+        return tj.pick_and_place(args.center, cycles=args.cycles, v_max=args.vmax, a_max=args.amax, j_max=args.jmax,
+                                 dwell=args.dwell), f"pick-and-place x{args.cycles}"
+    if args.kind == "circle":
+        return tj.CircleTrajectory(np.array(args.center), args.radius, args.vmax, args.amax, args.jmax,
+                                   args.revolutions), "circle"
+    if args.kind == "waypoints":
+        return tj.waypoints(tj.load_waypoints(args.file), args.vmax, args.amax, args.jmax), f"waypoints {args.file}"
+    raise ValueError(args.kind)
+
+
+def _line_ends(args):
+    d = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}[args.axis]
+    c = np.array(args.center, float)
+    return c - d * args.length / 2, c + d * args.length / 2
+
+
+def validate_offline(robot, cfg, t, p, v, a):
+    """Validate like the controller would from HOLD at the trajectory's start.  Returns the Reference."""
+    from .control import ControllerCore
+    core = ControllerCore(robot, cfg)
+    core._hold_at(robot.inverse_kinematics(p[0]), np.zeros(3), 0.0)
+    return core.prepare_cartesian(t, p, v, a, start=0.0, label="offline")
+
+
+def summary(t, p, v, a, ref, cfg, P) -> str:
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+    lim = cfg.torque_margin * min(cfg.torque_limit, P.drive_torque_limit)
+    lines = [f"  duration        {t[-1]:.3f} s, {len(t)} points",
+             f"  path length     {seg:.4f} m",
+             f"  peak speed      {np.linalg.norm(ref.pd, axis=1).max():.3f} m/s (as the controller samples it)",
+             f"  peak accel      {np.linalg.norm(ref.pdd, axis=1).max():.2f} m/s^2",
+             f"  peak joint rate {np.abs(ref.qd).max():.2f} rad/s (limit {P.max_velocity:g})"]
+    for j in range(3):
+        lines.append(f"  joint {j + 1} torque  {ref.peak_tau[j]:6.2f} N m predicted peak / {lim:.1f} N m allowed "
+                     f"({100 * ref.peak_tau[j] / P.drive_torque_limit:.0f} % of the drive limit)")
+    return "\n".join(lines)
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="trajectory_publisher", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rate", type=float, default=1000.0, help="points per second in the message")
+    ap.add_argument("--dry-run", action="store_true", help="validate and print; publish nothing")
+    ap.add_argument("--joint-space", action="store_true", help="publish a JointTrajectory (IK done here)")
+    ap.add_argument("--topic", default=None, help="default /controller/cartesian_trajectory (or joint_trajectory)")
+    ap.add_argument("--params-file", default=None, help="robot parameter YAML (default: config/delta.yaml)")
+    ap.add_argument("--wait", action="store_true", help="wait until the controller reports the trajectory finished")
+    ap.add_argument("--timeout", type=float, default=60.0)
+    sub = ap.add_subparsers(dest="kind", required=True)
+    li = sub.add_parser("line", help="the paper's trapezoidal line")
+    li.add_argument("--axis", choices=["x", "y", "z"], default="x")
+    li.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.32])
+    li.add_argument("--length", type=float, default=0.525)
+    li.add_argument("--vmax", type=float, default=7.0)
+    li.add_argument("--amax", type=float, default=100.0)
+    sc = sub.add_parser("scurve", help="jerk-limited line")
+    sc.add_argument("--start", type=float, nargs=3, required=True)
+    sc.add_argument("--end", type=float, nargs=3, required=True)
+    pp = sub.add_parser("pick-place", help="25/305/25 mm cycles")
+    pp.add_argument("--cycles", type=int, default=3)
+    pp.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.40])
+    pp.add_argument("--dwell", type=float, default=0.05)
+    ci = sub.add_parser("circle", help="horizontal circle")
+    ci.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.35])
+    ci.add_argument("--radius", type=float, default=0.1)
+    ci.add_argument("--revolutions", type=float, default=2.0)
+    wp = sub.add_parser("waypoints", help="S-curve lines through points from a CSV or YAML file")
+    wp.add_argument("file")
+    for p_, (v, a, j) in ((sc, (2.0, 50.0, 2000.0)), (pp, (4.0, 100.0, 5000.0)), (ci, (1.0, 20.0, 1000.0)),
+                          (wp, (1.0, 20.0, 1000.0))):
+        p_.add_argument("--vmax", type=float, default=v)
+        p_.add_argument("--amax", type=float, default=a)
+        p_.add_argument("--jmax", type=float, default=j)
+    return ap
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    argv = argv[: argv.index("--ros-args")] if ros_args else argv
+    args = build_parser().parse_args(argv)
+    from .control import ControllerConfig, TrajectoryRejected
+    from .model import DeltaRobot
+    from .params import DeltaParams, ParameterError
+    try:
+        P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
+        traj, name = make_trajectory(args)
+    except (ParameterError, ValueError, OSError) as e:
+        print(f"trajectory_publisher: {e}", file=sys.stderr)
+        return 2
+    robot = DeltaRobot(P)
+    cfg = ControllerConfig(torque_limit=P.drive_torque_limit)
+    t, p, v, a = traj.sample_uniform(args.rate)
+    print(f"[trajectory] {name}: validating {len(t)} points ...", flush=True)
+    try:
+        ref = validate_offline(robot, cfg, t, p, v, a)
+    except TrajectoryRejected as e:
+        print(f"[trajectory] REJECTED, not published: {e}", file=sys.stderr)
+        return 3
+    print(summary(t, p, v, a, ref, cfg, P))
+    if args.dry_run:
+        print("[trajectory] dry run: nothing published")
+        return 0
+    return publish(args, t, p, v, a, ref, P, ros_args)
+
+
+def publish(args, t, p, v, a, ref, P, ros_args) -> int:
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    from .msgs import cartesian_trajectory_msg, joint_trajectory_msg
+    rclpy.init(args=["trajectory_publisher", *ros_args])
+    node = rclpy.create_node("trajectory_publisher")
+    try:
+        if args.joint_space:
+            from trajectory_msgs.msg import JointTrajectory
+            topic = args.topic or "/controller/joint_trajectory"
+            pub = node.create_publisher(JointTrajectory, topic, 10)
+            k = np.minimum(np.round(t * 5000).astype(int), ref.n - 1)      # the validated 5 kHz samples
+            msg = joint_trajectory_msg(t, ref.q[k], ref.qd[k], ref.qdd[k], P.joint_names)
+        else:
+            from trajectory_msgs.msg import MultiDOFJointTrajectory
+            topic = args.topic or "/controller/cartesian_trajectory"
+            pub = node.create_publisher(MultiDOFJointTrajectory, topic, 10)
+            msg = cartesian_trajectory_msg(t, p, v, a)
+        status = []
+        node.create_subscription(String, "/controller/status", lambda m: status.append(m.data),
+                                 QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        t0 = time.monotonic()
+        while pub.get_subscription_count() == 0:
+            if time.monotonic() - t0 > 5.0:
+                print(f"[trajectory] nobody subscribes to {topic} (is the controller running?)", file=sys.stderr)
+                return 4
+            rclpy.spin_once(node, timeout_sec=0.05)
+        rclpy.spin_once(node, timeout_sec=0.2)
+        n0 = len(status)
+        pub.publish(msg)
+        print(f"[trajectory] published {len(t)} points on {topic}", flush=True)
+        if args.wait:
+            t0 = time.monotonic()
+            tracking = False
+            while time.monotonic() - t0 < args.timeout:
+                rclpy.spin_once(node, timeout_sec=0.05)
+                for s in status[n0:]:
+                    print(f"[trajectory] controller: {s}", flush=True)
+                    if "rejected" in s:
+                        return 3
+                    if s.startswith("TRACKING"):
+                        tracking = True
+                    if tracking and (s.startswith("HOLD") or s.startswith("FAULT")):
+                        return 0 if s.startswith("HOLD") else 5
+                n0 = len(status)
+            print("[trajectory] timed out waiting for the controller", file=sys.stderr)
+            return 6
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""Trajectory generators: limits respected exactly, continuity, the 25/305/25 geometry."""
+import numpy as np
+import pytest
+
+from delta_control.trajectory import (CircleTrajectory, SCurve, Trapezoid, hermite_sample, load_waypoints,
+                                      paper_line, pick_and_place, ruckig_move, waypoints)
+
+
+def fd(traj, n=20001):
+    t = np.linspace(0, traj.duration, n)
+    p, v, a = traj.sample(t)
+    return t, p, v, a
+
+
+def test_paper_line_reaches_7ms_at_100ms2():
+    tr = paper_line("x")
+    t, p, v, a = fd(tr)
+    assert np.isclose(np.abs(v).max(), 7.0) and np.isclose(np.abs(a).max(), 100.0)
+    assert np.allclose(p[0], [-0.2625, 0, 0.32]) and np.allclose(p[-1], [0.2625, 0, 0.32])
+    assert np.isclose(tr.duration, 2 * 0.07 + 0.035 / 7.0)
+    # velocity is the derivative of position (continuity)
+    assert np.allclose(np.gradient(p[:, 0], t), v[:, 0], atol=7.0 * 2e-3)
+
+
+@pytest.mark.parametrize("L,v,a,j", [(0.305, 4.0, 100.0, 5000.0), (0.025, 4.0, 100.0, 5000.0), (1.0, 2.0, 30.0, 100.0)])
+def test_scurve_respects_its_limits_and_is_continuous(L, v, a, j):
+    s = SCurve(L, v, a, j)
+    t = np.linspace(0, s.duration, 200001)
+    x, xd, xdd = s.sample(t)
+    assert np.isclose(x[-1], L, atol=1e-9) and abs(xd[-1]) < 1e-9 and abs(xdd[-1]) < 1e-6
+    assert xd.max() <= v * (1 + 1e-9) and np.abs(xdd).max() <= a * (1 + 1e-9)
+    jerk = np.diff(xdd) / np.diff(t)
+    assert np.abs(jerk).max() <= j * (1 + 1e-6)
+    assert np.allclose(np.gradient(x, t), xd, atol=v * 1e-3)
+    assert (np.diff(x) >= -1e-15).all()                          # never backs up
+
+
+def test_scurve_is_time_optimal_against_ruckig():
+    """ruckig (an independent, time-optimal jerk-limited planner) finds the same duration."""
+    for L, v, a, j in [(0.305, 4.0, 100.0, 5000.0), (0.02, 1.0, 30.0, 1000.0)]:
+        mine = SCurve(L, v, a, j).duration
+        r = ruckig_move([0, 0, 0], [0, 0, 0], [0, 0, 0], [L, 0, 0], v, a, j)
+        assert abs(mine - r.duration) < 2e-3       # ruckig's duration is resampled to 1 ms
+
+
+def test_pick_and_place_geometry():
+    pp = pick_and_place(center=(0.0, 0.0, 0.40), cycles=2)
+    t, p, v, a = fd(pp, 100001)
+    assert np.isclose(p[:, 0].max() - p[:, 0].min(), 0.305)
+    assert np.isclose(p[:, 2].max() - p[:, 2].min(), 0.025)       # 25 mm up (z down: smaller z)
+    assert np.isclose(p[:, 2].max(), 0.40) and np.isclose(p[:, 2].min(), 0.375)
+    assert np.allclose(p[0], p[-1])                                 # back at the pick point
+    assert np.abs(np.diff(p, axis=0)).max() < 1e-3                  # continuous
+    assert np.abs(v).max() <= 4.0 + 1e-9 and np.abs(a).max() <= 100.0 + 1e-6
+    # the corners are rounded: while moving across fast, the platform is never at pick height
+    fast = np.abs(v[:, 0]) > 1.0
+    assert (p[fast, 2] < 0.40 - 0.005).all()
+
+
+def test_circle_closes_and_is_smooth():
+    c = CircleTrajectory(np.array([0.0, 0.0, 0.35]), 0.1, v_max=1.0, revolutions=1)
+    t, p, v, a = fd(c)
+    assert np.allclose(p[0], p[-1], atol=1e-9)
+    assert np.allclose(np.linalg.norm(p[:, :2], axis=1), 0.1)
+    assert np.allclose(np.gradient(p[:, 1], t), v[:, 1], atol=2e-3)
+
+
+def test_waypoints_from_csv_and_yaml(tmp_path):
+    f = tmp_path / "w.csv"
+    f.write_text("# x, y, z\nx,y,z\n0,0,0.32\n0.1,0,0.32\n0.1,0.1,0.35\n")
+    pts = load_waypoints(f)
+    assert pts.shape == (3, 3)
+    g = tmp_path / "w.yaml"
+    g.write_text("points:\n  - [0, 0, 0.32]\n  - [0.1, 0, 0.32]\n")
+    assert load_waypoints(g).shape == (2, 3)
+    tr = waypoints(pts)
+    _, p, _, _ = fd(tr)
+    assert np.allclose(p[-1], pts[-1])
+    with pytest.raises(ValueError):
+        waypoints(pts[:1])
+
+
+def test_hermite_interpolation_exact_for_cubics_and_no_overshoot_at_acceleration_steps():
+    T = np.linspace(0, 1, 6)
+    f = lambda t: np.stack([t ** 3, 3 * t ** 2 - t, np.ones_like(t)], 1)
+    df = lambda t: np.stack([3 * t ** 2, 6 * t - 1, 0 * t], 1)
+    tq = np.linspace(0, 1, 97)
+    p, v, _ = hermite_sample(T, f(T), df(T), None, tq)
+    assert np.allclose(p, f(tq), atol=1e-12) and np.allclose(v, df(tq), atol=1e-10)
+    # the paper's trapezoid sampled at 1 kHz, resampled at 5 kHz: |a| never exceeds a_max
+    tr = paper_line("x")
+    t, P, V, A = tr.sample_uniform(1000)
+    tq = np.linspace(0, tr.duration, 5 * len(t))
+    p, v, a = hermite_sample(t, P, V, A, tq)
+    assert np.abs(a).max() <= 100.0 + 1e-9
+    p_true, v_true, _ = tr.sample(tq)
+    assert np.abs(p - p_true).max() < 2e-6 and np.abs(v - v_true).max() < 0.05
