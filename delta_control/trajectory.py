@@ -201,11 +201,9 @@ class Concatenation(Trajectory):
 def hermite_sample(t_pts, p, v=None, a=None, t=None):
     """Interpolate a point trajectory (times t_pts (M,), p (M, D), optional v, a) at times t.
 
-    Positions and velocities: cubic Hermite through (p, v) - with v missing, Catmull-Rom rates and
-    rest at both ends.  Accelerations: where given, LINEAR interpolation of the given values (a
-    quintic through sampled data overshoots by up to ~37 % next to an acceleration step such as
-    the trapezoid's, which the feedforward would turn into torque spikes); otherwise the cubic's
-    own second derivative.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
+    With accelerations: quintic Hermite per segment (C2, exact for quintic data); with
+    velocities only: cubic Hermite (C1); positions only: cubic Hermite with Catmull-Rom rates
+    and rest at both ends.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
     """
     t_pts = np.asarray(t_pts, dtype=float)
     p = np.asarray(p, dtype=float)
@@ -217,19 +215,35 @@ def hermite_sample(t_pts, p, v=None, a=None, t=None):
         v = np.zeros_like(p)
         v[1:-1] = (p[2:] - p[:-2]) / (t_pts[2:] - t_pts[:-2])[:, None]
     v = np.asarray(v, dtype=float)
+    quintic = a is not None
+    a = np.asarray(a, dtype=float) if quintic else np.zeros_like(p)
     t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), t_pts[0], t_pts[-1])
     k = np.clip(np.searchsorted(t_pts, t, side="right") - 1, 0, M - 2)
     h = (t_pts[k + 1] - t_pts[k])[:, None]
     s = ((t - t_pts[k]) / h[:, 0])[:, None]
-    p0, p1, v0, v1 = p[k], p[k + 1], v[k] * h, v[k + 1] * h
-    s2, s3 = s * s, s ** 3
-    pos = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
-    vel = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * v1) / h
-    if a is not None:
-        a = np.asarray(a, dtype=float)
-        acc = (1 - s) * a[k] + s * a[k + 1]
+    p0, p1, v0, v1, a0, a1 = p[k], p[k + 1], v[k] * h, v[k + 1] * h, a[k] * h * h, a[k + 1] * h * h
+    if quintic:
+        # quintic Hermite basis on s in [0, 1] (derivatives w.r.t. s, scaled by h)
+        s2, s3, s4, s5 = s * s, s ** 3, s ** 4, s ** 5
+        H = [1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+             10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * s3 - s4 + 0.5 * s5]
+        dH = [-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, s - 4.5 * s2 + 6 * s3 - 2.5 * s4,
+              30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 1.5 * s2 - 4 * s3 + 2.5 * s4]
+        ddH = [-60 * s + 180 * s2 - 120 * s3, -36 * s + 96 * s2 - 60 * s3, 1 - 9 * s + 18 * s2 - 10 * s3,
+               60 * s - 180 * s2 + 120 * s3, -24 * s + 84 * s2 - 60 * s3, 3 * s - 12 * s2 + 10 * s3]
+        c = (p0, v0, a0, p1, v1, a1)
+        pos = sum(Hi * ci for Hi, ci in zip(H, c))
+        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
+        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
     else:
-        acc = ((12 * s - 6) * p0 + (6 * s - 4) * v0 + (-12 * s + 6) * p1 + (6 * s - 2) * v1) / (h * h)
+        s2, s3 = s * s, s ** 3
+        c = (p0, v0, p1, v1)
+        H = [2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2]
+        dH = [6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s]
+        ddH = [12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2]
+        pos = sum(Hi * ci for Hi, ci in zip(H, c))
+        vel = sum(Hi * ci for Hi, ci in zip(dH, c)) / h
+        acc = sum(Hi * ci for Hi, ci in zip(ddH, c)) / (h * h)
     return pos, vel, acc
 
 
