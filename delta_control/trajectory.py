@@ -204,6 +204,12 @@ def hermite_sample(t_pts, p, v=None, a=None, t=None):
     With accelerations: quintic Hermite per segment (C2, exact for quintic data); with
     velocities only: cubic Hermite (C1); positions only: cubic Hermite with Catmull-Rom rates
     and rest at both ends.  Returns (p, v, a) at t, each (N, D); t is clamped to the ends.
+
+    p, v and a stay mutually consistent (a = d2p/dt2).  Next to an acceleration STEP in the
+    samples (the trapezoid's switches) the quintic overshoots, up to ~37 % between 1 kHz points;
+    validation checks the interpolated reference, so limits stay honest.  Cubic positions with
+    linearly interpolated accelerations were measured as the alternative: the same closed-loop
+    error on the paper's lines (0.197 / 0.192 mm RMS both ways), so the consistent C2 form stays.
     """
     t_pts = np.asarray(t_pts, dtype=float)
     p = np.asarray(p, dtype=float)
