@@ -1,0 +1,294 @@
+"""``bag_recorder`` (also ``delta-control record``): record topics into a rosbag2 bag (MCAP,
+metadata version 9) with the ``rosbags`` library, taking messages as serialized bytes.
+
+    bag_recorder -o out/run1 [--topics /a /b ...] [--storage mcap|sqlite3] [--duration S]
+    bag_recorder --recover out/run1 [-o out/run1_recovered]
+
+* Subscriptions are raw (no deserialisation), RELIABLE with a deep queue, QoS matched to the
+  publisher's (durability included) and written into metadata.yaml as rosbag2 does.
+* Callbacks only enqueue; a writer thread writes (sqlite3 wants one thread for the Writer).
+* SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
+  no metadata.yaml: every COMPLETE chunk (rosbags closes a chunk each 1 MiB, ~1 s at the
+  default topics) is still on disk; ``--recover`` reads the records sequentially (foxglove's
+  ``mcap`` stream reader) up to the torn end and writes a complete bag next to it.
+* Where ROS 2 is installed, ``ros2 bag record`` on the same topics is equivalent (README).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+DEFAULT_TOPICS = {
+    "/delta/servo/joint_feedback": "sensor_msgs/msg/JointState",
+    "/delta/servo/effort_command": "std_msgs/msg/Float64MultiArray",
+    "/delta/servo/platform_position": "geometry_msgs/msg/PointStamped",
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/controller/reference": "sensor_msgs/msg/JointState",
+    "/controller/platform": "geometry_msgs/msg/PointStamped",
+    "/controller/platform_desired": "geometry_msgs/msg/PointStamped",
+    "/controller/tracking_error": "geometry_msgs/msg/Vector3Stamped",
+    "/controller/cartesian_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "/controller/goal": "geometry_msgs/msg/PointStamped",
+    "/controller/status": "std_msgs/msg/String",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/demo/segment": "std_msgs/msg/String",
+}
+
+
+def _qos_rosbags(profile):
+    """rclpy QoSProfile -> rosbags Qos (for metadata.yaml)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def t(d):
+        ns = d.nanoseconds if hasattr(d, "nanoseconds") else 0
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+    return Qos(QosHistory(int(profile.history)), int(profile.depth), QosReliability(int(profile.reliability)),
+               QosDurability(int(profile.durability)), t(profile.deadline), t(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), t(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
+
+
+def _import_msg(typename: str):
+    import importlib
+    pkg, _, name = typename.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class Recorder:
+    def __init__(self, node, out: Path, topics: dict, storage: str = "mcap"):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+        self.node, self.out, self.topics = node, out, topics
+        if out.exists():
+            raise FileExistsError(f"{out} exists; rosbag2 bags are never overwritten - choose another -o")
+        if not out.parent.exists():
+            raise FileNotFoundError(f"parent directory {out.parent} does not exist")
+        self.writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
+                             else StoragePlugin.SQLITE3)
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.counts = {t: 0 for t in topics}
+        self.conns = {}
+        self.subs = []
+        self.error: BaseException | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._opened = threading.Event()
+
+    def start(self):
+        self._thread.start()
+        self._opened.wait(5.0)
+        if self.error:
+            raise self.error
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        for topic, typename in self.topics.items():
+            pubs = self.node.get_publishers_info_by_topic(topic)
+            offered = [p.qos_profile for p in pubs]
+            durable = any(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            best_effort_only = offered and all(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort_only else ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+            conn = self._call_writer(lambda: self.writer.add_connection(
+                topic, typename, typestore=self.typestore,
+                offered_qos_profiles=[_qos_rosbags(q) for q in offered] or [_qos_rosbags(qos)]))
+            self.conns[topic] = conn
+            cb = (lambda c, tp: (lambda data: self._enqueue(c, tp, data)))(conn, topic)
+            self.subs.append(self.node.create_subscription(_import_msg(typename), topic, cb, qos, raw=True))
+
+    def _call_writer(self, fn):
+        """Run fn on the writer thread (sqlite3 needs the Writer on one thread) and return its result."""
+        box, ev = {}, threading.Event()
+
+        def job():
+            try:
+                box["r"] = fn()
+            except BaseException as e:
+                box["e"] = e
+            ev.set()
+        self.q.put(("job", job))
+        ev.wait(10.0)
+        if "e" in box:
+            raise box["e"]
+        return box["r"]
+
+    def _enqueue(self, conn, topic, data):
+        self.counts[topic] += 1
+        self.q.put((conn, time.time_ns(), data))
+
+    def _write_loop(self):
+        try:
+            self.writer.open()
+        except BaseException as e:
+            self.error = e
+            self._opened.set()
+            return
+        self._opened.set()
+        w = self.writer.write
+        while True:
+            item = self.q.get()
+            if item is None:
+                break
+            if len(item) == 2:               # ("job", fn): writer calls made from other threads
+                item[1]()
+                continue
+            conn, t, data = item
+            try:
+                w(conn, t, data)
+            except BaseException as e:        # e.g. disk full: stop writing, report, keep what is there
+                self.error = e
+                break
+        try:
+            self.writer.close()
+        except BaseException as e:
+            self.error = self.error or e
+        self._done.set()
+
+    def close(self, timeout: float = 30.0):
+        for s in self.subs:
+            self.node.destroy_subscription(s)
+        self.q.put(None)
+        self._done.wait(timeout)
+        return self.counts
+
+
+def recover(broken: Path, out: Path) -> dict:
+    """Rebuild a complete bag from a recorder killed with SIGKILL: read the MCAP records in
+    order up to the torn end, write every complete message into a new bag."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.metadata import parse_qos
+    from rosbags.typesys import Stores, get_typestore
+    files = sorted(broken.glob("*.mcap")) if broken.is_dir() else [broken]
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in {broken}")
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts: dict[str, int] = {}
+    torn = ""
+    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns, channels, schemas = {}, {}, {}
+        for f in files:
+            with open(f, "rb") as fh:
+                try:
+                    for rec in StreamReader(fh, skip_magic=False).records:
+                        if isinstance(rec, Schema):
+                            schemas[rec.id] = rec
+                        elif isinstance(rec, Channel):
+                            channels[rec.id] = rec
+                        elif isinstance(rec, Message):
+                            ch = channels[rec.channel_id]
+                            if ch.topic not in conns:
+                                qos = ch.metadata.get("offered_qos_profiles", "")
+                                conns[ch.topic] = writer.add_connection(
+                                    ch.topic, schemas[ch.schema_id].name, typestore=typestore,
+                                    offered_qos_profiles=parse_qos(qos) if qos else [])
+                            writer.write(conns[ch.topic], rec.log_time, rec.data)
+                            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                except Exception as e:       # the torn tail: everything before it is kept
+                    torn = f"{type(e).__name__}: {e}"
+    return {"counts": counts, "torn_tail": torn}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    argv = argv[: argv.index("--ros-args")] if ros_args else argv
+    ap = argparse.ArgumentParser(prog="bag_recorder", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-o", "--output", help="bag directory to create (must not exist)")
+    ap.add_argument("--topics", nargs="*", help="topics to record (default: the package's topics)")
+    ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
+    ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
+    ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
+    args = ap.parse_args(argv)
+    if args.recover:
+        src = Path(args.recover)
+        dst = Path(args.output) if args.output else src.with_name(src.name + "_recovered")
+        try:
+            r = recover(src, dst)
+        except (OSError, ValueError, KeyError) as e:
+            print(f"bag_recorder --recover: {e}", file=sys.stderr)
+            return 2
+        print(f"[record] recovered {sum(r['counts'].values())} messages into {dst}"
+              + (f" (stopped at the torn tail: {r['torn_tail']})" if r["torn_tail"] else ""))
+        for k, v in sorted(r["counts"].items()):
+            print(f"  {k}: {v}")
+        return 0
+    if not args.output:
+        ap.error("-o/--output is required")
+    out = Path(args.output)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=["bag_recorder", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("bag_recorder")
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    topics = {t: DEFAULT_TOPICS.get(t) for t in (args.topics or DEFAULT_TOPICS)}
+    try:
+        unknown = [t for t, ty in topics.items() if ty is None]
+        if unknown:                       # discover the types of topics we do not know
+            t0 = time.monotonic()
+            while unknown and time.monotonic() - t0 < 5.0:
+                found = dict((n, ts[0]) for n, ts in node.get_topic_names_and_types())
+                for t in list(unknown):
+                    if t in found:
+                        topics[t] = found[t]
+                        unknown.remove(t)
+                time.sleep(0.1)
+            if unknown:
+                print(f"[record] cannot find the type of {unknown} (no publisher yet); not recorded", file=sys.stderr)
+                for t in unknown:
+                    topics.pop(t)
+        try:
+            rec = Recorder(node, out, topics, args.storage)
+            rec.start()
+        except (OSError, FileExistsError, FileNotFoundError) as e:
+            print(f"[record] cannot record to {out}: {e}", file=sys.stderr)
+            return 2
+        print(f"[record] recording {len(topics)} topics into {out} ({args.storage}); Ctrl-C to stop", flush=True)
+        try:
+            from rclpy.experimental import EventsExecutor
+            ex = EventsExecutor()
+        except ImportError:
+            from rclpy.executors import SingleThreadedExecutor
+            ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
+        from rclpy.task import Future
+        never = Future()
+        last_print = time.monotonic()
+        while not stop.is_set() and time.monotonic() < t_end and rec.error is None:
+            # spin in short slices so that Python signal handlers run (EventsExecutor.spin() would not)
+            ex.spin_until_future_complete(never, timeout_sec=0.2)
+            if time.monotonic() - last_print > 5.0:
+                last_print = time.monotonic()
+                print(f"[record] {sum(rec.counts.values())} messages so far", flush=True)
+        counts = rec.close()
+        if rec.error:
+            print(f"[record] ERROR while writing {out}: {rec.error}; the bag holds what was written before",
+                  file=sys.stderr)
+        total = sum(counts.values())
+        print(f"[record] closed {out}: {total} messages")
+        for k, v in counts.items():
+            print(f"  {k}: {v}")
+        if args.stats:
+            Path(args.stats).write_text(json.dumps(counts, indent=2))
+        return 1 if rec.error else 0
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
