@@ -34,5 +34,5 @@ controller:
       joint_2: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
       joint_3: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
     loop:
-      spin_margin_us: 150.0      # busy-wait before each deadline (measured: best p99 at 150 us)
+      spin_margin_us: 20.0       # busy-wait before each deadline (bench/loop_bench.py: 150 us costs the CPU the recorder needs)
       gc_mode: freeze

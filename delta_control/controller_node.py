@@ -95,7 +95,7 @@ def _build(node, ros):
         platform_joint=ros.declare(node, "platform_joint", "platform"),
         start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
                               description="s from receipt to the start of a preempting trajectory"))
-    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
+    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
     return DeltaRobot(P), cfg, shell, opts
 
@@ -165,6 +165,7 @@ class ControllerNode:
         self.commands = 0
         self.t0_ns = time.perf_counter_ns()
         self.now = 0.0
+        self.clock = None              # realtime: controller time slaved to the feedback stamps
         self.fb_age = collections.deque(maxlen=5000)       # s, stamp age at receipt (realtime)
         self.tick_us = collections.deque(maxlen=20000)
         self.ff_us = collections.deque(maxlen=5000)
@@ -269,20 +270,28 @@ class ControllerNode:
 
     # ------------------------------------------------------------ realtime loop (5 kHz deadline thread)
     def _tick_realtime(self, start_ns):
-        self.now = now = (start_ns - self.t0_ns) * 1e-9
-        self._service_ops()
+        # The controller's clock follows the plant's (sim) time in the feedback stamps and
+        # never runs more than 2 periods ahead of the newest feedback: if the host starves the
+        # servo, the reference waits for the robot instead of running away from it (the ROS
+        # use_sim_time convention, applied per tick).
         f = self._take_feedback()
+        dt = self.cfg.dt
         if f is not None:
             self.fb = f
             self.fb_count += 1
             self.stale_ticks = 0
             self.fresh += 1
-            wall = time.time()
-            self.fb_age.append(wall - f[2])
+            self.clock = f[2] if self.clock is None else max(self.clock + dt, f[2])
         else:
             self.stale_ticks += 1
+            if self.clock is not None:
+                self.clock += dt
         if self.fb is None:
             return
+        self.clock = min(self.clock, self.fb[2] + 2 * dt)
+        self.now = now = self.clock
+        self.fb_age.append(now - self.fb[2])
+        self._service_ops()
         # staleness counted in ticks this loop actually ran: a host stall freezes both
         # processes and must not read as a dead servo
         tau = self._step_core(now, self.fb[0], self.fb[1], now - self.stale_ticks * self.cfg.dt)
@@ -340,14 +349,11 @@ class ControllerNode:
         self._status_text = f"{self.core.state}: {what} rejected: {msg}"
 
     def _start_time(self, header):
-        lead = self.shell["start_lead"]
-        t = self.now + lead
+        """Controller (sim) time at which the trajectory starts: now + start_lead, or the
+        header.stamp if that is later (stamps are in the same clock: the servo's sim time)."""
+        t = self.now + self.shell["start_lead"]
         st = header.stamp.sec + header.stamp.nanosec * 1e-9
-        if st > 0 and self.shell["loop_mode"] == "realtime":
-            delay = st - time.time()
-            if delay > lead:
-                t = self.now + delay
-        return t
+        return max(t, st) if st > 0 else t
 
     def _prepare(self, what, fn):
         from .control import TrajectoryRejected

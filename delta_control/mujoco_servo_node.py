@@ -15,7 +15,10 @@ Services
   /delta/servo/reset  (std_srvs/Trigger)  clear a latched fault (drives stay disabled)
 Modes
   realtime  physics paced by a 5 kHz deadline loop; the newest command is held between arrivals
-            (like real drives).  A host stall pauses the sim (counted) instead of bursting.
+            (like real drives).  Feedback is stamped with SIM time, the clock the controller
+            follows.  A host stall pauses the sim (dropped periods, real-time factor in
+            /diagnostics); max_catchup > 1 instead runs missed periods open loop on the held
+            command, which at 7 m/s turns a 10 ms stall into centimetres.
   lockstep  one servo period per received command, answered by the new feedback: deterministic.
 """
 from __future__ import annotations
@@ -57,14 +60,16 @@ def _build(node, ros):
             fault_action=ros.choice(node, "drive.fault_action", d.fault_action, ("brake", "coast")))
     except ValueError as e:
         raise ParameterError(str(e)) from None
-    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
+    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
     cfg = dict(mode=mode, rate=rate, period=period,
                platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
                publish_clock=ros.flag(node, "publish_clock", mode == "lockstep"),
                diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
                start_enabled=ros.flag(node, "start_enabled", False),
-               republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001))
+               republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
+               max_catchup=ros.number(node, "max_catchup", 1, 1, 10000, integer=True,
+                                      description="realtime: most periods run in one tick (1 = never catch up)"))
     sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
     return P, sim, cfg, opts
 
@@ -109,6 +114,7 @@ class ServoNode:
         self.plat_msg.header.frame_id = "delta_base"
         self.clock_msg = Clock()
         self.published = 0
+        self.published_commanded = 0      # feedback published after the first command arrived
         self.commands = 0
         self.skipped_prev = 0
         self.wall0 = time.monotonic()
@@ -116,6 +122,10 @@ class ServoNode:
         self._last_reject_logged = 0.0
         self._stop = threading.Event()
         self.loop = None
+        self._t0_ns = None
+        self._period_ns = int(round(self.cfg["period"] * 1e9))
+        self.catchup_periods = 0          # periods run late to keep sim time = wall time
+        self.dropped_periods = 0          # periods dropped from sim time (stall > max_catchup)
         if self.cfg["start_enabled"]:
             self.sim.enable()
         self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
@@ -189,6 +199,8 @@ class ServoNode:
         m.position, m.velocity, m.effort = fb.position, fb.velocity, fb.effort
         self.fb_pub.publish(m)
         self.published += 1
+        if self.commands:
+            self.published_commanded += 1
         if self.clock_pub is not None:
             self.clock_msg.clock = m.header.stamp
             self.clock_pub.publish(self.clock_msg)
@@ -199,13 +211,26 @@ class ServoNode:
             pm.point.x, pm.point.y, pm.point.z = float(x), float(y), float(z)
             self.plat_pub.publish(pm)
 
-    def _tick_realtime(self, _start_ns):
+    def _tick_realtime(self, start_ns):
+        """Physics follows the wall clock like a real robot: after a host stall the sim runs the
+        missed periods (up to max_catchup, holding the newest command as drives do); a longer
+        stall is dropped from sim time and counted."""
         self._drain_ops()
         msg, n = self.cmd_sub.take_latest()
         if msg is not None:
             self._apply(msg)
-        fb = self.sim.step()
-        self._publish(fb, stamp_sim=False)
+        if self._t0_ns is None:
+            self._t0_ns = start_ns - self.sim.steps * self._period_ns
+        due = (start_ns - self._t0_ns) // self._period_ns - self.sim.steps
+        if due > self.cfg["max_catchup"]:
+            drop = due - self.cfg["max_catchup"]
+            self._t0_ns += drop * self._period_ns
+            self.dropped_periods += drop
+            due = self.cfg["max_catchup"]
+        if due > 1:
+            self.catchup_periods += due - 1
+        fb = self.sim.step(max(1, int(due)))
+        self._publish(fb, stamp_sim=True)
 
     def _run_lockstep(self):
         """Advance one period per command; republish the state while no command comes."""
@@ -236,6 +261,7 @@ class ServoNode:
                 "commands_received": self.commands, "commands_accepted": dr.accepted,
                 "commands_rejected": dr.rejected, "last_rejection": dr.last_reject,
                 "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
+                "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
                 "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"]}
         if self.loop is not None:
             st = self.loop.stats.summary()
@@ -277,7 +303,8 @@ class ServoNode:
         return [self.node, self.rt_node]
 
     def shutdown_report(self):
-        self.log.info(f"stopped: {self.published} feedback messages published, "
+        self.log.info(f"stopped: {self.published} feedback messages published "
+                      f"({self.published_commanded} after the first command), "
                       f"{self.sim.drives.rejected} commands rejected, sim time {self.sim.t:.3f} s")
 
 

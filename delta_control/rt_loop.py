@@ -92,7 +92,7 @@ class LoopStats:
 
 @dataclass
 class LoopOptions:
-    spin_margin_us: float = 150.0     # busy-wait this long before each deadline (0 = sleep only)
+    spin_margin_us: float = 20.0      # busy-wait this long before each deadline (0 = sleep only)
     timer_slack_ns: int = 1           # prctl timer slack for the loop thread (0 = leave as is)
     gc_mode: str = "freeze"           # "default" | "freeze" (freeze startup objects, raise thresholds) | "disable"
     switch_interval_us: float = 0.0   # sys.setswitchinterval (0 = leave CPython's 5 ms)

@@ -1,0 +1,258 @@
+"""``make demo`` / ``delta-control demo``: the simulated robot under control, end to end.
+
+Starts the bag recorder, the MuJoCo servo and the controller; enables the drives; runs the
+paper's 7 m/s lines along x and y and pick-and-place cycles; stops everything cleanly (Ctrl-C
+too: the bag is always closed); writes the report into --out and prints the summary table.
+
+    delta-control demo [--mode realtime|lockstep] [--out out] [--cycles 3] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def say(msg: str) -> None:
+    print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+class Client:
+    """The demo's own ROS node: enable, publish targets, follow the controller's status."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        from std_msgs.msg import String
+        from std_srvs.srv import SetBool
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+        from geometry_msgs.msg import PointStamped
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("delta_demo")
+        self.status: list[str] = []
+        self.diag: dict = {}
+        self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
+                                      QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.traj_pub = self.node.create_publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory", 10)
+        self.goal_pub = self.node.create_publisher(PointStamped, "/controller/goal", 10)
+        self.mark_pub = self.node.create_publisher(String, "/demo/segment", 10)
+        self.enable_cli = self.node.create_client(SetBool, "/controller/enable")
+        self._String, self._SetBool, self._Point = String, SetBool, PointStamped
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def spin(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.rclpy.spin_once(self.node, timeout_sec=min(0.05, max(0.0, t_end - time.monotonic())))
+
+    def wait_ready(self, procs, timeout: float = 30.0) -> None:
+        t0 = time.monotonic()
+        while not self.enable_cli.service_is_ready() or self.traj_pub.get_subscription_count() == 0:
+            for p in procs:
+                if not p.alive():
+                    raise RuntimeError(f"{p.name} exited early:\n{p.log()[-2000:]}")
+            if time.monotonic() - t0 > timeout:
+                raise RuntimeError("the controller did not come up in time")
+            self.spin(0.1)
+
+    def enable(self) -> str:
+        t0 = time.monotonic()
+        while True:
+            fut = self.enable_cli.call_async(self._SetBool.Request(data=True))
+            self.rclpy.spin_until_future_complete(self.node, fut, timeout_sec=10.0)
+            r = fut.result()
+            if r is not None and r.success:
+                return r.message
+            if time.monotonic() - t0 > 20.0:
+                raise RuntimeError(f"enable failed: {None if r is None else r.message}")
+            self.spin(0.5)                   # e.g. no feedback yet
+
+    def run(self, label: str, send, timeout: float = 60.0) -> str:
+        """Send a target and wait until the controller has tracked it and holds again."""
+        self.mark_pub.publish(self._String(data=label))
+        self.spin(0.05)
+        n0 = len(self.status)
+        send()
+        t0 = time.monotonic()
+        tracking = False
+        while time.monotonic() - t0 < timeout:
+            self.spin(0.05)
+            for s in self.status[n0:]:
+                if s.startswith("TRACKING"):
+                    tracking = True
+                elif "rejected" in s or s.startswith("FAULT"):
+                    raise RuntimeError(f"{label}: {s}")
+                elif tracking and s.startswith("HOLD"):
+                    return s
+            n0 = len(self.status)
+        raise RuntimeError(f"{label}: no completion within {timeout} s (last status {self.status[-1:]})")
+
+    def goal(self, p) -> None:
+        m = self._Point()
+        m.header.frame_id = "delta_base"
+        m.point.x, m.point.y, m.point.z = (float(x) for x in p)
+        self.goal_pub.publish(m)
+
+    def trajectory(self, traj, rate: float = 1000.0) -> None:
+        from .msgs import cartesian_trajectory_msg
+        t, p, v, a = traj.sample_uniform(rate)
+        self.traj_pub.publish(cartesian_trajectory_msg(t, p, v, a))
+
+
+def plan(cycles: int, quick: bool):
+    from .trajectory import paper_line, pick_and_place
+    P_home = (0.0, 0.0, 0.32)
+    segs = [("line x, 7 m/s", paper_line("x", center=P_home)),
+            ("line y, 7 m/s", paper_line("y", center=P_home))]
+    segs.append((f"pick-and-place x{cycles}", pick_and_place(center=(0.0, 0.0, 0.40), cycles=cycles)))
+    if quick:
+        segs = segs[:1] + segs[2:]
+    return segs
+
+
+def _count(pattern: str, text: str) -> int:
+    m = re.findall(pattern, text)
+    return int(m[-1]) if m else 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="delta-control demo", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime")
+    ap.add_argument("--out", default="out")
+    ap.add_argument("--cycles", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
+    ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
+    ap.add_argument("--spin-margin-us", type=float, default=None, help="override loop.spin_margin_us of both nodes")
+    ap.add_argument("--timeout-ms", type=float, default=None,
+                    help="override the controller's feedback_timeout and the drives' command_timeout")
+    args = ap.parse_args(argv)
+    import os
+
+    import rclpy
+    from .launch import Proc, config, node_cmd, ros_env, start_node
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    if bag.exists():
+        shutil.rmtree(bag)
+    env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "63")))
+    os.environ.update(env)
+    logs = out / "logs"
+    lock = args.mode == "lockstep"
+    say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
+    rec = Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
+                                "--stats", str(out / "recorder_counts.json")], env, logs)
+    overrides_s = {"mode": args.mode}
+    overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
+    if args.spin_margin_us is not None:
+        overrides_s["loop.spin_margin_us"] = overrides_c["loop.spin_margin_us"] = args.spin_margin_us
+    # realtime on this shared 2-core host: one-sided stalls > 10 ms happen about once a second
+    # (shared/research/measurements.md), so the demo widens both watchdogs; the nodes' own
+    # defaults stay at 10 ms and the fault tests check them in lockstep.
+    timeout_ms = args.timeout_ms if args.timeout_ms is not None else (50.0 if args.mode == "realtime" else None)
+    if timeout_ms is not None:
+        overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
+    servo = start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s)
+    ctrl = start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c)
+    procs = [rec, servo, ctrl]
+    rclpy.init(args=["delta_demo"])
+    client = Client()
+    interrupted = False
+    code = 0
+    done_segments = []
+    try:
+        say("waiting for the nodes ...")
+        client.wait_ready(procs)
+        client.spin(1.0 if lock else 1.5)           # let the recorder match every publisher
+        say(f"enable: {client.enable()}")
+        client.spin(0.3)
+        for label, traj in plan(args.cycles, args.quick):
+            p0 = traj.sample(np.array([0.0]))[0][0]
+            say(f"{label}: moving to its start {np.round(p0, 4).tolist()} m")
+            client.run(f"approach to {label}", lambda: client.goal(p0))
+            client.spin(0.1)
+            say(f"{label}: {traj.duration:.3f} s ...")
+            client.run(label, lambda: client.trajectory(traj))
+            done_segments.append(label)
+            client.spin(0.2)
+        say("all segments done; collecting statistics")
+        client.spin(1.2)                              # one more /diagnostics round
+    except KeyboardInterrupt:
+        interrupted = True
+        say("interrupted: stopping every process (the bag is still closed)")
+    except RuntimeError as e:
+        code = 1
+        say(f"FAILED: {e}")
+    finally:
+        diag = dict(client.diag)
+        try:
+            client.node.destroy_node()
+            rclpy.shutdown()
+        except Exception:
+            pass
+        for p in (ctrl, servo):                        # publishers first, then close the bag
+            p.stop(signal.SIGINT)
+        time.sleep(0.3)
+        rec.stop(signal.SIGINT, timeout=30.0)
+    if interrupted:
+        return 130
+    cl, sl = ctrl.log(), servo.log()
+    published_cmd = _count(r"(\d+) commands published", cl)
+    published_fb = _count(r"\((\d+) after the first command\)", sl)
+    counts = json.loads((out / "recorder_counts.json").read_text()) if (out / "recorder_counts.json").exists() else {}
+    extra = {"mode": args.mode, "controller_mode": args.controller_mode, "segments_completed": done_segments,
+             "effort_command_published": published_cmd,
+             "effort_command_recorded": counts.get("/delta/servo/effort_command", 0),
+             "joint_feedback_published_after_first_command": published_fb}
+    # feedback recorded after the first command (the recorder saw the early ones too)
+    (out / "demo_extra.json").write_text(json.dumps(extra))
+    if not bag.exists():
+        say("no bag was written; see the recorder log")
+        return 1
+    from . import report
+    rc = report.main([str(bag), "--out", str(out), "--extra", str(out / "demo_extra.json")])
+    s = json.loads((out / "summary.json").read_text())
+    fb_rec = _feedback_after_first_command(bag)
+    s["joint_feedback_recorded_after_first_command"] = fb_rec
+    s["bag_messages_published"] = published_cmd + published_fb
+    s["bag_messages_recorded"] = s["effort_command_recorded"] + fb_rec
+    (out / "summary.json").write_text(json.dumps(s, indent=2, default=str))
+    from .report import markdown
+    (out / "summary.md").write_text(markdown(s) + "\n")
+    say(f"5 kHz topics: published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']} "
+        f"(effort_command {published_cmd} / {s['effort_command_recorded']}, joint_feedback after the first "
+        f"command {published_fb} / {fb_rec})")
+    say(f"summary: {out / 'summary.md'}, plots in {out}")
+    return code or rc
+
+
+def _feedback_after_first_command(bag: Path) -> int:
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        if "/delta/servo/effort_command" not in conns or "/delta/servo/joint_feedback" not in conns:
+            return 0
+        first = None
+        for c, t, _ in r.messages(connections=[conns["/delta/servo/effort_command"]]):
+            first = t
+            break
+        if first is None:
+            return 0
+        return sum(1 for _c, t, _ in r.messages(connections=[conns["/delta/servo/joint_feedback"]]) if t >= first)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

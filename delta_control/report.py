@@ -1,0 +1,298 @@
+"""``delta-control report BAG [--out DIR]``: plots and a summary of a recorded run.
+
+Writes into DIR (default: next to the bag):
+  path_3d.png, path_axes.png   desired vs actual platform path (3-D and per axis)
+  tracking_error.png           Cartesian tracking error over time, segments shaded
+  torques.png                  per-joint command split into PID and feedforward, drive limits
+  loop_timing.png              command/feedback period histograms, late ticks
+  robot.png                    MuJoCo render of the robot at the peak-speed pose (if offscreen GL works)
+  summary.json, summary.md     per-segment and overall error, loop statistics, message counts
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def read_bag(path: Path) -> dict:
+    """Every message of the package's topics as arrays (receive time in s from the bag start)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    out: dict = {}
+    with AnyReader([path], default_typestore=ts) as r:
+        t0 = r.start_time
+        for conn, t, raw in r.messages():
+            msg = r.deserialize(raw, conn.msgtype)
+            out.setdefault(conn.topic, []).append(((t - t0) * 1e-9, msg))
+        meta = {"duration_s": (r.end_time - r.start_time) * 1e-9,
+                "counts": {c.topic: c.msgcount for c in r.connections}}
+    return {"msgs": out, "meta": meta}
+
+
+def _stamp(m) -> float:
+    return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+
+def extract(bag: dict) -> dict:
+    M = bag["msgs"]
+    d: dict = {}
+
+    def pts(topic, field="point"):
+        rows = [(t, _stamp(m), getattr(m, field).x, getattr(m, field).y, getattr(m, field).z) for t, m in M.get(topic, [])]
+        return np.array(rows) if rows else np.zeros((0, 5))
+    d["platform"] = pts("/controller/platform")
+    d["desired"] = pts("/controller/platform_desired")
+    d["error"] = pts("/controller/tracking_error", "vector")
+    d["true"] = pts("/delta/servo/platform_position")
+    ref = M.get("/controller/reference", [])
+    d["ref_t"] = np.array([t for t, _ in ref])
+    d["ff"] = np.array([list(m.effort) for _, m in ref]).reshape(-1, 3)
+    cmd = M.get("/delta/servo/effort_command", [])
+    d["cmd_t"] = np.array([t for t, _ in cmd])
+    d["cmd"] = np.array([list(m.data)[:3] for _, m in cmd if len(m.data) >= 3]).reshape(-1, 3)
+    fb = M.get("/delta/servo/joint_feedback", [])
+    d["fb_t"] = np.array([t for t, _ in fb])
+    d["status"] = [(t, m.data) for t, m in M.get("/controller/status", [])]
+    d["segments_marks"] = [(t, m.data) for t, m in M.get("/demo/segment", [])]
+    diag = {}
+    for t, m in M.get("/diagnostics", []):
+        for st in m.status:
+            diag[st.name] = {kv.key: kv.value for kv in st.values}
+    d["diag"] = diag
+    return d
+
+
+def segments(d) -> list[dict]:
+    """Windows of TRACKING: from a 'tracking ...' status to the next HOLD/FAULT status.  The
+    label is the latest /demo/segment mark before it (else the status text)."""
+    segs, cur = [], None
+    marks = d["segments_marks"]
+    for t, s in d["status"]:
+        if s.startswith("TRACKING") and cur is None:
+            label = [m for tm, m in marks if tm <= t]
+            cur = {"label": label[-1] if label else s.split(":", 1)[-1].strip()[:60], "t0": t}
+        elif cur is not None and (s.startswith("HOLD") or s.startswith("FAULT")):
+            cur["t1"] = t
+            cur["ended"] = s.split(":")[0]
+            segs.append(cur)
+            cur = None
+    return segs
+
+
+def error_stats(d, t0=-math.inf, t1=math.inf) -> dict:
+    e = d["error"]
+    m = (e[:, 0] >= t0) & (e[:, 0] <= t1)
+    if not m.any():
+        return {"rms_tracking_error_mm": float("nan"), "max_tracking_error_mm": float("nan"), "samples": 0}
+    n = np.linalg.norm(e[m, 2:5], axis=1) * 1e3
+    return {"rms_tracking_error_mm": float(np.sqrt(np.mean(n ** 2))), "max_tracking_error_mm": float(n.max()),
+            "samples": int(m.sum())}
+
+
+def _num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return v
+
+
+def summarize(d, meta, extra: dict | None = None) -> dict:
+    segs = segments(d)
+    out = {"segments": []}
+    for s in segs:
+        st = error_stats(d, s["t0"], s["t1"])
+        out["segments"].append({"label": s["label"], "duration_s": s["t1"] - s["t0"], "ended": s["ended"], **st})
+    # overall = the target segments; approach moves (slow, near-zero error) would dilute it
+    main_segs = [s for s in segs if not s["label"].startswith("approach")] or segs
+    tracked = [s for s in out["segments"] if s["samples"]]
+    if tracked:
+        e = d["error"]
+        m = np.zeros(len(e), bool)
+        for s in main_segs:
+            m |= (e[:, 0] >= s["t0"]) & (e[:, 0] <= s["t1"])
+        n = np.linalg.norm(e[m, 2:5], axis=1) * 1e3
+        out["rms_tracking_error_mm"] = float(np.sqrt(np.mean(n ** 2)))
+        out["max_tracking_error_mm"] = float(n.max())
+    else:
+        out["rms_tracking_error_mm"] = out["max_tracking_error_mm"] = float("nan")
+    c = {k: _num(v) for k, v in d["diag"].get("delta_control: controller", {}).items()}
+    s = {k: _num(v) for k, v in d["diag"].get("delta_control: servo drives", {}).items()}
+    out["pid_rate_hz"] = c.get("pid_rate_hz", float("nan"))
+    out["ff_rate_hz"] = c.get("ff_rate_hz", float("nan"))
+    out["pid_ticks_within_50us_pct"] = c.get("pid_within_50us_pct", float("nan"))
+    out["controller"] = c
+    out["servo"] = s
+    out["bag"] = meta
+    if len(d["cmd_t"]) > 2:
+        dt = np.diff(d["cmd_t"]) * 1e6
+        out["command_period_us"] = {"p50": float(np.percentile(dt, 50)), "p99": float(np.percentile(dt, 99)),
+                                    "max": float(dt.max()), "over_250us": int(np.count_nonzero(dt > 250))}
+    if extra:
+        out.update(extra)
+    return out
+
+
+def markdown(s: dict) -> str:
+    L = ["| segment | duration s | RMS error mm | max error mm | ended |", "|---|---|---|---|---|"]
+    for g in s["segments"]:
+        L.append(f"| {g['label']} | {g['duration_s']:.3f} | {g['rms_tracking_error_mm']:.3f} | "
+                 f"{g['max_tracking_error_mm']:.3f} | {g['ended']} |")
+    L.append(f"| **all target segments** (approach moves excluded) | | **{s['rms_tracking_error_mm']:.3f}** | "
+             f"**{s['max_tracking_error_mm']:.3f}** | |")
+    L += ["", "| loop statistic | value |", "|---|---|"]
+    keys = [("pid_rate_hz", "PID rate, Hz"), ("ff_rate_hz", "feedforward rate, Hz"),
+            ("pid_ticks_within_50us_pct", "PID ticks within 50 us of deadline, %")]
+    for k, name in keys:
+        v = s.get(k)
+        if isinstance(v, float) and math.isnan(v):
+            v = "n/a (lockstep: one tick per feedback)"
+        L.append(f"| {name} | {v:.1f} |" if isinstance(v, float) else f"| {name} | {v} |")
+    c = s.get("controller", {})
+    for k in ("pid_period_p50_us", "pid_period_p99_us", "pid_late_ticks", "pid_missed", "pid_work_p99_us",
+              "core_tick_p99_us", "ff_tick_p99_us", "feedback_age_p50_us", "feedback_age_p99_us"):
+        if k in c:
+            L.append(f"| {k} | {c[k]:.4g} |" if isinstance(c[k], float) else f"| {k} | {c[k]} |")
+    sv = s.get("servo", {})
+    for k in ("real_time_factor", "dropped_periods", "closure_error_mm", "commands_rejected"):
+        if k in sv:
+            L.append(f"| servo {k} | {sv[k]:.4g} |" if isinstance(sv[k], float) else f"| servo {k} | {sv[k]} |")
+    for k in ("bag_messages_published", "bag_messages_recorded"):
+        if k in s:
+            L.append(f"| {k} | {s[k]} |")
+    return "\n".join(L)
+
+
+def plot_all(d, segs, out: Path, limit: float) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    made = []
+    P, D = d["platform"], d["desired"]
+    if len(P) and len(D):
+        fig = plt.figure(figsize=(6.5, 5.5))
+        ax = fig.add_subplot(projection="3d")
+        ax.plot(D[:, 2], D[:, 3], D[:, 4], "k-", lw=1.0, label="desired")
+        ax.plot(P[:, 2], P[:, 3], P[:, 4], "r--", lw=0.8, label="actual (FK of encoders)")
+        ax.invert_zaxis()
+        ax.set_xlabel("x [m]"); ax.set_ylabel("y [m]"); ax.set_zlabel("z [m] (down)")
+        ax.legend(); ax.set_title("platform path")
+        fig.tight_layout(); fig.savefig(out / "path_3d.png", dpi=100); plt.close(fig)
+        made.append("path_3d.png")
+        fig, axs = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
+        for k, name in enumerate("xyz"):
+            axs[k].plot(D[:, 0], D[:, 2 + k], "k-", lw=1.0, label="desired")
+            axs[k].plot(P[:, 0], P[:, 2 + k], "r--", lw=0.8, label="actual")
+            axs[k].set_ylabel(f"{name} [m]"); axs[k].grid(alpha=0.3)
+        axs[0].legend(loc="upper right"); axs[-1].set_xlabel("time [s]")
+        fig.tight_layout(); fig.savefig(out / "path_axes.png", dpi=100); plt.close(fig)
+        made.append("path_axes.png")
+    E = d["error"]
+    if len(E):
+        fig, ax = plt.subplots(figsize=(10, 3.6))
+        ax.plot(E[:, 0], np.linalg.norm(E[:, 2:5], axis=1) * 1e3, lw=0.7)
+        for s in segs:
+            ax.axvspan(s["t0"], s["t1"], color="tab:green", alpha=0.12)
+            ax.text(s["t0"], ax.get_ylim()[1] * 0.92, s["label"][:18], fontsize=7)
+        ax.set_xlabel("time [s]"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
+        ax.set_title("Cartesian tracking error (shaded: tracked segments)")
+        fig.tight_layout(); fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
+        made.append("tracking_error.png")
+    if len(d["cmd"]) and len(d["ff"]):
+        fig, axs = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+        for j in range(3):
+            ff = np.interp(d["cmd_t"], d["ref_t"], d["ff"][:, j])
+            axs[j].plot(d["cmd_t"], d["cmd"][:, j], lw=0.8, label="command (total)")
+            axs[j].plot(d["cmd_t"], ff, lw=0.8, label="feedforward")
+            axs[j].plot(d["cmd_t"], d["cmd"][:, j] - ff, lw=0.8, label="PID part")
+            for s_ in (1, -1):
+                axs[j].axhline(s_ * limit, color="r", ls=":", lw=1)
+            axs[j].set_ylabel(f"joint {j + 1} [N m]"); axs[j].grid(alpha=0.3)
+        axs[0].legend(loc="upper right", fontsize=8); axs[-1].set_xlabel("time [s]")
+        axs[0].set_title(f"joint torques (drive limit +-{limit:g} N m dotted)")
+        fig.tight_layout(); fig.savefig(out / "torques.png", dpi=100); plt.close(fig)
+        made.append("torques.png")
+    if len(d["cmd_t"]) > 2:
+        fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+        for ax, (t, name) in zip(axs, ((d["cmd_t"], "effort command"), (d["fb_t"], "joint feedback"))):
+            if len(t) < 3:
+                continue
+            dt = np.diff(t) * 1e6
+            late = np.count_nonzero(dt > 250)
+            ax.hist(np.clip(dt, 0, 1000), bins=100, log=True)
+            ax.set_title(f"{name}: arrival period (p50 {np.percentile(dt, 50):.0f} us, {late} > 250 us)")
+            ax.set_xlabel("period [us] (clipped at 1000)")
+        fig.tight_layout(); fig.savefig(out / "loop_timing.png", dpi=100); plt.close(fig)
+        made.append("loop_timing.png")
+    return made
+
+
+def render_robot(d, out: Path, params) -> str:
+    """A MuJoCo picture of the robot at the fastest point of the run (needs offscreen GL)."""
+    import os
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from .mjcf import MjDelta
+    from .model import DeltaRobot
+    P = d["desired"]
+    if len(P) < 3:
+        return "no path"
+    v = np.linalg.norm(np.diff(P[:, 2:5], axis=0), axis=1)
+    p = P[int(np.argmax(v)), 2:5]
+    sim = MjDelta(params, "full")
+    sim.set_configuration(DeltaRobot(params).inverse_kinematics(p), p)
+    mujoco.mj_forward(sim.model, sim.data)
+    with mujoco.Renderer(sim.model, 480, 640) as r:
+        cam = mujoco.MjvCamera()
+        cam.lookat[:] = [0, 0, 0.25]; cam.distance = 1.3; cam.azimuth = 60; cam.elevation = 20
+        r.update_scene(sim.data, cam)
+        img = r.render()
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    plt.imsave(out / "robot.png", img[::-1])       # world z points down: flip to hang the robot
+    return "robot.png"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="delta-control report", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("bag")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--extra", default=None, help="JSON file whose keys are merged into the summary")
+    args = ap.parse_args(argv)
+    from .params import DeltaParams
+    bag_path = Path(args.bag)
+    out = Path(args.out) if args.out else bag_path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"[report] reading {bag_path} ...", flush=True)
+    try:
+        bag = read_bag(bag_path)
+    except Exception as e:
+        print(f"[report] cannot read {bag_path}: {e}", file=sys.stderr)
+        return 2
+    d = extract(bag)
+    extra = json.loads(Path(args.extra).read_text()) if args.extra else None
+    s = summarize(d, bag["meta"], extra)
+    P = DeltaParams.default()
+    made = plot_all(d, segments(d), out, P.drive_torque_limit)
+    try:
+        made.append(render_robot(d, out, P))
+    except Exception as e:          # no EGL/OSMesa on this machine: say so, keep the rest
+        s["robot_render"] = f"skipped: {type(e).__name__}: {str(e)[:120]}"
+    s["plots"] = made
+    (out / "summary.json").write_text(json.dumps(s, indent=2, default=str))
+    (out / "summary.md").write_text(markdown(s) + "\n")
+    print(markdown(s))
+    print(f"[report] wrote {', '.join(made)}, summary.json, summary.md to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
