@@ -216,9 +216,8 @@ class ControllerCore:
     def _counted(self, fn):
         try:
             return fn()
-        except TrajectoryRejected as e:
-            self.rejected += 1
-            self._event(f"trajectory rejected: {e}")
+        except TrajectoryRejected:
+            self.rejected += 1          # the caller reports it (exception message)
             raise
 
     def install(self, ref: Reference, now: float):

@@ -171,6 +171,7 @@ class ControllerNode:
         self.ff_us = collections.deque(maxlen=5000)
         self.fresh = 0
         self._last_status = None
+        self._status_queue = collections.deque()
         self._stop = threading.Event()
         self.loop = None
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
@@ -346,7 +347,7 @@ class ControllerNode:
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):
         self.log.error(f"{what} rejected: {msg}; robot keeps {self.core.state}")
-        self._status_text = f"{self.core.state}: {what} rejected: {msg}"
+        self._status_queue.append(f"{self.core.state}: {what} rejected: {msg}")
 
     def _start_time(self, header):
         """Controller (sim) time at which the trajectory starts: now + start_lead, or the
@@ -504,6 +505,8 @@ class ControllerNode:
                 self.log.error(line)
             else:
                 self.log.info(line)
+        while self._status_queue:                 # rejections: every one is announced
+            self.status_pub.publish(self._String(data=self._status_queue.popleft()))
         text = f"{self.core.state}: {self.core.reason}"
         if text != self._last_status:
             self._last_status = text

@@ -1,0 +1,78 @@
+"""Helpers for tests that start the package's nodes as processes (own ROS_DOMAIN_ID each)."""
+import itertools
+import os
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile
+
+from delta_control.launch import config, ros_env, start_node
+
+_domain = itertools.count(int(os.environ.get("DELTA_TEST_DOMAIN_BASE", "120")) + (os.getpid() % 20) * 5)
+
+
+class RosRig:
+    """Nodes as processes plus an in-test client node; everything on a private domain."""
+
+    def __init__(self, tmp_path: Path):
+        self.domain = next(_domain) % 200 + 20
+        self.env = ros_env(self.domain)
+        self.logs = tmp_path / "logs"
+        self.procs = []
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.node = rclpy.create_node("test_client", context=self.ctx)
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.status = []
+        from std_msgs.msg import String
+        self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
+                                      QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.diag = {}
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def start(self, name, module, files=(), **overrides):
+        p = start_node(name, module, self.logs, self.env, [config(f) for f in files], overrides)
+        self.procs.append(p)
+        return p
+
+    def spin(self, seconds):
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def wait(self, cond, timeout, what):
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if cond():
+                return
+            self.ex.spin_once(timeout_sec=0.02)
+        logs = "\n".join(f"--- {p.name}\n{p.log()[-1500:]}" for p in self.procs)
+        raise AssertionError(f"timed out waiting for {what}\n{logs}")
+
+    def call(self, srv_type, name, req, timeout=10.0):
+        cli = self.node.create_client(srv_type, name)
+        self.wait(cli.service_is_ready, timeout, f"service {name}")
+        fut = cli.call_async(req)
+        self.wait(fut.done, timeout, f"answer from {name}")
+        return fut.result()
+
+    def publisher(self, msg_type, topic, depth=10):
+        return self.node.create_publisher(msg_type, topic, depth)
+
+    def wait_status(self, prefix, timeout=30.0, start=0):
+        self.wait(lambda: any(s.startswith(prefix) for s in self.status[start:]), timeout, f"status {prefix!r}")
+        return next(s for s in self.status[start:] if s.startswith(prefix))
+
+    def close(self):
+        for p in self.procs:
+            p.stop()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)

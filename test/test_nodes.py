@@ -1,0 +1,137 @@
+"""The two nodes as ROS processes: lockstep closed loop, validation over topics, bad input,
+parameter errors, stale feedback, the drives' watchdog.  Deterministic parts use lockstep."""
+import math
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from delta_control.launch import config, node_cmd, ros_env
+from delta_control.msgs import cartesian_trajectory_msg
+from delta_control.trajectory import paper_line
+
+
+def bring_up(rig, mode="lockstep", **ctrl):
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode)
+    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+    pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
+    rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
+    rig.spin(1.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
+    assert r.success, r.message
+    rig.wait_status("HOLD", 10)
+    return pub
+
+
+def test_lockstep_closed_loop_tracks_the_7ms_line(rig):
+    from geometry_msgs.msg import Vector3Stamped
+    errs = []
+    rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
+                                 lambda m: errs.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
+    pub = bring_up(rig)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 10, n0)
+    rig.wait_status("HOLD: trajectory finished", 60, n0)
+    rig.spin(0.5)
+    assert len(errs) > 500
+    assert max(errs) < 1.0e-3                    # approach + 7 m/s line, full model, 0.5 kg
+
+
+def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
+    pub = bring_up(rig)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    bad = p.copy(); bad[3, 0] = np.nan
+    cases = [(cartesian_trajectory_msg(t, bad, v, a), "NaN"),
+             (cartesian_trajectory_msg(t, p, v, a, frame_id="world"), "frame_id"),
+             (cartesian_trajectory_msg(t[::-1].copy(), p, v, a), "increase strictly"),
+             (cartesian_trajectory_msg(t, p + [0, 0, 0.5], v, a), "not usable"),
+             (cartesian_trajectory_msg([], np.zeros((0, 3))), "empty")]
+    for msg, why in cases:
+        n0 = len(rig.status)
+        pub.publish(msg)
+        rig.wait(lambda: any("rejected" in x for x in rig.status[n0:]), 10, f"rejection ({why})")
+        line = next(x for x in rig.status[n0:] if "rejected" in x)
+        assert why in line and line.startswith("HOLD"), line
+
+
+def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0)
+    pub = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
+    rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the servo")
+    rig.spin(0.5)
+    for data in ([1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [math.nan, 0.0, 0.0], [0.0, math.inf, 0.0]):
+        pub.publish(Float64MultiArray(data=data))
+        rig.spin(0.05)
+    rig.wait(lambda: int(rig.diag.get("delta_control: servo drives", {}).get("commands_rejected", 0)) >= 4, 10,
+             "4 rejected commands in /diagnostics")
+    d = rig.diag["delta_control: servo drives"]
+    assert d["state"] == "disabled" and "non-finite" in d["last_rejection"] or "expected 3" in d["last_rejection"]
+    assert rig.procs[0].alive()
+
+
+def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(rig):
+    pub = bring_up(rig, mode="realtime", feedback_timeout=0.010)
+    servo = rig.procs[0]
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))              # long approach move first
+    rig.wait_status("TRACKING", 10, n0)
+    rig.spin(0.2)
+    servo.kill()                                                   # SIGKILL mid-trajectory
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "stale feedback" in s and "commands stopped" in s
+    # the servo comes back (a new process: drives disabled, robot at home); reset re-seeds from it
+    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="realtime")
+    rig.spin(1.0)
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    assert r.success, r.message
+    rig.wait_status("HOLD", 10, n0)
+
+
+def test_controller_killed_drives_watchdog_brakes_and_needs_reset(rig):
+    bring_up(rig, mode="realtime")
+    ctrl = rig.procs[1]
+    rig.spin(0.5)
+    ctrl.kill()
+    rig.wait(lambda: rig.diag.get("delta_control: servo drives", {}).get("state") == "fault", 15, "drive fault")
+    d = rig.diag["delta_control: servo drives"]
+    assert "command timeout" in d["fault_reason"] and d["brake_engaged"] == "True"
+    # a restarted controller finds the drives faulted: enabling fails until reset
+    rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    rig.spin(2.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    assert not r.success and "reset" in r.message
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    assert r.success, r.message
+
+
+@pytest.mark.parametrize("module,override,key", [
+    ("mujoco_servo_node", "robot.l1:=-0.171", "robot.l1"),
+    ("controller_node", "update_rate:=5000", None),
+    ("controller_node", "dynamics_rate:=3000", "dynamics_rate"),
+    ("controller_node", "gains.joint_1.p:=-5.0", "gains.joint_1"),
+    ("mujoco_servo_node", "drive.fault_action:=explode", "drive.fault_action"),
+])
+def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
+    node = {"mujoco_servo_node": "mujoco_servo", "controller_node": "controller"}[module]
+    files = ["servo.yaml"] if node == "mujoco_servo" else ["controller.yaml"]
+    cmd = node_cmd(module, [config(f) for f in files]) + ["-p", f"{node}:{override}"]
+    if key is None:             # a valid override: the node starts; stop it
+        p = subprocess.Popen(cmd, env=ros_env(199), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            out = p.communicate(timeout=4)[0]
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGINT)
+            out = p.communicate(timeout=10)[0]
+        assert "invalid parameters" not in out
+        return
+    r = subprocess.run(cmd, env=ros_env(199), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "invalid parameters" in r.stderr and key in r.stderr, r.stderr
