@@ -49,7 +49,12 @@ def _line_ends(args):
 
 def validate_offline(robot, cfg, t, p, v, a):
     """Validate like the controller would from HOLD at the trajectory's start.  Returns the Reference."""
-    from .control import ControllerCore
+    from .control import ControllerCore, TrajectoryRejected
+    if not np.isfinite(p[0]).all():
+        raise TrajectoryRejected(f"start point {p[0]} is not finite")
+    code, reason = robot.workspace_check(p[0])
+    if code:
+        raise TrajectoryRejected(f"start {np.round(p[0], 4).tolist()} m is not usable ({reason})")
     core = ControllerCore(robot, cfg)
     core._hold_at(robot.inverse_kinematics(p[0]), np.zeros(3), 0.0)
     return core.prepare_cartesian(t, p, v, a, start=0.0, label="offline")

@@ -1,0 +1,145 @@
+"""The user's workflow: record bags (round trip at 5 kHz, SIGKILL), publish trajectories from the
+command line, colcon build, and one short end-to-end demo in lockstep mode."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from delta_control.launch import ros_env
+
+PY = sys.executable
+REPO = Path(__file__).resolve().parents[1]
+
+
+def pump(rig, seconds, n_per_topic_rate=5000):
+    """Publish JointState + Float64MultiArray at 5 kHz from a deadline thread; return the count."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from delta_control.ros_common import HOT_PUB
+    from delta_control.rt_loop import DeadlineLoop
+    p1 = rig.node.create_publisher(JointState, "/delta/servo/joint_feedback", HOT_PUB)
+    p2 = rig.node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", HOT_PUB)
+    rig.wait(lambda: p1.get_subscription_count() and p2.get_subscription_count(), 15, "the recorder")
+    time.sleep(0.5)
+    m = JointState(name=["a", "b", "c"], position=[0.0, 0.0, 0.0])
+    c = Float64MultiArray(data=[1.0, 2.0, 3.0])
+    n = [0]
+
+    def work(_t):
+        m.position = [float(n[0]), 0.0, 0.0]
+        p1.publish(m)
+        p2.publish(c)
+        n[0] += 1
+    loop = DeadlineLoop(1.0 / n_per_topic_rate, work).start()
+    time.sleep(seconds)
+    loop.stop()
+    time.sleep(0.5)
+    return n[0]
+
+
+def recorder(rig, out, extra=()):
+    cmd = [PY, "-m", "delta_control.bag_recorder", "-o", str(out), "--topics", "/delta/servo/joint_feedback",
+           "/delta/servo/effort_command", *extra]
+    return subprocess.Popen(cmd, env=rig.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def read_positions(bag):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        conns = [c for c in r.connections if c.topic == "/delta/servo/joint_feedback"]
+        return [r.deserialize(raw, c.msgtype).position[0] for c, _, raw in r.messages(connections=conns)], \
+            {c.topic: c.msgcount for c in r.connections}
+
+
+def test_recorder_round_trip_at_5khz(rig, tmp_path):
+    bag = tmp_path / "bag"
+    rec = recorder(rig, bag)
+    sent = pump(rig, 3.0)
+    rec.send_signal(signal.SIGINT)
+    out = rec.communicate(timeout=30)[0]
+    assert rec.returncode == 0, out
+    pos, counts = read_positions(bag)
+    # contents: the sequence numbers come back in order, nothing duplicated
+    assert pos == sorted(pos) and len(set(pos)) == len(pos)
+    assert counts["/delta/servo/joint_feedback"] == counts["/delta/servo/effort_command"] == len(pos)
+    assert len(pos) >= 0.99 * sent, f"recorded {len(pos)} of {sent}"
+    meta = (bag / "metadata.yaml").read_text()
+    assert "version: 9" in meta and "storage_identifier: mcap" in meta and "RIHS01_" in meta
+    assert "reliability: reliable" in meta
+
+
+def test_recorder_killed_with_sigkill_leaves_a_recoverable_bag(rig, tmp_path):
+    bag = tmp_path / "bag"
+    rec = recorder(rig, bag)
+    sent = pump(rig, 3.0)
+    rec.kill()
+    rec.wait()
+    assert not (bag / "metadata.yaml").exists()        # no clean close happened
+    r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "--recover", str(bag)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    pos, counts = read_positions(tmp_path / "bag_recovered")
+    assert len(pos) > 0.5 * sent                         # all complete chunks: > 1 s of 3 s here
+    assert pos == sorted(pos)
+
+
+def test_recorder_refuses_an_unwritable_or_existing_path(rig, tmp_path):
+    for out, why in ((tmp_path / "missing_dir" / "bag", "does not exist"), (tmp_path, "exists")):
+        r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "-o", str(out), "--duration", "1"],
+                           env=rig.env, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and why in r.stderr, r.stderr
+
+
+def test_trajectory_publisher_validates_before_publishing():
+    ok = subprocess.run([PY, "-m", "delta_control.trajectory_publisher", "--dry-run", "line", "--axis", "y"],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and "joint 1 torque" in ok.stdout and "7.000 m/s" in ok.stdout
+    bad = subprocess.run([PY, "-m", "delta_control.trajectory_publisher", "--dry-run", "line", "--center", "0", "0",
+                          "0.5"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 3 and "REJECTED" in bad.stderr and "not usable" in bad.stderr
+
+
+def test_colcon_build_installs_the_executables(tmp_path):
+    colcon = Path(PY).parent / "colcon"
+    r = subprocess.run([str(colcon), "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(REPO),
+                        "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    lib = tmp_path / "install" / "delta_control" / "lib" / "delta_control"
+    for exe in ("controller", "mujoco_servo", "trajectory_publisher", "bag_recorder", "delta-control"):
+        assert (lib / exe).is_file(), f"{exe} missing in {sorted(p.name for p in lib.iterdir())}"
+    share = tmp_path / "install" / "delta_control" / "share"
+    assert (share / "ament_index" / "resource_index" / "packages" / "delta_control").is_file()
+    assert (share / "delta_control" / "config" / "delta.yaml").is_file()
+    # the installed executable runs from the install tree and finds its packaged config
+    site = next((tmp_path / "install" / "delta_control" / "lib").glob("python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=str(site))
+    r = subprocess.run([str(lib / "delta-control"), "mjcf", "--variant", "simplified"], capture_output=True,
+                       text=True, env=env, timeout=60, cwd=tmp_path)
+    assert r.returncode == 0 and "<mujoco" in r.stdout, r.stderr
+
+
+def test_demo_end_to_end_in_lockstep(tmp_path):
+    env = ros_env(190 + os.getpid() % 9)
+    r = subprocess.run([PY, "-m", "delta_control.cli", "demo", "--mode", "lockstep", "--quick", "--cycles", "1",
+                        "--out", str(tmp_path)], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    labels = [g["label"] for g in s["segments"]]
+    assert "line x, 7 m/s" in labels and "pick-and-place x1" in labels
+    line = next(g for g in s["segments"] if g["label"] == "line x, 7 m/s")
+    assert line["rms_tracking_error_mm"] < 0.5 and line["ended"] == "HOLD"
+    assert s["bag_messages_recorded"] >= 0.99 * s["bag_messages_published"] > 1000
+    for k in ("rms_tracking_error_mm", "max_tracking_error_mm", "pid_rate_hz", "ff_rate_hz",
+              "pid_ticks_within_50us_pct", "bag_messages_published", "bag_messages_recorded"):
+        assert k in s
+    for png in ("path_3d.png", "tracking_error.png", "torques.png", "loop_timing.png"):
+        assert (tmp_path / png).stat().st_size > 10000
