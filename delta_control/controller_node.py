@@ -304,33 +304,41 @@ class ControllerNode:
 
     # ------------------------------------------------------------ lockstep loop (one tick per feedback)
     def _run_lockstep(self):
+        """One tick per new feedback.  Stale = a command sent and no newer state within
+        lockstep_feedback_timeout (wall): the sim only advances on commands, so time since the
+        last new state means nothing while nobody commands (e.g. before enable)."""
         from builtin_interfaces.msg import Time
         self._sim_stamp = Time()
-        last_new = time.monotonic()
         last_stamp = -1.0
         commanded_stamp = -1.0
+        sent_at = None                  # wall time of the command still waiting for its answer
         n = 0
+        limit = self.shell["lockstep_feedback_timeout"]
         while not self._stop.is_set():
             f = self._take_feedback()
             if f is None:
                 self._service_ops()
-                if (self.core.state in ("HOLD", "TRACKING")
-                        and time.monotonic() - last_new > self.shell["lockstep_feedback_timeout"]):
-                    self.core.fault(f"stale feedback: no joint feedback for {time.monotonic() - last_new:.2f} s "
-                                    f"(lockstep limit {self.shell['lockstep_feedback_timeout']} s); commands stopped")
-                # a state that was never answered (e.g. enable happened after it arrived): answer it now
+                if (sent_at is not None and self.core.state in ("HOLD", "TRACKING")
+                        and time.monotonic() - sent_at > limit):
+                    self.core.fault(f"stale feedback: no answer to the last command for "
+                                    f"{time.monotonic() - sent_at:.2f} s (lockstep limit {limit} s); commands stopped")
+                    sent_at = None
+                # a state that was never answered (e.g. enable came after it arrived): answer it now
                 if self.fb is not None and commanded_stamp < last_stamp and self.core.state in ("HOLD", "TRACKING"):
                     f = self.fb
                 else:
                     time.sleep(20e-6)
                     continue
             stamp = f[2]
-            if stamp > last_stamp:
-                last_new = time.monotonic()
+            if stamp < last_stamp - 0.5 * self.cfg.dt:
+                # sim time went backwards: the servo was restarted; its states are all new
+                self.core._event(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
+                last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp = f, max(last_stamp, stamp)
             self.fb_count += 1
             if stamp <= commanded_stamp:
                 continue                       # a republished state we already answered
+            sent_at = None
             self.now = stamp
             s = int(round(stamp * 1e9))
             self._sim_stamp.sec, self._sim_stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
@@ -339,6 +347,7 @@ class ControllerNode:
             if tau is not None:
                 self._command(tau, stamp)
                 commanded_stamp = stamp
+                sent_at = time.monotonic()
             k = n % self.shell["state_decimation"]
             n += 1
             if k < 3:
@@ -446,14 +455,15 @@ class ControllerNode:
         their own executor thread, so this wait never starves the main executor's work."""
         if not client.wait_for_service(timeout_sec=timeout):
             return False, f"{what}: service {client.srv_name} not available"
-        done = threading.Event()
-        fut = client.call_async(req)
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
+        for attempt in (1, 2):      # a request sent just after discovery can be lost: retry once
+            done = threading.Event()
+            fut = client.call_async(req)
+            fut.add_done_callback(lambda _f: done.set())
+            if done.wait(timeout / 2):
+                r = fut.result()
+                return r.success, r.message
             fut.cancel()
-            return False, f"{what}: no answer from {client.srv_name} within {timeout} s"
-        r = fut.result()
-        return r.success, r.message
+        return False, f"{what}: no answer from {client.srv_name} within {timeout} s (2 attempts)"
 
     def _srv_enable(self, req, resp):
         if req.data:

@@ -77,7 +77,9 @@ def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
 
 
 def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(rig):
-    pub = bring_up(rig, mode="realtime", feedback_timeout=0.010)
+    """Lockstep, so that load on the test machine cannot fake or hide a gap (the realtime
+    detection time is measured in bench/fault_bench.py)."""
+    pub = bring_up(rig, mode="lockstep", lockstep_feedback_timeout=0.5)
     servo = rig.procs[0]
     t, p, v, a = paper_line("x").sample_uniform(1000)
     n0 = len(rig.status)
@@ -88,11 +90,21 @@ def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(
     s = rig.wait_status("FAULT", 10, n0)
     assert "stale feedback" in s and "commands stopped" in s
     # the servo comes back (a new process: drives disabled, robot at home); reset re-seeds from it
-    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="realtime")
-    rig.spin(1.0)
+    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="lockstep")
+    rig.spin(1.5)
+    n1 = len(rig.status)
     r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
     assert r.success, r.message
-    rig.wait_status("HOLD", 10, n0)
+    rig.wait_status("HOLD: fault reset", 10, n1)
+    rig.spin(1.0)
+    assert not any(s.startswith("FAULT") for s in rig.status[n1:])
+    # no jump: the new reference is the restarted robot's measured position (home), and it holds
+    from geometry_msgs.msg import Vector3Stamped
+    errs = []
+    rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
+                                 lambda m: errs.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 100)
+    rig.spin(1.0)
+    assert errs and max(errs) < 0.1e-3
 
 
 def test_controller_killed_drives_watchdog_brakes_and_needs_reset(rig):
