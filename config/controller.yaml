@@ -36,3 +36,4 @@ controller:
     loop:
       spin_margin_us: 20.0       # busy-wait before each deadline (bench/loop_bench.py: 150 us costs the CPU the recorder needs)
       gc_mode: freeze
+      switch_interval_us: 500.0  # GIL hand-over: validation in the I/O thread yields to the loop within 0.5 ms

@@ -96,7 +96,9 @@ def _build(node, ros):
         start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
                               description="s from receipt to the start of a preempting trajectory"))
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
-                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
+                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
+                       switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
+                                                     description="GIL switch interval (0 = CPython's 5 ms)"))
     return DeltaRobot(P), cfg, shell, opts
 
 
@@ -135,9 +137,15 @@ class ControllerNode:
         self.err_pub = self.rt_node.create_publisher(Vector3Stamped, f"{base}/tracking_error", ros.STATE)
         self.status_pub = self.node.create_publisher(String, "~/status", ros.LATCHED)
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.node.create_subscription(MultiDOFJointTrajectory, "~/cartesian_trajectory", self._on_cartesian, 10)
-        self.node.create_subscription(JointTrajectory, "~/joint_trajectory", self._on_joint, 10)
-        self.node.create_subscription(PointStamped, "~/goal", self._on_goal, 10)
+        # targets are coalesced: callbacks keep only the newest, a timer validates it (a burst of
+        # messages must not hold the GIL away from the 5 kHz loop one validation after another)
+        self._inbox = None
+        self.superseded = 0
+        self.node.create_subscription(MultiDOFJointTrajectory, "~/cartesian_trajectory",
+                                      lambda m: self._receive(self._on_cartesian, m), 100)
+        self.node.create_subscription(JointTrajectory, "~/joint_trajectory", lambda m: self._receive(self._on_joint, m), 100)
+        self.node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
+        self.node.create_timer(0.005, self._validate_newest)
         self.node.create_service(SetBool, "~/enable", self._srv_enable)
         self.node.create_service(Trigger, "~/reset", self._srv_reset)
         # servo service clients on a node of their own with its own executor thread (see _call)
@@ -171,6 +179,7 @@ class ControllerNode:
         self.ff_us = collections.deque(maxlen=5000)
         self.fresh = 0
         self._last_status = None
+        self.fault_wall_time = 0.0
         self._status_queue = collections.deque()
         self._stop = threading.Event()
         self.loop = None
@@ -262,7 +271,10 @@ class ControllerNode:
 
     def _step_core(self, now, q, v, fb_time):
         t0 = time.perf_counter_ns()
+        was = self.core.state
         tau = self.core.tick(now, q, v, fb_time)
+        if self.core.state == "FAULT" and was != "FAULT":
+            self.fault_wall_time = time.time()        # for measured detection times (bench)
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
         if self.core.did_ff:
@@ -320,6 +332,7 @@ class ControllerNode:
                 self._service_ops()
                 if (sent_at is not None and self.core.state in ("HOLD", "TRACKING")
                         and time.monotonic() - sent_at > limit):
+                    self.fault_wall_time = time.time()
                     self.core.fault(f"stale feedback: no answer to the last command for "
                                     f"{time.monotonic() - sent_at:.2f} s (lockstep limit {limit} s); commands stopped")
                     sent_at = None
@@ -386,6 +399,18 @@ class ControllerNode:
         self.pending.append(ref)
         self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * self.cfg.dt:.3f} s, starts in "
                       f"{1e3 * (ref.t0 - self.now):.1f} ms")
+
+    def _receive(self, handler, msg):
+        if self._inbox is not None:
+            self.superseded += 1
+            self._status_queue.append(f"{self.core.state}: target superseded by a newer one before validation "
+                                      f"({self.superseded} so far)")
+        self._inbox = (handler, msg)
+
+    def _validate_newest(self):
+        item, self._inbox = self._inbox, None
+        if item is not None:
+            item[0](item[1])
 
     def _on_cartesian(self, msg):
         def fn():
@@ -545,7 +570,8 @@ class ControllerNode:
         c = self.core
         vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell["loop_mode"],
                 "commands_published": self.commands, "feedback_received": self.fb_count,
-                "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected}
+                "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
+                "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded}
         vals.update(self.loop_statistics())
         level = 2 if c.state == "FAULT" else 0
         arr = self._DiagArray()

@@ -126,6 +126,7 @@ class ServoNode:
         self._period_ns = int(round(self.cfg["period"] * 1e9))
         self.catchup_periods = 0          # periods run late to keep sim time = wall time
         self.dropped_periods = 0          # periods dropped from sim time (stall > max_catchup)
+        self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
         if self.cfg["start_enabled"]:
             self.sim.enable()
         self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
@@ -229,7 +230,10 @@ class ServoNode:
             due = self.cfg["max_catchup"]
         if due > 1:
             self.catchup_periods += due - 1
+        was = self.sim.drives.state
         fb = self.sim.step(max(1, int(due)))
+        if fb.state == "fault" and was != "fault":
+            self.fault_wall_time = time.time()
         self._publish(fb, stamp_sim=True)
 
     def _run_lockstep(self):
@@ -262,6 +266,7 @@ class ServoNode:
                 "commands_rejected": dr.rejected, "last_rejection": dr.last_reject,
                 "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
                 "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
+                "fault_wall_time": self.fault_wall_time,
                 "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"]}
         if self.loop is not None:
             st = self.loop.stats.summary()

@@ -106,7 +106,11 @@ def diag_status(name: str, hardware_id: str, level: int, message: str, values: d
     st = DiagnosticStatus()
     st.level = bytes([level]) if isinstance(DiagnosticStatus().level, bytes) else level
     st.name, st.hardware_id, st.message = name, hardware_id, message
-    st.values = [KeyValue(key=str(k), value=(f"{v:.6g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.6f}" if abs(v) >= 1e6 else f"{v:.6g}"     # epoch times keep their microseconds
+        return str(v)
+    st.values = [KeyValue(key=str(k), value=fmt(v)) for k, v in values.items()]
     return st
 
 
