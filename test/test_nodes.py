@@ -147,3 +147,46 @@ def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
     r = subprocess.run(cmd, env=ros_env(199), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "invalid parameters" in r.stderr and key in r.stderr, r.stderr
+
+
+def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
+    pub = bring_up(rig, mode="lockstep")
+    t, p, v, a = paper_line("x").sample_uniform(100)
+    bad = p.copy(); bad[2, 2] = np.nan
+    msgs = [cartesian_trajectory_msg(t, p, v, a), cartesian_trajectory_msg(t, bad, v, a)]
+    for k in range(300):
+        pub.publish(msgs[k % 2])
+        rig.ex.spin_once(timeout_sec=0)
+    rig.spin(2.0)
+    rig.wait(lambda: rig.status and rig.status[-1].startswith(("HOLD", "TRACKING")), 60, "controller settles")
+    assert not any(s.startswith("FAULT") for s in rig.status)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))      # still answers services
+    assert r.success
+
+
+def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
+    from trajectory_msgs.msg import JointTrajectory
+    from delta_control.msgs import joint_trajectory_msg
+    bring_up(rig, mode="lockstep")
+    pub = rig.publisher(JointTrajectory, "/controller/joint_trajectory")
+    rig.wait(lambda: pub.get_subscription_count() > 0, 10, "joint trajectory subscriber")
+    q = np.zeros((3, 3)) + 0.07
+    for msg, why in ((joint_trajectory_msg([0.1, 0.2, 0.3], q, names=("a", "b", "c")), "joint_names"),
+                     (joint_trajectory_msg([0.1, 0.2, 0.3], np.zeros((3, 2)), names=("joint_1", "joint_2", "joint_3")), "3 values")):
+        n0 = len(rig.status)
+        pub.publish(msg)
+        rig.wait(lambda: any("rejected" in s for s in rig.status[n0:]), 10, why)
+        assert why in next(s for s in rig.status[n0:] if "rejected" in s)
+
+
+def test_start_order_controller_first_servo_later(rig):
+    ctrl = rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    rig.spin(3.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
+    assert not r.success and "no joint feedback" in r.message          # nothing to hold yet: refused
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime")
+    rig.spin(2.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
+    assert r.success, r.message
+    rig.wait_status("HOLD", 10)
+    assert ctrl.alive()
