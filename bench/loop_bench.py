@@ -85,12 +85,13 @@ def f(d, k, default=float("nan")):
         return default
 
 
-def system_run(tag, spin_us, gc_mode="freeze", recorder=False, line=False, domain=150):
+def system_run(tag, spin_us, gc_mode="freeze", recorder=False, line=False, domain=150, servo_spin_us=None):
     tmp = Path(tempfile.mkdtemp(prefix="delta_bench_"))
     env = ros_env(domain)
     ov = {"loop.spin_margin_us": spin_us, "loop.gc_mode": gc_mode}
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {**ov, "drive.command_timeout": 0.05, "diagnostics_rate": 2.0})
+                       {**ov, "drive.command_timeout": 0.05, "diagnostics_rate": 2.0,
+                        "loop.spin_margin_us": spin_us if servo_spin_us is None else servo_spin_us})
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
                       {**ov, "feedback_timeout": 0.05, "diagnostics_rate": 2.0})
     procs = [servo, ctrl]
@@ -148,10 +149,13 @@ def run():
     fifo = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=20.0, sched_fifo=50))
     spin150 = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=150.0))
     sleep0 = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=0.0))
-    runs = [system_run("spin 150 us", 150.0), system_run("spin 20 us (default)", 20.0),
-            system_run("sleep only", 0.0), system_run("spin 20 us, gc default", 20.0, gc_mode="default"),
-            system_run("spin 20 us + bag recorder", 20.0, recorder=True),
-            system_run("spin 20 us + recorder, 7 m/s line", 20.0, recorder=True, line=True)]
+    runs = [system_run("controller 150 / servo 150 us", 150.0, servo_spin_us=150.0),
+            system_run("controller 150 / servo 20 us (default)", 150.0, servo_spin_us=20.0),
+            system_run("controller 20 / servo 20 us", 20.0, servo_spin_us=20.0),
+            system_run("sleep only (both)", 0.0, servo_spin_us=0.0),
+            system_run("default, gc default (no freeze)", 150.0, gc_mode="default", servo_spin_us=20.0),
+            system_run("default + bag recorder", 150.0, recorder=True, servo_spin_us=20.0),
+            system_run("default + recorder, 7 m/s line", 150.0, recorder=True, line=True, servo_spin_us=20.0)]
     base1 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=20.0))
     base = 0.5 * (base0["rate_hz"] + base1["rate_hz"])
     rows = [("empty loop, spin 20 us (before / after)", f"{base0['rate_hz']:.0f} / {base1['rate_hz']:.0f}", "100 %",

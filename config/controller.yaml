@@ -34,6 +34,6 @@ controller:
       joint_2: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
       joint_3: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
     loop:
-      spin_margin_us: 20.0       # busy-wait before each deadline (bench/loop_bench.py: 150 us costs the CPU the recorder needs)
+      spin_margin_us: 150.0      # busy-wait before each deadline: 86 % of the empty loop vs 59 % at 20 us (bench/loop_bench.py)
       gc_mode: freeze
       switch_interval_us: 500.0  # GIL hand-over: validation in the I/O thread yields to the loop within 0.5 ms
