@@ -156,15 +156,22 @@ def main(argv=None) -> int:
     rec = Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
                                 "--stats", str(out / "recorder_counts.json")], env, logs)
     overrides_s = {"mode": args.mode}
+    if args.mode == "realtime":
+        # a simulation on a shared host: at most one servo period per fresh command
+        # rather than fly on its last torque; real-drive behaviour is the node's default
+        overrides_s["pace_to_commands"] = 1
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
-    if args.spin_margin_us is not None:
-        overrides_s["loop.spin_margin_us"] = overrides_c["loop.spin_margin_us"] = args.spin_margin_us
     # realtime on this shared 2-core host: one-sided stalls > 10 ms happen about once a second
     # (shared/research/measurements.md), so the demo widens both watchdogs; the nodes' own
-    # defaults stay at 10 ms and the fault tests check them in lockstep.
-    timeout_ms = args.timeout_ms if args.timeout_ms is not None else (50.0 if args.mode == "realtime" else None)
+    # defaults stay at 10 ms, checked by the fault tests (lockstep) and bench/fault_bench.py.
+    # (measured: with the recorder as a third process, 50 ms one-sided stalls of the starved
+    # servo still occur, so the realtime demo uses 250 ms and both loops at a 20 us spin margin)
+    timeout_ms = args.timeout_ms if args.timeout_ms is not None else (250.0 if args.mode == "realtime" else None)
+    spin = args.spin_margin_us if args.spin_margin_us is not None else (20.0 if args.mode == "realtime" else None)
     if timeout_ms is not None:
         overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
+    if spin is not None:
+        overrides_s["loop.spin_margin_us"] = overrides_c["loop.spin_margin_us"] = spin
     servo = start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s)
     ctrl = start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c)
     procs = [rec, servo, ctrl]

@@ -68,6 +68,9 @@ def _build(node, ros):
                diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
                start_enabled=ros.flag(node, "start_enabled", False),
                republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
+               pace_to_commands=ros.number(node, "pace_to_commands", 0, 0, 1000, integer=True,
+                                           description="realtime: pause the sim while the newest command is older "
+                                                       "than this many periods (0 = off: drives hold it, like hardware)"),
                max_catchup=ros.number(node, "max_catchup", 1, 1, 10000, integer=True,
                                       description="realtime: most periods run in one tick (1 = never catch up)"))
     sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
@@ -127,6 +130,8 @@ class ServoNode:
         self.catchup_periods = 0          # periods run late to keep sim time = wall time
         self.dropped_periods = 0          # periods dropped from sim time (stall > max_catchup)
         self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
+        self.last_cmd_step = 0
+        self.waited_periods = 0           # pace_to_commands: periods the sim waited for a command
         if self.cfg["start_enabled"]:
             self.sim.enable()
         self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
@@ -183,6 +188,7 @@ class ServoNode:
     def _apply(self, msg) -> None:
         ok = self.sim.command(msg.data)
         self.commands += 1
+        self.last_cmd_step = self.sim.steps
         if not ok:
             now = time.monotonic()
             if now - self._last_reject_logged > 1.0:
@@ -230,6 +236,14 @@ class ServoNode:
             due = self.cfg["max_catchup"]
         if due > 1:
             self.catchup_periods += due - 1
+        pace = self.cfg["pace_to_commands"]
+        if pace and self.sim.drives.state == "enabled" and self.sim.steps - self.last_cmd_step >= pace:
+            # the controller is behind (host stall): sim time waits for it instead of the robot
+            # running on the held command; counted, and the same state is repeated
+            self._t0_ns += self._period_ns
+            self.waited_periods += 1
+            self._publish(self.sim.feedback(), stamp_sim=True)
+            return
         was = self.sim.drives.state
         fb = self.sim.step(max(1, int(due)))
         if fb.state == "fault" and was != "fault":
@@ -266,7 +280,7 @@ class ServoNode:
                 "commands_rejected": dr.rejected, "last_rejection": dr.last_reject,
                 "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
                 "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
-                "fault_wall_time": self.fault_wall_time,
+                "fault_wall_time": self.fault_wall_time, "waited_for_controller_periods": self.waited_periods,
                 "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"]}
         if self.loop is not None:
             st = self.loop.stats.summary()
