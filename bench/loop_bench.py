@@ -85,15 +85,19 @@ def f(d, k, default=float("nan")):
         return default
 
 
-def system_run(tag, spin_us, gc_mode="freeze", recorder=False, line=False, domain=150, servo_spin_us=None):
+def system_run(tag, spin_us, gc_mode="freeze", recorder=False, line=False, domain=150, servo_spin_us=None,
+               demo_settings=False):
+    """demo_settings: the realtime demo's configuration (servo paced to commands, 250 ms watchdogs)."""
     tmp = Path(tempfile.mkdtemp(prefix="delta_bench_"))
     env = ros_env(domain)
     ov = {"loop.spin_margin_us": spin_us, "loop.gc_mode": gc_mode}
+    timeout = 0.25 if demo_settings else 0.05
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {**ov, "drive.command_timeout": 0.05, "diagnostics_rate": 2.0,
-                        "loop.spin_margin_us": spin_us if servo_spin_us is None else servo_spin_us})
+                       {**ov, "drive.command_timeout": timeout, "diagnostics_rate": 2.0,
+                        "loop.spin_margin_us": spin_us if servo_spin_us is None else servo_spin_us,
+                        **({"pace_to_commands": 1} if demo_settings else {})})
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
-                      {**ov, "feedback_timeout": 0.05, "diagnostics_rate": 2.0})
+                      {**ov, "feedback_timeout": timeout, "diagnostics_rate": 2.0})
     procs = [servo, ctrl]
     if recorder:
         procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")],
@@ -155,7 +159,8 @@ def run():
             system_run("sleep only (both)", 0.0, servo_spin_us=0.0),
             system_run("default, gc default (no freeze)", 150.0, gc_mode="default", servo_spin_us=20.0),
             system_run("default + bag recorder", 150.0, recorder=True, servo_spin_us=20.0),
-            system_run("default + recorder, 7 m/s line", 150.0, recorder=True, line=True, servo_spin_us=20.0)]
+            system_run("demo settings (spin 20/20, paced) + recorder, 7 m/s line", 20.0, recorder=True, line=True,
+                       servo_spin_us=20.0, demo_settings=True)]
     base1 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=20.0))
     base = 0.5 * (base0["rate_hz"] + base1["rate_hz"])
     rows = [("empty loop, spin 20 us (before / after)", f"{base0['rate_hz']:.0f} / {base1['rate_hz']:.0f}", "100 %",
@@ -176,7 +181,8 @@ def run():
                      f"{f(c, 'pid_within_50us_pct'):.1f}",
                      f"{f(c, 'pid_late_p50_us'):.1f} / {f(c, 'pid_late_p99_us'):.0f}",
                      f"{f(c, 'pid_work_p50_us'):.0f} / {f(c, 'pid_work_p99_us'):.0f}",
-                     f"{f(c, 'ff_tick_p99_us'):.0f}", f"{f(c, 'feedback_age_p50_us'):.0f} / {f(c, 'feedback_age_p99_us'):.0f}",
+                     "-" if math.isnan(f(c, 'ff_tick_p99_us')) else f"{f(c, 'ff_tick_p99_us'):.0f}",
+                     f"{f(c, 'feedback_age_p50_us'):.0f} / {f(c, 'feedback_age_p99_us'):.0f}",
                      f"{f(c, 'pid_missed'):.0f}",
                      " / ".join(f"{k} {v:.0f} %" for k, v in r["cpu"].items()) + f"; servo RTF {f(s, 'real_time_factor'):.2f}"))
     table("Realtime loops, 5 kHz target (controller's PID loop; ratio against the empty loop in the same run)",
@@ -184,7 +190,7 @@ def run():
            "tick work p50 / p99 us", "1 kHz tick p99 us", "feedback age p50 / p99 us (sim time)", "missed deadlines",
            "CPU per process; servo real-time factor"], rows)
     ln = runs[-1]
-    table("The 7 m/s line (x) in realtime across processes (pid_ff, recorder running)",
+    table("The 7 m/s line (x) in realtime across processes (pid_ff, recorder running, demo settings)",
           ["RMS mm", "max mm", "ended"], [(f"{ln.get('line_rms_mm', float('nan')):.3f}",
                                            f"{ln.get('line_max_mm', float('nan')):.3f}", ln.get("ended", "?"))])
 

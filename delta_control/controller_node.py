@@ -106,7 +106,10 @@ def _dur(d) -> float:
     return d.sec + d.nanosec * 1e-9
 
 
-class ControllerNode:
+from .ros_common import LoopNode
+
+
+class ControllerNode(LoopNode):
     def __init__(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -155,6 +158,7 @@ class ControllerNode:
         self.servo_reset = self.client_node.create_client(Trigger, "/delta/servo/reset")
         self._client_ex = SingleThreadedExecutor()
         self._client_ex.add_node(self.client_node)
+        self.extra_nodes = (self.client_node,)
         self.node.create_timer(self.shell["diagnostics_period"], self._publish_diagnostics)
         self.node.create_timer(0.05, self._publish_status)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
@@ -187,23 +191,8 @@ class ControllerNode:
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
 
     # ------------------------------------------------------------ loop-thread plumbing
-    def _run_op(self, fn, timeout=2.0):
-        done, box = threading.Event(), {}
-
-        def op():
-            box["r"] = fn()
-            done.set()
-        self.ops.put(op)
-        if not done.wait(timeout):
-            return False, "controller loop did not answer (no feedback in lockstep?)"
-        return box["r"]
-
     def _service_ops(self):
-        while True:
-            try:
-                self.ops.get_nowait()()
-            except queue.Empty:
-                break
+        self._drain_ops()
         while self.pending:
             ref = self.pending[0]
             if ref.t0 > self.now + 0.5 * self.cfg.dt:
@@ -602,23 +591,8 @@ class ControllerNode:
                 return
 
     def stop(self):
-        self._stop.set()
-        if self.loop is not None:
-            self.loop.stop()
-        self._thread.join(1.0)
+        super().stop()
         self._client_thread.join(1.0)
-
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def loop_error(self):
-        return None if self.loop is None else self.loop.error
-
-    def spun_nodes(self):
-        return [self.node]
-
-    def all_nodes(self):
-        return [self.node, self.rt_node, self.client_node]
 
     def shutdown_report(self):
         self._publish_status()

@@ -77,7 +77,10 @@ def _build(node, ros):
     return P, sim, cfg, opts
 
 
-class ServoNode:
+from .ros_common import LoopNode
+
+
+class ServoNode(LoopNode):
     """Imperative shell around :class:`servo_sim.DeltaSim`; all sim access happens on the loop thread."""
 
     def __init__(self, args=None):
@@ -138,27 +141,6 @@ class ServoNode:
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
 
     # ------------------------------------------------------------ loop-thread operations
-    def _run_op(self, fn, timeout=2.0):
-        """Run fn on the loop thread between two periods and return its result."""
-        done = threading.Event()
-        box = {}
-
-        def op():
-            box["r"] = fn()
-            done.set()
-        self.ops.put(op)
-        if not done.wait(timeout):
-            return False, "servo loop did not answer"
-        return box["r"]
-
-    def _drain_ops(self):
-        while True:
-            try:
-                op = self.ops.get_nowait()
-            except queue.Empty:
-                return
-            op()
-
     def _srv_enable(self, req, resp):
         ok, msg = self._run_op(self.sim.enable if req.data else self.sim.disable)
         resp.success, resp.message = bool(ok), msg
@@ -302,24 +284,6 @@ class ServoNode:
         else:
             self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)
             self._thread.start()
-
-    def stop(self):
-        self._stop.set()
-        if self.loop is not None:
-            self.loop.stop()
-        self._thread.join(1.0)
-
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def loop_error(self):
-        return None if self.loop is None else self.loop.error
-
-    def spun_nodes(self):
-        return [self.node]
-
-    def all_nodes(self):
-        return [self.node, self.rt_node]
 
     def shutdown_report(self):
         self.log.info(f"stopped: {self.published} feedback messages published "

@@ -160,3 +160,54 @@ def spin_node(name: str, make, argv=None) -> int:
             signal.signal(s, h)
         if rclpy.ok():
             rclpy.shutdown()
+
+
+class LoopNode:
+    """What the two nodes share: a real-time thread that owns the core objects, and a queue
+    through which the executor thread runs work on it (services, parameter changes).
+
+    Subclasses set ``self.node`` (spun), ``self.rt_node`` (never spun), ``self.ops``
+    (queue.Queue), ``self.loop`` (DeadlineLoop or None), ``self._thread``, ``self._stop``, and
+    may list more nodes in ``self.extra_nodes``."""
+
+    extra_nodes: tuple = ()
+
+    def _run_op(self, fn, timeout: float = 2.0):
+        """Run fn on the loop thread between two ticks and return its result."""
+        import threading
+        done, box = threading.Event(), {}
+
+        def op():
+            box["r"] = fn()
+            done.set()
+        self.ops.put(op)
+        if not done.wait(timeout):
+            return False, f"{self.node.get_name()} loop did not answer within {timeout} s"
+        return box["r"]
+
+    def _drain_ops(self) -> None:
+        import queue
+        while True:
+            try:
+                op = self.ops.get_nowait()
+            except queue.Empty:
+                return
+            op()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.loop is not None:
+            self.loop.stop()
+        self._thread.join(1.0)
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def loop_error(self):
+        return None if self.loop is None else self.loop.error
+
+    def spun_nodes(self):
+        return [self.node]
+
+    def all_nodes(self):
+        return [self.node, self.rt_node, *self.extra_nodes]
