@@ -7,7 +7,7 @@ VPY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test bench demo validate clean
+.PHONY: venv test bench demo validate soak clean
 
 $(VENV)/.stamp: requirements.txt
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: venv
 
 bench: venv
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-62} $(VPY) -m bench
+
+soak: venv
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-64} $(VPY) -m bench.soak $(or $(MINUTES),10)
 
 validate: venv
 	$(VPY) -m delta_control.cli validate --out out

@@ -39,6 +39,7 @@ DEFAULT_TOPICS = {
     "/controller/status": "std_msgs/msg/String",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/demo/segment": "std_msgs/msg/String",
+    "/controller/markers": "visualization_msgs/msg/MarkerArray",
 }
 
 

@@ -93,6 +93,9 @@ def _build(node, ros):
         diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
         base_frame=ros.declare(node, "base_frame", "delta_base"),
         platform_joint=ros.declare(node, "platform_joint", "platform"),
+        mismatch_warn=ros.number(node, "model_mismatch_warn", 1.0, 0.0,
+                                 description="N m of PID integral in HOLD that flags a payload/model mismatch "
+                                             "(1 N m ~ 1.7 kg at home; 0 = off)"),
         start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
                               description="s from receipt to the start of a preempting trajectory"))
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
@@ -161,6 +164,13 @@ class ControllerNode(LoopNode):
         self.extra_nodes = (self.client_node,)
         self.node.create_timer(self.shell["diagnostics_period"], self._publish_diagnostics)
         self.node.create_timer(0.05, self._publish_status)
+        # the robot for RViz / Foxglove (our FK; URDF cannot express the closed chain)
+        from visualization_msgs.msg import MarkerArray
+        self.marker_pub = self.node.create_publisher(MarkerArray, "~/markers", 1)
+        self._trail = collections.deque(maxlen=400)
+        rate = ros.number(self.node, "marker_rate", 20.0, 0.0, 100.0, description="Hz, 0 = off")
+        if rate > 0:
+            self.node.create_timer(1.0 / rate, self._publish_markers)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
         # preallocated messages for the loop
         self.cmd_msg = Float64MultiArray()
@@ -185,6 +195,7 @@ class ControllerNode(LoopNode):
         self._last_status = None
         self.fault_wall_time = 0.0
         self._status_queue = collections.deque()
+        self._mismatch = False
         self._stop = threading.Event()
         self.loop = None
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
@@ -529,12 +540,37 @@ class ControllerNode(LoopNode):
                 self.log.error(line)
             else:
                 self.log.info(line)
+        # a sustained integral means the model's gravity/inertia is off: most often a payload that
+        # differs from robot.payload.  Said once per episode, cleared when it goes away.
+        warn = self.shell["mismatch_warn"]
+        integ = max(abs(x) for x in self.core.pid.integ) if self.core.state == "HOLD" else 0.0
+        if warn > 0 and integ > warn and not self._mismatch:
+            self._mismatch = True
+            self._status_queue.append(f"{self.core.state}: model mismatch: the PID integral carries {integ:.1f} N m "
+                                      f"(> {warn:g}); is the payload {self.P.payload} kg of robot.payload right?")
+        elif self._mismatch and integ < 0.5 * warn:
+            self._mismatch = False
+            self._status_queue.append(f"{self.core.state}: model mismatch cleared (integral {integ:.1f} N m)")
         while self._status_queue:                 # rejections: every one is announced
             self.status_pub.publish(self._String(data=self._status_queue.popleft()))
         text = f"{self.core.state}: {self.core.reason}"
         if text != self._last_status:
             self._last_status = text
             self.status_pub.publish(self._String(data=text))
+
+    def _publish_markers(self):
+        from .markers import robot_markers
+        fb = self.fb
+        if fb is None or self.marker_pub.get_subscription_count() == 0:
+            return
+        try:
+            self._trail.append(self.robot.fast.fk(*fb[0]))
+            ref = self.core.ref
+            desired = None if ref is None or ref.p is None else ref.p[:: max(1, ref.n // 300)]
+            self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
+                                                  self.shell["base_frame"], self.node.get_clock().now().to_msg()))
+        except Exception as e:       # a pose FK cannot close: skip the frame, say why once
+            self.core._event(f"markers skipped: {e}")
 
     def loop_statistics(self) -> dict:
         out = {}
@@ -560,7 +596,8 @@ class ControllerNode(LoopNode):
         vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell["loop_mode"],
                 "commands_published": self.commands, "feedback_received": self.fb_count,
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
-                "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded}
+                "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded,
+                "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch}
         vals.update(self.loop_statistics())
         level = 2 if c.state == "FAULT" else 0
         arr = self._DiagArray()

@@ -190,3 +190,17 @@ def test_start_order_controller_first_servo_later(rig):
     assert r.success, r.message
     rig.wait_status("HOLD", 10)
     assert ctrl.alive()
+
+
+def test_payload_beyond_the_model_is_reported_in_the_status(rig):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    bring_up(rig, mode="lockstep")
+    n0 = len(rig.status)
+    req = SetParameters.Request(parameters=[Parameter(name="robot.payload", value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=3.0))])
+    r = rig.call(SetParameters, "/mujoco_servo/set_parameters", req)
+    assert r.results[0].successful
+    s = rig.wait_status("HOLD: model mismatch", 30, n0)
+    assert "payload" in s
+    assert not any(x.startswith("FAULT") for x in rig.status[n0:])

@@ -143,3 +143,19 @@ def test_demo_end_to_end_in_lockstep(tmp_path):
         assert k in s
     for png in ("path_3d.png", "tracking_error.png", "torques.png", "loop_timing.png"):
         assert (tmp_path / png).stat().st_size > 10000
+
+
+def test_markers_draw_the_closed_chain_from_fk():
+    from visualization_msgs.msg import Marker
+    from delta_control.markers import robot_markers
+    from delta_control.model import DeltaRobot
+    R = DeltaRobot()
+    p = np.array([0.05, -0.03, 0.35])
+    arr = robot_markers(R.params, R.inverse_kinematics(p), desired_path=[p, p + 0.01], actual_path=[p, p])
+    by_id = {m.id: m for m in arr.markers}
+    arms, rods, plat = by_id[1], by_id[2], by_id[3]
+    assert arms.type == Marker.LINE_LIST and len(arms.points) == 6 and len(rods.points) == 12
+    assert np.allclose([plat.pose.position.x, plat.pose.position.y, plat.pose.position.z], p)
+    # every rod of every parallelogram has the link-2 length: the chain is closed
+    pts = np.array([[q.x, q.y, q.z] for q in rods.points]).reshape(-1, 2, 3)
+    assert np.allclose(np.linalg.norm(pts[:, 1] - pts[:, 0], axis=1), R.params.l2, atol=1e-9)

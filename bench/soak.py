@@ -1,0 +1,107 @@
+"""``make soak`` (python -m bench.soak [MINUTES]): the whole system in realtime (servo, controller,
+bag recorder, the demo's realtime settings) running pick-and-place cycles for MINUTES (default
+10); every minute a row: faults, loop rate, missed ticks, feedback age, memory (RSS) and CPU per
+process, tracking error.  Growth in memory or drift in the loop figures shows up as a trend."""
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from delta_control.launch import Proc, config, ros_env, start_node
+from delta_control.msgs import cartesian_trajectory_msg
+from delta_control.trajectory import pick_and_place
+
+from .common import table
+from .loop_bench import Client, f, proc_cpu
+
+
+def rss_mb(pid) -> float:
+    try:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+def main(argv) -> int:
+    minutes = float(argv[0]) if argv else 10.0
+    tmp = Path(tempfile.mkdtemp(prefix="delta_soak_"))
+    env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "64")))
+    demo = {"loop.spin_margin_us": 20.0}
+    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
+                       {**demo, "pace_to_commands": 1, "drive.command_timeout": 0.25, "diagnostics_rate": 1.0})
+    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
+                      {**demo, "feedback_timeout": 0.25, "diagnostics_rate": 1.0})
+    rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")], env, tmp)
+    procs = [servo, ctrl, rec]
+    c = Client(int(env["ROS_DOMAIN_ID"]))
+    rows = []
+    try:
+        c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30)
+        c.spin(1.5)
+        fut = c.enable.call_async(c.SetBool.Request(data=True))
+        c.wait(fut.done, 10)
+        cyc = pick_and_place(center=(0.0, 0.0, 0.40), cycles=1)
+        t, p, v, a = cyc.sample_uniform(1000)
+        from geometry_msgs.msg import PointStamped
+        goal = c.node.create_publisher(PointStamped, "/controller/goal", 10)
+        c.spin(0.5)
+        g = PointStamped()
+        g.header.frame_id = "delta_base"
+        g.point.x, g.point.y, g.point.z = (float(x) for x in p[0])
+        goal.publish(g)
+        c.wait(lambda: c.status and c.status[-1].startswith("HOLD: trajectory finished"), 30)
+        t_end = time.monotonic() + 60 * minutes
+        minute, cycles, faults = 0, 0, 0
+        cpu0 = {pr.name: proc_cpu(pr.p.pid) for pr in procs}
+        t_min = time.monotonic()
+        k0 = len(c.err)
+        print(f"[soak] {minutes:g} min of pick-and-place cycles in realtime; a row per minute", flush=True)
+        while time.monotonic() < t_end:
+            n0 = len(c.status)
+            c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
+            ok = c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
+                                    for s in c.status[n0:]), 60)
+            cycles += 1
+            if not ok or any(s.startswith("FAULT") for s in c.status[n0:]):
+                faults += 1
+                print(f"[soak] fault or no completion: {c.status[-3:]}", flush=True)
+                break
+            c.spin(0.05)
+            if time.monotonic() - t_min >= 60.0 or time.monotonic() >= t_end:
+                minute += 1
+                el = time.monotonic() - t_min
+                cpu = {pr.name: 100 * (proc_cpu(pr.p.pid) - cpu0[pr.name]) / el for pr in procs}
+                e = np.array(c.err[k0:]) * 1e3
+                d = c.diag.get("delta_control: controller", {})
+                s = c.diag.get("delta_control: servo drives", {})
+                rows.append((minute, cycles, faults, f"{f(d, 'pid_rate_hz'):.0f}", f"{f(d, 'pid_missed'):.0f}",
+                             f"{f(d, 'pid_period_p99_us'):.0f}", f"{f(s, 'real_time_factor'):.2f}",
+                             f"{np.sqrt(np.mean(e ** 2)) if len(e) else math.nan:.3f} / {e.max() if len(e) else math.nan:.3f}",
+                             " / ".join(f"{rss_mb(pr.p.pid):.0f}" for pr in procs),
+                             " / ".join(f"{cpu[pr.name]:.0f}" for pr in procs)))
+                print("[soak] " + " | ".join(str(x) for x in rows[-1]), flush=True)
+                cpu0 = {pr.name: proc_cpu(pr.p.pid) for pr in procs}
+                t_min, k0 = time.monotonic(), len(c.err)
+    finally:
+        c.close()
+        for pr in procs:
+            pr.stop(signal.SIGINT, timeout=30)
+        shutil.rmtree(tmp, ignore_errors=True)
+    table(f"Soak: {minutes:g} min realtime, servo + controller + recorder, pick-and-place cycles",
+          ["minute", "cycles so far", "faults", "PID rate Hz", "missed (cumulative)", "period p99 us",
+           "servo RTF", "tracking RMS / max mm (this minute)", "RSS MB servo / controller / recorder",
+           "CPU % servo / controller / recorder"], rows)
+    return 1 if faults else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

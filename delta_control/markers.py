@@ -1,0 +1,52 @@
+"""The robot as visualization_msgs/MarkerArray, from our own FK: URDF cannot express the closed
+chain, so markers computed from the model are the honest picture (RViz / Foxglove, live or from
+a bag).  Pure function of the joint angles and paths; the controller node publishes it."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kinematics as kin
+from .params import DeltaParams
+
+
+def robot_markers(P: DeltaParams, theta, desired_path=None, actual_path=None, frame: str = "delta_base", stamp=None):
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+    th = np.asarray(theta, dtype=float)
+    p, ok = kin.forward_kinematics(P, th[None])
+    p = p[0]
+    c, s = np.cos(P.phi), np.sin(P.phi)
+    A = np.stack([P.a * c, P.a * s, np.zeros(3)], 1)
+    M = kin.elbow_points(P, th[None])[0]
+    B = p + P.b * np.stack([c, s, np.zeros(3)], 1)
+    arr = MarkerArray()
+
+    def mk(mid, typ, rgba, scale, pts=None, pose=None):
+        m = Marker()
+        m.header.frame_id = frame
+        if stamp is not None:
+            m.header.stamp = stamp
+        m.ns, m.id, m.type, m.action = "delta", mid, typ, Marker.ADD
+        m.color.r, m.color.g, m.color.b, m.color.a = rgba
+        m.scale.x, m.scale.y, m.scale.z = scale
+        m.pose.orientation.w = 1.0
+        if pose is not None:
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in pose)
+        if pts is not None:
+            m.points = [Point(x=float(q[0]), y=float(q[1]), z=float(q[2])) for q in pts]
+        return m
+    arr.markers.append(mk(0, Marker.CYLINDER, (0.3, 0.3, 0.3, 1.0), (2 * (P.a + 0.03), 2 * (P.a + 0.03), 0.02), pose=(0, 0, -0.012)))
+    arr.markers.append(mk(1, Marker.LINE_LIST, (0.9, 0.45, 0.1, 1.0), (0.02, 0, 0), pts=[x for i in range(3) for x in (A[i], M[i])]))
+    # the parallelograms: two rods per leg, offset along the hinge axis
+    w = 0.03
+    rods = []
+    for i in range(3):
+        y = np.array([-s[i], c[i], 0.0]) * w
+        rods += [M[i] + y, B[i] + y, M[i] - y, B[i] - y]
+    arr.markers.append(mk(2, Marker.LINE_LIST, (0.65, 0.65, 0.75, 1.0), (0.008, 0, 0), pts=rods))
+    arr.markers.append(mk(3, Marker.CYLINDER, (0.2, 0.6, 0.9, 1.0), (2 * (P.b + 0.01), 2 * (P.b + 0.01), 0.008), pose=p))
+    if desired_path is not None and len(desired_path) > 1:
+        arr.markers.append(mk(4, Marker.LINE_STRIP, (0.1, 0.8, 0.1, 0.8), (0.003, 0, 0), pts=desired_path))
+    if actual_path is not None and len(actual_path) > 1:
+        arr.markers.append(mk(5, Marker.LINE_STRIP, (0.9, 0.1, 0.1, 0.8), (0.003, 0, 0), pts=actual_path))
+    return arr
