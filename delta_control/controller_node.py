@@ -20,7 +20,6 @@ feedback (lockstep); validation of incoming trajectories runs in the executor th
 from __future__ import annotations
 
 import collections
-import json
 import queue
 import sys
 import threading
@@ -605,8 +604,6 @@ class ControllerNode(LoopNode):
         arr.status = [self.ros.diag_status("delta_control: controller", "controller", level,
                                            f"{c.state}: {c.reason}", vals)]
         self.diag_pub.publish(arr)
-        # the JSON line is for scripts (the demo); humans read /diagnostics
-        self.last_stats_json = json.dumps(vals)
 
     # ------------------------------------------------------------ lifecycle
     def start(self):

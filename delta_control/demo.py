@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     import os
 
     import rclpy
-    from .launch import Proc, config, node_cmd, ros_env, start_node
+    from .launch import Proc, config, ros_env, start_node
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"

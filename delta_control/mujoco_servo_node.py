@@ -28,8 +28,6 @@ import sys
 import threading
 import time
 
-import numpy as np
-
 from .params import ParameterError
 
 
