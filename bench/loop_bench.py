@@ -165,16 +165,16 @@ def run():
     base = 0.5 * (base0["rate_hz"] + base1["rate_hz"])
     rows = [("empty loop, spin 20 us (before / after)", f"{base0['rate_hz']:.0f} / {base1['rate_hz']:.0f}", "100 %",
              f"{base0['within_50us_pct']:.1f}", f"{base0['late_p50_us']:.1f} / {base0['late_p99_us']:.0f}", "-", "-", "-",
-             f"{base0['missed']}", "-"),
+             f"{base0['missed']}", "-", "-"),
             ("empty loop, spin 150 us", f"{spin150['rate_hz']:.0f}", f"{100 * spin150['rate_hz'] / base:.0f} %",
              f"{spin150['within_50us_pct']:.1f}", f"{spin150['late_p50_us']:.1f} / {spin150['late_p99_us']:.0f}",
-             "-", "-", "-", f"{spin150['missed']}", "-"),
+             "-", "-", "-", f"{spin150['missed']}", "-", "-"),
             ("empty loop, sleep only", f"{sleep0['rate_hz']:.0f}", f"{100 * sleep0['rate_hz'] / base:.0f} %",
              f"{sleep0['within_50us_pct']:.1f}", f"{sleep0['late_p50_us']:.1f} / {sleep0['late_p99_us']:.0f}",
-             "-", "-", "-", f"{sleep0['missed']}", "-"),
+             "-", "-", "-", f"{sleep0['missed']}", "-", "-"),
             ("empty loop, SCHED_FIFO 50" + ("" if fifo.get("cycles") else " (refused)"), f"{fifo['rate_hz']:.0f}",
              f"{100 * fifo['rate_hz'] / base:.0f} %", f"{fifo['within_50us_pct']:.1f}",
-             f"{fifo['late_p50_us']:.1f} / {fifo['late_p99_us']:.0f}", "-", "-", "-", f"{fifo['missed']}", "-")]
+             f"{fifo['late_p50_us']:.1f} / {fifo['late_p99_us']:.0f}", "-", "-", "-", f"{fifo['missed']}", "-", "-")]
     for r in runs:
         c, s = r["ctrl"], r["servo"]
         rows.append((r["tag"], f"{f(c, 'pid_rate_hz'):.0f}", f"{100 * f(c, 'pid_rate_hz') / base:.0f} %",
@@ -184,11 +184,13 @@ def run():
                      "-" if math.isnan(f(c, 'ff_tick_p99_us')) else f"{f(c, 'ff_tick_p99_us'):.0f}",
                      f"{f(c, 'feedback_age_p50_us'):.0f} / {f(c, 'feedback_age_p99_us'):.0f}",
                      f"{f(c, 'pid_missed'):.0f}",
+                     f"{f(s, 'loop_rate_hz'):.0f} ({f(s, 'loop_period_p50_us'):.0f} / {f(s, 'loop_period_p99_us'):.0f} / "
+                     f"{f(s, 'loop_period_max_us'):.0f})",
                      " / ".join(f"{k} {v:.0f} %" for k, v in r["cpu"].items()) + f"; servo RTF {f(s, 'real_time_factor'):.2f}"))
     table("Realtime loops, 5 kHz target (controller's PID loop; ratio against the empty loop in the same run)",
           ["configuration", "PID rate Hz", "vs empty loop", "ticks within 50 us %", "lateness p50 / p99 us",
            "tick work p50 / p99 us", "1 kHz tick p99 us", "feedback age p50 / p99 us (sim time)", "missed deadlines",
-           "CPU per process; servo real-time factor"], rows)
+           "servo feedback Hz (period p50 / p99 / max us)", "CPU per process; servo real-time factor"], rows)
     ln = runs[-1]
     table("The 7 m/s line (x) in realtime across processes (pid_ff, recorder running, demo settings)",
           ["RMS mm", "max mm", "ended"], [(f"{ln.get('line_rms_mm', float('nan')):.3f}",
