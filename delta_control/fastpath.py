@@ -18,7 +18,7 @@ _acos, _atan2, _sin, _cos, _sqrt = math.acos, math.atan2, math.sin, math.cos, ma
 class FastDelta:
     """Single-sample Delta model.  Construct once per parameter set (payload changes: rebuild)."""
 
-    __slots__ = ("P", "legs", "l1", "l2", "bma", "mp", "Ia", "G", "g", "l1sq_l2sq", "two_l1l2")
+    __slots__ = ("P", "legs", "l1", "l2", "bma", "mp", "Ia", "G", "g", "l1sq_l2sq", "two_l1l2", "_leg")
 
     def __init__(self, params: DeltaParams):
         self.P = params
@@ -28,6 +28,7 @@ class FastDelta:
         self.mp, self.Ia, self.G, self.g = params.mp_total, params.arm_inertia, params.arm_gravity, params.gravity
         self.l1sq_l2sq = params.l1 ** 2 + params.l2 ** 2
         self.two_l1l2 = 2.0 * params.l1 * params.l2
+        self._leg = self._make_leg()
 
     # ------------------------------------------------------------ IK (Eqs 4-5)
     def ik(self, x: float, y: float, z: float):
@@ -86,45 +87,50 @@ class FastDelta:
                  Ia * t2dd - G * c2 + k * lam2 * br2,
                  Ia * t3dd - G * c3 + k * lam3 * br3))
 
-    def _leg(self, cs, x, y, z, vx, vy, vz, ax, ay, az, n):
-        """One leg of the pipeline: IK (Eqs 4-5), rates (8-9), acceleration (11), and the
-        constraint vector d_i = B_i - M_i and Eq 21's bracket.  cos/sin of the angles come
-        straight from their definitions (one atan2 for theta1 itself, no other trig)."""
-        c, s = cs
-        l1, l2 = self.l1, self.l2
-        b1 = c * x + s * y + self.bma
-        b2 = -s * x + c * y
-        c3 = b2 / l2
-        if not -1.0 < c3 < 1.0:
-            raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
-        s3 = _sqrt(1.0 - c3 * c3)
-        c2 = (b1 * b1 + b2 * b2 + z * z - self.l1sq_l2sq) / (self.two_l1l2 * s3)
-        if not -1.0 < c2 < 1.0:
-            raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
-        s2 = _sqrt(1.0 - c2 * c2)
-        g1 = l1 + l2 * c2 * s3
-        g2 = l2 * s2 * s3
-        sn, cn = -g2 * b1 + g1 * z, g1 * b1 + g2 * z          # Eq 5's atan2 arguments
-        t1 = _atan2(sn, cn)
-        r = 1.0 / _sqrt(sn * sn + cn * cn)
-        c1, s1 = cn * r, sn * r
-        cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2          # psi = theta1 + theta2
-        ux, uz = cp * s3, sp * s3                               # rod direction u2 = [ux, c3, uz]
-        jq = l1 * s2 * s3                                       # diag(J_q), Eq 8
-        v1, v2 = c * vx + s * vy, -s * vx + c * vy              # R^T p_dot (Eq 9 erratum)
-        t1d = (ux * v1 + c3 * v2 + uz * vz) / jq                # Eq 8
-        t3d = -v2 / (l2 * s3)                                   # Eq 9
-        t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / g2 - t1d
-        psid = t1d + t2d
-        # Eq 11: (u2_dot . v_leg + u2 . a_leg - jq_dot theta_dot) / jq
-        c3t3d, s3psid = c3 * t3d, s3 * psid
-        dux = c3t3d * cp - s3psid * sp
-        duz = c3t3d * sp + s3psid * cp
-        jqd = l1 * (c2 * s3 * t2d + s2 * c3t3d)
-        a1, a2 = c * ax + s * ay, -s * ax + c * ay
-        t1dd = (dux * v1 - t3d * s3 * v2 + duz * vz + ux * a1 + c3 * a2 + uz * az - jqd * t1d) / jq
-        rx, ry = ux * c - c3 * s, ux * s + c3 * c
-        return t1, c1, s1, t1d, t1dd, l2 * rx, l2 * ry, l2 * uz, b1 * s1 - z * c1
+    def _make_leg(self):
+        """Build the per-leg step as a closure: constants are fast locals, one reciprocal each."""
+        l1, l2, bma, l1sq_l2sq, two_l1l2 = self.l1, self.l2, self.bma, self.l1sq_l2sq, self.two_l1l2
+        inv_l2 = 1.0 / l2
+
+        def leg(cs, x, y, z, vx, vy, vz, ax, ay, az, n):
+            """One leg of the pipeline: IK (Eqs 4-5), rates (8-9), acceleration (11), and the
+            constraint vector d_i = B_i - M_i and Eq 21's bracket.  cos/sin of the angles come
+            straight from their definitions (one atan2 for theta1 itself, no other trig)."""
+            c, s = cs
+            b1 = c * x + s * y + bma
+            b2 = -s * x + c * y
+            c3 = b2 * inv_l2
+            if not -1.0 < c3 < 1.0:
+                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
+            s3 = _sqrt(1.0 - c3 * c3)
+            c2 = (b1 * b1 + b2 * b2 + z * z - l1sq_l2sq) / (two_l1l2 * s3)
+            if not -1.0 < c2 < 1.0:
+                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
+            s2 = _sqrt(1.0 - c2 * c2)
+            l2s3 = l2 * s3
+            g1 = l1 + l2s3 * c2
+            g2 = l2s3 * s2
+            sn, cn = -g2 * b1 + g1 * z, g1 * b1 + g2 * z          # Eq 5's atan2 arguments
+            t1 = _atan2(sn, cn)
+            r = 1.0 / _sqrt(sn * sn + cn * cn)
+            c1, s1 = cn * r, sn * r
+            cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2          # psi = theta1 + theta2
+            ux, uz = cp * s3, sp * s3                               # rod direction u2 = [ux, c3, uz]
+            inv_jq = 1.0 / (l1 * s2 * s3)                           # diag(J_q)^-1, Eq 8
+            v1, v2 = c * vx + s * vy, -s * vx + c * vy              # R^T p_dot (Eq 9 erratum)
+            t1d = (ux * v1 + c3 * v2 + uz * vz) * inv_jq            # Eq 8
+            t3d = -v2 / l2s3                                        # Eq 9
+            t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / g2 - t1d
+            psid = t1d + t2d
+            # Eq 11: (u2_dot . v_leg + u2 . a_leg - jq_dot theta_dot) / jq
+            c3t3d, s3psid = c3 * t3d, s3 * psid
+            dux = c3t3d * cp - s3psid * sp
+            duz = c3t3d * sp + s3psid * cp
+            jqd = l1 * (c2 * s3 * t2d + s2 * c3t3d)
+            a1, a2 = c * ax + s * ay, -s * ax + c * ay
+            t1dd = (dux * v1 - t3d * s3 * v2 + duz * vz + ux * a1 + c3 * a2 + uz * az - jqd * t1d) * inv_jq
+            return t1, c1, s1, t1d, t1dd, l2 * (ux * c - c3 * s), l2 * (ux * s + c3 * c), l2 * uz, b1 * s1 - z * c1
+        return leg
 
     # ------------------------------------------------------------ FK
     def fk(self, t1: float, t2: float, t3: float):
