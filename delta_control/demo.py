@@ -153,12 +153,10 @@ def main(argv=None) -> int:
     logs = out / "logs"
     lock = args.mode == "lockstep"
     say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
-    rec = Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
-                                "--stats", str(out / "recorder_counts.json")], env, logs)
     overrides_s = {"mode": args.mode}
     if args.mode == "realtime":
-        # a simulation on a shared host: at most one servo period per fresh command
-        # rather than fly on its last torque; real-drive behaviour is the node's default
+        # a simulation on a shared host: at most one servo period per fresh command rather than
+        # flying on the last torque; real-drive behaviour stays the node's default
         overrides_s["pace_to_commands"] = 1
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
     # realtime on this shared 2-core host: one-sided stalls > 10 ms happen about once a second
@@ -172,15 +170,25 @@ def main(argv=None) -> int:
         overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
     if spin is not None:
         overrides_s["loop.spin_margin_us"] = overrides_c["loop.spin_margin_us"] = spin
-    servo = start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s)
-    ctrl = start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c)
-    procs = [rec, servo, ctrl]
-    rclpy.init(args=["delta_demo"])
-    client = Client()
+    # Ctrl-C / SIGTERM: our own handling (rclpy's would pull the context away mid-spin)
+    from rclpy.signals import SignalHandlerOptions
+
+    def _interrupt(*_):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _interrupt)
+    rclpy.init(args=["delta_demo"], signal_handler_options=SignalHandlerOptions.NO)
+    procs = []
     interrupted = False
     code = 0
     done_segments = []
+    client = None
     try:
+        # every process starts inside try/finally: whatever fails, they are all stopped
+        procs.append(Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
+                                           "--stats", str(out / "recorder_counts.json")], env, logs))
+        procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
+        procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c))
+        client = Client()
         say("waiting for the nodes ...")
         client.wait_ready(procs)
         client.spin(1.0 if lock else 1.5)           # let the recorder match every publisher
@@ -204,19 +212,21 @@ def main(argv=None) -> int:
         code = 1
         say(f"FAILED: {e}")
     finally:
-        diag = dict(client.diag)
+        diag = dict(client.diag) if client is not None else {}
         try:
-            client.node.destroy_node()
+            if client is not None:
+                client.node.destroy_node()
             rclpy.shutdown()
         except Exception:
             pass
-        for p in (ctrl, servo):                        # publishers first, then close the bag
+        for p in procs[:0:-1]:                         # the publishers first (controller, servo) ...
             p.stop(signal.SIGINT)
         time.sleep(0.3)
-        rec.stop(signal.SIGINT, timeout=30.0)
+        if procs:
+            procs[0].stop(signal.SIGINT, timeout=30.0)  # ... then the recorder closes the bag
     if interrupted:
         return 130
-    cl, sl = ctrl.log(), servo.log()
+    cl, sl = procs[2].log(), procs[1].log()
     published_cmd = _count(r"(\d+) commands published", cl)
     published_fb = _count(r"\((\d+) after the first command\)", sl)
     counts = json.loads((out / "recorder_counts.json").read_text()) if (out / "recorder_counts.json").exists() else {}

@@ -159,3 +159,24 @@ def test_markers_draw_the_closed_chain_from_fk():
     # every rod of every parallelogram has the link-2 length: the chain is closed
     pts = np.array([[q.x, q.y, q.z] for q in rods.points]).reshape(-1, 2, 3)
     assert np.allclose(np.linalg.norm(pts[:, 1] - pts[:, 0], axis=1), R.params.l2, atol=1e-9)
+
+
+def test_demo_interrupted_stops_everything_and_still_closes_the_bag(tmp_path):
+    env = ros_env(180 + os.getpid() % 9)
+    p = subprocess.Popen([PY, "-m", "delta_control.cli", "demo", "--mode", "lockstep", "--out", str(tmp_path)],
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = ""
+    t_end = time.monotonic() + 120
+    while "moving to its start" not in seen and time.monotonic() < t_end:
+        line = p.stdout.readline()
+        if not line:
+            break
+        seen += line
+    assert "moving to its start" in seen, seen
+    p.send_signal(signal.SIGINT)                      # Ctrl-C
+    rest = p.communicate(timeout=120)[0]
+    assert p.returncode == 130, seen + rest
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()       # the recorder closed the bag
+    assert "closed" in (tmp_path / "logs" / "bag_recorder.log").read_text()
+    for name in ("controller", "mujoco_servo"):
+        assert "stopped" in (tmp_path / "logs" / f"{name}.log").read_text()   # clean shutdowns, no kills
