@@ -124,13 +124,13 @@ class ControllerCore:
         self.hold_tau = (0.0, 0.0, 0.0)
         self.ticks = 0
         self.ff = (0.0, 0.0, 0.0)          # feedforward held / interpolated between 1 kHz updates
-        self._ff_next = (0.0, 0.0, 0.0)
+        self._ff_next = (0.0, 0.0, 0.0)     # feedforward at reference index _ff_next_k (look-ahead)
+        self._ff_next_k = -1
         self._Mh = None                    # computed torque: (M, h) from the last 1 kHz update
         self._ff_k = -10 ** 9              # reference index of the last feedforward update
         home = np.array(self.P.home)
         M0, _ = robot.joint_space(robot.inverse_kinematics(home), np.zeros(3))
         self.M0_diag = tuple(float(M0[i, i]) for i in range(3))
-        self.last_fb_t = -math.inf
         self.last_tau = (0.0, 0.0, 0.0)
         self.last_u = (0.0, 0.0, 0.0)
         self.last_des = (None, None)
@@ -173,16 +173,20 @@ class ControllerCore:
         self._event(self.reason)
         return True, self.reason
 
-    def _hold_at(self, q, v, now: float) -> None:
-        q = tuple(float(x) for x in q)
-        self.hold_q = q
-        p = self.fast.fk(*q)
-        self.hold_tau = self.fast.inverse_dynamics(p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))[3]
-        self.pid.reset(v_meas=v)
+    def _hold_still(self, q) -> None:
+        """Freeze the reference at q (rad) with its gravity torque as feedforward."""
+        self.hold_q = tuple(float(x) for x in q)
+        zero = (0.0, 0.0, 0.0)
+        self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), zero, zero)[3]
+        self.ff = self.hold_tau
+        self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
         self.ref = None
         self.state = HOLD
-        self.ff = self._ff_next = self.hold_tau
-        self.last_fb_t = now
+
+    def _hold_at(self, q, v, now: float) -> None:
+        """Enter HOLD at a measured position, bumpless (PID filter seeded with the measured rate)."""
+        self._hold_still(q)
+        self.pid.reset(v_meas=v)
 
     # ------------------------------------------------------------ trajectories
     def current_reference_state(self, now: float):
@@ -278,7 +282,7 @@ class ControllerCore:
         preempt = self.state == TRACKING
         ref.t0 = now
         self.ref = ref
-        self._ff_k = -10 ** 9
+        self._ff_k = self._ff_next_k = -10 ** 9
         self.state = TRACKING
         self.accepted += 1
         dur = (ref.n - 1) * self.cfg.dt
@@ -470,12 +474,10 @@ class ControllerCore:
         if st == TRACKING:
             k = int(round((now - ref.t0) * c.update_rate))
             if k >= ref.n:
-                self.hold_q = tuple(float(x) for x in ref.q[-1])
-                self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))[3]
-                self.state, self.ref = HOLD, None
+                self._hold_still(ref.q[-1])         # the PID keeps its state: bumpless
                 self.reason = "trajectory finished: holding its last point"
                 self._event(self.reason)
-                return self._hold_tick(q, v, tick_ff)
+                return self._hold_tick(q, v)
             k = max(k, 0)
             qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
             self.last_des = (qr, vr)
@@ -487,9 +489,15 @@ class ControllerCore:
                 # 1 kHz: a new feedforward every `decimation` ticks of this reference
                 if not (0 <= k - self._ff_k < c.decimation):
                     self.did_ff = True
-                    self.ff = self._ff_at(k)
                     if c.ff_interpolation:
-                        self._ff_next = self._ff_at(min(k + c.decimation, ref.n - 1))
+                        # the previous update's look-ahead is exactly this update's value when
+                        # the ticks are regular: one inverse-dynamics call per update, not two
+                        contiguous = k == self._ff_k + c.decimation and self._ff_next_k == k
+                        self.ff = self._ff_next if contiguous else self._ff_at(k)
+                        self._ff_next_k = min(k + c.decimation, ref.n - 1)
+                        self._ff_next = self._ff_at(self._ff_next_k)
+                    else:
+                        self.ff = self._ff_at(k)
                     self._ff_k = k
                 if c.ff_interpolation:
                     w = (k - self._ff_k) / c.decimation
@@ -510,18 +518,16 @@ class ControllerCore:
                 tau = tuple(M[r][0] * acc[0] + M[r][1] * acc[1] + M[r][2] * acc[2] + h[r] for r in range(3))
             self.last_u = tuple(u)
         else:
-            tau = self._hold_tick(q, v, tick_ff)
+            return self._hold_tick(q, v)
         lim = c.torque_limit
         tau = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])), max(-lim, min(lim, tau[2])))
         self.last_tau = tau
         return tau
 
-    def _hold_tick(self, q, v, tick_ff):
+    def _hold_tick(self, q, v):
         u = self.pid.update(self.hold_q, (0.0, 0.0, 0.0), q, v)
         g = self.hold_tau
         self.last_u = tuple(u)
-        self.ff = g
-        self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
         lim = self.cfg.torque_limit
         tau = (max(-lim, min(lim, u[0] + g[0])), max(-lim, min(lim, u[1] + g[1])), max(-lim, min(lim, u[2] + g[2])))
         self.last_tau = tau

@@ -231,6 +231,18 @@ class ControllerNode(LoopNode):
         self.cmd_pub.publish(self.cmd_msg)
         self.commands += 1
 
+    def _publish_due(self, tick: int) -> None:
+        """The three state groups go out once per state period, on different ticks when the
+        period is at least 3 ticks long (spreading the publish cost), all at once otherwise."""
+        dec = self.shell["state_decimation"]
+        k = tick % dec
+        if dec >= 3:
+            if k < 3:
+                self._publish_states(k)
+        elif k == 0:
+            for phase in range(3):
+                self._publish_states(phase)
+
     def _publish_states(self, phase: int):
         """Spread the 1 kHz state topics over the ticks of one state period."""
         core, fb = self.core, self.fb
@@ -247,7 +259,7 @@ class ControllerNode(LoopNode):
             m.header.stamp = stamp
             m.position, m.velocity, m.effort = list(core.last_des[0]), list(core.last_des[1]), list(core.ff)
             self.ref_pub.publish(m)
-        elif phase == 2 or (phase == 0 and self.shell["state_decimation"] == 1):
+        elif phase == 2:
             try:
                 x, y, z = self.robot.fast.fk(*fb[0])
             except Exception:
@@ -309,9 +321,7 @@ class ControllerNode(LoopNode):
         tau = self._step_core(now, self.fb[0], self.fb[1], now - self.stale_ticks * self.cfg.dt)
         if tau is not None:
             self._command(tau, None)
-        k = self.core.ticks % self.shell["state_decimation"]
-        if k < 3:
-            self._publish_states(k)
+        self._publish_due(self.core.ticks)
 
     # ------------------------------------------------------------ lockstep loop (one tick per feedback)
     def _run_lockstep(self):
@@ -360,10 +370,8 @@ class ControllerNode(LoopNode):
                 self._command(tau, stamp)
                 commanded_stamp = stamp
                 sent_at = time.monotonic()
-            k = n % self.shell["state_decimation"]
+            self._publish_due(n)
             n += 1
-            if k < 3:
-                self._publish_states(k)
 
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):

@@ -186,13 +186,9 @@ class LoopNode:
         return box["r"]
 
     def _drain_ops(self) -> None:
-        import queue
-        while True:
-            try:
-                op = self.ops.get_nowait()
-            except queue.Empty:
-                return
-            op()
+        # empty() first: no exception raised and caught on every 5 kHz tick
+        while not self.ops.empty():
+            self.ops.get_nowait()()
 
     def stop(self) -> None:
         self._stop.set()

@@ -204,3 +204,14 @@ def test_payload_beyond_the_model_is_reported_in_the_status(rig):
     s = rig.wait_status("HOLD: model mismatch", 30, n0)
     assert "payload" in s
     assert not any(x.startswith("FAULT") for x in rig.status[n0:])
+
+
+def test_state_topics_all_publish_at_the_full_update_rate(rig):
+    """state_publish_rate == update_rate: every group goes out each tick (it once sent /joint_states only)."""
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import JointState
+    got = {"ref": 0, "plat": 0}
+    rig.node.create_subscription(JointState, "/controller/reference", lambda m: got.__setitem__("ref", got["ref"] + 1), 100)
+    rig.node.create_subscription(PointStamped, "/controller/platform", lambda m: got.__setitem__("plat", got["plat"] + 1), 100)
+    bring_up(rig, mode="lockstep", state_publish_rate=5000)
+    rig.wait(lambda: got["ref"] > 50 and got["plat"] > 50, 20, "reference and platform at the full rate")
