@@ -37,9 +37,9 @@ def main(argv) -> int:
     env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "64")))
     demo = {"loop.spin_margin_us": 20.0}
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {**demo, "pace_to_commands": 1, "drive.command_timeout": 0.25, "diagnostics_rate": 1.0})
+                       {**demo, "pace_to_commands": 1, "diagnostics_rate": 1.0})     # shipped watchdogs
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
-                      {**demo, "feedback_timeout": 0.25, "diagnostics_rate": 1.0})
+                      {**demo, "diagnostics_rate": 1.0})
     rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")], env, tmp)
     procs = [servo, ctrl, rec]
     c = Client(int(env["ROS_DOMAIN_ID"]))

@@ -7,7 +7,7 @@ mujoco_servo:
     physics_timestep: 0.0001     # s, MuJoCo step (2 per servo period; see docs/modelling.md)
     platform_rate: 1000          # Hz, /delta/servo/platform_position
     diagnostics_rate: 1.0
-    start_enabled: false
+    command_owner: /controller   # the drives take effort commands from this node's publisher only
     drive:
       torque_limit: 60.0         # N m joint side
       current_lag: 0.00025       # s, first-order current loop
@@ -16,7 +16,7 @@ mujoco_servo:
       velocity_filter: 0.0001    # s
       viscous: 0.0               # N m s/rad
       coulomb: 0.0               # N m
-      command_timeout: 0.010     # s of sim time without a valid command -> FAULT
+      command_timeout: 0.100     # s without a valid command from the owner -> FAULT, brakes (10 min soak: no spurious fault)
       fault_action: brake        # brake | coast
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -28,7 +29,38 @@ from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 
 MODES = ("pid", "pid_ff", "computed_torque")
-IDLE, HOLD, TRACKING, FAULT = "IDLE", "HOLD", "TRACKING", "FAULT"
+IDLE, STARTING, HOLD, TRACKING, FAULT = "IDLE", "STARTING", "HOLD", "TRACKING", "FAULT"
+COMMANDING = (STARTING, HOLD, TRACKING)
+
+
+class DriveState(str, Enum):
+    """What the drives report (the servo's /delta/servo/drive_state)."""
+    UNKNOWN = "unknown"
+    DISABLED = "disabled"
+    ENABLED = "enabled"
+    FAULT = "fault"
+
+
+@dataclass(frozen=True)
+class DriveReport:
+    """The drives' latest report as the controller sees it.  ``owned``: the drives take their
+    commands from this controller's publisher (and from no other)."""
+    state: DriveState = DriveState.UNKNOWN
+    reason: str = "no report from the drives yet"
+    owned: bool = False
+    brake_engaged: bool = True
+
+    @property
+    def ready(self) -> bool:
+        return self.state == DriveState.ENABLED and self.owned
+
+    def describe(self) -> str:
+        s = f"drives {self.state.value}"
+        if self.reason:
+            s += f" ({self.reason})"
+        if self.state == DriveState.ENABLED and not self.owned:
+            s += " and commanded by another publisher"
+        return s
 
 
 class TrajectoryRejected(ValueError):
@@ -53,6 +85,9 @@ class ControllerConfig:
     approach_acceleration: float = 5.0    # m/s^2
     approach_jerk: float = 200.0          # m/s^3
     max_duration: float = 60.0            # s, longest trajectory accepted (memory: 5 kHz samples)
+    stopped_velocity_tolerance: float = 0.01  # m/s (Cartesian) or rad/s (joint): the last point must be at rest
+    drive_enable_timeout: float = 3.0     # s (controller time) for the drives to report enabled and ours
+    retreat_margin: float = 0.010         # m past the first usable point when retreating into the workspace
     ff_interpolation: bool = True         # pid_ff: interpolate tau_ff between 1 kHz updates
     # per-joint limits (ros2_control joint_limits.<joint>.*); None = the robot parameters' values
     max_joint_velocity: tuple | None = None       # rad/s
@@ -70,7 +105,8 @@ class ControllerConfig:
             raise ValueError(f"dynamics_rate {self.dynamics_rate} Hz must divide update_rate {self.update_rate} Hz")
         for k in ("torque_limit", "feedback_timeout", "start_tolerance", "velocity_tolerance",
                   "max_cartesian_velocity", "max_cartesian_acceleration", "approach_velocity",
-                  "approach_acceleration", "approach_jerk", "max_duration"):
+                  "approach_acceleration", "approach_jerk", "max_duration", "stopped_velocity_tolerance",
+                  "drive_enable_timeout", "retreat_margin"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{k}: must be finite and > 0, got {v}")
@@ -102,6 +138,8 @@ class Reference:
     label: str = ""
     peak_tau: np.ndarray = field(default_factory=lambda: np.zeros(3))
     after_tracking: bool = False      # validated against a running trajectory (a preemption)
+    epoch: int = 0                    # the controller's epoch it was validated in (see ControllerCore.epoch)
+    retreat_distance: float = 0.0     # m, for a retreat move into the usable workspace
 
     @property
     def n(self) -> int:
@@ -138,55 +176,155 @@ class ControllerCore:
         self.rejected = 0
         self.accepted = 0
         self.did_ff = False
+        self.epoch = 0                     # +1 at every enable, reset, disable and fault
+        self.drives = DriveReport()
+        self._starting_since = 0.0
+        self._retreat: Reference | None = None
+        self._hold_unusable = ""
+        self._hold_reason = "enabled: holding the measured position"
 
     # ------------------------------------------------------------ states
+    # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
+    # epoch; every way out of it (disable, fault) starts one too.  A target validated in an
+    # older epoch is never started.  HOLD and TRACKING are only entered and kept while the
+    # drives report ENABLED with this controller as the owner of their command stream.
     def _event(self, msg: str) -> None:
         self.events.append(msg)
 
-    def enable(self, now: float, q, v) -> tuple[bool, str]:
-        """IDLE -> HOLD at the measured position, bumpless (gravity feedforward, PID at rest)."""
+    def _new_epoch(self) -> None:
+        self.epoch += 1
+        self.ref = None
+        self._retreat = None
+
+    def set_drives(self, report: DriveReport) -> None:
+        """The drives' newest report (call on the tick's thread); checked on every tick."""
+        self.drives = report
+
+    def enable(self, now: float, q, v, after_reset: bool = False) -> tuple[bool, str]:
+        """IDLE -> HOLD at the measured position, bumpless (gravity feedforward, PID at rest).
+        Until the drives report ENABLED and ours the controller is STARTING: it commands the
+        hold torque (the drives keep their brakes on until they are enabled) but says HOLD only
+        once the drives confirm; without confirmation within drive_enable_timeout -> FAULT."""
         if self.state == FAULT:
             return False, f"in FAULT ({self.reason}): reset first"
         if self.state in (HOLD, TRACKING):
             return True, f"already {self.state}"
+        d = self.drives
+        if d.state == DriveState.FAULT:
+            return False, f"{d.describe()}: reset first"
+        if d.state == DriveState.ENABLED and not d.owned:
+            return False, f"{d.describe()}: another controller owns the drives"
+        self._new_epoch()
         self._hold_at(q, v, now)
-        self.reason = "enabled: holding the measured position"
-        self._event(self.reason)
+        self._hold_reason = ("fault reset: holding the measured position" if after_reset
+                             else "enabled: holding the measured position")
+        self.state, self._starting_since = STARTING, now
+        self.reason = "waiting for the drives to report enabled"
+        if self.drives.ready:
+            self._confirmed(now)
+        else:
+            self._event(f"{STARTING}: {self.reason}")
         return True, self.reason
 
+    def _confirmed(self, now: float) -> None:
+        self.state = HOLD
+        self.reason = self._hold_reason
+        if self._retreat is not None:
+            ref, self._retreat = self._retreat, None
+            self.reason = (f"enabled at a point outside the usable workspace; retreating "
+                           f"{1e3 * ref.retreat_distance:.1f} mm to a usable point")
+            self._event(self.reason)
+            self._start(ref, now)
+            return
+        if self._hold_unusable:
+            self.reason = f"{self.reason} (outside the usable workspace: {self._hold_unusable})"
+        self._event(self.reason)
+
     def disable(self) -> tuple[bool, str]:
-        self.state, self.ref, self.reason = IDLE, None, "disabled by request"
+        self._new_epoch()
+        self.state, self.reason = IDLE, "disabled by request"
         self._event(self.reason)
         return True, self.reason
 
     def fault(self, reason: str) -> None:
         if self.state != FAULT:
-            self.state, self.ref, self.reason = FAULT, None, reason
+            self._new_epoch()
+            self.state, self.reason = FAULT, reason
             self._event(f"FAULT: {reason}")
 
-    def reset(self, now: float, q, v) -> tuple[bool, str]:
-        """FAULT -> HOLD, re-seeding the reference from the measured state (no jump)."""
+    def clear_fault(self) -> tuple[bool, str]:
+        """FAULT -> IDLE (the shell then enables again, which re-seeds from the measured state)."""
         if self.state != FAULT:
-            return True, f"no fault to reset (state {self.state})"
-        self._hold_at(q, v, now)
-        self.reason = "fault reset: holding the measured position"
+            return True, f"no fault to clear (state {self.state})"
+        self._new_epoch()
+        self.state, self.reason = IDLE, "fault cleared"
         self._event(self.reason)
         return True, self.reason
+
+    def reset(self, now: float, q, v) -> tuple[bool, str]:
+        """FAULT -> HOLD (through STARTING while the drives have not confirmed), re-seeding the
+        reference from the measured state (no jump)."""
+        if self.state != FAULT:
+            return True, f"no fault to reset (state {self.state})"
+        self.clear_fault()
+        return self.enable(now, q, v, after_reset=True)
 
     def _hold_still(self, q) -> None:
         """Freeze the reference at q (rad) with its gravity torque as feedforward."""
         self.hold_q = tuple(float(x) for x in q)
         zero = (0.0, 0.0, 0.0)
-        self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), zero, zero)[3]
+        try:
+            self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), zero, zero)[3]
+        except (WorkspaceError, ValueError, ZeroDivisionError):
+            # a pose the Cartesian path cannot take (e.g. a singular one): gravity from h(q, 0)
+            _, h, _ = self.fast.joint_space(self.hold_q, zero)
+            self.hold_tau = tuple(h)
         self.ff = self.hold_tau
         self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
         self.ref = None
         self.state = HOLD
 
     def _hold_at(self, q, v, now: float) -> None:
-        """Enter HOLD at a measured position, bumpless (PID filter seeded with the measured rate)."""
+        """Enter HOLD at a measured position, bumpless (PID filter seeded with the measured rate,
+        integral empty).  A point outside the usable workspace gets a retreat move, started once
+        the drives confirm."""
         self._hold_still(q)
         self.pid.reset(v_meas=v)
+        self._hold_unusable = ""
+        try:
+            p = np.array(self.fast.fk(*self.hold_q))
+        except WorkspaceError as e:
+            self._hold_unusable = str(e)
+            return
+        code, reason = self.robot.workspace_check(p)
+        if code:
+            self._hold_unusable = reason
+            try:
+                self._retreat = self._plan_retreat(p, now)
+            except TrajectoryRejected as e:
+                self._hold_unusable = f"{reason}; no retreat move: {e}"
+                self._event(f"no retreat move from {np.round(p, 4).tolist()} m: {e}")
+
+    def _plan_retreat(self, p0: np.ndarray, now: float) -> Reference:
+        """A jerk-limited move (goal limits) from the measured point, at rest, along the line to
+        home to the first usable point plus retreat_margin; validated like any target except that
+        its first samples may lie outside the usable workspace."""
+        home = np.array(self.P.home)
+        d = float(np.linalg.norm(home - p0))
+        s = np.linspace(0.0, 1.0, max(2, int(d / 5e-4) + 1))
+        pts = p0 + s[:, None] * (home - p0)
+        code, *_ = kin.workspace_check(self.P, pts)
+        good = np.flatnonzero(code == 0)
+        if not len(good):
+            raise TrajectoryRejected("no usable point on the line to home")
+        target = pts[min(len(pts) - 1, good[0] + int(math.ceil(self.cfg.retreat_margin / max(d, 1e-9) * (len(pts) - 1))))]
+        c = self.cfg
+        mv = ruckig_move(p0, np.zeros(3), np.zeros(3), target, c.approach_velocity, c.approach_acceleration,
+                         c.approach_jerk, rate_hz=c.dynamics_rate)
+        ref = self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "retreat into the usable workspace",
+                                    allow_prefix=False, unusable_start_ok=True)
+        ref.retreat_distance = float(np.linalg.norm(target - p0))
+        return ref
 
     # ------------------------------------------------------------ trajectories
     def current_reference_state(self, now: float):
@@ -268,6 +406,12 @@ class ControllerCore:
         return self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
 
     def _start(self, ref: Reference, now: float):
+        if ref.epoch != self.epoch:
+            self.rejected += 1
+            msg = (f"rejected: {ref.label} was validated before the controller was last enabled, reset, "
+                   f"disabled or faulted; it is dropped (resend it)")
+            self._event(msg)
+            return False, msg
         if self.state not in (HOLD, TRACKING) or (ref.after_tracking != (self.state == TRACKING)):
             if self.state in (HOLD, TRACKING):
                 self.rejected += 1
@@ -336,8 +480,16 @@ class ControllerCore:
         a = None if a is None else np.vstack([a0, a])
         return t_pts, p, v, a
 
-    def _build_cartesian(self, t_pts, p, v, a, now, label, allow_prefix=True) -> Reference:
+    def _check_at_rest(self, speed_end: float, unit: str) -> None:
+        tol = self.cfg.stopped_velocity_tolerance
+        if speed_end > tol:
+            raise TrajectoryRejected(f"the last point is not at rest: {speed_end:.4g} {unit} > "
+                                     f"stopped_velocity_tolerance {tol:g} {unit} (the robot would run on past "
+                                     f"the validated end)")
+
+    def _build_cartesian(self, t_pts, p, v, a, now, label, allow_prefix=True, unusable_start_ok=False) -> Reference:
         c, robot = self.cfg, self.robot
+        epoch = self.epoch
         p, v, a = self._check_points(t_pts, (p, v, a), ("positions", "velocities", "accelerations"), "(x, y, z) m")
         if t_pts[0] > 0 and allow_prefix:
             t_pts, p, v, a = self._prefix_current(t_pts, p, v, a, now, label)
@@ -377,7 +529,16 @@ class ControllerCore:
             k = int(np.argmax(ac))
             raise TrajectoryRejected(f"acceleration {ac[k]:.1f} m/s^2 at t={ts[k]:.4f} s exceeds "
                                      f"{c.max_cartesian_acceleration} m/s^2")
+        self._check_at_rest(float(sp[-1]), "m/s")
         code, legs, _, _ = kin.workspace_check(self.P, P_)
+        if unusable_start_ok and code.any():
+            # a retreat: samples before the first usable one may be unusable, but IK must exist
+            first_ok = int(np.argmax(code == 0)) if (code == 0).any() else n
+            pre = code[:first_ok]
+            if (pre == REASONS.index("unreachable")).any() or (pre == REASONS.index("not_finite")).any():
+                raise TrajectoryRejected("the retreat path starts at a point the legs cannot reach")
+            code = code.copy()
+            code[:first_ok] = 0
         if code.any():
             k = int(np.flatnonzero(code)[0])
             raise TrajectoryRejected(f"point at t={ts[k]:.4f} s, p={np.round(P_[k], 4).tolist()} m is not usable "
@@ -390,10 +551,11 @@ class ControllerCore:
         tau = dyn.inverse_dynamics(self.P, P_[sl], V_[sl], A_[sl]).tau
         peak = self._check_torque(ts[sl], tau)
         return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak,
-                         after_tracking=self.state == TRACKING)
+                         after_tracking=self.state == TRACKING, epoch=epoch)
 
     def _build_joint(self, t_pts, q, qd, qdd, now, label) -> Reference:
         c = self.cfg
+        epoch = self.epoch
         q, qd, qdd = self._check_points(t_pts, (q, qd, qdd), ("positions", "velocities", "accelerations"), "joints rad")
         if t_pts[0] > 0:
             qn = np.array(self.hold_q if self.state == HOLD else self.last_des[0] if self.last_des[0] is not None
@@ -410,6 +572,7 @@ class ControllerCore:
         n = int(round(T * c.update_rate)) + 1
         ts = t_pts[0] + np.arange(n) * c.dt
         Q, QD, QDD = hermite_sample(t_pts, q, qd, qdd, ts)
+        self._check_at_rest(float(np.abs(QD[-1]).max()), "rad/s")
         lo, hi = self.P.theta_min, self.P.theta_max
         bad = ((Q < lo) | (Q > hi)).any(axis=1)
         if bad.any():
@@ -427,7 +590,8 @@ class ControllerCore:
         js = dyn.joint_space_terms(self.P, Q[sl], QD[sl])
         tau = np.einsum("nij,nj->ni", js.M, QDD[sl]) + js.h
         peak = self._check_torque(ts[sl], tau)
-        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=self.state == TRACKING)
+        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=self.state == TRACKING,
+                         epoch=epoch)
 
     def _limits(self, given, robot_value):
         return np.full(3, robot_value) if given is None else np.minimum(np.asarray(given, float), robot_value)
@@ -467,6 +631,20 @@ class ControllerCore:
                        f"(limit {1e3 * self.cfg.feedback_timeout:.1f} ms); commands stopped")
             return None
         c = self.cfg
+        if st == STARTING:
+            if self.drives.ready:
+                self._confirmed(now)
+                st = self.state
+            elif now - self._starting_since > c.drive_enable_timeout:
+                self.fault(f"{self.drives.describe()}: not enabled for this controller within "
+                           f"{c.drive_enable_timeout:g} s of enable")
+                return None
+            else:
+                self.pid.reset(v_meas=v)        # nothing moves yet: the integral stays empty
+                return self._hold_tick(q, v)
+        elif not self.drives.ready:
+            self.fault(f"{self.drives.describe()} while the controller was {st}; commands stopped")
+            return None
         tick_ff = self.ticks % c.decimation == 0
         self.ticks += 1
         self.did_ff = False

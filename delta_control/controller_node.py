@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from .control import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
 from .params import ParameterError
 
 JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
@@ -80,6 +81,11 @@ def _build(node, ros):
             approach_acceleration=ros.number(node, "goal.max_acceleration", d.approach_acceleration, 0.0),
             approach_jerk=ros.number(node, "goal.max_jerk", d.approach_jerk, 0.0),
             max_duration=ros.number(node, "max_duration", d.max_duration, 0.0),
+            stopped_velocity_tolerance=ros.number(node, "stopped_velocity_tolerance", d.stopped_velocity_tolerance, 0.0,
+                                                  description="m/s (Cartesian) or rad/s (joint): a trajectory's "
+                                                              "last point must be at rest within this"),
+            drive_enable_timeout=ros.number(node, "drive_enable_timeout", d.drive_enable_timeout, 0.0,
+                                            description="s for the drives to report enabled and owned after enable"),
             ff_interpolation=ros.flag(node, "ff_interpolation", d.ff_interpolation),
             max_joint_velocity=tuple(lim["max_velocity"]), max_joint_acceleration=tuple(lim["max_acceleration"]),
             max_joint_effort=tuple(lim["max_effort"]))
@@ -96,7 +102,11 @@ def _build(node, ros):
                                  description="N m of PID integral in HOLD that flags a payload/model mismatch "
                                              "(1 N m ~ 1.7 kg at home; 0 = off)"),
         start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
-                              description="s from receipt to the start of a preempting trajectory"))
+                              description="s from receipt to the start of a preempting trajectory"),
+        max_start_delay=ros.number(node, "max_start_delay", 10.0, 0.0,
+                                   description="s: a header.stamp further from the controller's clock is rejected"),
+        max_points=ros.number(node, "max_points", 2000, 1, 1000000, integer=True,
+                              description="most points in one trajectory message (larger ones are rejected unread)"))
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
                        switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
@@ -110,6 +120,9 @@ def _dur(d) -> float:
 
 from .ros_common import LoopNode
 
+CMD_TOPIC = "/delta/servo/effort_command"
+DRIVE_STATE_TOPIC = "/delta/servo/drive_state"
+
 
 class ControllerNode(LoopNode):
     def __init__(self):
@@ -121,8 +134,11 @@ class ControllerNode(LoopNode):
         from std_srvs.srv import SetBool, Trigger
         from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
+        from diagnostic_msgs.msg import DiagnosticStatus
+
         from . import ros_common as ros
-        from .control import ControllerCore
+        from .control import ControllerCore, DriveReport
+        from .wire import publisher_gid
         self.rclpy, self.ros = rclpy, ros
         self.node = rclpy.create_node("controller")
         self.log = self.node.get_logger()
@@ -134,7 +150,10 @@ class ControllerNode(LoopNode):
         self.rt_node = rclpy.create_node("_controller_rt")
         self.fb_sub = ros.PolledSubscription(self.rt_node, JointState, "/delta/servo/joint_feedback",
                                              ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME)
-        self.cmd_pub = self.rt_node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", ros.HOT_PUB)
+        # the command publisher belongs to the node named /controller: the servo takes commands
+        # from this publisher only (by its GID), found through that name in the ROS graph
+        self.cmd_pub = self.node.create_publisher(Float64MultiArray, CMD_TOPIC, ros.HOT_PUB)
+        self.cmd_gid = publisher_gid(self.cmd_pub)
         self.js_pub = self.rt_node.create_publisher(JointState, "/joint_states", ros.STATE)
         self.ref_pub = self.rt_node.create_publisher(JointState, f"{base}/reference", ros.STATE)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform", ros.STATE)
@@ -146,9 +165,14 @@ class ControllerNode(LoopNode):
         # messages must not hold the GIL away from the 5 kHz loop one validation after another)
         self._inbox = None
         self.superseded = 0
+        # trajectories arrive as bytes: the point count is read first, and only a message within
+        # max_points is deserialised (rclpy's deserialisation costs ~30 ms per 1000 points)
         self.node.create_subscription(MultiDOFJointTrajectory, "~/cartesian_trajectory",
-                                      lambda m: self._receive(self._on_cartesian, m), 100)
-        self.node.create_subscription(JointTrajectory, "~/joint_trajectory", lambda m: self._receive(self._on_joint, m), 100)
+                                      lambda b: self._receive_raw(self._on_cartesian, MultiDOFJointTrajectory,
+                                                                  "cartesian trajectory", b), 100, raw=True)
+        self.node.create_subscription(JointTrajectory, "~/joint_trajectory",
+                                      lambda b: self._receive_raw(self._on_joint, JointTrajectory, "joint trajectory", b),
+                                      100, raw=True)
         self.node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
         self.node.create_timer(0.005, self._validate_newest)
         self.node.create_service(SetBool, "~/enable", self._srv_enable)
@@ -160,6 +184,11 @@ class ControllerNode(LoopNode):
         self.servo_reset = self.client_node.create_client(Trigger, "/delta/servo/reset")
         self._client_ex = SingleThreadedExecutor()
         self._client_ex.add_node(self.client_node)
+        # the drives' state (latched, on every change) on the clients' thread, so that a service
+        # callback waiting for the drives never blocks its delivery; the loop hands it to the core
+        self._drive_report = DriveReport()
+        self._drive_values: dict = {}
+        self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
         self.extra_nodes = (self.client_node,)
         self.node.create_timer(self.shell["diagnostics_period"], self._publish_diagnostics)
         self.node.create_timer(0.05, self._publish_status)
@@ -197,11 +226,19 @@ class ControllerNode(LoopNode):
         self._mismatch = False
         self._stop = threading.Event()
         self.loop = None
+        self._last_state = self.core.state
+        self.exit_code = None               # set to ask spin_node to exit (a second controller)
+        self._started = time.monotonic()
+        self._status_open = False           # ~/status stays quiet until the name is known to be unique
+        self.node.create_timer(0.5, self._check_unique)
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
 
     # ------------------------------------------------------------ loop-thread plumbing
     def _service_ops(self):
+        r = self._drive_report            # first: an op (enable) must see the newest report
+        if r is not self.core.drives:
+            self.core.set_drives(r)
         self._drain_ops()
         while self.pending:
             ref = self.pending[0]
@@ -224,7 +261,26 @@ class ControllerNode(LoopNode):
         return q, v, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
     def _note_bad_feedback(self, what):
-        self.core._event(f"ignored {what}")
+        self.core.events.append(f"ignored {what}")
+
+    def _after_core(self) -> None:
+        """Loop thread, after every core call: leaving motion for FAULT commands the drives off."""
+        st = self.core.state
+        if st != self._last_state:
+            if st == FAULT:
+                self.fault_wall_time = time.time()        # for measured detection times (bench)
+                self.pending.clear()
+                self._drives_off_async()
+            self._last_state = st
+
+    def _drives_off_async(self) -> None:
+        """Stopping is an action: ask the drives for torque off + brakes now (fire and forget,
+        from the loop thread); their own watchdog brakes too if this request is lost."""
+        if self.servo_enable.service_is_ready():
+            self.servo_enable.call_async(self._SetBool.Request(data=False))
+            self.core.events.append("commanded the drives off (brakes on)")
+        else:
+            self.core.events.append("drives' enable service not available: relying on their command watchdog")
 
     def _command(self, tau, stamp):
         self.cmd_msg.data = list(tau)
@@ -254,7 +310,7 @@ class ControllerNode(LoopNode):
             m.header.stamp = stamp
             m.position, m.velocity, m.effort = fb[0], fb[1], list(core.last_tau)
             self.js_pub.publish(m)
-        elif phase == 1 and core.last_des[0] is not None and core.state in ("HOLD", "TRACKING"):
+        elif phase == 1 and core.last_des[0] is not None and core.state in (HOLD, TRACKING):
             m = self.ref_msg
             m.header.stamp = stamp
             m.position, m.velocity, m.effort = list(core.last_des[0]), list(core.last_des[1]), list(core.ff)
@@ -268,7 +324,7 @@ class ControllerNode(LoopNode):
             m.header.stamp = stamp
             m.point.x, m.point.y, m.point.z = x, y, z
             self.plat_pub.publish(m)
-            d = core.desired_cartesian(self.now) if core.state in ("HOLD", "TRACKING") else None
+            d = core.desired_cartesian(self.now) if core.state in (HOLD, TRACKING) else None
             if d is not None:
                 pd = d[0]
                 m2 = self.pdes_msg
@@ -282,10 +338,8 @@ class ControllerNode(LoopNode):
 
     def _step_core(self, now, q, v, fb_time):
         t0 = time.perf_counter_ns()
-        was = self.core.state
         tau = self.core.tick(now, q, v, fb_time)
-        if self.core.state == "FAULT" and was != "FAULT":
-            self.fault_wall_time = time.time()        # for measured detection times (bench)
+        self._after_core()
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
         if self.core.did_ff:
@@ -339,14 +393,14 @@ class ControllerNode(LoopNode):
             f = self._take_feedback()
             if f is None:
                 self._service_ops()
-                if (sent_at is not None and self.core.state in ("HOLD", "TRACKING")
+                if (sent_at is not None and self.core.state in COMMANDING
                         and time.monotonic() - sent_at > limit):
-                    self.fault_wall_time = time.time()
                     self.core.fault(f"stale feedback: no answer to the last command for "
                                     f"{time.monotonic() - sent_at:.2f} s (lockstep limit {limit} s); commands stopped")
+                    self._after_core()
                     sent_at = None
                 # a state that was never answered (e.g. enable came after it arrived): answer it now
-                if self.fb is not None and commanded_stamp < last_stamp and self.core.state in ("HOLD", "TRACKING"):
+                if self.fb is not None and commanded_stamp < last_stamp and self.core.state in COMMANDING:
                     f = self.fb
                 else:
                     time.sleep(20e-6)
@@ -354,7 +408,7 @@ class ControllerNode(LoopNode):
             stamp = f[2]
             if stamp < last_stamp - 0.5 * self.cfg.dt:
                 # sim time went backwards: the servo was restarted; its states are all new
-                self.core._event(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
+                self.core.events.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
                 last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp = f, max(last_stamp, stamp)
             self.fb_count += 1
@@ -380,10 +434,21 @@ class ControllerNode(LoopNode):
 
     def _start_time(self, header):
         """Controller (sim) time at which the trajectory starts: now + start_lead, or the
-        header.stamp if that is later (stamps are in the same clock: the servo's sim time)."""
+        header.stamp if that is later (stamps are on the controller's clock: the servo's sim
+        time).  A stamp further than max_start_delay from that clock is rejected: it is on
+        another clock (wall time?) or a mistake, and the robot would wait for it silently."""
+        from .control import TrajectoryRejected
         t = self.now + self.shell["start_lead"]
         st = header.stamp.sec + header.stamp.nanosec * 1e-9
-        return max(t, st) if st > 0 else t
+        if st == 0:
+            return t
+        lim = self.shell["max_start_delay"]
+        if abs(st - self.now) > lim:
+            raise TrajectoryRejected(
+                f"header.stamp {st:.3f} s is {st - self.now:+.3f} s from the controller's clock ({self.now:.3f} s, "
+                f"the servo's sim time); more than max_start_delay {lim:g} s apart - a stamp on another clock? "
+                "Send 0 to start now")
+        return max(t, st)
 
     def _prepare(self, what, fn):
         from .control import TrajectoryRejected
@@ -412,12 +477,42 @@ class ControllerNode(LoopNode):
             self.superseded += 1
             self._status_queue.append(f"{self.core.state}: target superseded by a newer one before validation "
                                       f"({self.superseded} so far)")
-        self._inbox = (handler, msg)
+        self._inbox = (handler, msg, self.core.epoch)
+
+    def _receive_raw(self, handler, msg_type, what, data: bytes):
+        """Bytes of a trajectory: count its points before anything is deserialised."""
+        from .wire import trajectory_point_count
+        try:
+            n = trajectory_point_count(data)
+        except ValueError as e:
+            self._reject(what, f"malformed message: {e}")
+            return
+        lim = self.shell["max_points"]
+        if n > lim:
+            self._reject(what, f"{n} points exceed max_points {lim} (not read: deserialising it would stall "
+                               f"the node); sample the trajectory more sparsely - points are interpolated")
+            return
+        self._receive(lambda b: self._deserialize_then(handler, msg_type, what, b), data)
+
+    def _deserialize_then(self, handler, msg_type, what, data):
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(data, msg_type)
+        except Exception as e:
+            self._reject(what, f"cannot deserialise: {type(e).__name__}: {e}")
+            return
+        handler(msg)
 
     def _validate_newest(self):
         item, self._inbox = self._inbox, None
-        if item is not None:
-            item[0](item[1])
+        if item is None:
+            return
+        handler, msg, epoch = item
+        if epoch != self.core.epoch:
+            self._status_queue.append(f"{self.core.state}: a target received before the controller was last "
+                                      "enabled, reset, disabled or faulted was dropped (resend it)")
+            return
+        handler(msg)
 
     def _on_cartesian(self, msg):
         def fn():
@@ -427,9 +522,10 @@ class ControllerNode(LoopNode):
             if msg.header.frame_id not in ("", self.shell["base_frame"]):
                 raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not the base frame "
                                          f"{self.shell['base_frame']!r}")
-            if len(msg.joint_names) != 1:
-                raise TrajectoryRejected(f"expected one joint (the platform, {self.shell['platform_joint']!r}), "
-                                         f"got {list(msg.joint_names)}")
+            if list(msg.joint_names) != [self.shell["platform_joint"]]:
+                raise TrajectoryRejected(f"joint_names must be [{self.shell['platform_joint']!r}] (the platform, "
+                                         f"platform_joint), got {list(msg.joint_names)}")
+            start = self._start_time(msg.header)
             pts = msg.points
             t = np.array([_dur(pt.time_from_start) for pt in pts])
             if any(len(pt.transforms) != 1 for pt in pts):
@@ -444,7 +540,7 @@ class ControllerNode(LoopNode):
                           for pt in pts]) if nv == {1} else None
             a = np.array([[pt.accelerations[0].linear.x, pt.accelerations[0].linear.y,
                            pt.accelerations[0].linear.z] for pt in pts]) if na == {1} else None
-            return self.core.prepare_cartesian(t, p, v, a, start=self._start_time(msg.header),
+            return self.core.prepare_cartesian(t, p, v, a, start=start,
                                                label=f"cartesian trajectory ({len(pts)} points)")
         self._prepare("cartesian trajectory", fn)
 
@@ -454,6 +550,7 @@ class ControllerNode(LoopNode):
             names = list(msg.joint_names)
             if sorted(names) != sorted(self.P.joint_names):
                 raise TrajectoryRejected(f"joint_names {names} must be {list(self.P.joint_names)} (any order)")
+            start = self._start_time(msg.header)
             order = [names.index(n) for n in self.P.joint_names]
             pts = msg.points
             t = np.array([_dur(pt.time_from_start) for pt in pts])
@@ -468,8 +565,7 @@ class ControllerNode(LoopNode):
             q = col("positions")
             if q is None:
                 raise TrajectoryRejected("positions missing")
-            return self.core.prepare_joint(t, q, col("velocities"), col("accelerations"),
-                                           start=self._start_time(msg.header),
+            return self.core.prepare_joint(t, q, col("velocities"), col("accelerations"), start=start,
                                            label=f"joint trajectory ({len(pts)} points)")
         self._prepare("joint trajectory", fn)
 
@@ -481,7 +577,22 @@ class ControllerNode(LoopNode):
             return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell["start_lead"])
         self._prepare("goal", fn)
 
-    # ------------------------------------------------------------ services (async: they call the servo)
+    # ------------------------------------------------------------ the drives' state (clients' thread)
+    def _on_drive_state(self, msg):
+        vals = {kv.key: kv.value for kv in msg.values}
+        try:
+            state = DriveState(vals.get("state", "unknown"))
+        except ValueError:
+            state = DriveState.UNKNOWN
+        report = DriveReport(state, vals.get("fault_reason", ""), vals.get("owner_gid", "") == self.cmd_gid.hex(),
+                             vals.get("brake_engaged", "True") == "True")
+        self._drive_values = vals
+        if report != self._drive_report:
+            self._drive_report = report           # the loop hands it to the core on its next tick
+            self.core.events.append(f"{report.describe()}"
+                                    + (f"; owner {vals.get('owner_node') or '-'}" if state == DriveState.ENABLED else ""))
+
+    # ------------------------------------------------------------ services (they call the servo)
     def _call(self, client, req, what, timeout=2.0):
         """Call a servo service and wait (bounded).  The clients live on their own node, spun by
         their own executor thread, so this wait never starves the main executor's work."""
@@ -497,45 +608,99 @@ class ControllerNode(LoopNode):
             fut.cancel()
         return False, f"{what}: no answer from {client.srv_name} within {timeout} s (2 attempts)"
 
+    def _wait_left_starting(self, timeout: float) -> None:
+        t_end = time.monotonic() + timeout
+        while self.core.state == STARTING and time.monotonic() < t_end:
+            time.sleep(0.005)
+
+    def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
+        """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
+        enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
+        st, d = self.core.state, self._drive_report
+        if self.fb is None:
+            return False, "no joint feedback from the servo yet"
+        if st == FAULT:
+            return False, f"in FAULT ({self.core.reason}): call ~/reset"
+        if st in (HOLD, TRACKING):
+            return True, f"already {st}; {d.describe()}"
+        if d.state == DriveState.FAULT:
+            return False, f"{d.describe()}: call ~/reset"
+        if d.state == DriveState.ENABLED and not d.owned:
+            return False, (f"{d.describe()} (owner {self._drive_values.get('owner_node') or '?'}, gid "
+                           f"{self._drive_values.get('owner_gid') or '?'}): another controller owns the drives; "
+                           "not enabling")
+        ok, msg = self._run_op(lambda: self.core.enable(self.now, self.fb[0], self.fb[1], after_reset))
+        if not ok:
+            return False, msg
+        # the servo looks its owner up in the ROS graph (names can take a second to resolve)
+        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives", timeout=6.0)
+        if not ok:
+            self._run_op(self.core.disable)
+            return False, f"drives did not enable: {smsg}; controller back to IDLE"
+        self._wait_left_starting(self.cfg.drive_enable_timeout + 1.0)
+        st = self.core.state
+        if st in (HOLD, TRACKING):
+            return True, f"{self.core.reason}; drives: {smsg}"
+        if st == STARTING:
+            self._run_op(self.core.disable)
+            self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+            return False, f"the drives did not confirm ({self._drive_report.describe()}); controller IDLE, drives off"
+        return False, f"{st}: {self.core.reason}"
+
     def _srv_enable(self, req, resp):
         if req.data:
-            if self.fb is None:
-                resp.success, resp.message = False, "no joint feedback from the servo yet"
-                return resp
-            ok, msg = self._run_op(lambda: self.core.enable(self.now, self.fb[0], self.fb[1]))
-            if not ok:
-                resp.success, resp.message = False, msg
-                return resp
-            ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives")
-            if not ok:
-                self._run_op(self.core.disable)
-                resp.success, resp.message = False, f"drives did not enable: {smsg}; controller back to IDLE"
-                return resp
-            resp.success, resp.message = True, f"{msg}; drives: {smsg}"
+            resp.success, resp.message = self._enable_sequence()
         else:
+            self._run_op(self.core.disable)          # stop commanding first, then torque off + brakes
             ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
-            self._run_op(self.core.disable)
             resp.success, resp.message = ok, f"controller IDLE; drives: {smsg}"
         self.log.info(f"enable({req.data}): {resp.message}")
         return resp
 
     def _srv_reset(self, req, resp):
+        """Clear the controller's and the drives' faults, then enable (re-seeded from the
+        measured state).  Holding with healthy drives: nothing to reset, nothing changes."""
         if self.fb is None:
             resp.success, resp.message = False, "no joint feedback from the servo yet"
             return resp
+        if self.core.state in (HOLD, TRACKING):
+            resp.success, resp.message = True, f"no fault to reset: {self.core.state}; {self._drive_report.describe()}"
+            return resp
         ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
-        ok, msg = self._run_op(lambda: self.core.reset(self.now, self.fb[0], self.fb[1])
-                               if self.core.state == "FAULT" else self.core.enable(self.now, self.fb[0], self.fb[1]))
-        if ok:
-            ok_e, msg_e = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives")
-            if not ok_e:
-                self._run_op(self.core.disable)
-                ok, msg = False, f"drives did not enable after reset: {msg_e}"
-            else:
-                msg = f"{msg}; drives: {msg_d}; {msg_e}"
-        resp.success, resp.message = ok, msg
-        self.log.info(f"reset: {msg}")
+        t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
+        while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
+            time.sleep(0.005)
+        self._run_op(self.core.clear_fault)
+        ok, msg = self._enable_sequence(after_reset=True)
+        resp.success, resp.message = ok, (f"{msg}; drives reset: {msg_d}" if ok else msg)
+        self.log.info(f"reset: {resp.message}")
         return resp
+
+    def prepare_exit(self) -> None:
+        """Every exit path: stop commanding, then drives off (brakes on) before going quiet."""
+        if self.core.state not in COMMANDING and not self._drive_report.owned:
+            return
+        if self.alive():
+            self._run_op(self.core.disable, timeout=0.5)
+        ok, msg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives", timeout=1.0)
+        (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
+
+    def _check_unique(self):
+        """One node per name: a newcomer (up for less than 10 s, not commanding) that finds
+        another node with its name exits; the running one stays.  Its commands would be refused
+        by the servo anyway, but two latched ~/status streams would contradict each other."""
+        up = time.monotonic() - self._started
+        if self.core.state in COMMANDING or up > 10.0:
+            return
+        me = self.node.get_fully_qualified_name()
+        n = sum(1 for name, ns in self.node.get_node_names_and_namespaces()
+                if f"{ns.rstrip('/')}/{name}" == me)
+        if n <= 1 and up > 3.0:
+            self._status_open = True         # discovery has had its time: this one is the only one
+        if n > 1:
+            self.log.fatal(f"another node named {me} is running on ROS_DOMAIN_ID "
+                           f"{self.node.context.get_domain_id()}; this controller does not start a second one")
+            self.exit_code = 1
 
     # ------------------------------------------------------------ status and diagnostics (executor thread)
     def _publish_status(self):
@@ -550,7 +715,7 @@ class ControllerNode(LoopNode):
         # a sustained integral means the model's gravity/inertia is off: most often a payload that
         # differs from robot.payload.  Said once per episode, cleared when it goes away.
         warn = self.shell["mismatch_warn"]
-        integ = max(abs(x) for x in self.core.pid.integ) if self.core.state == "HOLD" else 0.0
+        integ = max(abs(x) for x in self.core.pid.integ) if self.core.state == HOLD else 0.0
         if warn > 0 and integ > warn and not self._mismatch:
             self._mismatch = True
             self._status_queue.append(f"{self.core.state}: model mismatch: the PID integral carries {integ:.1f} N m "
@@ -558,6 +723,9 @@ class ControllerNode(LoopNode):
         elif self._mismatch and integ < 0.5 * warn:
             self._mismatch = False
             self._status_queue.append(f"{self.core.state}: model mismatch cleared (integral {integ:.1f} N m)")
+        if not self._status_open and self.core.state not in COMMANDING:
+            return
+        self._status_open = True
         while self._status_queue:                 # rejections: every one is announced
             self.status_pub.publish(self._String(data=self._status_queue.popleft()))
         text = f"{self.core.state}: {self.core.reason}"
@@ -577,7 +745,7 @@ class ControllerNode(LoopNode):
             self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
                                                   self.shell["base_frame"], self.node.get_clock().now().to_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
-            self.core._event(f"markers skipped: {e}")
+            self.core.events.append(f"markers skipped: {e}")
 
     def loop_statistics(self) -> dict:
         out = {}
@@ -604,9 +772,10 @@ class ControllerNode(LoopNode):
                 "commands_published": self.commands, "feedback_received": self.fb_count,
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
                 "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded,
-                "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch}
+                "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch,
+                "drives": self._drive_report.describe(), "drives_owned": self._drive_report.owned}
         vals.update(self.loop_statistics())
-        level = 2 if c.state == "FAULT" else 0
+        level = 2 if c.state == FAULT else 0
         arr = self._DiagArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [self.ros.diag_status("delta_control: controller", "controller", level,

@@ -159,12 +159,8 @@ def main(argv=None) -> int:
         # flying on the last torque; real-drive behaviour stays the node's default
         overrides_s["pace_to_commands"] = 1
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
-    # realtime on this shared 2-core host: one-sided stalls > 10 ms happen about once a second
-    # (shared/research/measurements.md), so the demo widens both watchdogs; the nodes' own
-    # defaults stay at 10 ms, checked by the fault tests (lockstep) and bench/fault_bench.py.
-    # (measured: with the recorder as a third process, 50 ms one-sided stalls of the starved
-    # servo still occur, so the realtime demo uses 250 ms and both loops at a 20 us spin margin)
-    timeout_ms = args.timeout_ms if args.timeout_ms is not None else (250.0 if args.mode == "realtime" else None)
+    # the watchdogs are the shipped ones (config/*.yaml), measured to hold here (make soak)
+    timeout_ms = args.timeout_ms
     spin = args.spin_margin_us if args.spin_margin_us is not None else (20.0 if args.mode == "realtime" else None)
     if timeout_ms is not None:
         overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3

@@ -6,8 +6,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control import ControllerCore
+from .control import TRACKING, ControllerCore, DriveReport, DriveState
 from .servo_sim import DeltaSim
+
+
+def drive_report(sim: DeltaSim) -> DriveReport:
+    """What the sim's drives would publish, for a controller that owns them."""
+    d = sim.drives
+    return DriveReport(DriveState(d.state), d.fault_reason, True, d.brake_engaged)
 
 
 @dataclass
@@ -32,6 +38,7 @@ class LockstepRunner:
 
     def enable(self):
         fb = self.sim.feedback()
+        self.core.set_drives(drive_report(self.sim))
         ok, msg = self.core.enable(self.sim.t, fb.position, fb.velocity)
         self.run(1)                        # first hold command before the drives open their brakes
         self.sim.enable()
@@ -41,6 +48,7 @@ class LockstepRunner:
         sim, core, log = self.sim, self.core, self.log
         for _ in range(n):
             fb = sim.feedback()
+            core.set_drives(drive_report(sim))
             tau = core.tick(sim.t, fb.position, fb.velocity, fb.t)
             if tau is not None:
                 sim.command(tau)
@@ -61,6 +69,6 @@ class LockstepRunner:
         """Run until the controller leaves TRACKING (or max_ticks)."""
         for _ in range(max_ticks):
             self.run(1, record)
-            if self.core.state != "TRACKING":
+            if self.core.state != TRACKING:
                 break
         return self.log

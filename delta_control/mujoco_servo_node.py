@@ -9,10 +9,18 @@ Topics
                                                                   estimate, applied torque (rate Hz)
   pub  /delta/servo/platform_position geometry_msgs/PointStamped  true platform point (evaluation)
   pub  /clock                          rosgraph_msgs/Clock         lockstep: the sim owns time
+  pub  /delta/servo/drive_state       diagnostic_msgs/DiagnosticStatus  latched, on every change: state
+                                                                  (disabled|enabled|fault), fault reason,
+                                                                  brake, owner node and GID
   pub  /diagnostics                    diagnostic_msgs/DiagnosticArray  drive state, faults, RTF
 Services
-  /delta/servo/enable (std_srvs/SetBool)  true: release brakes, torque on; false: torque off, brakes
+  /delta/servo/enable (std_srvs/SetBool)  true: torque on for the commands of ONE publisher (the one
+                                          of node ``command_owner``, found in the ROS graph); the
+                                          brakes release with its first command.  false: torque off, brakes
   /delta/servo/reset  (std_srvs/Trigger)  clear a latched fault (drives stay disabled)
+Ownership
+  While enabled, only the owner's commands are applied (the sender of each message is read from
+  rmw's message info, see :mod:`wire`); others are rejected, counted and named in /diagnostics.
 Modes
   realtime  physics paced by a 5 kHz deadline loop; the newest command is held between arrivals
             (like real drives).  Feedback is stamped with SIM time, the clock the controller
@@ -64,18 +72,22 @@ def _build(node, ros):
                platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
                publish_clock=ros.flag(node, "publish_clock", mode == "lockstep"),
                diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
-               start_enabled=ros.flag(node, "start_enabled", False),
                republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
                pace_to_commands=ros.number(node, "pace_to_commands", 0, 0, 1000, integer=True,
                                            description="realtime: pause the sim while the newest command is older "
                                                        "than this many periods (0 = off: drives hold it, like hardware)"),
                max_catchup=ros.number(node, "max_catchup", 1, 1, 10000, integer=True,
-                                      description="realtime: most periods run in one tick (1 = never catch up)"))
+                                      description="realtime: most periods run in one tick (1 = never catch up)"),
+               command_owner=ros.declare(node, "command_owner", "/controller",
+                                         "fully qualified name of the node whose effort commands the drives take"))
     sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
     return P, sim, cfg, opts
 
 
 from .ros_common import LoopNode
+
+
+CMD_TOPIC = "/delta/servo/effort_command"
 
 
 class ServoNode(LoopNode):
@@ -99,8 +111,19 @@ class ServoNode(LoopNode):
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy.create_node("_mujoco_servo_rt")
         lock = self.cfg["mode"] == "lockstep"
-        self.cmd_sub = ros.PolledSubscription(self.rt_node, Float64MultiArray, "/delta/servo/effort_command",
-                                              ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME)
+        from .wire import SenderTake
+        self.cmd_sub = SenderTake(self.rt_node.create_subscription(
+            Float64MultiArray, CMD_TOPIC, lambda _m: None, ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME,
+            raw=True))
+        from diagnostic_msgs.msg import DiagnosticStatus
+        self.drive_pub = self.rt_node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", ros.LATCHED)
+        self.owner: bytes | None = None       # GID of the publisher whose commands the drives take
+        self.owner_name = ""
+        self.foreign = 0                      # commands from other publishers while owned (rejected)
+        self.foreign_gids: dict = {}          # gid -> count
+        self._drive_key = None                # last published (state, reason, brake, owner)
+        self._waited_since_cmd = 0
+        self._last_seen: dict = {}            # gid -> monotonic time of its newest command
         self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
         self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg["publish_clock"] else None
@@ -133,14 +156,68 @@ class ServoNode(LoopNode):
         self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
         self.last_cmd_step = 0
         self.waited_periods = 0           # pace_to_commands: periods the sim waited for a command
-        if self.cfg["start_enabled"]:
-            self.sim.enable()
         self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
 
     # ------------------------------------------------------------ loop-thread operations
+    def _find_owner(self, wait: float = 2.5, live: float = 0.5):
+        """(gid, name) of the publisher that the drives will take commands from, or (None, why):
+        a publisher of the command topic on node ``command_owner`` (ROS graph) whose commands
+        arrived within the last ``live`` seconds (a controller asks for enable while it already
+        commands its hold torque; a crashed one can linger in the graph until its DDS lease ends).
+        Node names reach the graph after the endpoints: wait for them, bounded."""
+        want = self.cfg["command_owner"]
+        t_end = time.monotonic() + wait
+        while True:
+            infos = self.node.get_publishers_info_by_topic(CMD_TOPIC)
+            names = [self.ros.fq_name(i) for i in infos]
+            now = time.monotonic()
+            cands = [bytes(i.endpoint_gid) for i, n in zip(infos, names) if n == want]
+            alive = [g for g in cands if now - self._last_seen.get(g, -1e9) < live]
+            if len(alive) == 1 or time.monotonic() > t_end:
+                break
+            time.sleep(0.05)
+        if len(alive) == 1:
+            return alive[0], want
+        if len(alive) > 1:
+            return None, (f"{len(alive)} publishers of {CMD_TOPIC} from nodes named {want} are commanding: is a "
+                          "second controller running? Not enabling for either")
+        return None, (f"no commands from a publisher of node {want} (command_owner) within {live} s; publishers "
+                      f"of {CMD_TOPIC}: {names or 'none'}")
+
+    def _enable_for(self, gid, name):
+        if self.sim.drives.state == "enabled":
+            if gid != self.owner:
+                return False, f"already enabled for another publisher ({self.owner_name})"
+            return True, "already enabled"
+        ok, msg = self.sim.enable()
+        if ok:
+            self.owner, self.owner_name = gid, name
+            self._waited_since_cmd = 0
+            msg = f"{msg}; commands taken from {name} only"
+        return ok, msg
+
+    def _disable(self):
+        r = self.sim.disable()
+        if self.sim.drives.state != "fault":
+            self.owner, self.owner_name = None, ""
+        return r
+
+    def _reset(self):
+        r = self.sim.reset()
+        if self.sim.drives.state == "disabled":
+            self.owner, self.owner_name = None, ""
+        return r
+
     def _srv_enable(self, req, resp):
-        ok, msg = self._run_op(self.sim.enable if req.data else self.sim.disable)
+        if req.data:
+            gid, name = self._find_owner()
+            if gid is None:
+                ok, msg = False, name
+            else:
+                ok, msg = self._run_op(lambda: self._enable_for(gid, name))
+        else:
+            ok, msg = self._run_op(self._disable)
         resp.success, resp.message = bool(ok), msg
         if ok:       # rclpy binds a severity to each call site: one call per severity
             self.log.info(f"enable({req.data}): {msg}")
@@ -149,7 +226,7 @@ class ServoNode(LoopNode):
         return resp
 
     def _srv_reset(self, req, resp):
-        ok, msg = self._run_op(self.sim.reset)
+        ok, msg = self._run_op(self._reset)
         resp.success, resp.message = bool(ok), msg
         self.log.info(f"reset: {msg}")
         return resp
@@ -165,8 +242,54 @@ class ServoNode(LoopNode):
         return self._SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ I/O
-    def _apply(self, msg) -> None:
-        ok = self.sim.command(msg.data)
+    def _take_command(self):
+        """The next command from the owner (bytes) or None; other senders' are counted and dropped
+        while the drives are owned.  Unowned (disabled) drives apply nothing, whoever sends."""
+        while True:
+            m = self.cmd_sub.take()
+            if m is None:
+                return None
+            data, gid = m
+            self._last_seen[gid] = time.monotonic()
+            if self.owner is None or gid == self.owner:
+                return data
+            self.foreign += 1
+            self.foreign_gids[gid] = self.foreign_gids.get(gid, 0) + 1
+
+    def _take_latest_command(self):
+        last = None
+        while True:
+            m = self._take_command()
+            if m is None:
+                return last
+            last = m
+
+    def _publish_drive_state(self) -> None:
+        """Latched drive state, published on every change (loop thread)."""
+        dr = self.sim.drives
+        key = (dr.state, dr.fault_reason, dr.brake_engaged, self.owner)
+        if key == self._drive_key:
+            return
+        self._drive_key = key
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        st = DiagnosticStatus()
+        st.level = DiagnosticStatus.ERROR if dr.state == "fault" else DiagnosticStatus.OK
+        st.name, st.hardware_id = "delta_control: servo drives", "mujoco_servo"
+        st.message = f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else "")
+        vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
+                "owner_node": self.owner_name, "owner_gid": self.owner.hex() if self.owner else "",
+                "sim_time_s": f"{self.sim.t:.6f}"}
+        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        self.drive_pub.publish(st)
+
+    def _apply(self, data) -> None:
+        from .wire import decode_float64_array
+        try:
+            values = decode_float64_array(data)
+        except Exception as e:                 # undecodable bytes: rejected like any bad command
+            values = f"undecodable message ({type(e).__name__})"
+        self._waited_since_cmd = 0
+        ok = self.sim.command(values)
         self.commands += 1
         self.last_cmd_step = self.sim.steps
         if not ok:
@@ -203,7 +326,7 @@ class ServoNode(LoopNode):
         missed periods (up to max_catchup, holding the newest command as drives do); a longer
         stall is dropped from sim time and counted."""
         self._drain_ops()
-        msg, n = self.cmd_sub.take_latest()
+        msg = self._take_latest_command()
         if msg is not None:
             self._apply(msg)
         if self._t0_ns is None:
@@ -222,22 +345,34 @@ class ServoNode(LoopNode):
             # running on the held command; counted, and the same state is repeated
             self._t0_ns += self._period_ns
             self.waited_periods += 1
+            # the watchdog counts waited periods too: pacing never disables it
+            self._waited_since_cmd += 1
+            timeout = self.sim.drives.cfg.command_timeout
+            waited = (self.sim.steps - self.last_cmd_step + self._waited_since_cmd) * self.cfg["period"]
+            if waited > timeout + 1e-12:
+                self.sim.trip(f"command timeout: no valid command for {1e3 * waited:.1f} ms "
+                              f"(limit {1e3 * timeout:.1f} ms, counted while paced)")
+                self.fault_wall_time = time.time()
             self._publish(self.sim.feedback(), stamp_sim=True)
+            self._publish_drive_state()
             return
         was = self.sim.drives.state
         fb = self.sim.step(max(1, int(due)))
         if fb.state == "fault" and was != "fault":
             self.fault_wall_time = time.time()
         self._publish(fb, stamp_sim=True)
+        self._publish_drive_state()
 
     def _run_lockstep(self):
         """Advance one period per command; republish the state while no command comes."""
         sim = self.sim
         self._publish(sim.feedback(), stamp_sim=True)
+        self._publish_drive_state()
         last_pub = time.monotonic()
         while not self._stop.is_set():
             self._drain_ops()
-            msg = self.cmd_sub.take()
+            self._publish_drive_state()
+            msg = self._take_command()
             if msg is None:
                 now = time.monotonic()
                 if now - last_pub > self.cfg["republish_period"]:
@@ -247,9 +382,17 @@ class ServoNode(LoopNode):
                 continue
             self._apply(msg)
             self._publish(sim.step(), stamp_sim=True)
+            self._publish_drive_state()
             last_pub = time.monotonic()
 
     # ------------------------------------------------------------ diagnostics
+    def _foreign_names(self) -> str:
+        """'node (count)' for every foreign sender seen, named from the ROS graph."""
+        if not self.foreign_gids:
+            return ""
+        names = {bytes(i.endpoint_gid): self.ros.fq_name(i) for i in self.node.get_publishers_info_by_topic(CMD_TOPIC)}
+        return ", ".join(f"{names.get(g, 'gone, gid ' + g.hex())} ({n})" for g, n in dict(self.foreign_gids).items())
+
     def _publish_diagnostics(self):
         DiagnosticArray = self._msgs[3]
         sim, dr = self.sim, self.sim.drives
@@ -261,11 +404,13 @@ class ServoNode(LoopNode):
                 "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
                 "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
                 "fault_wall_time": self.fault_wall_time, "waited_for_controller_periods": self.waited_periods,
-                "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"]}
+                "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"],
+                "command_owner": self.owner_name, "foreign_commands_rejected": self.foreign,
+                "foreign_publishers": self._foreign_names()}
         if self.loop is not None:
             st = self.loop.stats.summary()
             vals.update({f"loop_{k}": v for k, v in st.items()})
-        level = 2 if dr.state == "fault" else (1 if dr.rejected else 0)
+        level = 2 if dr.state == "fault" else (1 if dr.rejected or self.foreign else 0)
         arr = DiagnosticArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [self.ros.diag_status("delta_control: servo drives", "mujoco_servo", level,

@@ -101,6 +101,12 @@ class PolledSubscription:
             last, n = m, n + 1
 
 
+def fq_name(endpoint_info) -> str:
+    """Fully qualified node name of a graph endpoint (``/ns/name``)."""
+    ns = endpoint_info.node_namespace.rstrip("/")
+    return f"{ns}/{endpoint_info.node_name}"
+
+
 def diag_status(name: str, hardware_id: str, level: int, message: str, values: dict):
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
     st = DiagnosticStatus()
@@ -123,33 +129,55 @@ def fail_startup(node_name: str, err: Exception) -> int:
 def spin_node(name: str, make, argv=None) -> int:
     """Run a node with a real-time thread: our own SIGINT/SIGTERM handling stops the loop
     thread BEFORE the rclpy context goes away (rclpy's handler would pull it from under a
-    publishing loop), an executor spins the I/O node, and a dead loop thread ends the process."""
+    publishing loop), an executor spins the I/O node, and a dead loop thread ends the process.
+    Every way out (signal, dead loop, error) first lets the node make its hardware safe
+    (``prepare_exit``: the controller commands the drives off)."""
     import signal
     import threading
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
+    args = list(sys.argv if argv is None else argv)
+    try:
+        check_params_files(args)
+    except ParameterError as e:
+        return fail_startup(name, e)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as e:                 # rcl's argument parser: one line, not a traceback
+        return fail_startup(name, ParameterError(f"bad --ros-args: {str(e).splitlines()[0]}"))
     stop = threading.Event()
     prev = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
+    node = None
     try:
         try:
             node = make()
+            for w in check_unknown_parameters(node.node, args):
+                node.log.warn(w)
         except (ParameterError, ValueError) as e:
+            if node is not None:
+                for n in node.all_nodes():
+                    n.destroy_node()
             return fail_startup(name, e)
         ex = SingleThreadedExecutor()
         for n in node.spun_nodes():
             ex.add_node(n)
         node.start()
-        while not stop.is_set():
-            ex.spin_once(timeout_sec=0.05)
-            if not node.alive():
-                node.log.fatal(f"{name}: real-time loop died: {node.loop_error()!r}; exiting")
-                code = 1
-                break
-        node.stop()
+        try:
+            while not stop.is_set():
+                ex.spin_once(timeout_sec=0.05)
+                if not node.alive():
+                    node.log.fatal(f"{name}: real-time loop died: {node.loop_error()!r}; exiting")
+                    code = 1
+                    break
+                if node.exit_code is not None:
+                    code = node.exit_code
+                    break
+        finally:
+            node.prepare_exit()
+            node.stop()
         node.shutdown_report()
         ex.shutdown(timeout_sec=0.5)
         for n in node.all_nodes():
@@ -162,6 +190,79 @@ def spin_node(name: str, make, argv=None) -> int:
             rclpy.shutdown()
 
 
+_SECTION_WILDCARDS = ("/**", "**", "/*", "*")
+
+
+def _params_files(args) -> list[str]:
+    if "--ros-args" not in args:
+        return []
+    rest = args[args.index("--ros-args") + 1:]
+    return [rest[i + 1] for i, a in enumerate(rest) if a == "--params-file" and i + 1 < len(rest)]
+
+
+def _flat_keys(m, prefix=""):
+    for k, v in m.items():
+        if isinstance(v, dict):
+            yield from _flat_keys(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}"
+
+
+def check_unknown_parameters(node, args) -> list[str]:
+    """Every key that a parameter file gives this node (its own section or a wildcard section)
+    must be a parameter the node declared: a typo (``robot.paylaod``) is an error naming the
+    closest known key.  Returns warnings, e.g. a file that has no section for this node at all
+    (legal: one file may serve several nodes)."""
+    import difflib
+
+    import yaml
+    me = node.get_fully_qualified_name()
+    mine = {me, me.lstrip("/"), f"/**{me}", f"**{me}"}
+    known = set(node.list_parameters([], 0).names)
+    warnings = []
+    for path in _params_files(args):
+        with open(path) as f:
+            doc = yaml.safe_load(f) or {}
+        sections = [k for k in doc if k in mine or k in _SECTION_WILDCARDS]
+        if not sections:
+            warnings.append(f"parameter file {path} has no section for {me} (it has {list(doc)}); "
+                            "nothing in it applies to this node")
+            continue
+        for sec in sections:
+            rp = (doc[sec] or {}).get("ros__parameters") if isinstance(doc[sec], dict) else None
+            if not isinstance(rp, dict):
+                raise ParameterError(f"parameter file {path}: section {sec!r} has no 'ros__parameters' mapping")
+            for key in _flat_keys(rp):
+                if key not in known:
+                    near = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.6)
+                    raise ParameterError(f"{path}: unknown parameter {key!r} in section {sec!r}"
+                                         + (f"; did you mean {near[0]!r}?" if near else ""))
+    return warnings
+
+
+def check_params_files(args) -> None:
+    """Every ``--params-file`` after ``--ros-args`` must exist and be a YAML mapping (rcl's own
+    error for a missing file is a traceback)."""
+    import yaml
+    if "--ros-args" not in args:
+        return
+    rest = args[args.index("--ros-args") + 1:]
+    for i, a in enumerate(rest):
+        if a == "--params-file":
+            if i + 1 >= len(rest):
+                raise ParameterError("--params-file needs a file name")
+            path = rest[i + 1]
+            try:
+                with open(path) as f:
+                    doc = yaml.safe_load(f)
+            except OSError as e:
+                raise ParameterError(f"parameter file {path}: {e.strerror}") from None
+            except yaml.YAMLError as e:
+                raise ParameterError(f"parameter file {path}: not valid YAML: {str(e).splitlines()[0]}") from None
+            if not isinstance(doc, dict):
+                raise ParameterError(f"parameter file {path}: expected '<node>: ros__parameters: ...' at the top")
+
+
 class LoopNode:
     """What the two nodes share: a real-time thread that owns the core objects, and a queue
     through which the executor thread runs work on it (services, parameter changes).
@@ -171,6 +272,10 @@ class LoopNode:
     may list more nodes in ``self.extra_nodes``."""
 
     extra_nodes: tuple = ()
+    exit_code = None
+
+    def prepare_exit(self) -> None:
+        """Make the hardware safe before the node goes quiet (override)."""
 
     def _run_op(self, fn, timeout: float = 2.0):
         """Run fn on the loop thread between two ticks and return its result."""

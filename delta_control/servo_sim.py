@@ -74,6 +74,7 @@ class ServoDrives:
         self.saturated = 0
         self.accepted = 0
         self._cmd = (0.0, 0.0, 0.0)
+        self.awaiting_command = False      # enabled, brakes still on until the first command
         self._last_cmd_t = -math.inf
         self._applied = [0.0, 0.0, 0.0]
         n = int(round(cfg.transport_delay / period))
@@ -97,6 +98,7 @@ class ServoDrives:
             return self._reject(f"non-finite value in {vals}")
         self._cmd = vals
         self._last_cmd_t = now
+        self.awaiting_command = False
         self.accepted += 1
         return True
 
@@ -112,7 +114,11 @@ class ServoDrives:
             return True, "already enabled"
         self.state = ENABLED
         self._last_cmd_t = now          # the watchdog starts counting at enable
-        return True, "enabled: brakes released"
+        # a command from before the enable is never applied: zero torque, brakes on, until the
+        # first command after it arrives (then the brakes release under that torque)
+        self._cmd = (0.0, 0.0, 0.0)
+        self.awaiting_command = True
+        return True, "enabled: brakes release with the first command"
 
     def disable(self) -> tuple[bool, str]:
         if self.state == FAULT:
@@ -134,7 +140,8 @@ class ServoDrives:
 
     @property
     def brake_engaged(self) -> bool:
-        return self.state == DISABLED or (self.state == FAULT and self.cfg.fault_action == "brake")
+        return (self.state == DISABLED or (self.state == FAULT and self.cfg.fault_action == "brake")
+                or (self.state == ENABLED and self.awaiting_command))
 
     # ------------------------------------------------------------ one servo period
     def torque(self, now: float):
@@ -232,7 +239,9 @@ class DeltaSim:
 
     # ------------------------------------------------------------ interface
     def command(self, tau) -> bool:
-        return self.drives.command(tau, self.t)
+        ok = self.drives.command(tau, self.t)
+        self._engage_brakes(self.drives.brake_engaged)     # the first command releases them
+        return ok
 
     def enable(self):
         ok, msg = self.drives.enable(self.t)
@@ -248,6 +257,11 @@ class DeltaSim:
         r = self.drives.reset()
         self._engage_brakes(self.drives.brake_engaged)
         return r
+
+    def trip(self, reason: str) -> None:
+        """Latch a drive fault now (e.g. a watchdog kept outside the sim's own time)."""
+        self.drives.trip(reason, self.t)
+        self._engage_brakes(self.drives.brake_engaged)
 
     def set_payload(self, payload: float) -> None:
         """Change the payload carried by the platform (kg) - a pick-and-place robot picks things up."""

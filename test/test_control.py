@@ -210,3 +210,71 @@ def test_idle_and_fault_never_command():
 def test_bad_config_is_named(kw, match):
     with pytest.raises(ValueError, match=match):
         ControllerConfig(**kw)
+
+
+# ------------------------------------------------------------------ safety in the core (issue "Safety first")
+def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
+    sim, core, run = make()
+    t = np.array([0.0, 0.1, 0.2])
+    p = np.array(P.home) + np.array([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]])
+    v = np.array([[0, 0, 0], [0.2, 0, 0], [0.2, 0, 0]])            # still moving at its end
+    ok, msg = core.submit_cartesian(t, p, v, now=sim.t)
+    assert not ok and "not at rest" in msg and "stopped_velocity_tolerance" in msg
+    q = np.array(core.hold_q)
+    ok, msg = core.submit_joint(t, np.vstack([q, q + 0.01, q + 0.02]), np.array([[0, 0, 0], [0.1] * 3, [0.1] * 3]), now=sim.t)
+    assert not ok and "not at rest" in msg
+    assert core.state == HOLD
+
+
+def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dropped():
+    from delta_control.control import STARTING, DriveReport, DriveState
+    sim, core, run = make()
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    ref = core.prepare_goal(np.array(P.home) + [0.01, 0, 0], start=sim.t)     # validated now ...
+    sim.disable()                                                             # ... drives off behind its back
+    run.run(1)
+    assert core.state == FAULT and "drives disabled" in core.reason
+    fb = sim.feedback()
+    core.set_drives(DriveReport(DriveState.DISABLED, "", True))
+    assert core.reset(sim.t, fb.position, fb.velocity)[0] and core.state == STARTING   # not HOLD yet
+    sim.enable()
+    run.run(2)
+    assert core.state == HOLD
+    ok, msg = core.install(ref, sim.t)                                        # ... and installed after the reset
+    assert not ok and "validated before" in msg and core.state == HOLD
+
+
+def test_drives_that_never_confirm_fault_the_enable():
+    from delta_control.control import STARTING
+    sim = DeltaSim(P, "full", DriveConfig())
+    core = ControllerCore(ROBOT, ControllerConfig(drive_enable_timeout=0.05))
+    fb = sim.feedback()
+    assert core.enable(sim.t, fb.position, fb.velocity)[0] and core.state == STARTING
+    for k in range(400):                       # 80 ms of ticks; the drives never report
+        tau = core.tick(k * 2e-4, fb.position, fb.velocity, k * 2e-4)
+        if core.state == FAULT:
+            break
+        assert tau is not None                 # STARTING commands the hold torque
+    assert core.state == FAULT and "not enabled for this controller" in core.reason
+
+
+def test_enable_outside_the_usable_workspace_retreats_into_it_without_a_jump():
+    start = np.array([0.0, 0.0, 0.5616])                       # arms nearly stretched, inside the stops
+    from delta_control.kinematics import REASONS, workspace_check
+    assert REASONS[workspace_check(P, start[None])[0][0]] == "serial_singularity"
+    sim, core, run = make(home=start)
+    assert core.state == TRACKING and "retreat" in core.reason
+    i0 = len(run.log.t)
+    run.run_until_idle(20000)
+    assert core.state == HOLD
+    L = run.log.arrays()
+    end = sim.platform_position()
+    assert workspace_check(P, end[None])[0][0] == 0             # it ends at a usable point
+    assert np.linalg.norm(end - start) < 0.05                   # close by, not a trip home
+    e = np.linalg.norm(L["p"] - L["p_des"], axis=1)
+    assert np.nanmax(e) < 0.1e-3                                # m: it starts where the arm is
+    assert np.nanmax(np.abs(L["tau"])) < 10.0                   # N m: no slam (the attack saw 60)
+    qd = np.diff(L["q"], axis=0) / sim.period
+    assert np.abs(qd).max() < 10.0                              # rad/s (the attack saw 52)
+    ok, msg = core.submit_goal(np.array(P.home), now=sim.t)     # and goals work again from there
+    assert ok, msg

@@ -73,6 +73,7 @@ def test_initial_acceleration_equals_model_forward_dynamics():
     sim = DeltaSim(P, "simplified", DriveConfig.ideal(command_timeout=1.0))
     tau = np.array([2.0, -1.0, 0.5])
     sim.enable()
+    sim.command(tau)                 # the brakes release with the first command after enable
     sim.data.ctrl[:3] = tau
     mujoco.mj_forward(sim.model, sim.data)
     th, thd = sim.joint_state_true()

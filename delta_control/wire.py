@@ -1,0 +1,187 @@
+"""Who sent a message: raw takes that carry the publisher's GID, and a publisher's own GID.
+
+rclpy 7 (Jazzy) returns a message's source timestamp and sequence numbers from
+``take_message`` but not the publisher's GID, which rcl has in ``rmw_message_info_t``.  This
+module calls ``rcl_take_serialized_message`` and ``rmw_get_gid_for_publisher`` through ctypes on
+the handles rclpy already owns (``handle.pointer``, under the handle's context manager), from the
+libraries that rclpy itself loads.  Measured here: 3 us per take (rclpy's raw take: 2 us).
+
+The GID is the same 16 bytes that the ROS graph reports as ``endpoint_gid``
+(``node.get_publishers_info_by_topic``), so a receiver can tell which node sent each message.
+Layouts: ``rcl/subscription.h``, ``rmw/types.h`` (RMW_GID_STORAGE_SIZE 16 in Jazzy).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import struct
+import sys
+
+GID_SIZE = 16
+RCL_RET_OK = 0
+
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p),
+                ("reallocate", ctypes.c_void_p), ("zero_allocate", ctypes.c_void_p), ("state", ctypes.c_void_p)]
+
+
+class _U8Array(ctypes.Structure):          # rcutils_uint8_array_t == rcl_serialized_message_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+class _Gid(ctypes.Structure):              # rmw_gid_t
+    _fields_ = [("implementation_identifier", ctypes.c_char_p), ("data", ctypes.c_uint8 * GID_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):      # rmw_message_info_t
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64), ("reception_sequence_number", ctypes.c_uint64),
+                ("publisher_gid", _Gid), ("from_intra_process", ctypes.c_bool)]
+
+
+_libs = None
+
+
+def _load():
+    global _libs
+    if _libs is None:
+        def lib(name):
+            for d in (os.path.join(sys.prefix, "lib"), ""):
+                try:
+                    return ctypes.CDLL(os.path.join(d, name) if d else name)
+                except OSError:
+                    continue
+            raise OSError(f"cannot load {name} (the library rclpy uses)")
+        rcl, rcutils = lib("librcl.so"), lib("librcutils.so")
+        # the rmw functions live in rmw_implementation (a full ROS install) or directly in the
+        # middleware's library (the PyPI build links rcl to rmw_fastrtps_cpp)
+        impl = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        for name in ("librmw_implementation.so", f"lib{impl}.so"):
+            try:
+                rmw = lib(name)
+                rmw.rmw_get_gid_for_publisher
+                break
+            except (OSError, AttributeError):
+                continue
+        else:
+            raise OSError(f"no rmw library with rmw_get_gid_for_publisher (tried rmw_implementation, {impl})")
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [ctypes.POINTER(_U8Array), ctypes.c_size_t,
+                                                     ctypes.POINTER(_Allocator)]
+        rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_U8Array),
+                                                     ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        rcl.rcl_take_serialized_message.restype = ctypes.c_int
+        rcl.rcl_publisher_get_rmw_handle.argtypes = [ctypes.c_void_p]
+        rcl.rcl_publisher_get_rmw_handle.restype = ctypes.c_void_p
+        rmw.rmw_get_gid_for_publisher.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Gid)]
+        rmw.rmw_get_gid_for_publisher.restype = ctypes.c_int
+        _libs = (rcl, rcutils, rmw)
+    return _libs
+
+
+def publisher_gid(publisher) -> bytes:
+    """The 16-byte GID of an rclpy publisher (what receivers see as the sender)."""
+    rcl, _, rmw = _load()
+    gid = _Gid()
+    with publisher.handle:
+        h = rcl.rcl_publisher_get_rmw_handle(publisher.handle.pointer)
+        rc = rmw.rmw_get_gid_for_publisher(h, ctypes.byref(gid))
+    if rc != RCL_RET_OK:
+        raise RuntimeError(f"rmw_get_gid_for_publisher failed ({rc})")
+    return bytes(gid.data)
+
+
+def gid_hex(gid: bytes) -> str:
+    return gid.hex()
+
+
+class SenderTake:
+    """Take serialized messages from an rclpy subscription together with the sender's GID.
+
+    Create the subscription with ``raw=True`` on a node that no executor spins; call
+    :meth:`take` from one thread only (the buffers are reused)."""
+
+    def __init__(self, subscription, capacity: int = 512):
+        rcl, rcutils, _ = _load()
+        self._sub = subscription
+        self._alloc = rcutils.rcutils_get_default_allocator()
+        self._arr = _U8Array()
+        if rcutils.rcutils_uint8_array_init(ctypes.byref(self._arr), capacity, ctypes.byref(self._alloc)) != 0:
+            raise MemoryError("rcutils_uint8_array_init failed")
+        self._info = _MessageInfo()
+        self._take = rcl.rcl_take_serialized_message
+        self._args = (ctypes.byref(self._arr), ctypes.byref(self._info), None)
+        self._string_at = ctypes.string_at
+
+    def take(self):
+        """(serialized bytes, publisher GID) of the next queued message, or None."""
+        h = self._sub.handle
+        with h:
+            rc = self._take(h.pointer, *self._args)
+        if rc != RCL_RET_OK:
+            return None
+        return self._string_at(self._arr.buffer, self._arr.buffer_length), bytes(self._info.publisher_gid.data)
+
+    def take_latest(self):
+        """(newest (bytes, gid) or None, messages drained)."""
+        last, n = None, 0
+        while True:
+            m = self.take()
+            if m is None:
+                return last, n
+            last, n = m, n + 1
+
+
+# ---------------------------------------------------------------- CDR of std_msgs/Float64MultiArray
+# encapsulation CDR_LE (00 01 00 00); layout.dim: uint32 count; layout.data_offset: uint32;
+# data: uint32 length, padding to 8 (relative to the body), float64 values.
+_F64_HEAD = struct.Struct("<4sIII")
+_F64_3 = struct.Struct("<3d")
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+def decode_float64_array(data: bytes):
+    """The values of a serialized std_msgs/Float64MultiArray (list of float).  Three values with
+    an empty layout take the struct path (~1 us); anything else is decoded the slow way."""
+    if len(data) == 44:
+        enc, ndim, offset, n = _F64_HEAD.unpack_from(data, 0)
+        if enc == _CDR_LE and ndim == 0 and offset == 0 and n == 3:
+            return list(_F64_3.unpack_from(data, 20))
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+    return list(deserialize_message(data, Float64MultiArray).data)
+
+
+# ---------------------------------------------------------------- trajectory point counts
+# trajectory_msgs/JointTrajectory and MultiDOFJointTrajectory both begin with
+# header (int32 sec, uint32 nanosec, string frame_id), string[] joint_names, then points[]:
+# the point count sits after a few strings and can be read without deserialising the points.
+_U32 = struct.Struct("<I")
+
+
+def _skip_string(data: bytes, off: int) -> int:
+    off = (off + 3) & ~3
+    (n,) = _U32.unpack_from(data, 4 + off)
+    return off + 4 + n
+
+
+def trajectory_point_count(data: bytes) -> int:
+    """Number of points in a serialized (MultiDOF)JointTrajectory; ValueError if malformed."""
+    try:
+        if data[:4] != _CDR_LE:
+            raise ValueError("not little-endian CDR")
+        off = _skip_string(data, 8)                     # after the stamp: frame_id
+        off = (off + 3) & ~3
+        (names,) = _U32.unpack_from(data, 4 + off)
+        if names > len(data):
+            raise ValueError("joint_names count beyond the message")
+        off += 4
+        for _ in range(names):
+            off = _skip_string(data, off)
+        off = (off + 3) & ~3
+        (n,) = _U32.unpack_from(data, 4 + off)
+        return n
+    except struct.error as e:
+        raise ValueError(f"truncated trajectory message: {e}") from None

@@ -1,0 +1,254 @@
+"""Attacks on the running nodes, as a careless operator, a crashing process and a stray node
+would make them (issue "Safety first").  Lockstep wherever timing could fake or hide a result;
+realtime only where the attack needs wall time (a stalled process), with assertions on states
+and distances, never on durations."""
+import math
+import signal
+import subprocess
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from delta_control.msgs import cartesian_trajectory_msg
+from delta_control.ros_common import LATCHED
+from delta_control.trajectory import paper_line
+
+SERVO_DIAG = "delta_control: servo drives"
+
+
+def bring_up(rig, mode="lockstep", servo=None, **ctrl):
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, diagnostics_rate=10.0, **(servo or {}))
+    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+    pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
+    rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
+    rig.spin(1.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    assert r.success, r.message
+    rig.wait_status("HOLD", 10)
+    return pub
+
+
+def watch(rig):
+    """Joint speeds, tracking errors, true platform points and drive states as they arrive."""
+    w = {"v": [], "err": [], "p": [], "drive": []}
+    rig.node.create_subscription(JointState, "/joint_states", lambda m: w["v"].append(np.abs(m.velocity).max()), 1000)
+    rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
+                                 lambda m: w["err"].append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
+    rig.node.create_subscription(PointStamped, "/delta/servo/platform_position",
+                                 lambda m: w["p"].append((m.point.x, m.point.y, m.point.z)), 1000)
+    rig.node.create_subscription(DiagnosticStatus, "/delta/servo/drive_state",
+                                 lambda m: w["drive"].append({kv.key: kv.value for kv in m.values}), LATCHED)
+    return w
+
+
+def sim_time(rig):
+    box = []
+    sub = rig.node.create_subscription(JointState, "/delta/servo/joint_feedback", lambda m: box.append(m.header.stamp), 10)
+    rig.wait(lambda: box, 10, "joint feedback")
+    rig.node.destroy_subscription(sub)
+    return box[-1].sec + box[-1].nanosec * 1e-9
+
+
+# ------------------------------------------------------------------ 1. one truth about the drives
+def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not_jump(rig):
+    pub = bring_up(rig)
+    w = watch(rig)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 10, n0)
+    rig.spin(0.3)
+    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False))      # the operator's call
+    assert r.success
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "drives disabled" in s and "TRACKING" in s, s
+    assert not any(x.startswith("HOLD: trajectory finished") for x in rig.status[n0:])
+    rig.spin(0.5)
+    n1 = len(rig.status)
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    assert r.success, r.message
+    rig.wait_status("HOLD: fault reset", 10, n1)
+    w["v"].clear(), w["err"].clear()
+    rig.spin(1.5)
+    assert len(w["v"]) > 100 and len(w["err"]) > 100
+    assert max(w["v"]) < 0.5                   # rad/s: the arm stays where it stopped (was 52 rad/s)
+    assert max(w["err"]) < 0.1e-3              # m: the hold point is the measured position
+
+
+def test_a_drive_fault_is_never_reported_as_hold(rig):
+    """Realtime: the controller is stopped for 0.3 s, the drives' watchdog trips; when it runs
+    again it must report FAULT naming the drives, not HOLD."""
+    bring_up(rig, mode="realtime")
+    ctrl = rig.procs[1]
+    n0 = len(rig.status)
+    ctrl.p.send_signal(signal.SIGSTOP)
+    time.sleep(0.3)
+    ctrl.p.send_signal(signal.SIGCONT)
+    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault")
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "drives fault" in s or "stale feedback" in s, s
+    rig.spin(1.0)
+    assert rig.status[-1].startswith("FAULT"), rig.status[-3:]
+
+
+def test_enable_is_refused_while_the_drives_are_faulted(rig):
+    bring_up(rig, mode="realtime")
+    ctrl = rig.procs[1]
+    ctrl.kill()
+    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 15, "drive fault")
+    rig.diag.pop("delta_control: controller", None)
+    rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    rig.wait(lambda: int(rig.diag.get("delta_control: controller", {}).get("feedback_received", 0)) > 0, 20,
+             "feedback at the new controller")
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    assert not r.success and "drives fault" in r.message and "reset" in r.message, r.message
+
+
+# ------------------------------------------------------------------ 2. no jumps: stale targets never run
+def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
+    pub = bring_up(rig)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    msg = cartesian_trajectory_msg(t, p, v, a)
+    t_sim = sim_time(rig)
+    s = int((t_sim + 1.0) * 1e9)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = s // 10 ** 9, s % 10 ** 9      # starts in 1 s (sim)
+    n0 = len(rig.status)
+    pub.publish(msg)
+    rig.spin(0.5)
+    assert not any("rejected" in x for x in rig.status[n0:]), rig.status[n0:]
+    assert rig.call(SetBool, "/controller/enable", SetBool.Request(data=False)).success
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    assert r.success, r.message
+    n1 = len(rig.status)
+    rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 30, "sim time past the stale start")
+    rig.spin(0.3)
+    assert not any(x.startswith("TRACKING") for x in rig.status[n1:]), rig.status[n1:]
+
+
+# ------------------------------------------------------------------ 3. only the owner commands
+def test_a_stray_publisher_cannot_move_the_arm_and_is_named(rig):
+    bring_up(rig)
+    w = watch(rig)
+    stray = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
+    rig.wait(lambda: stray.get_subscription_count() > 0, 10, "the servo")
+    rig.spin(0.5)
+    p0 = np.array(w["p"][-1])
+    for _ in range(300):
+        stray.publish(Float64MultiArray(data=[-60.0, 60.0, -60.0]))
+        rig.ex.spin_once(timeout_sec=0.002)
+    rig.spin(1.2)
+    moved = np.abs(np.array(w["p"][-500:]) - p0).max()
+    assert moved < 0.05e-3, f"the stray moved the platform {1e3 * moved:.2f} mm"     # the attack: 389 mm
+    d = rig.diag[SERVO_DIAG]
+    assert int(d["foreign_commands_rejected"]) > 0 and "/test_client" in d["foreign_publishers"], d
+    assert rig.status[-1].startswith("HOLD")
+
+
+def test_a_stray_publisher_does_not_feed_the_watchdog_of_a_dead_controller(rig):
+    bring_up(rig, mode="realtime")
+    stray = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
+    rig.wait(lambda: stray.get_subscription_count() > 0, 10, "the servo")
+    rig.procs[1].kill()
+    for _ in range(500):
+        stray.publish(Float64MultiArray(data=[1.0, 1.0, 1.0]))
+        rig.ex.spin_once(timeout_sec=0.002)
+    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault despite the stray")
+    assert "command timeout" in rig.diag[SERVO_DIAG]["fault_reason"]
+    assert rig.diag[SERVO_DIAG]["brake_engaged"] == "True"
+
+
+def test_a_second_controller_refuses_to_start(rig):
+    bring_up(rig)
+    second = rig.start("controller_b", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    rig.wait(lambda: not second.alive(), 20, "the second controller to exit")
+    assert second.p.returncode == 1
+    assert "another node named /controller" in second.log()
+    rig.spin(0.5)
+    assert rig.status[-1].startswith("HOLD") and rig.procs[1].alive()
+
+
+# ------------------------------------------------------------------ 4. stopping is an action
+def test_ctrl_c_on_the_controller_turns_the_drives_off(rig):
+    bring_up(rig)
+    w = watch(rig)
+    rig.spin(0.5)
+    assert w["drive"] and w["drive"][-1]["state"] == "enabled"
+    rig.procs[1].stop(signal.SIGINT, timeout=15)
+    rig.wait(lambda: w["drive"][-1]["state"] == "disabled", 10, "drives off after Ctrl-C")
+    assert w["drive"][-1]["brake_engaged"] == "True"
+    assert "exit: drives off" in rig.procs[1].log()
+
+
+def test_a_controller_fault_commands_the_drives_off(rig):
+    bring_up(rig, lockstep_feedback_timeout=0.5)
+    w = watch(rig)
+    servo = rig.procs[0]
+    n0 = len(rig.status)
+    servo.p.send_signal(signal.SIGSTOP)                      # no answers: the controller faults
+    rig.wait_status("FAULT", 10, n0)
+    servo.p.send_signal(signal.SIGCONT)                      # the servo then takes the disable request
+    rig.wait(lambda: w["drive"] and w["drive"][-1]["state"] == "disabled", 10, "drives off after FAULT")
+    assert w["drive"][-1]["brake_engaged"] == "True"
+
+
+def test_pacing_never_disables_the_drives_watchdog(rig):
+    bring_up(rig, mode="realtime", servo={"pace_to_commands": 1})
+    rig.procs[1].kill()
+    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault while paced")
+    assert "command timeout" in rig.diag[SERVO_DIAG]["fault_reason"]
+    assert rig.diag[SERVO_DIAG]["brake_engaged"] == "True"
+
+
+# ------------------------------------------------------------------ 5. targets checked for what comes after them
+def test_stamps_names_and_sizes_are_checked_before_anything_moves(rig):
+    pub = bring_up(rig, max_points=500)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    far = cartesian_trajectory_msg(t, p, v, a)
+    far.header.stamp.sec = int(time.time())                  # a wall-clock stamp on a sim-time controller
+    cases = [(far, "max_start_delay"),
+             (cartesian_trajectory_msg(t, p, v, a, joint="gripper"), "joint_names"),
+             (cartesian_trajectory_msg(np.arange(5000) * 1e-3, np.tile(P_HOME, (5000, 1))), "max_points")]
+    for msg, why in cases:
+        n0 = len(rig.status)
+        pub.publish(msg)
+        rig.wait(lambda: any("rejected" in x for x in rig.status[n0:]), 10, f"rejection ({why})")
+        line = next(x for x in rig.status[n0:] if "rejected" in x)
+        assert why in line and line.startswith("HOLD"), line
+    rig.spin(0.5)
+    assert not any(x.startswith("TRACKING") for x in rig.status)
+
+
+P_HOME = (0.0, 0.0, 0.32)
+
+
+# ------------------------------------------------------------------ 7. bad input ends cleanly
+def _run_node(module, *args):
+    from delta_control.launch import node_cmd, ros_env
+    return subprocess.run(node_cmd(module) + list(args), env=ros_env(198), capture_output=True, text=True, timeout=60)
+
+
+def test_a_parameter_typo_exits_2_naming_the_closest_key(tmp_path):
+    f = tmp_path / "typo.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    robot:\n      paylaod: 1.0\n")
+    r = _run_node("controller_node", "--params-file", str(f))
+    assert r.returncode == 2, r.stderr
+    assert "robot.paylaod" in r.stderr and "robot.payload" in r.stderr and "Traceback" not in r.stderr + r.stdout
+    f.write_text("controller:\n  ros__parameters:\n    gains:\n      joint_1: {pp: 1.0}\n")
+    r = _run_node("controller_node", "--params-file", str(f))
+    assert r.returncode == 2 and "gains.joint_1.pp" in r.stderr and "gains.joint_1.p" in r.stderr, r.stderr
+
+
+def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller: [unclosed\n")
+    for module in ("controller_node", "mujoco_servo_node"):
+        for path in ("/nonexistent.yaml", str(bad)):
+            r = _run_node(module, "--params-file", path)
+            assert r.returncode == 2, (module, path, r.stderr)
+            assert path in r.stderr and "Traceback" not in r.stderr + r.stdout, r.stderr
