@@ -17,6 +17,10 @@ controller:
     max_cartesian_velocity: 10.0     # m/s
     max_cartesian_acceleration: 150.0  # m/s^2
     max_duration: 60.0           # s
+    max_points: 2000             # most points per trajectory message; larger ones are rejected unread
+    stopped_velocity_tolerance: 0.01   # m/s (Cartesian) or rad/s (joint): a trajectory must end at rest
+    max_start_delay: 10.0        # s: a header.stamp further from the controller's (sim) clock is rejected
+    drive_enable_timeout: 3.0    # s for the drives to report enabled for this controller after enable
     ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
     start_lead: 0.05             # s from receipt to the start of a preempting trajectory (header.stamp 0)
     base_frame: delta_base

@@ -8,9 +8,13 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
   publisher's (durability included) and written into metadata.yaml as rosbag2 does.
 * Callbacks only enqueue; a writer thread writes (sqlite3 wants one thread for the Writer).
 * SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
-  no metadata.yaml: every COMPLETE chunk (rosbags closes a chunk each 1 MiB, ~1 s at the
-  default topics) is still on disk; ``--recover`` reads the records sequentially (foxglove's
-  ``mcap`` stream reader) up to the torn end and writes a complete bag next to it.
+  no metadata.yaml: every COMPLETE chunk is still on disk.  Chunks are closed and flushed to the
+  OS every ``CHUNK_SECONDS`` (0.25 s; rosbags on its own closes one per 1 MiB), so a SIGKILL
+  loses the open chunk plus the writer's queue.  ``--recover`` reads the records sequentially
+  (foxglove's ``mcap`` stream reader) up to the torn end and writes a complete bag next to it.
+* A write error (disk full): the file is cut back to its last complete chunk, the summary and
+  metadata.yaml are written (a 1 MiB reserve file, kept in the bag until the end, makes room
+  for them) and the final line gives the count that is really in the bag.
 * Where ROS 2 is installed, ``ros2 bag record`` on the same topics is equivalent (README).
 """
 from __future__ import annotations
@@ -62,6 +66,10 @@ def _import_msg(typename: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+CHUNK_SECONDS = 0.25          # longest a chunk stays open (bounds what a SIGKILL loses)
+RESERVE_BYTES = 1 << 20       # room for the summary and metadata.yaml on a full disk
+
+
 class Recorder:
     def __init__(self, node, out: Path, topics: dict, storage: str = "mcap"):
         from rosbags.rosbag2 import StoragePlugin, Writer
@@ -75,7 +83,9 @@ class Recorder:
                              else StoragePlugin.SQLITE3)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.counts = {t: 0 for t in topics}
+        self.counts = {t: 0 for t in topics}          # received
+        self.written: dict[str, int] = {}             # in complete chunks (what the bag holds)
+        self.lost_to_error = 0
         self.conns = {}
         self.subs = []
         self.error: BaseException | None = None
@@ -127,12 +137,18 @@ class Recorder:
     def _write_loop(self):
         try:
             self.writer.open()
+            self._reserve = self.out / ".reserve"
+            with open(self._reserve, "wb") as f:
+                f.write(bytes(RESERVE_BYTES))       # written, not sparse: deleting it frees space
         except BaseException as e:
             self.error = e
             self._opened.set()
             return
         self._opened.set()
         w = self.writer.write
+        st = self.writer.storage
+        self._commit_state()
+        t_chunk = time.monotonic()
         while True:
             item = self.q.get()
             if item is None:
@@ -143,14 +159,61 @@ class Recorder:
             conn, t, data = item
             try:
                 w(conn, t, data)
-            except BaseException as e:        # e.g. disk full: stop writing, report, keep what is there
+                now = time.monotonic()
+                if now - t_chunk > CHUNK_SECONDS:
+                    t_chunk = now
+                    if st.chunk.bio.tell():
+                        st.close_chunk()
+                    st.bio.flush()
+                    self._commit_state()
+            except OSError as e:               # e.g. disk full: keep what is complete, say so
                 self.error = e
+                self._salvage()
                 break
         try:
             self.writer.close()
         except BaseException as e:
             self.error = self.error or e
+        else:
+            self.written = {c.topic: self.writer.counts[c.id] for c in self.writer.connections}
+        try:
+            self._reserve.unlink()
+        except OSError:
+            pass
         self._done.set()
+
+    def _commit_state(self) -> None:
+        """Remember the bag as it is after a complete chunk (file offset, counts, indexes)."""
+        st, wr = self.writer.storage, self.writer
+        self._good = (st.bio.tell(), dict(wr.counts), dict(st.channel_stats), len(st.chunks),
+                      wr.min_timestamp, wr.max_timestamp)
+
+    def _salvage(self) -> None:
+        """After a failed write: drop the open chunk, cut the file back to the last complete one
+        and free the reserve, so that close() can write a summary that matches the contents."""
+        st, wr = self.writer.storage, self.writer
+        offset, counts, stats, nchunks, t_min, t_max = self._good
+        self.lost_to_error = sum(wr.counts.values()) - sum(counts.values())
+        try:
+            self._reserve.unlink()
+        except OSError:
+            pass
+        path = st.bio.name
+        try:
+            st.bio.close()                     # its buffered tail cannot be written: discard it
+        except OSError:
+            pass
+        st.bio = open(path, "r+b")
+        st.bio.truncate(offset)
+        st.bio.seek(offset)
+        from collections import defaultdict
+        st.chunk = type(st.chunk)(2 ** 63 - 1, 0, type(st.chunk.bio)(), defaultdict(list))
+        del st.chunks[nchunks:]
+        st.channel_stats.clear()
+        st.channel_stats.update(stats)
+        wr.counts.clear()
+        wr.counts.update(counts)
+        wr.min_timestamp, wr.max_timestamp = t_min, t_max
 
     def close(self, timeout: float = 30.0):
         for s in self.subs:
@@ -274,12 +337,14 @@ def main(argv=None) -> int:
             if time.monotonic() - last_print > 5.0:
                 last_print = time.monotonic()
                 print(f"[record] {sum(rec.counts.values())} messages so far", flush=True)
-        counts = rec.close()
+        received = dict(rec.close())
+        counts = rec.written or received
         if rec.error:
-            print(f"[record] ERROR while writing {out}: {rec.error}; the bag holds what was written before",
-                  file=sys.stderr)
+            print(f"[record] ERROR while writing {out}: {rec.error}; the bag keeps every complete chunk "
+                  f"({rec.lost_to_error} messages of the open chunk lost"
+                  + ("" if rec.written else "; no summary written: use --recover") + ")", file=sys.stderr)
         total = sum(counts.values())
-        print(f"[record] closed {out}: {total} messages")
+        print(f"[record] closed {out}: {total} messages in the bag ({sum(received.values())} received)")
         for k, v in counts.items():
             print(f"  {k}: {v}")
         if args.stats:

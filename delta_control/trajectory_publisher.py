@@ -84,6 +84,8 @@ def build_parser():
     ap.add_argument("--params-file", default=None, help="robot parameter YAML (default: config/delta.yaml)")
     ap.add_argument("--wait", action="store_true", help="wait until the controller reports the trajectory finished")
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--max-points", type=int, default=None,
+                    help="the controller's max_points (default: config/controller.yaml)")
     sub = ap.add_subparsers(dest="kind", required=True)
     li = sub.add_parser("line", help="the paper's trapezoidal line")
     li.add_argument("--axis", choices=["x", "y", "z"], default="x")
@@ -112,11 +114,45 @@ def build_parser():
     return ap
 
 
+# (option, lowest, highest, lowest allowed itself): every number on the command line is checked
+# before anything is generated (a --dwell of 1e9 s once tried to allocate 36 TiB)
+_RANGES = {"rate": (0.0, 20000.0, False), "timeout": (0.0, 3600.0, False), "length": (0.0, 2.0, False),
+           "vmax": (0.0, 20.0, False), "amax": (0.0, 1000.0, False), "jmax": (0.0, 1e6, False),
+           "dwell": (0.0, 60.0, True), "cycles": (1, 1000, True), "radius": (0.0, 1.0, False),
+           "revolutions": (0.0, 100.0, False), "center": (-2.0, 2.0, True), "start": (-2.0, 2.0, True),
+           "end": (-2.0, 2.0, True)}
+
+
+def _controller_setting(key):
+    import yaml
+
+    from .params import default_config_path
+    doc = yaml.safe_load(default_config_path("controller.yaml").read_text())
+    return doc["controller"]["ros__parameters"][key]
+
+
+def check_numbers(args) -> str | None:
+    """The first out-of-range or non-finite number, said with its option, or None."""
+    for name, (lo, hi, closed) in _RANGES.items():
+        val = getattr(args, name, None)
+        if val is None:
+            continue
+        for x in (val if isinstance(val, list) else [val]):
+            if not np.isfinite(x) or x > hi or x < lo or (x == lo and not closed):
+                bound = "[" if closed else "("
+                return f"--{name.replace('_', '-')} {x:g}: must be finite and in {bound}{lo:g}, {hi:g}]"
+    return None
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
     argv = argv[: argv.index("--ros-args")] if ros_args else argv
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    bad = check_numbers(args)
+    if bad:
+        ap.error(bad)                      # usage + the reason, exit code 2
     from .control import ControllerConfig, TrajectoryRejected
     from .model import DeltaRobot
     from .params import DeltaParams, ParameterError
@@ -128,6 +164,18 @@ def main(argv=None) -> int:
         return 2
     robot = DeltaRobot(P)
     cfg = ControllerConfig(torque_limit=P.drive_torque_limit)
+    if args.max_points is None:
+        args.max_points = _controller_setting("max_points")
+    n_pts = int(traj.duration * args.rate) + 1
+    if traj.duration > cfg.max_duration:
+        print(f"[trajectory] REJECTED, not published: duration {traj.duration:.1f} s exceeds the controller's "
+              f"max_duration {cfg.max_duration:g} s", file=sys.stderr)
+        return 3
+    if n_pts > args.max_points:
+        print(f"[trajectory] REJECTED, not published: {n_pts} points at --rate {args.rate:g} exceed the controller's "
+              f"max_points {args.max_points}; use --rate {args.max_points / max(traj.duration, 1e-9):.0f} or less "
+              "(the controller interpolates between points)", file=sys.stderr)
+        return 3
     t, p, v, a = traj.sample_uniform(args.rate)
     print(f"[trajectory] {name}: validating {len(t)} points ...", flush=True)
     try:

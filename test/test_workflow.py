@@ -91,6 +91,37 @@ def test_recorder_killed_with_sigkill_leaves_a_recoverable_bag(rig, tmp_path):
     assert pos == sorted(pos)
 
 
+def test_sigkill_loses_at_most_one_second_of_messages(rig, tmp_path):
+    bag = tmp_path / "bag"
+    rec = recorder(rig, bag)
+    sent = pump(rig, 4.0)
+    rec.kill()
+    rec.wait()
+    r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "--recover", str(bag)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    pos, _ = read_positions(tmp_path / "bag_recovered")
+    assert len(pos) >= sent - 5000, f"recovered {len(pos)} of {sent} at 5 kHz: lost more than 1 s"
+
+
+def test_a_full_disk_leaves_a_readable_bag_with_the_true_count(rig, tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)], check=True)
+    try:
+        bag = mnt / "bag"
+        rec = recorder(rig, bag)
+        pump(rig, 6.0)                                  # ~1.5 MB/s: the 3 MiB disk fills
+        out = rec.communicate(timeout=60)[0]
+        assert rec.returncode == 1 and "ERROR while writing" in out, out
+        pos, counts = read_positions(bag)               # readable, with its metadata.yaml
+        claimed = int(out.split("messages in the bag")[0].rsplit(" ", 2)[-2])
+        assert claimed == sum(counts.values()) and counts["/delta/servo/joint_feedback"] == len(pos) > 0, out
+        assert pos == sorted(pos)
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
 def test_recorder_refuses_an_unwritable_or_existing_path(rig, tmp_path):
     for out, why in ((tmp_path / "missing_dir" / "bag", "does not exist"), (tmp_path, "exists")):
         r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "-o", str(out), "--duration", "1"],
