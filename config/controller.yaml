@@ -3,7 +3,8 @@
 controller:
   ros__parameters:
     mode: pid_ff                 # pid | pid_ff (the paper) | computed_torque
-    loop_mode: realtime          # realtime (5 kHz deadline thread) | lockstep (one tick per feedback)
+    loop_mode: realtime          # realtime (answers the servo's 5 kHz feedback) | lockstep (the servo steps per command)
+    use_sim_time: true           # header stamps, /diagnostics and ~/status on the servo's /clock
     update_rate: 5000            # Hz, PID
     dynamics_rate: 1000          # Hz, feedforward / M(q), h(q, q_dot); must divide update_rate
     state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
@@ -38,6 +39,5 @@ controller:
       joint_2: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
       joint_3: {has_velocity_limits: true, max_velocity: 50.0, has_acceleration_limits: true, max_acceleration: 2000.0, has_effort_limits: true, max_effort: 60.0}
     loop:
-      spin_margin_us: 150.0      # busy-wait before each deadline: 86 % of the empty loop vs 59 % at 20 us (bench/loop_bench.py)
       gc_mode: freeze
       switch_interval_us: 500.0  # GIL hand-over: validation in the I/O thread yields to the loop within 0.5 ms

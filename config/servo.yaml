@@ -21,5 +21,5 @@ mujoco_servo:
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
     loop:
-      spin_margin_us: 20.0       # the stand-in spins less, leaving CPU to the controller and recorder
+      spin_margin_us: 150.0      # the servo's loop is the system's clock; the controller no longer busy-waits
       gc_mode: freeze

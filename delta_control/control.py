@@ -165,6 +165,7 @@ class ControllerCore:
         self._ff_next = (0.0, 0.0, 0.0)     # feedforward at reference index _ff_next_k (look-ahead)
         self._ff_next_k = -1
         self._Mh = None                    # computed torque: (M, h) from the last 1 kHz update
+        self._mh_slot = -1
         self._ff_k = -10 ** 9              # reference index of the last feedforward update
         home = np.array(self.P.home)
         M0, _ = robot.joint_space(robot.inverse_kinematics(home), np.zeros(3))
@@ -645,7 +646,8 @@ class ControllerCore:
         elif not self.drives.ready:
             self.fault(f"{self.drives.describe()} while the controller was {st}; commands stopped")
             return None
-        tick_ff = self.ticks % c.decimation == 0
+        slot = int(now * c.dynamics_rate + 1e-6)          # the 1 kHz slot, by time (sim time)
+        tick_ff = slot != self._mh_slot
         self.ticks += 1
         self.did_ff = False
         ref = self.ref
@@ -687,6 +689,7 @@ class ControllerCore:
             else:  # computed torque
                 if tick_ff or self._Mh is None:
                     self.did_ff = True
+                    self._mh_slot = slot
                     M, h, _ = self.fast.joint_space(tuple(q), tuple(v))
                     self._Mh = (M, h)
                 M, h = self._Mh

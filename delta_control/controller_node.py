@@ -20,6 +20,7 @@ feedback (lockstep); validation of incoming trajectories runs in the executor th
 from __future__ import annotations
 
 import collections
+import math
 import queue
 import sys
 import threading
@@ -29,6 +30,7 @@ import numpy as np
 
 from .control import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
 from .params import ParameterError
+from .wire import BlockingTake, encode_float64_array
 
 JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
 
@@ -107,7 +109,7 @@ def _build(node, ros):
                                    description="s: a header.stamp further from the controller's clock is rejected"),
         max_points=ros.number(node, "max_points", 2000, 1, 1000000, integer=True,
                               description="most points in one trajectory message (larger ones are rejected unread)"))
-    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
+    opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
                        switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
                                                      description="GIL switch interval (0 = CPython's 5 ms)"))
@@ -148,8 +150,14 @@ class ControllerNode(LoopNode):
         lock = self.shell["loop_mode"] == "lockstep"
         base = self.node.get_fully_qualified_name()            # e.g. /controller
         self.rt_node = rclpy.create_node("_controller_rt")
-        self.fb_sub = ros.PolledSubscription(self.rt_node, JointState, "/delta/servo/joint_feedback",
-                                             ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME)
+        # the hot path: feedback taken raw (with its sender) by a thread that blocks on it
+        self.fb_raw_sub = self.rt_node.create_subscription(
+            JointState, "/delta/servo/joint_feedback", lambda _m: None,
+            ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME, raw=True)
+        from .wire import JointStateLayout
+        self.fb_layout = JointStateLayout(self.P.joint_names)
+        self._fb_gid = b""                 # the servo's feedback publisher (from its drive state)
+        self.foreign_feedback = 0
         # the command publisher belongs to the node named /controller: the servo takes commands
         # from this publisher only (by its GID), found through that name in the ROS graph
         self.cmd_pub = self.node.create_publisher(Float64MultiArray, CMD_TOPIC, ros.HOT_PUB)
@@ -174,7 +182,7 @@ class ControllerNode(LoopNode):
                                       lambda b: self._receive_raw(self._on_joint, JointTrajectory, "joint trajectory", b),
                                       100, raw=True)
         self.node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
-        self.node.create_timer(0.005, self._validate_newest)
+        ros.steady_timer(self.node, 0.005, self._validate_newest)
         self.node.create_service(SetBool, "~/enable", self._srv_enable)
         self.node.create_service(Trigger, "~/reset", self._srv_reset)
         # servo service clients on a node of their own with its own executor thread (see _call)
@@ -190,15 +198,15 @@ class ControllerNode(LoopNode):
         self._drive_values: dict = {}
         self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
         self.extra_nodes = (self.client_node,)
-        self.node.create_timer(self.shell["diagnostics_period"], self._publish_diagnostics)
-        self.node.create_timer(0.05, self._publish_status)
+        ros.steady_timer(self.node, self.shell["diagnostics_period"], self._publish_diagnostics)
+        ros.steady_timer(self.node, 0.05, self._publish_status)
         # the robot for RViz / Foxglove (our FK; URDF cannot express the closed chain)
         from visualization_msgs.msg import MarkerArray
         self.marker_pub = self.node.create_publisher(MarkerArray, "~/markers", 1)
         self._trail = collections.deque(maxlen=400)
         rate = ros.number(self.node, "marker_rate", 20.0, 0.0, 100.0, description="Hz, 0 = off")
         if rate > 0:
-            self.node.create_timer(1.0 / rate, self._publish_markers)
+            ros.steady_timer(self.node, 1.0 / rate, self._publish_markers)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
         # preallocated messages for the loop
         self.cmd_msg = Float64MultiArray()
@@ -213,13 +221,14 @@ class ControllerNode(LoopNode):
         self.fb_count = 0
         self.stale_ticks = 0
         self.commands = 0
-        self.t0_ns = time.perf_counter_ns()
-        self.now = 0.0
-        self.clock = None              # realtime: controller time slaved to the feedback stamps
-        self.fb_age = collections.deque(maxlen=5000)       # s, stamp age at receipt (realtime)
+        self.now = 0.0                 # controller time = the newest feedback's stamp (sim time)
         self.tick_us = collections.deque(maxlen=20000)
         self.ff_us = collections.deque(maxlen=5000)
-        self.fresh = 0
+        self.answer_us = collections.deque(maxlen=20000)   # feedback taken -> command published
+        self.ff_updates = 0             # 1 kHz feedforward evaluations while TRACKING
+        self.tracking_wall = 0.0        # s of wall time spent TRACKING
+        self._track_prev = None
+        self._first_cmd_wall = None
         self._last_status = None
         self.fault_wall_time = 0.0
         self._status_queue = collections.deque()
@@ -230,7 +239,7 @@ class ControllerNode(LoopNode):
         self.exit_code = None               # set to ask spin_node to exit (a second controller)
         self._started = time.monotonic()
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
-        self.node.create_timer(0.5, self._check_unique)
+        ros.steady_timer(self.node, 0.5, self._check_unique)
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
 
@@ -247,18 +256,36 @@ class ControllerNode(LoopNode):
             self.pending.popleft()
             self.core.install(ref, self.now)
 
-    def _take_feedback(self):
-        msg, n = self.fb_sub.take_latest()
-        if msg is None:
+    def _decode_feedback(self, data: bytes, gid: bytes):
+        """(q, v, stamp_s) from feedback bytes: the struct path for our layout, rclpy for another
+        (joint names in another order); None, with the reason noted, for anything else."""
+        if self._fb_gid and gid != self._fb_gid:
+            self.foreign_feedback += 1
+            if self.foreign_feedback == 1:
+                self._note_bad_feedback(f"joint feedback from a publisher that is not the servo (gid {gid.hex()})")
             return None
-        if len(msg.position) != 3 or len(msg.velocity) != 3:
-            self._note_bad_feedback(f"joint feedback with {len(msg.position)} positions / {len(msg.velocity)} velocities")
-            return None
-        q, v = msg.position.tolist(), msg.velocity.tolist()
-        if not all(np.isfinite(q + v)):
+        d = self.fb_layout.decode(data)
+        if d is None:
+            from rclpy.serialization import deserialize_message
+            from sensor_msgs.msg import JointState
+            try:
+                m = deserialize_message(data, JointState)
+            except Exception as e:
+                self._note_bad_feedback(f"undecodable joint feedback ({type(e).__name__})")
+                return None
+            names = list(m.name)
+            if sorted(names) != sorted(self.P.joint_names) or len(m.position) != 3 or len(m.velocity) != 3:
+                self._note_bad_feedback(f"joint feedback with names {names}, {len(m.position)} positions / "
+                                        f"{len(m.velocity)} velocities")
+                return None
+            order = [names.index(n) for n in self.P.joint_names]
+            d = (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, [m.position[i] for i in order],
+                 [m.velocity[i] for i in order], None)
+        stamp, q, v, _ = d
+        if not all(math.isfinite(x) for x in q + v):
             self._note_bad_feedback("joint feedback with NaN/inf")
             return None
-        return q, v, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        return q, v, stamp
 
     def _note_bad_feedback(self, what):
         self.core.events.append(f"ignored {what}")
@@ -282,16 +309,15 @@ class ControllerNode(LoopNode):
         else:
             self.core.events.append("drives' enable service not available: relying on their command watchdog")
 
-    def _command(self, tau, stamp):
-        self.cmd_msg.data = list(tau)
-        self.cmd_pub.publish(self.cmd_msg)
+    def _command(self, tau):
+        self.cmd_pub.publish(encode_float64_array(tau))        # bytes from rclpy's own template
         self.commands += 1
 
-    def _publish_due(self, tick: int) -> None:
-        """The three state groups go out once per state period, on different ticks when the
-        period is at least 3 ticks long (spreading the publish cost), all at once otherwise."""
+    def _publish_due(self, k: int) -> None:
+        """The three state groups go out once per state period (k: the period's index within it),
+        on different periods when it is at least 3 long (spreading the publish cost), all at once
+        otherwise."""
         dec = self.shell["state_decimation"]
-        k = tick % dec
         if dec >= 3:
             if k < 3:
                 self._publish_states(k)
@@ -304,7 +330,7 @@ class ControllerNode(LoopNode):
         core, fb = self.core, self.fb
         if fb is None:
             return
-        stamp = self.node.get_clock().now().to_msg() if self.shell["loop_mode"] == "realtime" else self._sim_stamp
+        stamp = self._sim_stamp                   # the feedback's sim time: one clock in every bag
         if phase == 0:
             m = self.js_msg
             m.header.stamp = stamp
@@ -338,94 +364,111 @@ class ControllerNode(LoopNode):
 
     def _step_core(self, now, q, v, fb_time):
         t0 = time.perf_counter_ns()
+        tracking = self.core.state == TRACKING
         tau = self.core.tick(now, q, v, fb_time)
         self._after_core()
+        if tracking:
+            self.ff_updates += self.core.did_ff
+            w = time.monotonic()
+            if self._track_prev is not None and w - self._track_prev < 0.1:
+                self.tracking_wall += w - self._track_prev
+            self._track_prev = w
+        else:
+            self._track_prev = None
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
         if self.core.did_ff:
             self.ff_us.append(dt)
         return tau
 
-    # ------------------------------------------------------------ realtime loop (5 kHz deadline thread)
-    def _tick_realtime(self, start_ns):
-        # The controller's clock follows the plant's (sim) time in the feedback stamps and
-        # never runs more than 2 periods ahead of the newest feedback: if the host starves the
-        # servo, the reference waits for the robot instead of running away from it (the ROS
-        # use_sim_time convention, applied per tick).
-        f = self._take_feedback()
-        dt = self.cfg.dt
-        if f is not None:
-            self.fb = f
-            self.fb_count += 1
-            self.stale_ticks = 0
-            self.fresh += 1
-            self.clock = f[2] if self.clock is None else max(self.clock + dt, f[2])
-        else:
-            self.stale_ticks += 1
-            if self.clock is not None:
-                self.clock += dt
-        if self.fb is None:
-            return
-        self.clock = min(self.clock, self.fb[2] + 2 * dt)
-        self.now = now = self.clock
-        self.fb_age.append(now - self.fb[2])
-        self._service_ops()
-        # staleness counted in ticks this loop actually ran: a host stall freezes both
-        # processes and must not read as a dead servo
-        tau = self._step_core(now, self.fb[0], self.fb[1], now - self.stale_ticks * self.cfg.dt)
-        if tau is not None:
-            self._command(tau, None)
-        self._publish_due(self.core.ticks)
-
-    # ------------------------------------------------------------ lockstep loop (one tick per feedback)
-    def _run_lockstep(self):
-        """One tick per new feedback.  Stale = a command sent and no newer state within
-        lockstep_feedback_timeout (wall): the sim only advances on commands, so time since the
-        last new state means nothing while nobody commands (e.g. before enable)."""
+    # ------------------------------------------------------------ the loop: one answer per feedback
+    def _run(self):
+        """The servo's feedback drives the controller (the plant owns time, as a drive bus's sync
+        cycle does): block in an rcl wait set (GIL released), take the newest feedback raw, run
+        one tick at its stamp, publish one command (bytes), then - after the answer - the state
+        topics every state_decimation-th period.  The same loop serves both modes:
+          realtime  the servo publishes every period; no feedback for feedback_timeout (wall)
+                    while commanding -> FAULT
+          lockstep  the servo steps once per command; a command not answered within
+                    lockstep_feedback_timeout (wall) -> FAULT; a republished state already
+                    answered is skipped."""
         from builtin_interfaces.msg import Time
+        self._setup_thread()
+        lock = self.shell["loop_mode"] == "lockstep"
+        limit = self.shell["lockstep_feedback_timeout"] if lock else self.cfg.feedback_timeout
+        take = BlockingTake(self.rt_node, self.fb_raw_sub)
+        dec, rate = self.shell["state_decimation"], self.cfg.update_rate
         self._sim_stamp = Time()
-        last_stamp = -1.0
-        commanded_stamp = -1.0
-        sent_at = None                  # wall time of the command still waiting for its answer
-        n = 0
-        limit = self.shell["lockstep_feedback_timeout"]
+        last_stamp = commanded_stamp = -1.0
+        last_fb = sent_at = None               # wall (monotonic) of the newest feedback / unanswered command
         while not self._stop.is_set():
-            f = self._take_feedback()
+            take.wait(min(0.05, limit))
+            t_take = time.perf_counter_ns()
+            f, newest = None, getattr(self, "_peeked", None)
+            self._peeked = None
+            while True:                        # drain: the newest valid feedback wins
+                m = take.take()
+                if m is None:
+                    break
+                newest = m
+            if newest is not None:
+                f = self._decode_feedback(*newest)
+            now_w = time.monotonic()
             if f is None:
-                self._service_ops()
-                if (sent_at is not None and self.core.state in COMMANDING
-                        and time.monotonic() - sent_at > limit):
-                    self.core.fault(f"stale feedback: no answer to the last command for "
-                                    f"{time.monotonic() - sent_at:.2f} s (lockstep limit {limit} s); commands stopped")
-                    self._after_core()
-                    sent_at = None
-                # a state that was never answered (e.g. enable came after it arrived): answer it now
-                if self.fb is not None and commanded_stamp < last_stamp and self.core.state in COMMANDING:
-                    f = self.fb
-                else:
-                    time.sleep(20e-6)
+                self._service_ops()            # enable/disable must work without feedback too
+                if self.core.state in COMMANDING:
+                    since = sent_at if lock else last_fb
+                    # (one short last look first: after a host-wide stall the servo needs a moment)
+                    if since is not None and now_w - since > limit and not (take.wait(0.005) and self._peek(take)):
+                        what = ("no answer to the last command" if lock else "no joint feedback")
+                        self.core.fault(f"stale feedback: {what} for {1e3 * (now_w - since):.0f} ms (limit "
+                                        f"{1e3 * limit:.0f} ms); commands stopped")
+                        self._after_core()
+                        sent_at = None
+                    # lockstep: a state that arrived before enable was never answered: answer it now
+                    if lock and self.fb is not None and commanded_stamp < last_stamp:
+                        f = self.fb
+                if f is None:
                     continue
-            stamp = f[2]
+            q, v, stamp = f
             if stamp < last_stamp - 0.5 * self.cfg.dt:
-                # sim time went backwards: the servo was restarted; its states are all new
                 self.core.events.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
                 last_stamp = commanded_stamp = -1.0
-            self.fb, last_stamp = f, max(last_stamp, stamp)
+            self.fb, last_stamp, last_fb = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
             if stamp <= commanded_stamp:
                 continue                       # a republished state we already answered
             sent_at = None
             self.now = stamp
-            s = int(round(stamp * 1e9))
-            self._sim_stamp.sec, self._sim_stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
+            ns = int(round(stamp * 1e9))
+            self._sim_stamp.sec, self._sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
             self._service_ops()
-            tau = self._step_core(stamp, f[0], f[1], stamp)
+            tau = self._step_core(stamp, q, v, stamp)
             if tau is not None:
-                self._command(tau, stamp)
-                commanded_stamp = stamp
-                sent_at = time.monotonic()
-            self._publish_due(n)
-            n += 1
+                self._command(tau)
+                commanded_stamp, sent_at = stamp, now_w
+                self.answer_us.append((time.perf_counter_ns() - t_take) / 1e3)
+                if self._first_cmd_wall is None:
+                    self._first_cmd_wall = now_w
+            self._publish_due(int(round(stamp * rate)) % dec if dec > 1 else 0)
+
+    def _peek(self, take) -> bool:
+        """Is there a feedback to take now?  (It is taken and kept as self._peeked.)"""
+        m = take.take()
+        self._peeked = m
+        return m is not None
+
+    def _setup_thread(self) -> None:
+        import gc
+        o = self.opts
+        if o.gc_mode == "freeze":
+            gc.collect()
+            gc.freeze()
+            gc.set_threshold(50000, 50, 1000)
+        elif o.gc_mode == "disable":
+            gc.disable()
+        if o.switch_interval_us > 0:
+            sys.setswitchinterval(o.switch_interval_us * 1e-6)
 
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):
@@ -587,6 +630,8 @@ class ControllerNode(LoopNode):
         report = DriveReport(state, vals.get("fault_reason", ""), vals.get("owner_gid", "") == self.cmd_gid.hex(),
                              vals.get("brake_engaged", "True") == "True")
         self._drive_values = vals
+        if vals.get("feedback_gid"):
+            self._fb_gid = bytes.fromhex(vals["feedback_gid"])
         if report != self._drive_report:
             self._drive_report = report           # the loop hands it to the core on its next tick
             self.core.events.append(f"{report.describe()}"
@@ -633,7 +678,7 @@ class ControllerNode(LoopNode):
         if not ok:
             return False, msg
         # the servo looks its owner up in the ROS graph (names can take a second to resolve)
-        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives", timeout=6.0)
+        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives", timeout=12.0)
         if not ok:
             self._run_op(self.core.disable)
             return False, f"drives did not enable: {smsg}; controller back to IDLE"
@@ -748,22 +793,20 @@ class ControllerNode(LoopNode):
             self.core.events.append(f"markers skipped: {e}")
 
     def loop_statistics(self) -> dict:
+        """Rates per wall-clock second (PID: commands since the first one; feedforward: updates
+        per second of TRACKING), the answer latency (feedback taken -> command published) and
+        the core's own tick time."""
         out = {}
-        if self.loop is not None:
-            out.update({f"pid_{k}": v for k, v in self.loop.stats.summary().items()})
-        ticks = np.array(self.tick_us)
-        ffs = np.array(self.ff_us)
-        ages = np.array(self.fb_age)
-        if len(ticks):
-            out["core_tick_p50_us"], out["core_tick_p99_us"] = float(np.percentile(ticks, 50)), float(np.percentile(ticks, 99))
-        if len(ffs):
-            out["ff_tick_p50_us"], out["ff_tick_p99_us"] = float(np.percentile(ffs, 50)), float(np.percentile(ffs, 99))
-        if len(ages):
-            out["feedback_age_p50_us"] = float(1e6 * np.percentile(ages, 50))
-            out["feedback_age_p99_us"] = float(1e6 * np.percentile(ages, 99))
-        if "pid_rate_hz" in out:
-            out["ff_rate_hz"] = out["pid_rate_hz"] / self.cfg.decimation
-        out["fresh_feedback_pct"] = 100.0 * self.fresh / max(1, self.loop.stats.cycles if self.loop else self.fb_count)
+        if self._first_cmd_wall is not None:
+            span = time.monotonic() - self._first_cmd_wall
+            out["pid_rate_hz"] = self.commands / span if span > 0 else 0.0
+        if self.tracking_wall > 0:
+            out["ff_rate_hz"] = self.ff_updates / self.tracking_wall
+        for key, buf in (("answer", self.answer_us), ("core_tick", self.tick_us), ("ff_tick", self.ff_us)):
+            a = np.array(buf)
+            if len(a):
+                out[f"{key}_p50_us"], out[f"{key}_p99_us"] = float(np.percentile(a, 50)), float(np.percentile(a, 99))
+        out["foreign_feedback_ignored"] = self.foreign_feedback
         return out
 
     def _publish_diagnostics(self):
@@ -784,15 +827,10 @@ class ControllerNode(LoopNode):
 
     # ------------------------------------------------------------ lifecycle
     def start(self):
-        from .rt_loop import DeadlineLoop
         self._client_thread = threading.Thread(target=self._spin_clients, name="servo-clients", daemon=True)
         self._client_thread.start()
-        if self.shell["loop_mode"] == "realtime":
-            self.loop = DeadlineLoop(self.cfg.dt, self._tick_realtime, self.opts, name="pid-loop").start()
-            self._thread = self.loop._thread
-        else:
-            self._thread = threading.Thread(target=self._run_lockstep, name="pid-lockstep", daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._run, name="feedback-loop", daemon=True)
+        self._thread.start()
 
     def _spin_clients(self):
         while not self._stop.is_set() and self.rclpy.ok():

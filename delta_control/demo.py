@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
     ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
-    ap.add_argument("--spin-margin-us", type=float, default=None, help="override loop.spin_margin_us of both nodes")
+    ap.add_argument("--spin-margin-us", type=float, default=None, help="override the servo's loop.spin_margin_us")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)
@@ -153,19 +153,15 @@ def main(argv=None) -> int:
     logs = out / "logs"
     lock = args.mode == "lockstep"
     say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
-    overrides_s = {"mode": args.mode}
-    if args.mode == "realtime":
-        # a simulation on a shared host: at most one servo period per fresh command rather than
-        # flying on the last torque; real-drive behaviour stays the node's default
-        overrides_s["pace_to_commands"] = 1
+    overrides_s = {"mode": args.mode}        # the servo's clock paces the system, as hardware's would
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
     # the watchdogs are the shipped ones (config/*.yaml), measured to hold here (make soak)
     timeout_ms = args.timeout_ms
-    spin = args.spin_margin_us if args.spin_margin_us is not None else (20.0 if args.mode == "realtime" else None)
+    spin = args.spin_margin_us
     if timeout_ms is not None:
         overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
     if spin is not None:
-        overrides_s["loop.spin_margin_us"] = overrides_c["loop.spin_margin_us"] = spin
+        overrides_s["loop.spin_margin_us"] = spin
     # Ctrl-C / SIGTERM: our own handling (rclpy's would pull the context away mid-spin)
     from rclpy.signals import SignalHandlerOptions
 

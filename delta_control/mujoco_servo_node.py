@@ -31,10 +31,15 @@ Modes
 """
 from __future__ import annotations
 
+import collections
 import queue
 import sys
 import threading
 import time
+
+import math
+
+import numpy as np
 
 from .params import ParameterError
 
@@ -70,7 +75,9 @@ def _build(node, ros):
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
     cfg = dict(mode=mode, rate=rate, period=period,
                platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
-               publish_clock=ros.flag(node, "publish_clock", mode == "lockstep"),
+               publish_clock=ros.flag(node, "publish_clock", True,
+                                      "publish /clock (sim time, clock_rate): every node runs on the servo's time"),
+               clock_decimation=max(1, rate // int(ros.number(node, "clock_rate", 1000, 1, rate, integer=True))),
                diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
                republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
                pace_to_commands=ros.number(node, "pace_to_commands", 0, 0, 1000, integer=True,
@@ -124,6 +131,12 @@ class ServoNode(LoopNode):
         self._drive_key = None                # last published (state, reason, brake, owner)
         self._waited_since_cmd = 0
         self._last_seen: dict = {}            # gid -> monotonic time of its newest command
+        # freshness: which feedback does each command answer (by its DDS source timestamp)?
+        self._fb_sent = collections.deque(maxlen=256)     # (step, wall ns) of each feedback published
+        self.periods = 0
+        self.fresh_periods = 0                # periods whose new command answers the previous feedback
+        self.cmd_lag = collections.deque(maxlen=20000)    # periods from the answered feedback to its use
+        self._fresh_cmd = False
         self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
         self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg["publish_clock"] else None
@@ -131,12 +144,13 @@ class ServoNode(LoopNode):
         self.node.create_service(SetBool, "/delta/servo/enable", self._srv_enable)
         self.node.create_service(Trigger, "/delta/servo/reset", self._srv_reset)
         self.node.add_on_set_parameters_callback(self._on_params)
-        self.node.create_timer(self.cfg["diagnostics_period"], self._publish_diagnostics)
+        ros.steady_timer(self.node, self.cfg["diagnostics_period"], self._publish_diagnostics)
         self._SetParametersResult = SetParametersResult
         self._msgs = (JointState, PointStamped, Clock, DiagnosticArray)
         self.ops: queue.Queue = queue.Queue()
-        self.fb_msg = JointState()
-        self.fb_msg.name = list(self.P.joint_names)
+        from .wire import JointStateLayout, publisher_gid
+        self.fb_layout = JointStateLayout(self.P.joint_names)     # feedback goes out as bytes
+        self._fb_gid_hex = publisher_gid(self.fb_pub).hex()       # the controller takes feedback from it only
         self.plat_msg = PointStamped()
         self.plat_msg.header.frame_id = "delta_base"
         self.clock_msg = Clock()
@@ -160,7 +174,7 @@ class ServoNode(LoopNode):
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
 
     # ------------------------------------------------------------ loop-thread operations
-    def _find_owner(self, wait: float = 2.5, live: float = 0.5):
+    def _find_owner(self, wait: float = 5.0, live: float = 0.5):
         """(gid, name) of the publisher that the drives will take commands from, or (None, why):
         a publisher of the command topic on node ``command_owner`` (ROS graph) whose commands
         arrived within the last ``live`` seconds (a controller asks for enable while it already
@@ -252,9 +266,20 @@ class ServoNode(LoopNode):
             data, gid = m
             self._last_seen[gid] = time.monotonic()
             if self.owner is None or gid == self.owner:
+                self._note_lag(self.cmd_sub.source_timestamp_ns)
                 return data
             self.foreign += 1
             self.foreign_gids[gid] = self.foreign_gids.get(gid, 0) + 1
+
+    def _note_lag(self, sent_ns: int) -> None:
+        """Lag in periods between the feedback a command answers (the newest one published before
+        the command was sent) and the period that applies it; 1 = answers the previous period."""
+        for step, wall in reversed(self._fb_sent):      # newest first: usually 1-3 looks
+            if wall <= sent_ns:
+                lag = self.sim.steps - step + 1
+                self.cmd_lag.append(lag)
+                self._fresh_cmd = lag == 1
+                return
 
     def _take_latest_command(self):
         last = None
@@ -278,6 +303,7 @@ class ServoNode(LoopNode):
         st.message = f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else "")
         vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
                 "owner_node": self.owner_name, "owner_gid": self.owner.hex() if self.owner else "",
+                "feedback_gid": self._fb_gid_hex,
                 "sim_time_s": f"{self.sim.t:.6f}"}
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self.drive_pub.publish(st)
@@ -299,24 +325,22 @@ class ServoNode(LoopNode):
                 self.log.warn(f"rejected effort command ({self.sim.drives.rejected} so far): "
                               f"{self.sim.drives.last_reject}; holding the last valid command")
 
-    def _publish(self, fb, stamp_sim: bool):
-        m = self.fb_msg
-        if stamp_sim:
-            s = int(round(fb.t * 1e9))
-            m.header.stamp.sec, m.header.stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
-        else:
-            m.header.stamp = self.node.get_clock().now().to_msg()
-        m.position, m.velocity, m.effort = fb.position, fb.velocity, fb.effort
-        self.fb_pub.publish(m)
+    def _publish(self, fb, stamp_sim: bool = True):
+        """Feedback as bytes, stamped with sim time (the clock of the whole system)."""
+        s = int(round(fb.t * 1e9))
+        sec, nsec = s // 1_000_000_000, s % 1_000_000_000
+        self.fb_pub.publish(self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort))
+        self._fb_sent.append((self.sim.steps, time.time_ns()))
         self.published += 1
         if self.commands:
             self.published_commanded += 1
-        if self.clock_pub is not None:
-            self.clock_msg.clock = m.header.stamp
+        steps = self.sim.steps
+        if self.clock_pub is not None and steps % self.cfg["clock_decimation"] == 0:
+            self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
             self.clock_pub.publish(self.clock_msg)
-        if self.sim.steps % self.cfg["platform_decimation"] == 0:
+        if steps % self.cfg["platform_decimation"] == 0:
             pm = self.plat_msg
-            pm.header.stamp = m.header.stamp
+            pm.header.stamp.sec, pm.header.stamp.nanosec = sec, nsec
             x, y, z = self.sim.platform_position()
             pm.point.x, pm.point.y, pm.point.z = float(x), float(y), float(z)
             self.plat_pub.publish(pm)
@@ -326,9 +350,12 @@ class ServoNode(LoopNode):
         missed periods (up to max_catchup, holding the newest command as drives do); a longer
         stall is dropped from sim time and counted."""
         self._drain_ops()
+        self._fresh_cmd = False
         msg = self._take_latest_command()
         if msg is not None:
             self._apply(msg)
+        self.periods += 1
+        self.fresh_periods += self._fresh_cmd
         if self._t0_ns is None:
             self._t0_ns = start_ns - self.sim.steps * self._period_ns
         due = (start_ns - self._t0_ns) // self._period_ns - self.sim.steps
@@ -406,6 +433,10 @@ class ServoNode(LoopNode):
                 "fault_wall_time": self.fault_wall_time, "waited_for_controller_periods": self.waited_periods,
                 "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"],
                 "command_owner": self.owner_name, "foreign_commands_rejected": self.foreign,
+                "fresh_periods_pct": 100.0 * self.fresh_periods / max(1, self.periods),
+                "command_lag_p50_periods": float(np.percentile(self.cmd_lag, 50)) if self.cmd_lag else math.nan,
+                "command_lag_p99_periods": float(np.percentile(self.cmd_lag, 99)) if self.cmd_lag else math.nan,
+                "loop_cycles": self.periods, "wall_time_s": wall,
                 "foreign_publishers": self._foreign_names()}
         if self.loop is not None:
             st = self.loop.stats.summary()

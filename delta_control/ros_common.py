@@ -101,6 +101,13 @@ class PolledSubscription:
             last, n = m, n + 1
 
 
+def steady_timer(node, period_s: float, callback):
+    """A timer on the steady (wall) clock: with use_sim_time a node's own timers follow /clock
+    and would stop with the servo - exactly when status and diagnostics matter most."""
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def fq_name(endpoint_info) -> str:
     """Fully qualified node name of a graph endpoint (``/ns/name``)."""
     ns = endpoint_info.node_namespace.rstrip("/")

@@ -124,6 +124,11 @@ class SenderTake:
             return None
         return self._string_at(self._arr.buffer, self._arr.buffer_length), bytes(self._info.publisher_gid.data)
 
+    @property
+    def source_timestamp_ns(self) -> int:
+        """The publisher's send time (system clock, ns) of the message last taken."""
+        return self._info.source_timestamp
+
     def take_latest(self):
         """(newest (bytes, gid) or None, messages drained)."""
         last, n = None, 0
@@ -185,3 +190,99 @@ def trajectory_point_count(data: bytes) -> int:
         return n
     except struct.error as e:
         raise ValueError(f"truncated trajectory message: {e}") from None
+
+
+# ---------------------------------------------------------------- the two 5 kHz topics as bytes
+_I_U = struct.Struct("<iI")
+
+
+F64_PADDING = slice(16, 20)      # CDR alignment padding: unspecified bytes (rclpy leaves them as they were)
+_f64_template: bytearray | None = None
+
+
+def encode_float64_array(values) -> bytes:
+    """CDR of std_msgs/Float64MultiArray with an empty layout and 3 values, patched into a
+    template that rclpy serialized once (equal to rclpy's bytes but for F64_PADDING)."""
+    global _f64_template
+    if _f64_template is None:
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import Float64MultiArray
+        _f64_template = bytearray(serialize_message(Float64MultiArray(data=[0.0, 0.0, 0.0])))
+    _F64_3.pack_into(_f64_template, 20, *values)
+    return bytes(_f64_template)
+
+
+class JointStateLayout:
+    """A sensor_msgs/JointState with fixed joint names and 3 positions, velocities, efforts:
+    rclpy serializes a template once; :meth:`encode` patches the stamp and the 9 values into
+    a copy, :meth:`decode` reads them back after checking that every other byte is the
+    template's (same names, same lengths).  A message of another layout decodes to None."""
+
+    def __init__(self, names, frame_id: str = ""):
+        from rclpy.serialization import serialize_message
+        from sensor_msgs.msg import JointState
+        m = JointState(name=list(names), position=[0.0] * 3, velocity=[0.0] * 3, effort=[0.0] * 3)
+        m.header.frame_id = frame_id
+        self.template = bytearray(serialize_message(m))
+        b = bytes(self.template)
+        off = _skip_string(b, 8)                                  # frame_id
+        off = (off + 3) & ~3
+        (n,) = _U32.unpack_from(b, 4 + off)
+        off += 4
+        for _ in range(n):
+            off = _skip_string(b, off)
+        self.offsets = []
+        for _ in range(3):                                        # position, velocity, effort
+            off = (off + 3) & ~3
+            (k,) = _U32.unpack_from(b, 4 + off)
+            assert k == 3
+            off = (off + 4 + 7) & ~7
+            self.offsets.append(4 + off)
+            off += 24
+        self.size = len(b)
+        p, v, e = self.offsets
+        # the fixed parts between the patched fields (names, counts, padding)
+        self._fixed = [(12, p), (p + 24, v), (v + 24, e)]
+        self._fixed_bytes = [b[a:z] for a, z in self._fixed]
+
+    def encode(self, sec: int, nanosec: int, position, velocity, effort) -> bytes:
+        buf = self.template
+        _I_U.pack_into(buf, 4, sec, nanosec)
+        p, v, e = self.offsets
+        _F64_3.pack_into(buf, p, *position)
+        _F64_3.pack_into(buf, v, *velocity)
+        _F64_3.pack_into(buf, e, *effort)
+        return bytes(buf)
+
+    def decode(self, data: bytes):
+        """(stamp_s, position, velocity, effort) or None if the layout is not this one."""
+        if len(data) != self.size or data[:4] != _CDR_LE:
+            return None
+        for (a, z), fixed in zip(self._fixed, self._fixed_bytes):
+            if data[a:z] != fixed:
+                return None
+        sec, nsec = _I_U.unpack_from(data, 4)
+        p, v, e = self.offsets
+        return (sec + nsec * 1e-9, list(_F64_3.unpack_from(data, p)), list(_F64_3.unpack_from(data, v)),
+                list(_F64_3.unpack_from(data, e)))
+
+
+class BlockingTake:
+    """Block (GIL released) until the subscription has a message, then take it with its sender
+    (rcl wait set, as rclpy's executors do internally)."""
+
+    def __init__(self, node, subscription, capacity: int = 512):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self._sub = subscription
+        self._ctx = node.context
+        self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self._ctx.handle)
+        self.take = SenderTake(subscription, capacity).take
+
+    def wait(self, timeout_s: float) -> bool:
+        """True when a message is (probably) ready; False on timeout."""
+        with self._sub.handle, self._ctx.handle:
+            ws = self._ws
+            ws.clear_entities()
+            ws.add_subscription(self._sub.handle)
+            ws.wait(int(timeout_s * 1e9))
+            return bool(ws.get_ready_entities("subscription"))

@@ -91,8 +91,8 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
     time.sleep(0.3)
     ctrl.p.send_signal(signal.SIGCONT)
     rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault")
-    s = rig.wait_status("FAULT", 10, n0)
-    assert "drives fault" in s or "stale feedback" in s, s
+    rig.wait(lambda: any(x.startswith("FAULT: drives fault") or x.startswith("FAULT: stale feedback")
+                         for x in rig.status[n0:]), 10, "the controller's FAULT naming the drives")
     rig.spin(1.0)
     assert rig.status[-1].startswith("FAULT"), rig.status[-3:]
 

@@ -1,0 +1,66 @@
+"""The byte layouts of the 5 kHz topics against rclpy's own serialization (random values), and
+the point count read from a trajectory's bytes."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from delta_control.msgs import cartesian_trajectory_msg, joint_trajectory_msg
+from delta_control.wire import (F64_PADDING, JointStateLayout, decode_float64_array, encode_float64_array,
+                                trajectory_point_count)
+
+NAMES = ("joint_1", "joint_2", "joint_3")
+rng = np.random.default_rng(7)
+
+
+def test_effort_command_bytes_equal_rclpys_for_random_values():
+    for _ in range(200):
+        x = rng.normal(0, 30, 3).tolist()
+        ref = serialize_message(Float64MultiArray(data=x))
+        got = encode_float64_array(x)
+        pad = F64_PADDING
+        assert len(got) == len(ref) == 44
+        assert got[:pad.start] == ref[:pad.start] and got[pad.stop:] == ref[pad.stop:]    # all but padding
+        assert decode_float64_array(ref) == x == list(deserialize_message(got, Float64MultiArray).data)
+
+
+def test_effort_commands_of_another_layout_decode_the_slow_way():
+    from std_msgs.msg import MultiArrayDimension
+    m = Float64MultiArray(data=[1.0, 2.0, 3.0, 4.0])
+    assert decode_float64_array(serialize_message(m)) == [1.0, 2.0, 3.0, 4.0]
+    m = Float64MultiArray(data=[1.0, 2.0, 3.0])
+    m.layout.dim = [MultiArrayDimension(label="joints", size=3, stride=3)]
+    assert decode_float64_array(serialize_message(m)) == [1.0, 2.0, 3.0]
+
+
+def test_joint_feedback_bytes_equal_rclpys_for_random_values():
+    lay = JointStateLayout(NAMES)
+    for _ in range(200):
+        sec, nsec = int(rng.integers(0, 2 ** 31)), int(rng.integers(0, 10 ** 9))
+        q, v, e = (rng.normal(0, 2, 3).tolist() for _ in range(3))
+        m = JointState(name=list(NAMES), position=q, velocity=v, effort=e)
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        ref = serialize_message(m)
+        got = lay.encode(sec, nsec, q, v, e)
+        assert got == ref
+        back = deserialize_message(got, JointState)
+        assert list(back.position) == q and list(back.effort) == e
+        t, q2, v2, e2 = lay.decode(ref)
+        assert (q2, v2, e2) == (q, v, e) and t == pytest.approx(sec + nsec * 1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("kw", [dict(name=["a", "b", "c"]), dict(name=list(NAMES) + ["joint_4"]),
+                                dict(name=list(NAMES), position=[0.0] * 2)])
+def test_joint_feedback_of_another_layout_is_not_taken_for_ours(kw):
+    m = JointState(**{"position": [0.0] * 3, "velocity": [0.0] * 3, "effort": [0.0] * 3, **kw})
+    assert JointStateLayout(NAMES).decode(serialize_message(m)) is None
+
+
+def test_trajectory_point_count_is_read_from_the_bytes():
+    for n in (0, 1, 7, 1000):
+        t, p = np.arange(n) * 1e-3, np.zeros((n, 3))
+        for m in (cartesian_trajectory_msg(t, p, frame_id="abcde"), joint_trajectory_msg(t, p, names=("j", "jo", "joi"))):
+            assert trajectory_point_count(serialize_message(m)) == n
+    with pytest.raises(ValueError):
+        trajectory_point_count(b"\x00\x01\x00\x00\x01")
