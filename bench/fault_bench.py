@@ -1,6 +1,7 @@
-"""Fault injection in realtime with the default 10 ms watchdogs: what was detected, how fast
-(wall time from injection to the latched fault), what the system did.  The pass/fail versions
-of these cases are tests (test_nodes.py, test_control.py, test_workflow.py) in lockstep."""
+"""Fault injection in realtime with the shipped watchdogs (config/*.yaml): what was detected,
+how fast (wall time from injection to the latched fault), what the system did.  The pass/fail
+versions of these cases are tests (test_safety.py, test_nodes.py, test_control.py,
+test_workflow.py), in lockstep wherever timing could fake a result."""
 import shutil
 import signal
 import tempfile
@@ -89,8 +90,101 @@ def run():
                  f"{acc + rej + sup:.0f} of 1000 reached the controller; the publisher's KEEP_LAST 10 history "
                  "overwrote the rest in DDS (latest wins); every one that arrived is accounted for"))
     teardown(tmp, [ctrl, servo], c)
-    table("Fault injection in realtime (default watchdogs: feedback_timeout 10 ms, command_timeout 10 ms)",
+    rows += safety_rows()
+    table("Fault injection in realtime (shipped watchdogs: feedback_timeout 250 ms, drive.command_timeout 250 ms)",
           ["fault", "injected by", "detection", "what the system did", "what was lost"], rows)
+
+
+def _watch(c):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import JointState
+
+    from delta_control.ros_common import LATCHED
+    w = {"v": [], "p": [], "drive": []}
+    c.node.create_subscription(JointState, "/joint_states", lambda m: w["v"].append(np.abs(m.velocity).max()), 1000)
+    c.node.create_subscription(PointStamped, "/delta/servo/platform_position",
+                               lambda m: w["p"].append((m.point.x, m.point.y, m.point.z)), 1000)
+    c.node.create_subscription(DiagnosticStatus, "/delta/servo/drive_state",
+                               lambda m: w["drive"].append((time.time(), {kv.key: kv.value for kv in m.values})), LATCHED)
+    return w
+
+
+def safety_rows():
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import SetBool, Trigger
+    rows = []
+    # 4. drives switched off behind the controller's back mid-trajectory, then ~/reset
+    tmp, env, servo, ctrl, c = rig(163)
+    w = _watch(c)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
+    c.wait(lambda: any(s.startswith("TRACKING") for s in c.status), 10)
+    c.spin(0.3)
+    cli = c.node.create_client(SetBool, "/delta/servo/enable")
+    t_inj = time.time()
+    fut = cli.call_async(SetBool.Request(data=False))
+    c.wait(fut.done, 10)
+    c.wait(lambda: f(c.diag.get("delta_control: controller", {}), "fault_wall_time", 0) > t_inj - 1, 5)
+    dc = c.diag.get("delta_control: controller", {})
+    tf = f(dc, "fault_wall_time", 0)
+    st = f"controller {dc.get('state')}: {dc.get('reason', '')}"
+    rcli = c.node.create_client(Trigger, "/controller/reset")
+    c.spin(0.5)
+    w["v"].clear()
+    fut = rcli.call_async(Trigger.Request())
+    c.wait(fut.done, 20)
+    c.spin(1.5)
+    rows.append(("drives disabled behind the controller's back mid-trajectory, then ~/reset",
+                 "/delta/servo/enable false", f"{1e3 * (tf - t_inj):.1f} ms" if tf > t_inj - 1 else "not detected",
+                 f"{st[:80]}; reset {'ok' if fut.result() and fut.result().success else 'refused'}: joint speed "
+                 f"after it <= {max(w['v'] or [float('nan')]):.2f} rad/s (was 52 rad/s into the stop)", "the trajectory"))
+    teardown(tmp, [ctrl, servo], c)
+    # 5. a stray publisher commanding (-60, 60, -60) N m at ~1 kHz while the controller holds
+    tmp, env, servo, ctrl, c = rig(164)
+    w = _watch(c)
+    stray = c.node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", 10)
+    c.wait(lambda: stray.get_subscription_count() > 0, 10)
+    c.spin(0.5)
+    p0 = np.array(w["p"][-1]) if w["p"] else np.zeros(3)
+    k0 = len(w["p"])
+    for _ in range(1000):
+        stray.publish(Float64MultiArray(data=[-60.0, 60.0, -60.0]))
+        c.ex.spin_once(timeout_sec=0.001)
+    c.spin(1.0)
+    moved = 1e3 * np.abs(np.array(w["p"][k0:]) - p0).max() if len(w["p"]) > k0 else float("nan")
+    d = c.diag.get("delta_control: servo drives", {})
+    rows.append(("a stray node publishes (-60, 60, -60) N m for 1 s while holding", "second publisher",
+                 "each message (sender GID)", f"{d.get('foreign_commands_rejected')} rejected, named "
+                 f"'{d.get('foreign_publishers', '')[:40]}'; platform moved {moved:.2f} mm (hold jitter; was 389 mm)",
+                 "-"))
+    # 6. ... and then the controller dies: the stray does not feed the watchdog
+    t_kill = time.time()
+    ctrl.kill()
+    for _ in range(300):
+        stray.publish(Float64MultiArray(data=[1.0, 1.0, 1.0]))
+        c.ex.spin_once(timeout_sec=0.001)
+    c.wait(lambda: f(c.diag.get("delta_control: servo drives", {}), "fault_wall_time", 0) > t_kill - 1, 5)
+    d = c.diag.get("delta_control: servo drives", {})
+    tf = f(d, "fault_wall_time", 0)
+    rows.append(("controller SIGKILLed while the stray keeps publishing", "kill -9",
+                 f"{1e3 * (tf - t_kill):.1f} ms" if tf > t_kill - 1 else "not detected",
+                 f"drives {d.get('state')}: {d.get('fault_reason', '')[:50]}; brakes {d.get('brake_engaged')}", "-"))
+    teardown(tmp, [servo], c)
+    # 7. Ctrl-C on the controller while holding: the drives are commanded off before it exits
+    tmp, env, servo, ctrl, c = rig(165)
+    w = _watch(c)
+    c.spin(0.5)
+    t_int = time.time()
+    ctrl.p.send_signal(signal.SIGINT)
+    c.wait(lambda: w["drive"] and w["drive"][-1][1].get("state") == "disabled", 10)
+    t_off = w["drive"][-1][0] if w["drive"] and w["drive"][-1][1].get("state") == "disabled" else None
+    ctrl.p.wait(15)
+    rows.append(("Ctrl-C on the controller while holding", "SIGINT",
+                 f"drives off {1e3 * (t_off - t_int):.0f} ms after the signal" if t_off else "drives not turned off",
+                 f"drives disabled, brakes on, before the controller exited (exit code {ctrl.p.returncode})", "-"))
+    teardown(tmp, [servo], c)
+    return rows
 
 
 if __name__ == "__main__":

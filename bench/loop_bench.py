@@ -1,11 +1,24 @@
-"""Loop timing on this machine: the empty deadline loop (the machine's own limit) next to the
-real system (servo + controller [+ bag recorder] as processes, realtime), for the loop options;
-CPU per process; and the 7 m/s line tracked in realtime vs lockstep."""
+"""Realtime designs side by side in one run (issue "Real time for real"):
+
+* the empty deadline loop (the machine's own limit, spin 150 us), before and after;
+* the previous design ("clocked"): a controller with its own 5 kHz deadline clock (run from a
+  git worktree of the commit in DELTA_BENCH_OLD: it is no longer in the tree) and the servo
+  paced to its commands (the old `make demo` settings: both spin 20 us, pace_to_commands 1);
+* the feedback-driven design (now): the servo's 5 kHz loop owns time, the controller answers
+  every feedback with one command, bytes on the 5 kHz topics.
+
+Each with and without the bag recorder: servo real-time factor (sim time / wall time in the
+window), fresh periods (the period's new command answers the previous period's feedback),
+command lag in periods, controller answer latency (feedback taken -> command published), CPU per
+process, 5 kHz messages published vs recorded, and the 7 m/s lines in realtime next to lockstep.
+"""
 import glob
 import math
 import os
+import re
 import shutil
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -13,12 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from delta_control.launch import Proc, config, ros_env, start_node
+from delta_control.launch import Proc, ros_env
 from delta_control.rt_loop import LoopOptions, empty_loop_baseline
 
 from .common import table
 
-SECONDS = float(os.environ.get("DELTA_BENCH_SECONDS", "6"))
+SECONDS = float(os.environ.get("DELTA_BENCH_SECONDS", "8"))
+REPO = Path(__file__).resolve().parents[1]
+# the last commit with the clocked controller (the feedback-driven one replaced it)
+OLD_COMMIT = os.environ.get("DELTA_BENCH_OLD", "7075504")
 
 
 def proc_cpu(pid) -> float:
@@ -48,7 +64,7 @@ class Client:
         from rclpy.executors import SingleThreadedExecutor
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
-        self.diag, self.status, self.err = {}, [], []
+        self.diag, self.diag_t, self.status, self.err = {}, {}, [], []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, 10)
         self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
                                       QoSProfile(depth=20, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -61,6 +77,7 @@ class Client:
     def _diag(self, m):
         for st in m.status:
             self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+            self.diag_t[st.name] = time.monotonic()
 
     def spin(self, s):
         t_end = time.monotonic() + s
@@ -85,116 +102,168 @@ def f(d, k, default=float("nan")):
         return default
 
 
-def system_run(tag, spin_us, gc_mode="freeze", recorder=False, line=False, domain=150, servo_spin_us=None,
-               demo_settings=False):
-    """demo_settings: the realtime demo's configuration (servo paced to commands, 250 ms watchdogs)."""
+SERVO, CTRL = "delta_control: servo drives", "delta_control: controller"
+
+
+def _node(tree: Path, name, module, env, logs, overrides):
+    cfg = tree / "config"
+    cmd = [sys.executable, "-m", f"delta_control.{module}", "--ros-args", "--params-file", str(cfg / "delta.yaml"),
+           "--params-file", str(cfg / ("servo.yaml" if "servo" in module else "controller.yaml"))]
+    node = "mujoco_servo" if "servo" in module else "controller"
+    for k, v in overrides.items():
+        cmd += ["-p", f"{node}:{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+    # cwd = the tree: `python -m` puts the working directory first on sys.path
+    return Proc(name, cmd, dict(env, PYTHONPATH=str(tree)), logs, cwd=str(tree))
+
+
+def _count(pattern, text):
+    m = re.findall(pattern, text)
+    return int(m[-1]) if m else 0
+
+
+def system_run(design, tree: Path, recorder: bool, domain: int):
+    """One realtime system of `design` ("clocked" | "feedback"); returns the figures."""
     tmp = Path(tempfile.mkdtemp(prefix="delta_bench_"))
     env = ros_env(domain)
-    ov = {"loop.spin_margin_us": spin_us, "loop.gc_mode": gc_mode}
-    timeout = 0.25 if demo_settings else 0.05
-    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {**ov, "drive.command_timeout": timeout, "diagnostics_rate": 2.0,
-                        "loop.spin_margin_us": spin_us if servo_spin_us is None else servo_spin_us,
-                        **({"pace_to_commands": 1} if demo_settings else {})})
-    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
-                      {**ov, "feedback_timeout": timeout, "diagnostics_rate": 2.0})
-    procs = [servo, ctrl]
+    servo_ov = {"diagnostics_rate": 2.0}
+    ctrl_ov = {"diagnostics_rate": 2.0}
+    if design == "clocked":
+        servo_ov.update({"pace_to_commands": 1, "loop.spin_margin_us": 20.0})
+        ctrl_ov.update({"loop.spin_margin_us": 20.0})
+    elif design == "feedback-paced":
+        servo_ov.update({"pace_to_commands": 3})          # make demo's setting
+    procs = []
     if recorder:
-        procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")],
-                          env, tmp))
+        procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
+                                       "--topics", "/delta/servo/joint_feedback", "/delta/servo/effort_command",
+                                       "--stats", str(tmp / "counts.json")], env, tmp))
+    servo = _node(REPO, "servo", "mujoco_servo_node", env, tmp, servo_ov)     # the same servo (it measures)
+    ctrl = _node(tree, "controller", "controller_node", env, tmp, ctrl_ov)
+    procs += [servo, ctrl]
     c = Client(domain)
-    out = {"tag": tag}
+    out = {"design": design, "recorder": recorder}
     try:
-        c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30)
-        c.spin(1.0)
+        if not c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30):
+            raise RuntimeError(f"{design}: the nodes did not come up:\n{ctrl.log()[-1500:]}\n{servo.log()[-1500:]}")
+        c.spin(1.5)
         fut = c.enable.call_async(c.SetBool.Request(data=True))
-        c.wait(fut.done, 10)
+        c.wait(fut.done, 20)
         c.spin(1.0)
-        cpu0 = {p.name: proc_cpu(p.p.pid) for p in procs}
-        t0 = time.monotonic()
-        if line:
-            from geometry_msgs.msg import PointStamped
-            from delta_control.msgs import cartesian_trajectory_msg
-            from delta_control.trajectory import paper_line
-            t, p, v, a = paper_line("x").sample_uniform(1000)
-            goal = c.node.create_publisher(PointStamped, "/controller/goal", 10)
-            c.spin(0.5)
+        s0, t0 = dict(c.diag.get(SERVO, {})), c.diag_t.get(SERVO, time.monotonic())
+        cpu0, w0 = {p.name: proc_cpu(p.p.pid) for p in procs}, time.monotonic()
+        c.spin(SECONDS)
+        el = time.monotonic() - w0
+        out["cpu"] = {p.name: 100 * (proc_cpu(p.p.pid) - cpu0[p.name]) / el for p in procs}
+        s1, t1 = dict(c.diag.get(SERVO, {})), c.diag_t.get(SERVO, time.monotonic())
+        out["rtf"] = (f(s1, "sim_time_s") - f(s0, "sim_time_s")) / (t1 - t0) if t1 > t0 else float("nan")
+        out["servo"], out["ctrl"] = s1, dict(c.diag.get(CTRL, {}))
+        # the 7 m/s lines, realtime
+        from geometry_msgs.msg import PointStamped
+
+        from delta_control.msgs import cartesian_trajectory_msg
+        from delta_control.trajectory import paper_line
+        goal = c.node.create_publisher(PointStamped, "/controller/goal", 10)
+        c.spin(0.3)
+        for axis in ("x", "y"):
+            t, p, v, a = paper_line(axis).sample_uniform(1000)
             g = PointStamped()
             g.header.frame_id = "delta_base"
             g.point.x, g.point.y, g.point.z = (float(x) for x in p[0])
             n0 = len(c.status)
             goal.publish(g)
-            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) for s in c.status[n0:]), 30)
+            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
+                               for s in c.status[n0:]), 30)
             c.spin(0.3)
             n1, k0 = len(c.status), len(c.err)
             c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
-            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) for s in c.status[n1:]), 30)
+            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
+                               for s in c.status[n1:]), 30)
+            c.spin(0.2)
             e = np.array(c.err[k0:]) * 1e3
-            out["line_rms_mm"] = float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
-            out["line_max_mm"] = float(e.max()) if len(e) else float("nan")
-            out["ended"] = c.status[-1][:40]
-        else:
-            c.spin(SECONDS)
-        c.spin(0.7)
-        el = time.monotonic() - t0
-        out["cpu"] = {p.name: 100 * (proc_cpu(p.p.pid) - cpu0[p.name]) / el for p in procs}
-        out["ctrl"] = dict(c.diag.get("delta_control: controller", {}))
-        out["servo"] = dict(c.diag.get("delta_control: servo drives", {}))
+            out[f"line_{axis}"] = (float(np.sqrt(np.mean(e ** 2))), float(e.max())) if len(e) else (math.nan, math.nan)
+        out["faults"] = sum(1 for s in c.status if s.startswith("FAULT"))
     finally:
         c.close()
-        for p in procs[::-1]:
-            p.stop(signal.SIGINT, timeout=20)
-        shutil.rmtree(tmp, ignore_errors=True)
+        for p in procs[::-1]:                 # nodes first, then the recorder closes its bag
+            p.stop(signal.SIGINT, timeout=30)
+    out["published"] = (_count(r"(\d+) commands published", ctrl.log())
+                        + _count(r"(\d+) feedback messages published", servo.log()))
+    if recorder and (tmp / "counts.json").exists():
+        import json
+        out["recorded"] = sum(json.loads((tmp / "counts.json").read_text()).values())
+    shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
+def lockstep_lines():
+    """The same lines in deterministic lockstep, in one process (the reference)."""
+    from delta_control.control import ControllerConfig, ControllerCore
+    from delta_control.lockstep import LockstepRunner
+    from delta_control.model import DeltaRobot
+    from delta_control.servo_sim import DeltaSim, DriveConfig
+    from delta_control.trajectory import paper_line
+    R = DeltaRobot()
+    res = {}
+    for axis in ("x", "y"):
+        tr = paper_line(axis, center=R.params.home)
+        t, p, v, a = tr.sample_uniform(1000)
+        sim = DeltaSim(R.params, "full", DriveConfig(), home=p[0])
+        core = ControllerCore(R, ControllerConfig())
+        run = LockstepRunner(sim, core)
+        run.enable()
+        run.run(50)
+        core.submit_cartesian(t, p, v, a, now=sim.t)
+        i0 = len(run.log.t)
+        run.run_until_idle(5000)
+        L = run.log.arrays()
+        e = np.linalg.norm(L["p"][i0:] - L["p_des"][i0:], axis=1) * 1e3
+        res[axis] = (float(np.sqrt(np.mean(e ** 2))), float(e.max()))
+    return res
+
+
+def _worktree(commit):
+    path = Path(tempfile.mkdtemp(prefix="delta_old_")) / "tree"
+    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(path), commit],
+                   check=True, capture_output=True)
+    return path
+
+
 def run():
-    base0 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=20.0))
-    fifo = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=20.0, sched_fifo=50))
-    spin150 = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=150.0))
-    sleep0 = empty_loop_baseline(2e-4, 2.0, LoopOptions(spin_margin_us=0.0))
-    runs = [system_run("controller 150 / servo 150 us", 150.0, servo_spin_us=150.0),
-            system_run("controller 150 / servo 20 us (default)", 150.0, servo_spin_us=20.0),
-            system_run("controller 20 / servo 20 us", 20.0, servo_spin_us=20.0),
-            system_run("sleep only (both)", 0.0, servo_spin_us=0.0),
-            system_run("default, gc default (no freeze)", 150.0, gc_mode="default", servo_spin_us=20.0),
-            system_run("default + bag recorder", 150.0, recorder=True, servo_spin_us=20.0),
-            system_run("demo settings (spin 20/20, paced) + recorder, 7 m/s line", 20.0, recorder=True, line=True,
-                       servo_spin_us=20.0, demo_settings=True)]
-    base1 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=20.0))
-    base = 0.5 * (base0["rate_hz"] + base1["rate_hz"])
-    rows = [("empty loop, spin 20 us (before / after)", f"{base0['rate_hz']:.0f} / {base1['rate_hz']:.0f}", "100 %",
-             f"{base0['within_50us_pct']:.1f}", f"{base0['late_p50_us']:.1f} / {base0['late_p99_us']:.0f}", "-", "-", "-",
-             f"{base0['missed']}", "-", "-"),
-            ("empty loop, spin 150 us", f"{spin150['rate_hz']:.0f}", f"{100 * spin150['rate_hz'] / base:.0f} %",
-             f"{spin150['within_50us_pct']:.1f}", f"{spin150['late_p50_us']:.1f} / {spin150['late_p99_us']:.0f}",
-             "-", "-", "-", f"{spin150['missed']}", "-", "-"),
-            ("empty loop, sleep only", f"{sleep0['rate_hz']:.0f}", f"{100 * sleep0['rate_hz'] / base:.0f} %",
-             f"{sleep0['within_50us_pct']:.1f}", f"{sleep0['late_p50_us']:.1f} / {sleep0['late_p99_us']:.0f}",
-             "-", "-", "-", f"{sleep0['missed']}", "-", "-"),
-            ("empty loop, SCHED_FIFO 50" + ("" if fifo.get("cycles") else " (refused)"), f"{fifo['rate_hz']:.0f}",
-             f"{100 * fifo['rate_hz'] / base:.0f} %", f"{fifo['within_50us_pct']:.1f}",
-             f"{fifo['late_p50_us']:.1f} / {fifo['late_p99_us']:.0f}", "-", "-", "-", f"{fifo['missed']}", "-", "-")]
+    old = _worktree(OLD_COMMIT)
+    try:
+        base0 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=150.0))
+        runs, dom = [], 150
+        for rec in (False, True):
+            for design, tree in (("clocked", old), ("feedback", REPO), ("feedback-paced", REPO)):
+                runs.append(system_run(design, tree, rec, dom))
+                dom += 1
+        base1 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=150.0))
+    finally:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(old)], capture_output=True)
+    empty = 0.5 * (base0["rate_hz"] + base1["rate_hz"]) / 5000.0
+    lock = lockstep_lines()
+    rows = [("empty deadline loop (before / after)", "-", f"{base0['rate_hz'] / 5000:.2f} / {base1['rate_hz'] / 5000:.2f}",
+             "1.00", "-", "-", "-", "-", "-", "-", "-")]
+    names = {"clocked": "clocked controller, servo paced to every command (before)",
+             "feedback": "feedback-driven, no pacing (hardware-like)",
+             "feedback-paced": "feedback-driven, sim waits past 3 periods (make demo)"}
     for r in runs:
-        c, s = r["ctrl"], r["servo"]
-        rows.append((r["tag"], f"{f(c, 'pid_rate_hz'):.0f}", f"{100 * f(c, 'pid_rate_hz') / base:.0f} %",
-                     f"{f(c, 'pid_within_50us_pct'):.1f}",
-                     f"{f(c, 'pid_late_p50_us'):.1f} / {f(c, 'pid_late_p99_us'):.0f}",
-                     f"{f(c, 'pid_work_p50_us'):.0f} / {f(c, 'pid_work_p99_us'):.0f}",
-                     "-" if math.isnan(f(c, 'ff_tick_p99_us')) else f"{f(c, 'ff_tick_p99_us'):.0f}",
-                     f"{f(c, 'feedback_age_p50_us'):.0f} / {f(c, 'feedback_age_p99_us'):.0f}",
-                     f"{f(c, 'pid_missed'):.0f}",
-                     f"{f(s, 'loop_rate_hz'):.0f} ({f(s, 'loop_period_p50_us'):.0f} / {f(s, 'loop_period_p99_us'):.0f} / "
-                     f"{f(s, 'loop_period_max_us'):.0f})",
-                     " / ".join(f"{k} {v:.0f} %" for k, v in r["cpu"].items()) + f"; servo RTF {f(s, 'real_time_factor'):.2f}"))
-    table("Realtime loops, 5 kHz target (controller's PID loop; ratio against the empty loop in the same run)",
-          ["configuration", "PID rate Hz", "vs empty loop", "ticks within 50 us %", "lateness p50 / p99 us",
-           "tick work p50 / p99 us", "1 kHz tick p99 us", "feedback age p50 / p99 us (sim time)", "missed deadlines",
-           "servo feedback Hz (period p50 / p99 / max us)", "CPU per process; servo real-time factor"], rows)
-    ln = runs[-1]
-    table("The 7 m/s line (x) in realtime across processes (pid_ff, recorder running, demo settings)",
-          ["RMS mm", "max mm", "ended"], [(f"{ln.get('line_rms_mm', float('nan')):.3f}",
-                                           f"{ln.get('line_max_mm', float('nan')):.3f}", ln.get("ended", "?"))])
+        s, c = r["servo"], r["ctrl"]
+        fresh = f(s, "fresh_periods_pct")
+        lag = f"{f(s, 'command_lag_p50_periods'):.0f} / {f(s, 'command_lag_p99_periods'):.0f}"
+        ans = f"{f(c, 'answer_p50_us'):.0f} / {f(c, 'answer_p99_us'):.0f}" if "answer_p50_us" in c else \
+            f"({f(c, 'pid_work_p50_us'):.0f} / {f(c, 'pid_work_p99_us'):.0f} tick work)"
+        cpu = " / ".join(f"{v:.0f}" for v in r["cpu"].values())
+        rec = f"{r.get('recorded', 0)} / {r['published']}" if r["recorder"] else f"- / {r['published']}"
+        lines = " ; ".join(f"{r[k][0]:.3f} / {r[k][1]:.3f}" for k in ("line_x", "line_y"))
+        rows.append((names[r["design"]], "on" if r["recorder"] else "off", f"{r['rtf']:.2f}",
+                     f"{r['rtf'] / empty:.2f}", f"{fresh:.0f} %", lag, ans, cpu, rec, lines, str(r["faults"])))
+    table("Realtime designs side by side (5 kHz; real-time factor as a fraction of 5 kHz sim time per second)",
+          ["design", "recorder", "servo real-time factor", "vs empty loop", "fresh periods", "command lag p50 / p99 "
+           "(periods)", "answer latency p50 / p99 us", "CPU % (recorder /) servo / controller",
+           "5 kHz messages recorded / published", "7 m/s lines x ; y RMS / max mm (realtime)", "faults"], rows)
+    table("The same lines in lockstep (one process, deterministic)", ["line", "RMS mm", "max mm"],
+          [(k, f"{v[0]:.3f}", f"{v[1]:.3f}") for k, v in lock.items()])
 
 
 if __name__ == "__main__":

@@ -35,11 +35,10 @@ def main(argv) -> int:
     minutes = float(argv[0]) if argv else 10.0
     tmp = Path(tempfile.mkdtemp(prefix="delta_soak_"))
     env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "64")))
-    demo = {"loop.spin_margin_us": 20.0}
+    # the demo's settings = the shipped ones (watchdogs included); only diagnostics more often
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {**demo, "pace_to_commands": 1, "diagnostics_rate": 1.0})     # shipped watchdogs
-    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
-                      {**demo, "diagnostics_rate": 1.0})
+                       {"diagnostics_rate": 1.0, "pace_to_commands": 3})              # as make demo
+    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 1.0})
     rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")], env, tmp)
     procs = [servo, ctrl, rec]
     c = Client(int(env["ROS_DOMAIN_ID"]))
@@ -73,7 +72,9 @@ def main(argv) -> int:
             cycles += 1
             if not ok or any(s.startswith("FAULT") for s in c.status[n0:]):
                 faults += 1
-                print(f"[soak] fault or no completion: {c.status[-3:]}", flush=True)
+                c.spin(0.5)
+                print(f"[soak] fault or no completion: {[x for x in c.status[n0:] if 'FAULT' in x or 'rejected' in x][:3]}"
+                      f" (last: {c.status[-2:]})", flush=True)
                 break
             c.spin(0.05)
             if time.monotonic() - t_min >= 60.0 or time.monotonic() >= t_end:
@@ -83,8 +84,8 @@ def main(argv) -> int:
                 e = np.array(c.err[k0:]) * 1e3
                 d = c.diag.get("delta_control: controller", {})
                 s = c.diag.get("delta_control: servo drives", {})
-                rows.append((minute, cycles, faults, f"{f(d, 'pid_rate_hz'):.0f}", f"{f(d, 'pid_missed'):.0f}",
-                             f"{f(d, 'pid_period_p99_us'):.0f}", f"{f(s, 'real_time_factor'):.2f}",
+                rows.append((minute, cycles, faults, f"{f(d, 'pid_rate_hz'):.0f}", f"{f(s, 'fresh_periods_pct'):.0f} %",
+                             f"{f(d, 'answer_p99_us'):.0f}", f"{f(s, 'real_time_factor'):.2f}",
                              f"{np.sqrt(np.mean(e ** 2)) if len(e) else math.nan:.3f} / {e.max() if len(e) else math.nan:.3f}",
                              " / ".join(f"{rss_mb(pr.p.pid):.0f}" for pr in procs),
                              " / ".join(f"{cpu[pr.name]:.0f}" for pr in procs)))
@@ -97,7 +98,7 @@ def main(argv) -> int:
             pr.stop(signal.SIGINT, timeout=30)
         shutil.rmtree(tmp, ignore_errors=True)
     table(f"Soak: {minutes:g} min realtime, servo + controller + recorder, pick-and-place cycles",
-          ["minute", "cycles so far", "faults", "PID rate Hz", "missed (cumulative)", "period p99 us",
+          ["minute", "cycles so far", "faults", "PID rate Hz", "fresh periods", "answer p99 us",
            "servo RTF", "tracking RMS / max mm (this minute)", "RSS MB servo / controller / recorder",
            "CPU % servo / controller / recorder"], rows)
     return 1 if faults else 0

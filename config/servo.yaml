@@ -6,6 +6,7 @@ mujoco_servo:
     variant: full                # full (distributed rod mass) | simplified (the paper's point masses)
     physics_timestep: 0.0001     # s, MuJoCo step (2 per servo period; see docs/modelling.md)
     platform_rate: 1000          # Hz, /delta/servo/platform_position
+    clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
     command_owner: /controller   # the drives take effort commands from this node's publisher only
     drive:
@@ -16,7 +17,7 @@ mujoco_servo:
       velocity_filter: 0.0001    # s
       viscous: 0.0               # N m s/rad
       coulomb: 0.0               # N m
-      command_timeout: 0.100     # s without a valid command from the owner -> FAULT, brakes (10 min soak: no spurious fault)
+      command_timeout: 0.250     # s without a valid command from the owner -> FAULT, brakes (10 min soak: no spurious fault)
       fault_action: brake        # brake | coast
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command

@@ -274,6 +274,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
     args = ap.parse_args(argv)
+    import math
+    if not (math.isfinite(args.duration) and 0 <= args.duration <= 1e6):
+        ap.error(f"--duration {args.duration:g}: must be finite and in [0, 1e6] s")
     if args.recover:
         src = Path(args.recover)
         dst = Path(args.output) if args.output else src.with_name(src.name + "_recovered")

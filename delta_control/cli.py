@@ -52,7 +52,15 @@ def main(argv: list[str] | None = None) -> int:
     for name in forwarded:
         sub.add_parser(name, help=f"see 'delta-control {name} --help'")
     args = ap.parse_args(argv)
-    return args.fn(args)
+    ts = getattr(args, "timestep", None)
+    if ts is not None and not (0 < ts < 1):
+        ap.error(f"--timestep {ts:g}: must be in (0, 1) s")
+    from .params import ParameterError
+    try:
+        return args.fn(args)
+    except ParameterError as e:              # one line, no traceback
+        print(f"delta-control {args.cmd}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

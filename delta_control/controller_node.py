@@ -209,7 +209,6 @@ class ControllerNode(LoopNode):
             ros.steady_timer(self.node, 1.0 / rate, self._publish_markers)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
         # preallocated messages for the loop
-        self.cmd_msg = Float64MultiArray()
         self.js_msg = JointState(); self.js_msg.name = list(self.P.joint_names)
         self.ref_msg = JointState(); self.ref_msg.name = list(self.P.joint_names)
         self.plat_msg = PointStamped(); self.plat_msg.header.frame_id = self.shell["base_frame"]
@@ -225,6 +224,9 @@ class ControllerNode(LoopNode):
         self.tick_us = collections.deque(maxlen=20000)
         self.ff_us = collections.deque(maxlen=5000)
         self.answer_us = collections.deque(maxlen=20000)   # feedback taken -> command published
+        self._last_cmd = None
+        self._last_fb_wall = -1e9       # monotonic time of the newest feedback (any, republished too)
+        self.resent = 0                 # lockstep: answers sent again for a republished state
         self.ff_updates = 0             # 1 kHz feedforward evaluations while TRACKING
         self.tracking_wall = 0.0        # s of wall time spent TRACKING
         self._track_prev = None
@@ -310,7 +312,8 @@ class ControllerNode(LoopNode):
             self.core.events.append("drives' enable service not available: relying on their command watchdog")
 
     def _command(self, tau):
-        self.cmd_pub.publish(encode_float64_array(tau))        # bytes from rclpy's own template
+        self._last_cmd = encode_float64_array(tau)              # bytes from rclpy's own template
+        self.cmd_pub.publish(self._last_cmd)
         self.commands += 1
 
     def _publish_due(self, k: int) -> None:
@@ -435,9 +438,16 @@ class ControllerNode(LoopNode):
                 self.core.events.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
                 last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp, last_fb = f, max(last_stamp, stamp), now_w
+            self._last_fb_wall = now_w
             self.fb_count += 1
             if stamp <= commanded_stamp:
-                continue                       # a republished state we already answered
+                # lockstep: the servo republishes a state while it waits for a command: our answer
+                # to it was lost (e.g. sent before its reader matched): answer it again
+                if lock and stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
+                    self.cmd_pub.publish(self._last_cmd)
+                    self.resent += 1
+                    sent_at = now_w
+                continue
             sent_at = None
             self.now = stamp
             ns = int(round(stamp * 1e9))
@@ -661,9 +671,14 @@ class ControllerNode(LoopNode):
     def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
         """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
         enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
-        st, d = self.core.state, self._drive_report
         if self.fb is None:
             return False, "no joint feedback from the servo yet"
+        t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
+        while time.monotonic() - self._last_fb_wall > 0.5 and time.monotonic() < t_end:
+            time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
+        st, d = self.core.state, self._drive_report
+        if time.monotonic() - self._last_fb_wall > 0.5:
+            return False, f"no joint feedback from the servo for {time.monotonic() - self._last_fb_wall:.1f} s"
         if st == FAULT:
             return False, f"in FAULT ({self.core.reason}): call ~/reset"
         if st in (HOLD, TRACKING):
@@ -765,7 +780,7 @@ class ControllerNode(LoopNode):
             self._mismatch = True
             self._status_queue.append(f"{self.core.state}: model mismatch: the PID integral carries {integ:.1f} N m "
                                       f"(> {warn:g}); is the payload {self.P.payload} kg of robot.payload right?")
-        elif self._mismatch and integ < 0.5 * warn:
+        elif self._mismatch and integ < 0.5 * warn and self.core.state == HOLD:
             self._mismatch = False
             self._status_queue.append(f"{self.core.state}: model mismatch cleared (integral {integ:.1f} N m)")
         if not self._status_open and self.core.state not in COMMANDING:
@@ -813,6 +828,7 @@ class ControllerNode(LoopNode):
         c = self.core
         vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell["loop_mode"],
                 "commands_published": self.commands, "feedback_received": self.fb_count,
+                "commands_resent": self.resent,
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
                 "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded,
                 "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch,

@@ -105,8 +105,11 @@ class Client:
         m.point.x, m.point.y, m.point.z = (float(x) for x in p)
         self.goal_pub.publish(m)
 
-    def trajectory(self, traj, rate: float = 1000.0) -> None:
+    def trajectory(self, traj, rate: float = 1000.0, max_points: int = 2000) -> None:
+        """Sampled at `rate`, or sparser where that would exceed the controller's max_points
+        (the controller interpolates between points)."""
         from .msgs import cartesian_trajectory_msg
+        rate = min(rate, (max_points - 1) / max(traj.duration, 1e-9))
         t, p, v, a = traj.sample_uniform(rate)
         self.traj_pub.publish(cartesian_trajectory_msg(t, p, v, a))
 
@@ -136,9 +139,19 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
     ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
     ap.add_argument("--spin-margin-us", type=float, default=None, help="override the servo's loop.spin_margin_us")
+    ap.add_argument("--pace", type=int, default=3,
+                    help="realtime: the sim waits while the newest command is older than this many periods (0 = never, "
+                         "like hardware; on this 2-core host a starved controller then leaves the arm on its last "
+                         "torque for up to the watchdog time: 300-400 mm off the path in the soak)")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)
+    import math
+    for name, val, lo, hi in (("--cycles", args.cycles, 1, 1000), ("--pace", args.pace, 0, 1000),
+                              ("--timeout-ms", args.timeout_ms, 1.0, 10000.0),
+                              ("--spin-margin-us", args.spin_margin_us, 0.0, 200.0)):
+        if val is not None and not (math.isfinite(val) and lo <= val <= hi):
+            ap.error(f"{name} {val:g}: must be finite and in [{lo:g}, {hi:g}]")
     import os
 
     import rclpy
@@ -153,7 +166,9 @@ def main(argv=None) -> int:
     logs = out / "logs"
     lock = args.mode == "lockstep"
     say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
-    overrides_s = {"mode": args.mode}        # the servo's clock paces the system, as hardware's would
+    overrides_s = {"mode": args.mode}
+    if args.mode == "realtime" and args.pace:
+        overrides_s["pace_to_commands"] = args.pace
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
     # the watchdogs are the shipped ones (config/*.yaml), measured to hold here (make soak)
     timeout_ms = args.timeout_ms

@@ -39,12 +39,13 @@ def node_cmd(module: str, params_files=(), overrides: dict | None = None) -> lis
 
 
 class Proc:
-    def __init__(self, name: str, cmd: list[str], env: dict, log_dir: Path):
+    def __init__(self, name: str, cmd: list[str], env: dict, log_dir: Path, cwd=None):
         self.name = name
         log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "w")
-        self.p = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.p = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
+                                  cwd=cwd)
 
     def alive(self) -> bool:
         return self.p.poll() is None

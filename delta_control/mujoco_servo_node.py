@@ -28,6 +28,9 @@ Modes
             /diagnostics); max_catchup > 1 instead runs missed periods open loop on the held
             command, which at 7 m/s turns a 10 ms stall into centimetres.
   lockstep  one servo period per received command, answered by the new feedback: deterministic.
+            While no command comes the state is republished (the controller then answers it
+            again); a command sent before the newest state was published answers an older
+            state and is dropped, so every state is stepped from exactly once.
 """
 from __future__ import annotations
 
@@ -77,7 +80,8 @@ def _build(node, ros):
                platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
                publish_clock=ros.flag(node, "publish_clock", True,
                                       "publish /clock (sim time, clock_rate): every node runs on the servo's time"),
-               clock_decimation=max(1, rate // int(ros.number(node, "clock_rate", 1000, 1, rate, integer=True))),
+               clock_decimation=max(1, rate // int(ros.number(node, "clock_rate", 100, 1, rate, integer=True,
+                                                                 description="Hz of /clock (each costs every use_sim_time node a Python callback)"))),
                diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
                republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
                pace_to_commands=ros.number(node, "pace_to_commands", 0, 0, 1000, integer=True,
@@ -137,6 +141,7 @@ class ServoNode(LoopNode):
         self.fresh_periods = 0                # periods whose new command answers the previous feedback
         self.cmd_lag = collections.deque(maxlen=20000)    # periods from the answered feedback to its use
         self._fresh_cmd = False
+        self.stale_commands = 0               # lockstep: commands that answered an older state (dropped)
         self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
         self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg["publish_clock"] else None
@@ -400,6 +405,9 @@ class ServoNode(LoopNode):
             self._drain_ops()
             self._publish_drive_state()
             msg = self._take_command()
+            if msg is not None and self._fb_sent and self.cmd_sub.source_timestamp_ns < self._fb_sent[-1][1]:
+                self.stale_commands += 1        # sent before the newest state: it answers an older one
+                continue
             if msg is None:
                 now = time.monotonic()
                 if now - last_pub > self.cfg["republish_period"]:
@@ -436,7 +444,7 @@ class ServoNode(LoopNode):
                 "fresh_periods_pct": 100.0 * self.fresh_periods / max(1, self.periods),
                 "command_lag_p50_periods": float(np.percentile(self.cmd_lag, 50)) if self.cmd_lag else math.nan,
                 "command_lag_p99_periods": float(np.percentile(self.cmd_lag, 99)) if self.cmd_lag else math.nan,
-                "loop_cycles": self.periods, "wall_time_s": wall,
+                "loop_cycles": self.periods, "wall_time_s": wall, "stale_commands_dropped": self.stale_commands,
                 "foreign_publishers": self._foreign_names()}
         if self.loop is not None:
             st = self.loop.stats.summary()

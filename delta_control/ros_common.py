@@ -1,4 +1,5 @@
-"""Thin rclpy helpers shared by the nodes: parameters, QoS, polled subscriptions, diagnostics.
+"""Thin rclpy helpers shared by the nodes: parameters (and their files), QoS, steady-clock timers,
+graph names, diagnostics, and the spin/exit wrapper.
 
 QoS (documented in README):
   * hot topics (effort command, joint feedback, 5 kHz): publishers RELIABLE, KEEP_LAST 10, so a
@@ -71,34 +72,6 @@ def flag(node, name: str, default: bool, description: str = "") -> bool:
     if not isinstance(v, bool):
         raise ParameterError(f"{name}: expected true/false, got {v!r}")
     return v
-
-
-class PolledSubscription:
-    """A subscription read from the real-time loop with take_message, never by an executor.
-
-    Create it on a node that no executor spins; the loop drains it without blocking
-    (measured here: ~2 us per empty take, no executor hop, no lost samples to GIL contention).
-    """
-
-    def __init__(self, node, msg_type, topic: str, qos: QoSProfile):
-        self.sub = node.create_subscription(msg_type, topic, lambda _m: None, qos)
-        self._type = msg_type
-
-    def take(self):
-        """The next queued message, or None."""
-        h = self.sub.handle
-        with h:
-            r = h.take_message(self._type, False)
-        return None if r is None else r[0]
-
-    def take_latest(self):
-        """(newest message or None, number of messages drained)."""
-        last, n = None, 0
-        while True:
-            m = self.take()
-            if m is None:
-                return last, n
-            last, n = m, n + 1
 
 
 def steady_timer(node, period_s: float, callback):

@@ -129,15 +129,6 @@ class SenderTake:
         """The publisher's send time (system clock, ns) of the message last taken."""
         return self._info.source_timestamp
 
-    def take_latest(self):
-        """(newest (bytes, gid) or None, messages drained)."""
-        last, n = None, 0
-        while True:
-            m = self.take()
-            if m is None:
-                return last, n
-            last, n = m, n + 1
-
 
 # ---------------------------------------------------------------- CDR of std_msgs/Float64MultiArray
 # encapsulation CDR_LE (00 01 00 00); layout.dim: uint32 count; layout.data_offset: uint32;

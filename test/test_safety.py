@@ -82,13 +82,13 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not
 
 
 def test_a_drive_fault_is_never_reported_as_hold(rig):
-    """Realtime: the controller is stopped for 0.3 s, the drives' watchdog trips; when it runs
-    again it must report FAULT naming the drives, not HOLD."""
+    """Realtime: the controller is stopped for 1 s (4x the shipped 250 ms watchdog), the drives'
+    watchdog trips; when it runs again it must report FAULT naming the drives, not HOLD."""
     bring_up(rig, mode="realtime")
     ctrl = rig.procs[1]
     n0 = len(rig.status)
     ctrl.p.send_signal(signal.SIGSTOP)
-    time.sleep(0.3)
+    time.sleep(1.0)
     ctrl.p.send_signal(signal.SIGCONT)
     rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault")
     rig.wait(lambda: any(x.startswith("FAULT: drives fault") or x.startswith("FAULT: stale feedback")
