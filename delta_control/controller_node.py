@@ -446,6 +446,7 @@ class ControllerNode(LoopNode):
                 if lock and stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
                     self.cmd_pub.publish(self._last_cmd)
                     self.resent += 1
+                    self.commands += 1              # every publish counts (the bag sees them all)
                     sent_at = now_w
                 continue
             sent_at = None

@@ -125,7 +125,13 @@ def summarize(d, meta, extra: dict | None = None) -> dict:
     s = {k: _num(v) for k, v in d["diag"].get("delta_control: servo drives", {}).items()}
     out["pid_rate_hz"] = c.get("pid_rate_hz", float("nan"))
     out["ff_rate_hz"] = c.get("ff_rate_hz", float("nan"))
-    out["pid_ticks_within_50us_pct"] = c.get("pid_within_50us_pct", float("nan"))
+    # every PID tick answers a period of the servo's 5 kHz deadline loop: its timing is the clock's
+    out["pid_ticks_within_50us_pct"] = s.get("loop_within_50us_pct", float("nan"))
+    for k in ("fresh_periods_pct", "command_lag_p50_periods", "command_lag_p99_periods",
+              "waited_for_controller_periods"):
+        out[k] = s.get(k, float("nan"))
+    for k in ("answer_p50_us", "answer_p99_us"):
+        out[k] = c.get(k, float("nan"))
     out["controller"] = c
     out["servo"] = s
     out["bag"] = meta
@@ -146,20 +152,25 @@ def markdown(s: dict) -> str:
     L.append(f"| **all target segments** (approach moves excluded) | | **{s['rms_tracking_error_mm']:.3f}** | "
              f"**{s['max_tracking_error_mm']:.3f}** | |")
     L += ["", "| loop statistic | value |", "|---|---|"]
-    keys = [("pid_rate_hz", "PID rate, Hz"), ("ff_rate_hz", "feedforward rate, Hz"),
-            ("pid_ticks_within_50us_pct", "PID ticks within 50 us of deadline, %")]
+    keys = [("pid_rate_hz", "PID rate (commands per wall second), Hz"),
+            ("ff_rate_hz", "feedforward rate (updates per wall second of TRACKING), Hz"),
+            ("pid_ticks_within_50us_pct", "5 kHz clock (servo loop) ticks within 50 us of deadline, %"),
+            ("fresh_periods_pct", "servo periods whose command answers the previous feedback, %"),
+            ("command_lag_p50_periods", "command lag p50, periods"), ("command_lag_p99_periods", "command lag p99, periods"),
+            ("answer_p50_us", "controller answer latency p50, us"), ("answer_p99_us", "controller answer latency p99, us"),
+            ("waited_for_controller_periods", "periods the sim waited for the controller (pacing)")]
     for k, name in keys:
         v = s.get(k)
         if isinstance(v, float) and math.isnan(v):
-            v = "n/a (lockstep: one tick per feedback)"
+            v = "n/a (lockstep: the servo steps once per command)"
         L.append(f"| {name} | {v:.1f} |" if isinstance(v, float) else f"| {name} | {v} |")
     c = s.get("controller", {})
-    for k in ("pid_period_p50_us", "pid_period_p99_us", "pid_late_ticks", "pid_missed", "pid_work_p99_us",
-              "core_tick_p99_us", "ff_tick_p99_us", "feedback_age_p50_us", "feedback_age_p99_us"):
+    for k in ("core_tick_p50_us", "core_tick_p99_us", "ff_tick_p99_us"):
         if k in c:
             L.append(f"| {k} | {c[k]:.4g} |" if isinstance(c[k], float) else f"| {k} | {c[k]} |")
     sv = s.get("servo", {})
-    for k in ("real_time_factor", "dropped_periods", "closure_error_mm", "commands_rejected"):
+    for k in ("real_time_factor", "loop_cycles", "commands_accepted", "dropped_periods", "closure_error_mm",
+              "commands_rejected", "foreign_commands_rejected"):
         if k in sv:
             L.append(f"| servo {k} | {sv[k]:.4g} |" if isinstance(sv[k], float) else f"| servo {k} | {sv[k]} |")
     for k in ("bag_messages_published", "bag_messages_recorded"):
@@ -225,8 +236,10 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             dt = np.diff(t) * 1e6
             late = np.count_nonzero(dt > 250)
             ax.hist(np.clip(dt, 0, 1000), bins=100, log=True)
-            ax.set_title(f"{name}: arrival period (p50 {np.percentile(dt, 50):.0f} us, {late} > 250 us)")
-            ax.set_xlabel("period [us] (clipped at 1000)")
+            ax.set_title(f"{name}: arrival period\np50 {np.percentile(dt, 50):.0f} us, {late} of {len(dt)} > 250 us",
+                         fontsize=10)
+            ax.set_xlabel("period between arrivals [us] (clipped at 1000)")
+            ax.set_ylabel("messages (log scale)")
         fig.tight_layout(); fig.savefig(out / "loop_timing.png", dpi=100); plt.close(fig)
         made.append("loop_timing.png")
     return made
