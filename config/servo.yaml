@@ -9,6 +9,7 @@ mujoco_servo:
     clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
     command_owner: /controller   # the drives take effort commands from this node's publisher only
+    command_latch_us: 60.0       # realtime: wait up to this long into the period for the answer to the last feedback (bench: fresh 13 -> 22 %, same RTF)
     drive:
       torque_limit: 60.0         # N m joint side
       current_lag: 0.00025       # s, first-order current loop

@@ -422,7 +422,7 @@ class ControllerNode(LoopNode):
                 if self.core.state in COMMANDING:
                     since = sent_at if lock else last_fb
                     # (one short last look first: after a host-wide stall the servo needs a moment)
-                    if since is not None and now_w - since > limit and not (take.wait(0.005) and self._peek(take)):
+                    if since is not None and now_w - since > limit and not (take.wait(0.02) and self._peek(take)):
                         what = ("no answer to the last command" if lock else "no joint feedback")
                         self.core.fault(f"stale feedback: {what} for {1e3 * (now_w - since):.0f} ms (limit "
                                         f"{1e3 * limit:.0f} ms); commands stopped")
@@ -470,16 +470,8 @@ class ControllerNode(LoopNode):
         return m is not None
 
     def _setup_thread(self) -> None:
-        import gc
-        o = self.opts
-        if o.gc_mode == "freeze":
-            gc.collect()
-            gc.freeze()
-            gc.set_threshold(50000, 50, 1000)
-        elif o.gc_mode == "disable":
-            gc.disable()
-        if o.switch_interval_us > 0:
-            sys.setswitchinterval(o.switch_interval_us * 1e-6)
+        from .rt_loop import apply_interpreter_options
+        apply_interpreter_options(self.opts)
 
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):

@@ -89,6 +89,9 @@ def _build(node, ros):
                                                        "than this many periods (0 = off: drives hold it, like hardware)"),
                max_catchup=ros.number(node, "max_catchup", 1, 1, 10000, integer=True,
                                       description="realtime: most periods run in one tick (1 = never catch up)"),
+               command_latch_us=ros.number(node, "command_latch_us", 60.0, 0.0, 180.0,
+                                           description="realtime: wait up to this long into the period for the "
+                                                       "answer to the last feedback before stepping"),
                command_owner=ros.declare(node, "command_owner", "/controller",
                                          "fully qualified name of the node whose effort commands the drives take"))
     sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
@@ -141,6 +144,7 @@ class ServoNode(LoopNode):
         self.fresh_periods = 0                # periods whose new command answers the previous feedback
         self.cmd_lag = collections.deque(maxlen=20000)    # periods from the answered feedback to its use
         self._fresh_cmd = False
+        self._latch_ns = int(self.cfg["command_latch_us"] * 1e3)
         self.stale_commands = 0               # lockstep: commands that answered an older state (dropped)
         self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
@@ -334,8 +338,10 @@ class ServoNode(LoopNode):
         """Feedback as bytes, stamped with sim time (the clock of the whole system)."""
         s = int(round(fb.t * 1e9))
         sec, nsec = s // 1_000_000_000, s % 1_000_000_000
-        self.fb_pub.publish(self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort))
+        data = self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort)
+        # the time BEFORE the publish: an answer can be sent before publish() has returned
         self._fb_sent.append((self.sim.steps, time.time_ns()))
+        self.fb_pub.publish(data)
         self.published += 1
         if self.commands:
             self.published_commanded += 1
@@ -357,6 +363,17 @@ class ServoNode(LoopNode):
         self._drain_ops()
         self._fresh_cmd = False
         msg = self._take_latest_command()
+        latch = self._latch_ns
+        if latch and not self._fresh_cmd and self.owner is not None:
+            # the command latch: wait (spinning, bounded) for the answer to the last feedback,
+            # as a drive bus latches its outputs at a shifted point of the cycle
+            t_end = start_ns + latch
+            while time.perf_counter_ns() < t_end:
+                m = self._take_latest_command()
+                if m is not None:
+                    msg = m
+                    if self._fresh_cmd:
+                        break
         if msg is not None:
             self._apply(msg)
         self.periods += 1

@@ -106,6 +106,18 @@ class LoopOptions:
             raise ValueError("loop.spin_margin_us must be >= 0")
 
 
+def apply_interpreter_options(o: LoopOptions) -> None:
+    """The garbage collector mode and the GIL switch interval of a real-time thread's process."""
+    if o.gc_mode == "freeze":
+        gc.collect()
+        gc.freeze()
+        gc.set_threshold(50000, 50, 1000)
+    elif o.gc_mode == "disable":
+        gc.disable()
+    if o.switch_interval_us > 0:
+        sys.setswitchinterval(o.switch_interval_us * 1e-6)
+
+
 class DeadlineLoop:
     """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``."""
 
@@ -125,14 +137,7 @@ class DeadlineLoop:
         if o.timer_slack_ns:
             if not set_timer_slack_ns(o.timer_slack_ns):
                 self.notes.append("timer slack not set")
-        if o.gc_mode == "freeze":
-            gc.collect()
-            gc.freeze()
-            gc.set_threshold(50000, 50, 1000)
-        elif o.gc_mode == "disable":
-            gc.disable()
-        if o.switch_interval_us > 0:
-            sys.setswitchinterval(o.switch_interval_us * 1e-6)
+        apply_interpreter_options(o)
         if o.cpu >= 0:
             try:
                 os.sched_setaffinity(0, {o.cpu})

@@ -67,6 +67,16 @@ class RosRig:
     def publisher(self, msg_type, topic, depth=10):
         return self.node.create_publisher(msg_type, topic, depth)
 
+    def expect_rejections(self, pub, cases, state="HOLD"):
+        """Publish each (message, why): each must be rejected with `why` in the reason while the
+        controller stays in `state`."""
+        for msg, why in cases:
+            n0 = len(self.status)
+            pub.publish(msg)
+            self.wait(lambda: any("rejected" in x for x in self.status[n0:]), 10, f"rejection ({why})")
+            line = next(x for x in self.status[n0:] if "rejected" in x)
+            assert why in line and line.startswith(state), line
+
     def wait_status(self, prefix, timeout=30.0, start=0):
         self.wait(lambda: any(s.startswith(prefix) for s in self.status[start:]), timeout, f"status {prefix!r}")
         return next(s for s in self.status[start:] if s.startswith(prefix))

@@ -53,12 +53,7 @@ def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
              (cartesian_trajectory_msg(t[::-1].copy(), p, v, a), "increase strictly"),
              (cartesian_trajectory_msg(t, p + [0, 0, 0.5], v, a), "not usable"),
              (cartesian_trajectory_msg([], np.zeros((0, 3))), "empty")]
-    for msg, why in cases:
-        n0 = len(rig.status)
-        pub.publish(msg)
-        rig.wait(lambda: any("rejected" in x for x in rig.status[n0:]), 10, f"rejection ({why})")
-        line = next(x for x in rig.status[n0:] if "rejected" in x)
-        assert why in line and line.startswith("HOLD"), line
+    rig.expect_rejections(pub, cases)
 
 
 def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):

@@ -214,12 +214,7 @@ def test_stamps_names_and_sizes_are_checked_before_anything_moves(rig):
     cases = [(far, "max_start_delay"),
              (cartesian_trajectory_msg(t, p, v, a, joint="gripper"), "joint_names"),
              (cartesian_trajectory_msg(np.arange(5000) * 1e-3, np.tile(P_HOME, (5000, 1))), "max_points")]
-    for msg, why in cases:
-        n0 = len(rig.status)
-        pub.publish(msg)
-        rig.wait(lambda: any("rejected" in x for x in rig.status[n0:]), 10, f"rejection ({why})")
-        line = next(x for x in rig.status[n0:] if "rejected" in x)
-        assert why in line and line.startswith("HOLD"), line
+    rig.expect_rejections(pub, cases)
     rig.spin(0.5)
     assert not any(x.startswith("TRACKING") for x in rig.status)
 
@@ -252,3 +247,30 @@ def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(tmp_path):
             r = _run_node(module, "--params-file", path)
             assert r.returncode == 2, (module, path, r.stderr)
             assert path in r.stderr and "Traceback" not in r.stderr + r.stdout, r.stderr
+
+
+# ------------------------------------------------------------------ the feedback-driven loop and the one clock
+def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_time(rig):
+    """Lockstep: the servo steps once per command, the controller answers each new state once;
+    /joint_states carries the stamps of the feedback it answered, /clock the same sim time."""
+    from rosgraph_msgs.msg import Clock
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    bring_up(rig)
+    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    fb, cmds, js, clock = [], [0], [], []
+    rig.node.create_subscription(JointState, "/delta/servo/joint_feedback",
+                                 lambda m: fb.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
+    rig.node.create_subscription(Float64MultiArray, "/delta/servo/effort_command",
+                                 lambda m: cmds.__setitem__(0, cmds[0] + 1), rel)
+    rig.node.create_subscription(JointState, "/joint_states",
+                                 lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
+    rig.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec), rel)
+    rig.spin(1.0)                                   # matched; then count over a window
+    fb.clear(), js.clear(), clock.clear()
+    cmds[0] = 0
+    rig.spin(2.0)
+    states = sorted(set(fb))
+    assert len(states) > 500
+    assert abs(cmds[0] - len(states)) <= 3, (cmds[0], len(states))       # one answer per new state
+    assert js and set(js) <= set(fb)               # /joint_states stamped with the feedback's sim time
+    assert clock and max(clock) <= max(fb) and min(clock) >= min(fb) - 10 ** 9    # /clock: the same clock
