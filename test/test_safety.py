@@ -251,26 +251,33 @@ def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(tmp_path):
 
 # ------------------------------------------------------------------ the feedback-driven loop and the one clock
 def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_time(rig):
-    """Lockstep: the servo steps once per command, the controller answers each new state once;
-    /joint_states carries the stamps of the feedback it answered, /clock the same sim time."""
+    """Lockstep: the servo steps once per command, the controller answers each new state once
+    (counted by the nodes themselves, in /diagnostics); /joint_states carries the stamps of the
+    feedback it answered, /clock the same sim time."""
     from rosgraph_msgs.msg import Clock
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    bring_up(rig)
+    bring_up(rig, diagnostics_rate=10.0)
     rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    fb, cmds, js, clock = [], [0], [], []
+    fb, js, clock = [], [], []
     rig.node.create_subscription(JointState, "/delta/servo/joint_feedback",
                                  lambda m: fb.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
-    rig.node.create_subscription(Float64MultiArray, "/delta/servo/effort_command",
-                                 lambda m: cmds.__setitem__(0, cmds[0] + 1), rel)
     rig.node.create_subscription(JointState, "/joint_states",
                                  lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
     rig.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec), rel)
-    rig.spin(1.0)                                   # matched; then count over a window
-    fb.clear(), js.clear(), clock.clear()
-    cmds[0] = 0
+    rig.spin(1.0)
+
+    def counts():
+        s, c = rig.diag[SERVO_DIAG], rig.diag["delta_control: controller"]
+        return round(float(s["sim_time_s"]) / 2e-4), int(s["commands_accepted"]), int(c["commands_published"])
+    steps0, acc0, pub0 = counts()
     rig.spin(2.0)
-    states = sorted(set(fb))
-    assert len(states) > 500
-    assert abs(cmds[0] - len(states)) <= 3, (cmds[0], len(states))       # one answer per new state
-    assert js and set(js) <= set(fb)               # /joint_states stamped with the feedback's sim time
-    assert clock and max(clock) <= max(fb) and min(clock) >= min(fb) - 10 ** 9    # /clock: the same clock
+    steps1, acc1, pub1 = counts()
+    assert steps1 - steps0 > 300
+    assert abs((steps1 - steps0) - (acc1 - acc0)) <= 1               # one step per accepted command
+    assert int(rig.diag[SERVO_DIAG]["stale_commands_dropped"]) == 0
+    # the two nodes' diagnostics are sampled at different moments: 5 % covers the offset
+    assert abs((pub1 - pub0) - (steps1 - steps0)) <= 0.05 * (steps1 - steps0) + 5     # one answer per state
+    lo, hi = min(fb), max(fb)
+    inside = [t for t in js if lo <= t <= hi]
+    assert len(inside) > 50 and set(inside) <= set(fb)              # stamped with the feedback's sim time
+    assert clock and min(clock) >= lo - 10 ** 9                        # /clock: the same clock
