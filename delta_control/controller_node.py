@@ -225,6 +225,7 @@ class ControllerNode(LoopNode):
         self.ff_us = collections.deque(maxlen=5000)
         self.answer_us = collections.deque(maxlen=20000)   # feedback taken -> command published
         self._last_cmd = None
+        self._peeked = None             # a feedback taken by the last look before a stale FAULT
         self._last_fb_wall = -1e9       # monotonic time of the newest feedback (any, republished too)
         self.resent = 0                 # lockstep: answers sent again for a republished state
         self.ff_updates = 0             # 1 kHz feedforward evaluations while TRACKING
@@ -403,11 +404,11 @@ class ControllerNode(LoopNode):
         dec, rate = self.shell["state_decimation"], self.cfg.update_rate
         self._sim_stamp = Time()
         last_stamp = commanded_stamp = -1.0
-        last_fb = sent_at = None               # wall (monotonic) of the newest feedback / unanswered command
+        sent_at = None                         # wall (monotonic) of the unanswered command (lockstep)
         while not self._stop.is_set():
             take.wait(min(0.05, limit))
             t_take = time.perf_counter_ns()
-            f, newest = None, getattr(self, "_peeked", None)
+            f, newest = None, self._peeked
             self._peeked = None
             while True:                        # drain: the newest valid feedback wins
                 m = take.take()
@@ -420,7 +421,7 @@ class ControllerNode(LoopNode):
             if f is None:
                 self._service_ops()            # enable/disable must work without feedback too
                 if self.core.state in COMMANDING:
-                    since = sent_at if lock else last_fb
+                    since = sent_at if lock else (self._last_fb_wall if self.fb is not None else None)
                     # (one short last look first: after a host-wide stall the servo needs a moment)
                     if since is not None and now_w - since > limit and not (take.wait(0.02) and self._peek(take)):
                         what = ("no answer to the last command" if lock else "no joint feedback")
@@ -437,8 +438,7 @@ class ControllerNode(LoopNode):
             if stamp < last_stamp - 0.5 * self.cfg.dt:
                 self.core.events.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
                 last_stamp = commanded_stamp = -1.0
-            self.fb, last_stamp, last_fb = f, max(last_stamp, stamp), now_w
-            self._last_fb_wall = now_w
+            self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
             if stamp <= commanded_stamp:
                 # lockstep: the servo republishes a state while it waits for a command: our answer
@@ -719,12 +719,13 @@ class ControllerNode(LoopNode):
         if self.core.state in (HOLD, TRACKING):
             resp.success, resp.message = True, f"no fault to reset: {self.core.state}; {self._drive_report.describe()}"
             return resp
+        had_fault = self.core.state == FAULT or self._drive_report.state == DriveState.FAULT
         ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
         t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
         while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
             time.sleep(0.005)
         self._run_op(self.core.clear_fault)
-        ok, msg = self._enable_sequence(after_reset=True)
+        ok, msg = self._enable_sequence(after_reset=had_fault)
         resp.success, resp.message = ok, (f"{msg}; drives reset: {msg_d}" if ok else msg)
         self.log.info(f"reset: {resp.message}")
         return resp

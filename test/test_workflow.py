@@ -76,32 +76,19 @@ def test_recorder_round_trip_at_5khz(rig, tmp_path):
     assert "reliability: reliable" in meta
 
 
-def test_recorder_killed_with_sigkill_leaves_a_recoverable_bag(rig, tmp_path):
+def test_recorder_killed_with_sigkill_loses_at_most_one_second(rig, tmp_path):
     bag = tmp_path / "bag"
     rec = recorder(rig, bag)
-    sent = pump(rig, 3.0)
+    sent = pump(rig, 4.0)
     rec.kill()
     rec.wait()
     assert not (bag / "metadata.yaml").exists()        # no clean close happened
     r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "--recover", str(bag)], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    pos, counts = read_positions(tmp_path / "bag_recovered")
-    assert len(pos) > 0.5 * sent                         # all complete chunks: > 1 s of 3 s here
-    assert pos == sorted(pos)
-
-
-def test_sigkill_loses_at_most_one_second_of_messages(rig, tmp_path):
-    bag = tmp_path / "bag"
-    rec = recorder(rig, bag)
-    sent = pump(rig, 4.0)
-    rec.kill()
-    rec.wait()
-    r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "--recover", str(bag)], capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
     pos, _ = read_positions(tmp_path / "bag_recovered")
     assert len(pos) >= sent - 5000, f"recovered {len(pos)} of {sent} at 5 kHz: lost more than 1 s"
+    assert len(pos) > 0.5 * sent and pos == sorted(pos)   # (the former SIGKILL test's bounds)
 
 
 def test_a_full_disk_leaves_a_readable_bag_with_the_true_count(rig, tmp_path):
