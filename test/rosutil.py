@@ -57,11 +57,20 @@ class RosRig:
         logs = "\n".join(f"--- {p.name}\n{p.log()[-1500:]}" for p in self.procs)
         raise AssertionError(f"timed out waiting for {what}\n{logs}")
 
-    def call(self, srv_type, name, req, timeout=10.0):
+    def call(self, srv_type, name, req, timeout=20.0):
+        """Call a service; the request is sent again once if no answer came in half the time.
+        A request sent just after discovery can be lost, and a killed node's server lingers in
+        the graph for a while, so `service_is_ready` can be true before the live server matched."""
         cli = self.node.create_client(srv_type, name)
         self.wait(cli.service_is_ready, timeout, f"service {name}")
         fut = cli.call_async(req)
-        self.wait(fut.done, timeout, f"answer from {name}")
+        t_half = time.monotonic() + timeout / 2
+        while not fut.done() and time.monotonic() < t_half:
+            self.ex.spin_once(timeout_sec=0.02)
+        if not fut.done():
+            cli.remove_pending_request(fut)
+            fut = cli.call_async(req)
+        self.wait(fut.done, timeout / 2, f"answer from {name} (sent twice)")
         return fut.result()
 
     def publisher(self, msg_type, topic, depth=10):

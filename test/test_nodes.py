@@ -88,7 +88,7 @@ def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(
     rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="lockstep")
     rig.spin(1.5)
     n1 = len(rig.status)
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
     assert r.success, r.message
     rig.wait_status("HOLD: fault reset", 10, n1)
     rig.spin(1.0)
@@ -113,9 +113,9 @@ def test_controller_killed_drives_watchdog_brakes_and_needs_reset(rig):
     # a restarted controller finds the drives faulted: enabling fails until reset
     rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
     rig.spin(2.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
     assert not r.success and "reset" in r.message
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
     assert r.success, r.message
 
 

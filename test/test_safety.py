@@ -28,7 +28,7 @@ def bring_up(rig, mode="lockstep", servo=None, **ctrl):
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
     rig.spin(1.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
     assert r.success, r.message
     rig.wait_status("HOLD", 10)
     return pub
@@ -71,7 +71,7 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not
     assert not any(x.startswith("HOLD: trajectory finished") for x in rig.status[n0:])
     rig.spin(0.5)
     n1 = len(rig.status)
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=15)
+    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
     assert r.success, r.message
     rig.wait_status("HOLD: fault reset", 10, n1)
     w["v"].clear(), w["err"].clear()
@@ -106,7 +106,7 @@ def test_enable_is_refused_while_the_drives_are_faulted(rig):
     rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
     rig.wait(lambda: int(rig.diag.get("delta_control: controller", {}).get("feedback_received", 0)) > 0, 20,
              "feedback at the new controller")
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
     assert not r.success and "drives fault" in r.message and "reset" in r.message, r.message
 
 
@@ -123,7 +123,7 @@ def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
     rig.spin(0.5)
     assert not any("rejected" in x for x in rig.status[n0:]), rig.status[n0:]
     assert rig.call(SetBool, "/controller/enable", SetBool.Request(data=False)).success
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=15)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
     assert r.success, r.message
     n1 = len(rig.status)
     rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 30, "sim time past the stale start")
