@@ -25,3 +25,4 @@ mujoco_servo:
     loop:
       spin_margin_us: 150.0      # the servo's loop is the system's clock; the controller no longer busy-waits
       gc_mode: freeze
+      thread_priority: 50        # realtime: SCHED_FIFO for the 5 kHz loop thread (its DDS receive threads one above); a host that refuses it gets a warning and normal scheduling

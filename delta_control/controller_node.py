@@ -112,7 +112,10 @@ def _build(node, ros):
     opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
                        switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
-                                                     description="GIL switch interval (0 = CPython's 5 ms)"))
+                                                     description="GIL switch interval (0 = CPython's 5 ms)"),
+                       sched_fifo=ros.number(node, "loop.thread_priority", 60, 0, 99, integer=True,
+                                             description="SCHED_FIFO priority of the loop thread "
+                                                         "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
     return DeltaRobot(P), cfg, shell, opts
 
 
@@ -470,8 +473,12 @@ class ControllerNode(LoopNode):
         return m is not None
 
     def _setup_thread(self) -> None:
-        from .rt_loop import apply_interpreter_options
-        apply_interpreter_options(self.opts)
+        from dataclasses import replace
+
+        from .rt_loop import apply_thread_options
+        realtime = self.shell["loop_mode"] == "realtime"      # lockstep: normal priority
+        for note in apply_thread_options(self.opts if realtime else replace(self.opts, sched_fifo=0)):
+            self.core.events.append(f"controller loop: {note}")
 
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):

@@ -75,7 +75,10 @@ def _build(node, ros):
     except ValueError as e:
         raise ParameterError(str(e)) from None
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
-                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")))
+                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
+                       sched_fifo=ros.number(node, "loop.thread_priority", 50, 0, 99, integer=True,
+                                             description="SCHED_FIFO priority of the 5 kHz loop thread "
+                                                         "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
     cfg = dict(mode=mode, rate=rate, period=period,
                platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
                publish_clock=ros.flag(node, "publish_clock", True,
@@ -283,11 +286,14 @@ class ServoNode(LoopNode):
     def _note_lag(self, sent_ns: int) -> None:
         """Lag in periods between the feedback a command answers (the newest one published before
         the command was sent) and the period that applies it; 1 = answers the previous period."""
+        # realtime: feedback is indexed by the sync cycle that published it; lockstep: by the step
+        # that produced it (the command for it is applied before the next step)
+        now = self.periods if self.cfg["mode"] == "realtime" else self.sim.steps + 1
         for step, wall in reversed(self._fb_sent):      # newest first: usually 1-3 looks
             if wall <= sent_ns:
-                lag = self.sim.steps - step + 1
+                lag = now - step
                 self.cmd_lag.append(lag)
-                self._fresh_cmd = lag == 1
+                self._fresh_cmd = lag <= 1
                 return
 
     def _take_latest_command(self):
@@ -340,7 +346,7 @@ class ServoNode(LoopNode):
         sec, nsec = s // 1_000_000_000, s % 1_000_000_000
         data = self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort)
         # the time BEFORE the publish: an answer can be sent before publish() has returned
-        self._fb_sent.append((self.sim.steps, time.time_ns()))
+        self._fb_sent.append((self.periods if self.cfg["mode"] == "realtime" else self.sim.steps, time.time_ns()))
         self.fb_pub.publish(data)
         self.published += 1
         if self.commands:
@@ -357,10 +363,16 @@ class ServoNode(LoopNode):
             self.plat_pub.publish(pm)
 
     def _tick_realtime(self, start_ns):
-        """Physics follows the wall clock like a real robot: after a host stall the sim runs the
+        """One sync cycle, in the order of a drive bus: at the deadline the drives report the
+        state sampled now (the result of the last period's step), then latch the newest command
+        (the answer to the previous cycle's report, waited for up to command_latch_us) and run
+        the period with it.  So the controller has a whole period to answer, and its command acts
+        one period after the state it answers was sampled (lockstep has no such delay).
+        Physics follows the wall clock like a real robot: after a host stall the sim runs the
         missed periods (up to max_catchup, holding the newest command as drives do); a longer
         stall is dropped from sim time and counted."""
         self._drain_ops()
+        self._publish(self.sim.feedback(), stamp_sim=True)
         self._fresh_cmd = False
         msg = self._take_latest_command()
         latch = self._latch_ns
@@ -402,14 +414,12 @@ class ServoNode(LoopNode):
                 self.sim.trip(f"command timeout: no valid command for {1e3 * waited:.1f} ms "
                               f"(limit {1e3 * timeout:.1f} ms, counted while paced)")
                 self.fault_wall_time = time.time()
-            self._publish(self.sim.feedback(), stamp_sim=True)
             self._publish_drive_state()
             return
         was = self.sim.drives.state
         fb = self.sim.step(max(1, int(due)))
         if fb.state == "fault" and was != "fault":
             self.fault_wall_time = time.time()
-        self._publish(fb, stamp_sim=True)
         self._publish_drive_state()
 
     def _run_lockstep(self):
@@ -464,6 +474,8 @@ class ServoNode(LoopNode):
                 "loop_cycles": self.periods, "wall_time_s": wall, "stale_commands_dropped": self.stale_commands,
                 "foreign_publishers": self._foreign_names()}
         if self.loop is not None:
+            while self.loop.notes:             # what the loop thread could not set up (e.g. SCHED_FIFO)
+                self.log.warn(f"servo loop: {self.loop.notes.pop(0)}")
             st = self.loop.stats.summary()
             vals.update({f"loop_{k}": v for k, v in st.items()})
         level = 2 if dr.state == "fault" else (1 if dr.rejected or self.foreign else 0)

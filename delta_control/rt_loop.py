@@ -118,6 +118,57 @@ def apply_interpreter_options(o: LoopOptions) -> None:
         sys.setswitchinterval(o.switch_interval_us * 1e-6)
 
 
+def apply_thread_options(o: LoopOptions) -> list[str]:
+    """Everything LoopOptions sets, for the calling thread: timer slack, interpreter options,
+    CPU affinity and SCHED_FIFO priority (as ros2_control's ``thread_priority``).  Returns notes
+    for what could not be set (e.g. no permission for SCHED_FIFO: it runs at normal priority)."""
+    notes = []
+    if o.timer_slack_ns and not set_timer_slack_ns(o.timer_slack_ns):
+        notes.append("timer slack not set")
+    apply_interpreter_options(o)
+    if o.cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {o.cpu})
+        except OSError as e:
+            notes.append(f"affinity not set: {e}")
+    if o.sched_fifo > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(o.sched_fifo))
+        except OSError as e:
+            notes.append(f"SCHED_FIFO priority {o.sched_fifo} not permitted ({e.strerror}): "
+                         "the loop runs at normal priority")
+        else:
+            notes += raise_receive_threads(min(99, o.sched_fifo + 1))[1]
+    return notes
+
+
+# the middleware's threads that receive data (Fast DDS names them dds.shm.<port> / dds.udp.<port>):
+# a loop that waits for a message waits for them too, so they run one above the loop's priority
+# (they run briefly, and preempt the loop's own spin before its deadline)
+RECEIVE_THREAD_PREFIXES = ("dds.shm.", "dds.udp.")
+
+
+def raise_receive_threads(priority: int) -> tuple[int, list[str]]:
+    """SCHED_FIFO `priority` for this process's middleware receive threads (the shared-memory
+    watchdog excepted).  Returns (threads raised, notes)."""
+    n, notes = 0, []
+    for task in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{task}/comm") as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        if not name.startswith(RECEIVE_THREAD_PREFIXES) or name.endswith(".wdog"):
+            continue
+        try:
+            os.sched_setscheduler(int(task), os.SCHED_FIFO, os.sched_param(priority))
+            n += 1
+        except OSError as e:
+            notes.append(f"{name}: SCHED_FIFO not permitted ({e.strerror})")
+            break
+    return n, notes
+
+
 class DeadlineLoop:
     """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``."""
 
@@ -133,21 +184,7 @@ class DeadlineLoop:
         self.error: BaseException | None = None
 
     def _setup_thread(self) -> None:
-        o = self.opt
-        if o.timer_slack_ns:
-            if not set_timer_slack_ns(o.timer_slack_ns):
-                self.notes.append("timer slack not set")
-        apply_interpreter_options(o)
-        if o.cpu >= 0:
-            try:
-                os.sched_setaffinity(0, {o.cpu})
-            except OSError as e:
-                self.notes.append(f"affinity not set: {e}")
-        if o.sched_fifo > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(o.sched_fifo))
-            except (OSError, PermissionError) as e:
-                self.notes.append(f"SCHED_FIFO not permitted: {e}")
+        self.notes += apply_thread_options(self.opt)
 
     def run(self) -> None:
         """The loop body (call in the thread that should own it)."""

@@ -1,0 +1,86 @@
+"""The loop thread's scheduling options: SCHED_FIFO for the loop and the middleware's receive
+threads where the host permits it, a note naming what could not be set where it does not."""
+import ctypes
+import os
+import threading
+
+from delta_control import rt_loop
+from delta_control.rt_loop import LoopOptions, apply_thread_options, raise_receive_threads
+
+PR_SET_NAME = 15
+
+
+def _named_thread(name: str):
+    """A thread whose OS name (/proc/.../comm) is `name`, parked until released; returns
+    (native id, release)."""
+    ready, release, box = threading.Event(), threading.Event(), {}
+
+    def body():
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_NAME, name.encode(), 0, 0, 0)
+        box["tid"] = threading.get_native_id()
+        ready.set()
+        release.wait(10)
+    threading.Thread(target=body, daemon=True).start()
+    assert ready.wait(5)
+    return box["tid"], release
+
+
+def _fifo_permitted() -> bool:
+    try:
+        tid, release = _named_thread("probe")
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(1))
+        release.set()
+        return True
+    except OSError:
+        release.set()
+        return False
+
+
+def _in_thread(fn):
+    box = {}
+    t = threading.Thread(target=lambda: box.update(r=fn(), policy=os.sched_getscheduler(0),
+                                                   prio=os.sched_getparam(0).sched_priority))
+    t.start()
+    t.join(5)
+    return box
+
+
+def test_receive_threads_run_one_above_the_loop_and_the_watchdog_is_left_alone():
+    rx, rel_rx = _named_thread("dds.shm.50163")
+    wd, rel_wd = _named_thread("dds.shm.wdog")
+    other, rel_o = _named_thread("worker")
+    try:
+        box = _in_thread(lambda: apply_thread_options(LoopOptions(sched_fifo=20, timer_slack_ns=0,
+                                                                  gc_mode="default")))
+        if _fifo_permitted():
+            assert box["r"] == [] and (box["policy"], box["prio"]) == (os.SCHED_FIFO, 20)
+            assert (os.sched_getscheduler(rx), os.sched_getparam(rx).sched_priority) == (os.SCHED_FIFO, 21)
+        else:
+            assert any("SCHED_FIFO priority 20 not permitted" in n for n in box["r"]), box["r"]
+            assert box["policy"] == os.SCHED_OTHER
+        assert os.sched_getscheduler(wd) == os.SCHED_OTHER
+        assert os.sched_getscheduler(other) == os.SCHED_OTHER
+    finally:
+        for r in (rel_rx, rel_wd, rel_o):
+            r.set()
+
+
+def test_a_host_that_refuses_sched_fifo_gets_a_note_and_normal_priority(monkeypatch):
+    def refuse(*_a):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(rt_loop.os, "sched_setscheduler", refuse)
+    box = _in_thread(lambda: apply_thread_options(LoopOptions(sched_fifo=50, timer_slack_ns=0, gc_mode="default")))
+    assert box["policy"] == os.SCHED_OTHER
+    assert box["r"] == ["SCHED_FIFO priority 50 not permitted (Operation not permitted): "
+                        "the loop runs at normal priority"]
+    rx, release = _named_thread("dds.udp.7001")
+    try:
+        n, notes = raise_receive_threads(51)
+        assert n == 0 and notes and "dds." in notes[0] and "not permitted" in notes[0]
+    finally:
+        release.set()
+
+
+def test_priority_zero_changes_nothing():
+    box = _in_thread(lambda: apply_thread_options(LoopOptions(sched_fifo=0, timer_slack_ns=0, gc_mode="default")))
+    assert box["r"] == [] and box["policy"] == os.SCHED_OTHER
