@@ -35,6 +35,8 @@ SECONDS = float(os.environ.get("DELTA_BENCH_SECONDS", "8"))
 REPO = Path(__file__).resolve().parents[1]
 # the last commit with the clocked controller (the feedback-driven one replaced it)
 OLD_COMMIT = os.environ.get("DELTA_BENCH_OLD", "7075504")
+# the empty loop runs with the servo's loop settings (config/servo.yaml): spin 150 us, SCHED_FIFO 50
+EMPTY = LoopOptions(spin_margin_us=150.0, sched_fifo=50)
 
 
 def proc_cpu(pid) -> float:
@@ -231,13 +233,13 @@ def _worktree(commit):
 def run():
     old = _worktree(OLD_COMMIT)
     try:
-        base0 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=150.0))
+        base0 = empty_loop_baseline(2e-4, SECONDS, EMPTY)
         runs, dom = [], 150
         for rec in (False, True):
             for design, tree in (("clocked", old), ("feedback", REPO), ("feedback-paced", REPO)):
                 runs.append(system_run(design, tree, rec, dom))
                 dom += 1
-        base1 = empty_loop_baseline(2e-4, SECONDS, LoopOptions(spin_margin_us=150.0))
+        base1 = empty_loop_baseline(2e-4, SECONDS, EMPTY)
     finally:
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(old)], capture_output=True)
     empty = 0.5 * (base0["rate_hz"] + base1["rate_hz"]) / 5000.0

@@ -258,6 +258,25 @@ class JointStateLayout:
                 list(_F64_3.unpack_from(data, e)))
 
 
+class StampedVector3Layout:
+    """geometry_msgs PointStamped or Vector3Stamped with a fixed frame_id: a header, then three
+    float64 at the end.  rclpy serializes a template once; :meth:`encode` patches the stamp and
+    the three values (the 1 kHz state topics go out as bytes, like the 5 kHz ones)."""
+
+    def __init__(self, msg_type, frame_id: str):
+        from rclpy.serialization import serialize_message
+        m = msg_type()
+        m.header.frame_id = frame_id
+        self.template = bytearray(serialize_message(m))
+        self._xyz = len(self.template) - 24
+
+    def encode(self, sec: int, nanosec: int, x: float, y: float, z: float) -> bytes:
+        buf = self.template
+        _I_U.pack_into(buf, 4, sec, nanosec)
+        _F64_3.pack_into(buf, self._xyz, x, y, z)
+        return bytes(buf)
+
+
 class BlockingTake:
     """Block (GIL released) until the subscription has a message, then take it with its sender
     (rcl wait set, as rclpy's executors do internally)."""
