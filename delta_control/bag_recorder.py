@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import signal
 import sys
@@ -94,6 +95,10 @@ class Recorder:
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self._opened = threading.Event()
+
+    @property
+    def writer_thread_id(self) -> int:
+        return self._thread.native_id
 
     def start(self):
         self._thread.start()
@@ -275,8 +280,13 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
+    ap.add_argument("--priority", type=int, default=30,
+                    help="SCHED_FIFO priority of the threads that take and write messages, below the "
+                         "controller's and the servo's loops (0 = normal scheduling; default 30)")
     args = ap.parse_args(argv)
     import math
+    if not 0 <= args.priority <= 99:
+        ap.error(f"--priority {args.priority}: must be in [0, 99]")
     if not (math.isfinite(args.duration) and 0 <= args.duration <= 1e6):
         ap.error(f"--duration {args.duration:g}: must be finite and in [0, 1e6] s")
     if args.recover:
@@ -324,6 +334,19 @@ def main(argv=None) -> int:
         except (OSError, FileExistsError, FileNotFoundError) as e:
             print(f"[record] cannot record to {out}: {e}", file=sys.stderr)
             return 2
+        if args.priority:
+            # the recorder must keep up with 5 kHz topics next to two real-time loops: its receive,
+            # take and write threads run at real-time priority below theirs
+            from .rt_loop import raise_receive_threads
+            _, notes = raise_receive_threads(min(99, args.priority + 1))
+            for tid in (threading.get_native_id(), rec.writer_thread_id):
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(args.priority))
+                except OSError as e:
+                    notes = [f"SCHED_FIFO priority {args.priority} not permitted ({e.strerror})"]
+                    break
+            for n in notes[:1]:
+                print(f"[record] {n}: recording at normal priority", file=sys.stderr)
         print(f"[record] recording {len(topics)} topics into {out} ({args.storage}); Ctrl-C to stop", flush=True)
         try:
             from rclpy.experimental import EventsExecutor

@@ -212,11 +212,10 @@ class ControllerNode(LoopNode):
             ros.steady_timer(self.node, 1.0 / rate, self._publish_markers)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
         # preallocated messages for the loop
-        self.js_msg = JointState(); self.js_msg.name = list(self.P.joint_names)
-        self.ref_msg = JointState(); self.ref_msg.name = list(self.P.joint_names)
-        self.plat_msg = PointStamped(); self.plat_msg.header.frame_id = self.shell["base_frame"]
-        self.pdes_msg = PointStamped(); self.pdes_msg.header.frame_id = self.shell["base_frame"]
-        self.err_msg = Vector3Stamped(); self.err_msg.header.frame_id = self.shell["base_frame"]
+        from .wire import StampedVector3Layout
+        self.js_layout = JointStateLayout(self.P.joint_names)
+        self.point_layout = StampedVector3Layout(PointStamped, self.shell["base_frame"])
+        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.shell["base_frame"])
         self.ops: queue.Queue = queue.Queue()
         self.pending = collections.deque()
         self.fb = None                 # (q, v, stamp_s)
@@ -337,37 +336,24 @@ class ControllerNode(LoopNode):
         core, fb = self.core, self.fb
         if fb is None:
             return
-        stamp = self._sim_stamp                   # the feedback's sim time: one clock in every bag
+        # the feedback's sim time: one clock in every bag; bytes from templates (bench: about half
+        # the cost of a message publish)
+        sec, nsec = self._sim_stamp.sec, self._sim_stamp.nanosec
         if phase == 0:
-            m = self.js_msg
-            m.header.stamp = stamp
-            m.position, m.velocity, m.effort = fb[0], fb[1], list(core.last_tau)
-            self.js_pub.publish(m)
+            self.js_pub.publish(self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
         elif phase == 1 and core.last_des[0] is not None and core.state in (HOLD, TRACKING):
-            m = self.ref_msg
-            m.header.stamp = stamp
-            m.position, m.velocity, m.effort = list(core.last_des[0]), list(core.last_des[1]), list(core.ff)
-            self.ref_pub.publish(m)
+            self.ref_pub.publish(self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.ff))
         elif phase == 2:
             try:
                 x, y, z = self.robot.fast.fk(*fb[0])
             except Exception:
                 return
-            m = self.plat_msg
-            m.header.stamp = stamp
-            m.point.x, m.point.y, m.point.z = x, y, z
-            self.plat_pub.publish(m)
+            self.plat_pub.publish(self.point_layout.encode(sec, nsec, x, y, z))
             d = core.desired_cartesian(self.now) if core.state in (HOLD, TRACKING) else None
             if d is not None:
-                pd = d[0]
-                m2 = self.pdes_msg
-                m2.header.stamp = stamp
-                m2.point.x, m2.point.y, m2.point.z = float(pd[0]), float(pd[1]), float(pd[2])
-                self.pdes_pub.publish(m2)
-                e = self.err_msg
-                e.header.stamp = stamp
-                e.vector.x, e.vector.y, e.vector.z = float(pd[0] - x), float(pd[1] - y), float(pd[2] - z)
-                self.err_pub.publish(e)
+                px, py, pz = (float(c) for c in d[0])
+                self.pdes_pub.publish(self.point_layout.encode(sec, nsec, px, py, pz))
+                self.err_pub.publish(self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
 
     def _step_core(self, now, q, v, fb_time):
         t0 = time.perf_counter_ns()

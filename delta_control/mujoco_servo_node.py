@@ -132,6 +132,8 @@ class ServoNode(LoopNode):
         self.cmd_sub = SenderTake(self.rt_node.create_subscription(
             Float64MultiArray, CMD_TOPIC, lambda _m: None, ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME,
             raw=True))
+        from .wire import BlockingTake
+        self._cmd_wait = BlockingTake(self.rt_node, self.cmd_sub.subscription)   # its wait (the latch)
         from diagnostic_msgs.msg import DiagnosticStatus
         self.drive_pub = self.rt_node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", ros.LATCHED)
         self.owner: bytes | None = None       # GID of the publisher whose commands the drives take
@@ -377,10 +379,13 @@ class ServoNode(LoopNode):
         msg = self._take_latest_command()
         latch = self._latch_ns
         if latch and not self._fresh_cmd and self.owner is not None:
-            # the command latch: wait (spinning, bounded) for the answer to the last feedback,
-            # as a drive bus latches its outputs at a shifted point of the cycle
+            # the command latch: wait (blocking, GIL released, bounded) for the answer to the last
+            # feedback, as a drive bus latches its outputs at a shifted point of the cycle
             t_end = start_ns + latch
-            while time.perf_counter_ns() < t_end:
+            while True:
+                left = t_end - time.perf_counter_ns()
+                if left <= 0 or not self._cmd_wait.wait(left * 1e-9):
+                    break
                 m = self._take_latest_command()
                 if m is not None:
                     msg = m

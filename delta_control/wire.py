@@ -125,6 +125,10 @@ class SenderTake:
         return self._string_at(self._arr.buffer, self._arr.buffer_length), bytes(self._info.publisher_gid.data)
 
     @property
+    def subscription(self):
+        return self._sub
+
+    @property
     def source_timestamp_ns(self) -> int:
         """The publisher's send time (system clock, ns) of the message last taken."""
         return self._info.source_timestamp

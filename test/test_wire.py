@@ -7,8 +7,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from delta_control.msgs import cartesian_trajectory_msg, joint_trajectory_msg
-from delta_control.wire import (F64_PADDING, JointStateLayout, decode_float64_array, encode_float64_array,
-                                trajectory_point_count)
+from delta_control.wire import (F64_PADDING, JointStateLayout, StampedVector3Layout, decode_float64_array,
+                                encode_float64_array, trajectory_point_count)
 
 NAMES = ("joint_1", "joint_2", "joint_3")
 rng = np.random.default_rng(7)
@@ -55,6 +55,25 @@ def test_joint_feedback_bytes_equal_rclpys_for_random_values():
 def test_joint_feedback_of_another_layout_is_not_taken_for_ours(kw):
     m = JointState(**{"position": [0.0] * 3, "velocity": [0.0] * 3, "effort": [0.0] * 3, **kw})
     assert JointStateLayout(NAMES).decode(serialize_message(m)) is None
+
+
+@pytest.mark.parametrize("frame", ["delta_base", "", "a_longer_frame_name_7"])
+def test_1khz_point_and_vector_bytes_equal_rclpys_for_random_values(frame):
+    from geometry_msgs.msg import PointStamped, Vector3Stamped
+    for typ, field in ((PointStamped, "point"), (Vector3Stamped, "vector")):
+        lay = StampedVector3Layout(typ, frame)
+        for _ in range(100):
+            sec, nsec = int(rng.integers(0, 2 ** 31)), int(rng.integers(0, 10 ** 9))
+            x, y, z = rng.normal(0, 1, 3).tolist()
+            m = typ()
+            m.header.frame_id = frame
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+            v = getattr(m, field)
+            v.x, v.y, v.z = x, y, z
+            got = lay.encode(sec, nsec, x, y, z)
+            assert got == serialize_message(m)
+            back = getattr(deserialize_message(got, typ), field)
+            assert (back.x, back.y, back.z) == (x, y, z)
 
 
 def test_trajectory_point_count_is_read_from_the_bytes():
