@@ -364,8 +364,25 @@ class ControllerCore:
             raise
 
     def install(self, ref: Reference, now: float):
-        """Start a prepared reference (real-time thread).  Returns (ok, message)."""
-        return self._start(ref, ref.t0 if ref.t0 <= now + 0.5 * self.cfg.dt else now)
+        """Start a prepared reference (real-time thread).  Returns (ok, message).
+
+        A reference handed over after its start time (validation outlasted start_lead) never
+        starts in the past - that would jump the reference into its middle: from HOLD it starts
+        now from its first point (the held point it was validated against); a preemption, whose
+        splice point has gone by, is rejected."""
+        late = now - ref.t0
+        if late <= 0.5 * self.cfg.dt:
+            return self._start(ref, ref.t0 if late >= -0.5 * self.cfg.dt else now)
+        if ref.after_tracking:
+            self.rejected += 1
+            msg = (f"rejected: {ref.label} arrived {1e3 * late:.1f} ms after its start time; a late "
+                   f"preemption would jump the reference (resend it with a later start)")
+            self._event(msg)
+            return False, msg
+        ok, msg = self._start(ref, now)
+        if ok:
+            self._event(f"{ref.label} started {1e3 * late:.1f} ms after its requested start (validation took longer)")
+        return ok, msg
 
     def submit_cartesian(self, t_pts, p, v=None, a=None, now: float = 0.0, label: str = "cartesian"):
         """prepare + install at `now` (single-threaded use: lockstep, tests)."""

@@ -139,10 +139,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
     ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
     ap.add_argument("--spin-margin-us", type=float, default=None, help="override the servo's loop.spin_margin_us")
-    ap.add_argument("--pace", type=int, default=3,
-                    help="realtime: the sim waits while the newest command is older than this many periods (0 = never, "
-                         "like hardware; on this 2-core host a starved controller then leaves the arm on its last "
-                         "torque for up to the watchdog time: 300-400 mm off the path in the soak)")
+    ap.add_argument("--pace", type=int, default=0,
+                    help="realtime: the sim waits while the newest command is older than this many periods "
+                         "(default 0 = never, like hardware: a missed command leaves the drives on the last torque "
+                         "until the next one or the watchdog)")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)

@@ -278,3 +278,23 @@ def test_enable_outside_the_usable_workspace_retreats_into_it_without_a_jump():
     assert np.abs(qd).max() < 10.0                              # rad/s (the attack saw 52)
     ok, msg = core.submit_goal(np.array(P.home), now=sim.t)     # and goals work again from there
     assert ok, msg
+
+
+def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
+    """Validation that outlasts start_lead (a starved I/O thread): from HOLD the line starts now
+    from its first point (no jump into its middle); a late preemption is rejected."""
+    t, p, v, a = paper_line("x", center=P.home).sample_uniform(1000)
+    sim, core, run = make(home=p[0])
+    ref = core.prepare_cartesian(t, p, v, a, start=sim.t, label="line")
+    run.run(100)                                                   # 20 ms go by before the hand-over
+    now = sim.t
+    ok, msg = core.install(ref, now)
+    assert ok and core.state == TRACKING and core.ref.t0 == now
+    assert any("started 20.0 ms after its requested start" in e for e in core.events)
+    assert np.linalg.norm(core.desired_cartesian(now)[0] - p[0]) < 1e-9       # its first point, now
+    run.run(200)                                                   # 40 ms into the line
+    late = core.prepare_goal(np.array(P.home) + [0.0, 0.0, 0.02], start=sim.t)   # continues the line
+    run.run(10)
+    ok, msg = core.install(late, sim.t)
+    assert late.after_tracking
+    assert not ok and "arrived 2.0 ms after its start time" in msg and core.state == TRACKING and core.ref is not late
