@@ -39,7 +39,8 @@ def main(argv) -> int:
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
                        {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", "0"))})   # as make demo
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 1.0})
-    rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag")], env, tmp)
+    rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
+                            "--priority", os.environ.get("DELTA_SOAK_RECORDER_PRIORITY", "0")], env, tmp)
     procs = [servo, ctrl, rec]
     c = Client(int(env["ROS_DOMAIN_ID"]))
     rows = []

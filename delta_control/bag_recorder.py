@@ -280,9 +280,10 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
-    ap.add_argument("--priority", type=int, default=30,
+    ap.add_argument("--priority", type=int, default=0,
                     help="SCHED_FIFO priority of the threads that take and write messages, below the "
-                         "controller's and the servo's loops (0 = normal scheduling; default 30)")
+                         "controller's and the servo's loops, e.g. 30 (default 0 = normal scheduling: on a 2-core host "
+                         "a real-time recorder starves the nodes' normal threads)")
     args = ap.parse_args(argv)
     import math
     if not 0 <= args.priority <= 99:
