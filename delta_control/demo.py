@@ -139,10 +139,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
     ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
     ap.add_argument("--spin-margin-us", type=float, default=None, help="override the servo's loop.spin_margin_us")
-    ap.add_argument("--pace", type=int, default=0,
+    ap.add_argument("--pace", type=int, default=3,
                     help="realtime: the sim waits while the newest command is older than this many periods "
-                         "(default 0 = never, like hardware: a missed command leaves the drives on the last torque "
-                         "until the next one or the watchdog)")
+                         "(0 = never, like hardware: a starved controller then leaves the drives on the last torque; "
+                         "unpaced soak on this 2-core host: 6.3 mm RMS, 128 mm max in a minute)")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)
