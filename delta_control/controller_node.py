@@ -241,6 +241,8 @@ class ControllerNode(LoopNode):
         self._stop = threading.Event()
         self.loop = None
         self._last_state = self.core.state
+        self._last_reason = self.core.reason
+        self._transitions = collections.deque(maxlen=1000)   # "STATE: reason" per change (loop thread)
         self.exit_code = None               # set to ask spin_node to exit (a second controller)
         self._started = time.monotonic()
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
@@ -297,7 +299,12 @@ class ControllerNode(LoopNode):
 
     def _after_core(self) -> None:
         """Loop thread, after every core call: leaving motion for FAULT commands the drives off."""
-        st = self.core.state
+        st, why = self.core.state, self.core.reason
+        if why is not self._last_reason or st != self._last_state:
+            # every transition reaches ~/status, however briefly it lasted (the status timer
+            # alone would miss a TRACKING shorter than its period)
+            self._last_reason = why
+            self._transitions.append(f"{st}: {why}")
         if st != self._last_state:
             if st == FAULT:
                 self.fault_wall_time = time.time()        # for measured detection times (bench)
@@ -775,6 +782,11 @@ class ControllerNode(LoopNode):
         self._status_open = True
         while self._status_queue:                 # rejections: every one is announced
             self.status_pub.publish(self._String(data=self._status_queue.popleft()))
+        while self._transitions:                  # and every state change, in order
+            text = self._transitions.popleft()
+            if text != self._last_status:
+                self._last_status = text
+                self.status_pub.publish(self._String(data=text))
         text = f"{self.core.state}: {self.core.reason}"
         if text != self._last_status:
             self._last_status = text

@@ -44,6 +44,26 @@ def test_lockstep_closed_loop_tracks_the_7ms_line(rig):
     assert max(errs) < 1.0e-3                    # approach + 7 m/s line, full model, 0.5 kg
 
 
+def test_every_state_change_reaches_the_status_topic_however_brief(rig):
+    """Goals of 1 um take 5 ms of sim time (~20 ms of lockstep), less than the 50 ms status period: each
+    one still shows TRACKING, then HOLD: trajectory finished, in that order."""
+    from geometry_msgs.msg import PointStamped
+    from delta_control.params import DeltaParams
+    bring_up(rig)
+    goal = rig.publisher(PointStamped, "/controller/goal")
+    rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
+    home = DeltaParams.default().home
+    for k in range(6):
+        g = PointStamped()
+        g.header.frame_id = "delta_base"
+        g.point.x, g.point.y, g.point.z = home[0] + 1e-6 * (k % 2 + 1), home[1], home[2]
+        n0 = len(rig.status)
+        goal.publish(g)
+        rig.wait_status("HOLD: trajectory finished", 20, n0)
+        seen = [x.split(":")[0] for x in rig.status[n0:]]
+        assert "TRACKING" in seen and seen.index("TRACKING") < len(seen) - 1, rig.status[n0:]
+
+
 def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
     pub = bring_up(rig)
     t, p, v, a = paper_line("x").sample_uniform(1000)
