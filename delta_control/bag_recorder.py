@@ -6,11 +6,12 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
 
 * Subscriptions are raw (no deserialisation), RELIABLE with a deep queue, QoS matched to the
   publisher's (durability included) and written into metadata.yaml as rosbag2 does.
-* Callbacks only enqueue; a writer thread writes (sqlite3 wants one thread for the Writer).
+* One thread waits on every subscription (an rcl wait set, GIL released), takes the bytes and
+  writes them (sqlite3 wants one thread for the Writer); no executor, no queue per message.
 * SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
   no metadata.yaml: every COMPLETE chunk is still on disk.  Chunks are closed and flushed to the
   OS every ``CHUNK_SECONDS`` (0.25 s; rosbags on its own closes one per 1 MiB), so a SIGKILL
-  loses the open chunk plus the writer's queue.  ``--recover`` reads the records sequentially
+  loses the open chunk.  ``--recover`` reads the records sequentially
   (foxglove's ``mcap`` stream reader) up to the torn end and writes a complete bag next to it.
 * A write error (disk full): the file is cut back to its last complete chunk, the summary and
   metadata.yaml are written (a 1 MiB reserve file, kept in the bag until the end, makes room
@@ -20,6 +21,7 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import queue
@@ -71,6 +73,7 @@ def _import_msg(typename: str):
 
 CHUNK_SECONDS = 0.25          # longest a chunk stays open (bounds what a SIGKILL loses)
 RESERVE_BYTES = 1 << 20       # room for the summary and metadata.yaml on a full disk
+BATCH_SECONDS = 0.001         # while messages flow, take them in batches this far apart
 
 
 class Recorder:
@@ -93,6 +96,8 @@ class Recorder:
         self.subs = []
         self.error: BaseException | None = None
         self._done = threading.Event()
+        self._takers: tuple = ()                     # (connection, topic, take) per subscription
+        self._ws, self._ws_n = None, 0
         self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self._opened = threading.Event()
 
@@ -118,8 +123,12 @@ class Recorder:
                 topic, typename, typestore=self.typestore,
                 offered_qos_profiles=[_qos_rosbags(q) for q in offered] or [_qos_rosbags(qos)]))
             self.conns[topic] = conn
-            cb = (lambda c, tp: (lambda data: self._enqueue(c, tp, data)))(conn, topic)
-            self.subs.append(self.node.create_subscription(_import_msg(typename), topic, cb, qos, raw=True))
+            # no executor spins this node: the writer thread waits on the subscriptions and takes
+            # their bytes itself (no callback, no queue per message)
+            self.subs.append(self.node.create_subscription(_import_msg(typename), topic, lambda _m: None, qos,
+                                                           raw=True))
+        from .wire import SenderTake
+        self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096).take) for t, sub in zip(self.topics, self.subs))
 
     def _call_writer(self, fn):
         """Run fn on the writer thread (sqlite3 needs the Writer on one thread) and return its result."""
@@ -131,15 +140,31 @@ class Recorder:
             except BaseException as e:
                 box["e"] = e
             ev.set()
-        self.q.put(("job", job))
+        self.q.put(job)
         ev.wait(10.0)
         if "e" in box:
             raise box["e"]
         return box["r"]
 
-    def _enqueue(self, conn, topic, data):
-        self.counts[topic] += 1
-        self.q.put((conn, time.time_ns(), data))
+    def _wait(self, timeout_s: float) -> None:
+        """Block (GIL released) until one of the subscriptions has data, or the timeout."""
+        subs = self.subs
+        if not subs:
+            time.sleep(timeout_s)
+            return
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        if self._ws is None or self._ws_n != len(subs):
+            self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
+            self._ws_n = len(subs)
+        ws = self._ws
+        with contextlib.ExitStack() as stack:
+            for sub in subs:
+                stack.enter_context(sub.handle)
+            stack.enter_context(self.node.context.handle)
+            ws.clear_entities()
+            for sub in subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(int(timeout_s * 1e9))
 
     def _write_loop(self):
         try:
@@ -156,23 +181,39 @@ class Recorder:
         st = self.writer.storage
         self._commit_state()
         t_chunk = time.monotonic()
-        while True:
-            item = self.q.get()
-            if item is None:
-                break
-            if len(item) == 2:               # ("job", fn): writer calls made from other threads
-                item[1]()
-                continue
-            conn, t, data = item
+        counts, stopping, took = self.counts, False, 0
+        while not stopping:
+            while True:                        # writer calls made from other threads; None = stop
+                try:
+                    job = self.q.get_nowait()
+                except queue.Empty:
+                    break
+                if job is None:
+                    stopping = True            # one last take below, then close
+                else:
+                    job()
+            if not stopping:
+                if took:       # busy: let 1 ms of messages gather (their queues hold 1000 each)
+                    time.sleep(BATCH_SECONDS)
+                else:
+                    self._wait(0.05)
+            took = 0
             try:
-                w(conn, t, data)
-                now = time.monotonic()
-                if now - t_chunk > CHUNK_SECONDS:
-                    t_chunk = now
-                    if st.chunk.bio.tell():
-                        st.close_chunk()
-                    st.bio.flush()
-                    self._commit_state()
+                for conn, topic, take in self._takers:
+                    while True:
+                        m = take()
+                        if m is None:
+                            break
+                        took += 1
+                        counts[topic] += 1
+                        w(conn, time.time_ns(), m[0])
+                        now = time.monotonic()
+                        if now - t_chunk > CHUNK_SECONDS:
+                            t_chunk = now
+                            if st.chunk.bio.tell():
+                                st.close_chunk()
+                            st.bio.flush()
+                            self._commit_state()
             except OSError as e:               # e.g. disk full: keep what is complete, say so
                 self.error = e
                 self._salvage()
@@ -223,10 +264,10 @@ class Recorder:
         wr.min_timestamp, wr.max_timestamp = t_min, t_max
 
     def close(self, timeout: float = 30.0):
+        self.q.put(None)                      # the writer takes what is queued, then closes the bag
+        self._done.wait(timeout)
         for s in self.subs:
             self.node.destroy_subscription(s)
-        self.q.put(None)
-        self._done.wait(timeout)
         return self.counts
 
 
@@ -280,7 +321,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
-    ap.add_argument("--priority", type=int, default=0,
+    ap.add_argument("--priority", type=int, default=30,
                     help="SCHED_FIFO priority of the threads that take and write messages, below the "
                          "controller's and the servo's loops, e.g. 30 (default 0 = normal scheduling: on a 2-core host "
                          "a real-time recorder starves the nodes' normal threads)")
@@ -340,29 +381,17 @@ def main(argv=None) -> int:
             # take and write threads run at real-time priority below theirs
             from .rt_loop import raise_receive_threads
             _, notes = raise_receive_threads(min(99, args.priority + 1))
-            for tid in (threading.get_native_id(), rec.writer_thread_id):
-                try:
-                    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(args.priority))
-                except OSError as e:
-                    notes = [f"SCHED_FIFO priority {args.priority} not permitted ({e.strerror})"]
-                    break
+            try:
+                os.sched_setscheduler(rec.writer_thread_id, os.SCHED_FIFO, os.sched_param(args.priority))
+            except OSError as e:
+                notes = [f"SCHED_FIFO priority {args.priority} not permitted ({e.strerror})"]
             for n in notes[:1]:
                 print(f"[record] {n}: recording at normal priority", file=sys.stderr)
         print(f"[record] recording {len(topics)} topics into {out} ({args.storage}); Ctrl-C to stop", flush=True)
-        try:
-            from rclpy.experimental import EventsExecutor
-            ex = EventsExecutor()
-        except ImportError:
-            from rclpy.executors import SingleThreadedExecutor
-            ex = SingleThreadedExecutor()
-        ex.add_node(node)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
-        from rclpy.task import Future
-        never = Future()
         last_print = time.monotonic()
         while not stop.is_set() and time.monotonic() < t_end and rec.error is None:
-            # spin in short slices so that Python signal handlers run (EventsExecutor.spin() would not)
-            ex.spin_until_future_complete(never, timeout_sec=0.2)
+            stop.wait(min(0.2, max(0.0, t_end - time.monotonic())))    # the writer thread does the work
             if time.monotonic() - last_print > 5.0:
                 last_print = time.monotonic()
                 print(f"[record] {sum(rec.counts.values())} messages so far", flush=True)
