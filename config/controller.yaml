@@ -41,4 +41,4 @@ controller:
     loop:
       gc_mode: freeze
       switch_interval_us: 500.0  # GIL hand-over: validation in the I/O thread yields to the loop within 0.5 ms
-      thread_priority: 0         # realtime, opt-in: 40 = SCHED_FIFO for the loop thread (its DDS receive threads one above), below the servo's 50 (bench: RTF 0.95, fresh 63 %); off by default: next to two real-time loops a 2-core host starves the recorder (60 % of 5 kHz messages recorded in make demo)
+      thread_priority: 40        # realtime: SCHED_FIFO for the loop thread (its DDS receive threads 41), below the servo's 50: the plant owns time (at 60 the servo fell to 0.58 RTF); 0 = normal scheduling

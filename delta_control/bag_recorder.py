@@ -181,7 +181,7 @@ class Recorder:
         st = self.writer.storage
         self._commit_state()
         t_chunk = time.monotonic()
-        counts, stopping, took = self.counts, False, 0
+        counts, stopping, took, busy = self.counts, False, 0, 0.0
         while not stopping:
             while True:                        # writer calls made from other threads; None = stop
                 try:
@@ -193,11 +193,14 @@ class Recorder:
                 else:
                     job()
             if not stopping:
-                if took:       # busy: let 1 ms of messages gather (their queues hold 1000 each)
-                    time.sleep(BATCH_SECONDS)
+                if took:
+                    # busy: let 1 ms of messages gather (their queues hold 1000 each), and never
+                    # work more than half the time: a flood on a recorded topic cannot take a core
+                    # from the nodes when the recorder runs at real-time priority
+                    time.sleep(max(BATCH_SECONDS, busy))
                 else:
                     self._wait(0.05)
-            took = 0
+            took, t_pass = 0, time.monotonic()
             try:
                 for conn, topic, take in self._takers:
                     while True:
@@ -218,6 +221,7 @@ class Recorder:
                 self.error = e
                 self._salvage()
                 break
+            busy = time.monotonic() - t_pass
         try:
             self.writer.close()
         except BaseException as e:
@@ -322,9 +326,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
     ap.add_argument("--priority", type=int, default=30,
-                    help="SCHED_FIFO priority of the threads that take and write messages, below the "
-                         "controller's and the servo's loops, e.g. 30 (default 0 = normal scheduling: on a 2-core host "
-                         "a real-time recorder starves the nodes' normal threads)")
+                    help="SCHED_FIFO priority of the thread that takes and writes messages and of its DDS "
+                         "receive threads (+1), below the controller's (40) and the servo's (50) loops; it works "
+                         "at most half the time; 0 = normal scheduling")
     args = ap.parse_args(argv)
     import math
     if not 0 <= args.priority <= 99:

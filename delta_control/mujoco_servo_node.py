@@ -76,7 +76,7 @@ def _build(node, ros):
         raise ParameterError(str(e)) from None
     opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 20.0, 0.0),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
-                       sched_fifo=ros.number(node, "loop.thread_priority", 0, 0, 99, integer=True,
+                       sched_fifo=ros.number(node, "loop.thread_priority", 50, 0, 99, integer=True,
                                              description="SCHED_FIFO priority of the 5 kHz loop thread "
                                                          "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
     cfg = dict(mode=mode, rate=rate, period=period,
@@ -144,7 +144,10 @@ class ServoNode(LoopNode):
         self._waited_since_cmd = 0
         self._last_seen: dict = {}            # gid -> monotonic time of its newest command
         # freshness: which feedback does each command answer (by its DDS source timestamp)?
-        self._fb_sent = collections.deque(maxlen=256)     # (step, wall ns) of each feedback published
+        # (index, wall ns) of each feedback published; the index is the sync cycle (realtime: the
+        # report comes first in its cycle) or the step that produced it (lockstep: after the step)
+        self._rt = self.cfg["mode"] == "realtime"
+        self._fb_sent = collections.deque(maxlen=256)
         self.periods = 0
         self.fresh_periods = 0                # periods whose new command answers the previous feedback
         self.cmd_lag = collections.deque(maxlen=20000)    # periods from the answered feedback to its use
@@ -290,7 +293,7 @@ class ServoNode(LoopNode):
         the command was sent) and the period that applies it; 1 = answers the previous period."""
         # realtime: feedback is indexed by the sync cycle that published it; lockstep: by the step
         # that produced it (the command for it is applied before the next step)
-        now = self.periods if self.cfg["mode"] == "realtime" else self.sim.steps + 1
+        now = self.periods if self._rt else self.sim.steps + 1
         for step, wall in reversed(self._fb_sent):      # newest first: usually 1-3 looks
             if wall <= sent_ns:
                 lag = now - step
@@ -348,7 +351,7 @@ class ServoNode(LoopNode):
         sec, nsec = s // 1_000_000_000, s % 1_000_000_000
         data = self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort)
         # the time BEFORE the publish: an answer can be sent before publish() has returned
-        self._fb_sent.append((self.periods if self.cfg["mode"] == "realtime" else self.sim.steps, time.time_ns()))
+        self._fb_sent.append((self.periods if self._rt else self.sim.steps, time.time_ns()))
         self.fb_pub.publish(data)
         self.published += 1
         if self.commands:
