@@ -8,6 +8,7 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
   publisher's (durability included) and written into metadata.yaml as rosbag2 does.
 * One thread waits on every subscription (an rcl wait set, GIL released), takes the bytes and
   writes them (sqlite3 wants one thread for the Writer); no executor, no queue per message.
+  A message's log time is its publisher's send time (the DDS source timestamp).
 * SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
   no metadata.yaml: every COMPLETE chunk is still on disk.  Chunks are closed and flushed to the
   OS every ``CHUNK_SECONDS`` (0.25 s; rosbags on its own closes one per 1 MiB), so a SIGKILL
@@ -128,7 +129,7 @@ class Recorder:
             self.subs.append(self.node.create_subscription(_import_msg(typename), topic, lambda _m: None, qos,
                                                            raw=True))
         from .wire import SenderTake
-        self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096).take) for t, sub in zip(self.topics, self.subs))
+        self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096)) for t, sub in zip(self.topics, self.subs))
 
     def _call_writer(self, fn):
         """Run fn on the writer thread (sqlite3 needs the Writer on one thread) and return its result."""
@@ -202,14 +203,17 @@ class Recorder:
                     self._wait(0.05)
             took, t_pass = 0, time.monotonic()
             try:
-                for conn, topic, take in self._takers:
+                for conn, topic, taker in self._takers:
+                    take = taker.take
                     while True:
                         m = take()
                         if m is None:
                             break
                         took += 1
                         counts[topic] += 1
-                        w(conn, time.time_ns(), m[0])
+                        # log time: the publisher's send time (DDS source timestamp, system clock);
+                        # the batching would otherwise put up to 1 ms of recorder jitter into it
+                        w(conn, taker.source_timestamp_ns or time.time_ns(), m[0])
                         now = time.monotonic()
                         if now - t_chunk > CHUNK_SECONDS:
                             t_chunk = now

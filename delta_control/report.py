@@ -236,9 +236,9 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             dt = np.diff(t) * 1e6
             late = np.count_nonzero(dt > 250)
             ax.hist(np.clip(dt, 0, 1000), bins=100, log=True)
-            ax.set_title(f"{name}: arrival period\np50 {np.percentile(dt, 50):.0f} us, {late} of {len(dt)} > 250 us",
+            ax.set_title(f"{name}: publish period (bag log time = send time)\np50 {np.percentile(dt, 50):.0f} us, {late} of {len(dt)} > 250 us",
                          fontsize=10)
-            ax.set_xlabel("period between arrivals [us] (clipped at 1000)")
+            ax.set_xlabel("period between successive messages [us] (clipped at 1000)")
             ax.set_ylabel("messages (log scale)")
         fig.tight_layout(); fig.savefig(out / "loop_timing.png", dpi=100); plt.close(fig)
         made.append("loop_timing.png")
