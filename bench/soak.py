@@ -97,7 +97,10 @@ def main(argv) -> int:
         c.close()
         for pr in procs:
             pr.stop(signal.SIGINT, timeout=30)
-        shutil.rmtree(tmp, ignore_errors=True)
+        if not os.environ.get("DELTA_SOAK_KEEP"):
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            print(f"[soak] kept {tmp}")
     table(f"Soak: {minutes:g} min realtime, servo + controller + recorder, pick-and-place cycles",
           ["minute", "cycles so far", "faults", "PID rate Hz", "fresh periods", "answer p99 us",
            "servo RTF", "tracking RMS / max mm (this minute)", "RSS MB servo / controller / recorder",
