@@ -33,14 +33,6 @@ class InverseDynamicsResult:
     valid: np.ndarray       # (N,) bool
 
 
-def constraint_vectors(params: DeltaParams, p: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """d_i = B_i - M_i in the base frame (N, 3 legs, 3); half of dGamma_i/dp (Eq 16, 20)."""
-    c, s = np.cos(np.asarray(params.phi)), np.sin(np.asarray(params.phi))
-    r = params.b - params.a - params.l1 * np.cos(theta)
-    return np.stack([p[:, None, 0] + r * c, p[:, None, 1] + r * s, p[:, None, 2] - params.l1 * np.sin(theta)],
-                    axis=-1)
-
-
 CHUNK = 4096   # samples per block: keeps the (N, 3) temporaries in cache for large batches
 
 

@@ -2,7 +2,7 @@
 
 The same equations as :mod:`kinematics` and :mod:`dynamics` (Park et al. 2013, Eqs 4-5, 8-9,
 11, 20-21, errata applied), written for one sample so that a call costs microseconds, not the
-~1 us per numpy call a batch path pays.  ``test_fastpath.py`` checks it against the batch code.
+~1 us per numpy call a batch path pays.  ``test/test_model.py::test_single_sample_path_equals_batch`` checks every output against the batch code.
 Units: m, rad, s, N m.
 """
 from __future__ import annotations

@@ -14,10 +14,12 @@ leg-frame velocity ``R^T p_dot``, not the base-frame components.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .params import DeltaParams
+if TYPE_CHECKING:                      # annotations only: params imports this module, not the reverse
+    from .params import DeltaParams
 
 
 class WorkspaceError(ValueError):

@@ -198,7 +198,7 @@ class DeltaParams:
                                  f"{math.degrees(min(gaps)):.1f} deg apart), got {self.phi}")
         # an assemblable geometry: the home point straight below the base centre must be reachable
         import numpy as np
-        from . import kinematics as kin  # local import: kinematics imports this module
+        from . import kinematics as kin
         try:
             kin.home_position(self)
         except ValueError as e:

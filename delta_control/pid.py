@@ -38,7 +38,7 @@ class PidGains:
 class JointPID:
     """Three independent PIDs sharing one sample time dt (s)."""
 
-    __slots__ = ("g", "dt", "integ", "vf", "alpha", "u", "last_e")
+    __slots__ = ("g", "dt", "integ", "vf", "alpha", "u")
 
     def __init__(self, gains: tuple[PidGains, PidGains, PidGains], dt: float):
         if len(gains) != 3:
@@ -48,7 +48,6 @@ class JointPID:
         self.integ = [0.0, 0.0, 0.0]       # N m: the integral term's current contribution
         self.vf = [0.0, 0.0, 0.0]
         self.u = [0.0, 0.0, 0.0]
-        self.last_e = [0.0, 0.0, 0.0]
 
     def reset(self, v_meas=(0.0, 0.0, 0.0), integral=(0.0, 0.0, 0.0)) -> None:
         """Bumpless (re)start: filter state = measured rate, integral = given torque (clamped)."""
@@ -76,6 +75,5 @@ class JointPID:
                 self.integ[j] = ui
                 u = u_pd + ui
             out[j] = max(-lim, min(lim, u))
-            self.last_e[j] = e
         self.u = out
         return out

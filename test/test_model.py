@@ -183,6 +183,7 @@ def test_single_sample_path_equals_batch():
     for i in range(len(p)):
         th, td, tdd, tau = ROBOT.fast.inverse_dynamics(p[i], v[i], a[i])
         assert np.allclose(th, batch.theta[i], atol=1e-12)
+        assert np.allclose(td, batch.theta_dot[i], rtol=1e-10, atol=1e-10)
         assert np.allclose(tdd, batch.theta_ddot[i], rtol=1e-10, atol=1e-9)
         assert np.allclose(tau, batch.tau[i], rtol=1e-10, atol=1e-10)
         M, h = ROBOT.joint_space(th, td)
