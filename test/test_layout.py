@@ -1,4 +1,5 @@
-"""The package's module-level imports form no cycle (params <-> kinematics had one)."""
+"""The package's imports form no cycle, function-level (lazy) imports included, imports for
+annotations only (``if TYPE_CHECKING:``) excepted: params <-> kinematics had one."""
 import ast
 from pathlib import Path
 
@@ -8,11 +9,14 @@ PKG = Path(__file__).resolve().parents[1] / "delta_control"
 def _graph():
     g = {}
     for f in PKG.glob("*.py"):
+        tree = ast.parse(f.read_text())
+        skip = {id(n) for b in ast.walk(tree) if isinstance(b, ast.If) and ast.unparse(b.test) == "TYPE_CHECKING"
+                for n in ast.walk(b)}
         deps = set()
-        for node in ast.parse(f.read_text()).body:          # module level only (not TYPE_CHECKING blocks)
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and id(node) not in skip:
                 deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
-        g[f.stem] = deps
+        g[f.stem] = deps - {f.stem}
     return g
 
 
@@ -32,7 +36,7 @@ def _cycle(g):
     return None
 
 
-def test_no_import_cycle_at_module_level():
+def test_no_import_cycle():
     assert _cycle(_graph()) is None, " -> ".join(_cycle(_graph()))
 
 
