@@ -11,6 +11,7 @@ per-sample report of :meth:`DeltaRobot.workspace_check`).
 """
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -22,6 +23,24 @@ from .kinematics import REASONS, WorkspaceError
 from .params import DeltaParams
 
 __all__ = ["DeltaRobot", "WorkspaceError", "DeltaParams"]
+
+
+_isfinite = math.isfinite
+
+
+def _one_sample(x):
+    """Three Python floats if x is one sample ((3,) array, list or tuple of numbers), else None:
+    checked cheaply so that a single-sample call costs little more than the float path itself."""
+    if type(x) is np.ndarray:
+        if x.shape == (3,):
+            return x.tolist()
+        return None
+    if type(x) in (list, tuple) and len(x) == 3:
+        try:
+            return [float(x[0]), float(x[1]), float(x[2])]
+        except (TypeError, ValueError):
+            return None
+    return None
 
 
 def _as_batch(x, name: str):
@@ -57,11 +76,14 @@ class DeltaRobot:
     # ------------------------------------------------------------ kinematics
     def inverse_kinematics(self, p, strict: bool = True):
         """Actuated angles theta (rad) of platform point(s) p (m), Eqs 4-5."""
+        one = p.tolist() if type(p) is np.ndarray and p.shape == (3,) else _one_sample(p)
+        if one is not None:
+            if not _isfinite(one[0] * 0.0 + one[1] * 0.0 + one[2] * 0.0):
+                raise WorkspaceError(f"inverse_kinematics: non-finite point {one}")
+            return np.array(self.fast.ik(*one))
         pb, single = _as_batch(p, "p")
-        if single:
-            if not np.isfinite(pb).all():
-                raise WorkspaceError(f"inverse_kinematics: non-finite point {pb[0]}")
-            return np.array(self.fast.ik(*pb[0]))
+        if single:                                # (3,) of another kind (e.g. an int array)
+            return self.inverse_kinematics(pb[0].tolist())
         legs = kin.inverse_kinematics_legs(self.params, pb)
         if strict and not legs.valid.all():
             self._report(pb, legs.valid, "inverse_kinematics")
@@ -126,14 +148,25 @@ class DeltaRobot:
         f_ext: force applied to the platform by the environment (N, base frame).
         full=True returns the :class:`dynamics.InverseDynamicsResult` (lambdas, theta, rates).
         """
+        if not full:
+            nd = np.ndarray
+            if type(p) is nd and type(p_dot) is nd and type(p_ddot) is nd and \
+                    p.shape == p_dot.shape == p_ddot.shape == (3,):          # the common case, checked first
+                x, v, a = p.tolist(), p_dot.tolist(), p_ddot.tolist()
+            else:
+                x, v, a = _one_sample(p), _one_sample(p_dot), _one_sample(p_ddot)
+            if x is not None and v is not None and a is not None:   # one sample: the float path
+                # c * 0.0 is 0.0 for every finite c and NaN otherwise: one check for nine values
+                if not _isfinite(x[0] * 0.0 + x[1] * 0.0 + x[2] * 0.0 + v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0
+                                 + a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0):
+                    raise WorkspaceError("inverse_dynamics: non-finite input")
+                f = None if f_ext is None else tuple(float(c) for c in np.asarray(f_ext).ravel())
+                return np.array(self.fast.inverse_dynamics(x, v, a, f)[3])
         pb, single = _as_batch(p, "p")
         vb, _ = _as_batch(p_dot, "p_dot")
         ab, _ = _as_batch(p_ddot, "p_ddot")
-        if single and not full:
-            if not (np.isfinite(pb).all() and np.isfinite(vb).all() and np.isfinite(ab).all()):
-                raise WorkspaceError("inverse_dynamics: non-finite input")
-            f = None if f_ext is None else tuple(float(x) for x in np.asarray(f_ext).ravel())
-            return np.array(self.fast.inverse_dynamics(pb[0], vb[0], ab[0], f)[3])
+        if single and not full:                   # (3,) of another kind (e.g. an int array)
+            return self.inverse_dynamics(pb[0].tolist(), vb[0].tolist(), ab[0].tolist(), f_ext)
         if not (len(pb) == len(vb) == len(ab)):
             raise ValueError(f"inverse_dynamics: p, p_dot, p_ddot lengths differ ({len(pb)}, {len(vb)}, {len(ab)})")
         res = dyn.inverse_dynamics(self.params, pb, vb, ab, f_ext)

@@ -231,3 +231,22 @@ def test_singularity_measures_vanish_at_the_boundaries():
     rods = ROBOT.jacobian(p_par) * 0  # reachable: no error raised
     assert q_par < 1e-3 * q_c and s_par > 0.05
     assert not ROBOT.in_workspace(p_par)
+
+
+@pytest.mark.parametrize("kind", [np.array, list, tuple, lambda x: np.array(x, dtype=np.float32)])
+def test_one_sample_in_any_form_gives_the_batch_answer(kind):
+    rng = np.random.default_rng(11)
+    p = usable_grid(5)[:4]
+    v, a = rng.normal(0, 2.0, p.shape), rng.normal(0, 50.0, p.shape)
+    tau_b = ROBOT.inverse_dynamics(p, v, a)
+    th_b = ROBOT.inverse_kinematics(p)
+    tol = 1e-4 if kind not in (np.array, list, tuple) else 1e-9        # float32 input rounds the point
+    for i in range(len(p)):
+        assert np.allclose(ROBOT.inverse_dynamics(kind(p[i]), kind(v[i]), kind(a[i])), tau_b[i], rtol=tol, atol=tol)
+        assert np.allclose(ROBOT.inverse_kinematics(kind(p[i])), th_b[i], atol=tol)
+    bad = p[0].copy()
+    bad[1] = np.inf
+    with pytest.raises(WorkspaceError, match="non-finite"):
+        ROBOT.inverse_dynamics(kind(bad), kind(v[0]), kind(a[0]))
+    with pytest.raises(WorkspaceError, match="non-finite"):
+        ROBOT.inverse_kinematics(kind(bad))
