@@ -18,7 +18,7 @@ _acos, _atan2, _sin, _cos, _sqrt = math.acos, math.atan2, math.sin, math.cos, ma
 class FastDelta:
     """Single-sample Delta model.  Construct once per parameter set (payload changes: rebuild)."""
 
-    __slots__ = ("P", "legs", "l1", "l2", "bma", "mp", "Ia", "G", "g", "l1sq_l2sq", "two_l1l2", "_leg")
+    __slots__ = ("P", "legs", "l1", "l2", "bma", "mp", "Ia", "G", "g", "l1sq_l2sq", "two_l1l2", "_ik_leg", "_leg")
 
     def __init__(self, params: DeltaParams):
         self.P = params
@@ -28,28 +28,14 @@ class FastDelta:
         self.mp, self.Ia, self.G, self.g = params.mp_total, params.arm_inertia, params.arm_gravity, params.gravity
         self.l1sq_l2sq = params.l1 ** 2 + params.l2 ** 2
         self.two_l1l2 = 2.0 * params.l1 * params.l2
+        self._ik_leg = self._make_ik_leg()
         self._leg = self._make_leg()
 
     # ------------------------------------------------------------ IK (Eqs 4-5)
     def ik(self, x: float, y: float, z: float):
         """Arm angles (t1, t2, t3) in rad for platform point (x, y, z) m; raises WorkspaceError."""
-        l1, l2, bma = self.l1, self.l2, self.bma
-        out = []
-        for i, (c, s) in enumerate(self.legs):
-            b1 = c * x + s * y + bma
-            b2 = -s * x + c * y
-            c3 = b2 / l2
-            if not -1.0 <= c3 <= 1.0:
-                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {i + 1}")
-            s3 = _sqrt(1.0 - c3 * c3)
-            kappa = (b1 * b1 + b2 * b2 + z * z - self.l1sq_l2sq) / (self.two_l1l2 * s3) if s3 > 0.0 else 2.0
-            if not -1.0 <= kappa <= 1.0:
-                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {i + 1}")
-            s2 = _sqrt(1.0 - kappa * kappa)
-            g1 = l1 + l2 * kappa * s3
-            g2 = l2 * s2 * s3
-            out.append(_atan2(-g2 * b1 + g1 * z, g1 * b1 + g2 * z))
-        return out[0], out[1], out[2]
+        ik_leg, legs = self._ik_leg, self.legs
+        return (ik_leg(legs[0], x, y, z, 1)[0], ik_leg(legs[1], x, y, z, 2)[0], ik_leg(legs[2], x, y, z, 3)[0])
 
     # ------------------------------------------------------------ full pipeline
     def inverse_dynamics(self, p, v, a, f=None):
@@ -87,31 +73,46 @@ class FastDelta:
                  Ia * t2dd - G * c2 + k * lam2 * br2,
                  Ia * t3dd - G * c3 + k * lam3 * br3))
 
-    def _make_leg(self):
-        """Build the per-leg step as a closure: constants are fast locals, one reciprocal each."""
+    def _make_ik_leg(self):
+        """Eqs 4-5 for one leg, the one copy both :meth:`ik` and the pipeline use.  Returns theta1
+        and the intermediates the rates need.  |cos theta3| = 1 (the rod along the joint axis) is
+        unreachable; cos theta2 = +-1 (arm and rod aligned) is a valid IK solution."""
         l1, l2, bma, l1sq_l2sq, two_l1l2 = self.l1, self.l2, self.bma, self.l1sq_l2sq, self.two_l1l2
         inv_l2 = 1.0 / l2
 
-        def leg(cs, x, y, z, vx, vy, vz, ax, ay, az, n):
-            """One leg of the pipeline: IK (Eqs 4-5), rates (8-9), acceleration (11), and the
-            constraint vector d_i = B_i - M_i and Eq 21's bracket.  cos/sin of the angles come
-            straight from their definitions (one atan2 for theta1 itself, no other trig)."""
+        def ik_leg(cs, x, y, z, n):
             c, s = cs
-            b1 = c * x + s * y + bma
+            b1 = c * x + s * y + bma                                # Eq 4 (leg frame)
             b2 = -s * x + c * y
             c3 = b2 * inv_l2
             if not -1.0 < c3 < 1.0:
                 raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
             s3 = _sqrt(1.0 - c3 * c3)
             c2 = (b1 * b1 + b2 * b2 + z * z - l1sq_l2sq) / (two_l1l2 * s3)
-            if not -1.0 < c2 < 1.0:
+            if not -1.0 <= c2 <= 1.0:
                 raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m unreachable by leg {n}")
             s2 = _sqrt(1.0 - c2 * c2)
             l2s3 = l2 * s3
             g1 = l1 + l2s3 * c2
             g2 = l2s3 * s2
             sn, cn = -g2 * b1 + g1 * z, g1 * b1 + g2 * z          # Eq 5's atan2 arguments
-            t1 = _atan2(sn, cn)
+            return _atan2(sn, cn), b1, c3, s3, c2, s2, l2s3, g2, sn, cn
+        return ik_leg
+
+    def _make_leg(self):
+        """Build the per-leg step as a closure: constants are fast locals, one reciprocal each."""
+        l1, l2 = self.l1, self.l2
+        ik_leg = self._ik_leg
+
+        def leg(cs, x, y, z, vx, vy, vz, ax, ay, az, n):
+            """One leg of the pipeline: IK (Eqs 4-5), rates (8-9), acceleration (11), and the
+            constraint vector d_i = B_i - M_i and Eq 21's bracket.  cos/sin of the angles come
+            straight from their definitions (one atan2 for theta1 itself, no other trig)."""
+            c, s = cs
+            t1, b1, c3, s3, c2, s2, l2s3, g2, sn, cn = ik_leg(cs, x, y, z, n)
+            if s2 == 0.0:
+                raise WorkspaceError(f"point ({x:.4f}, {y:.4f}, {z:.4f}) m: leg {n} stretched (serial "
+                                     "singularity): its joint rate is undefined (Eq 8)")
             r = 1.0 / _sqrt(sn * sn + cn * cn)
             c1, s1 = cn * r, sn * r
             cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2          # psi = theta1 + theta2
