@@ -133,7 +133,8 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
         servo_ov.update({"pace_to_commands": 1, "loop.spin_margin_us": 20.0})
         ctrl_ov.update({"loop.spin_margin_us": 20.0})
     elif design == "feedback-paced":
-        servo_ov.update({"pace_to_commands": 3})          # make demo's setting
+        from delta_control.demo import DEFAULT_PACE
+        servo_ov.update({"pace_to_commands": DEFAULT_PACE})          # make demo's setting
     procs = []
     if recorder:
         procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
@@ -248,7 +249,7 @@ def run():
              "1.00", "-", "-", "-", "-", "-", "-", "-")]
     names = {"clocked": "clocked controller, servo paced to every command (before)",
              "feedback": "feedback-driven, no pacing (hardware-like)",
-             "feedback-paced": "feedback-driven, sim waits past 3 periods (make demo)"}
+             "feedback-paced": "feedback-driven, paced like make demo"}
     for r in runs:
         s, c = r["servo"], r["ctrl"]
         fresh = f(s, "fresh_periods_pct")

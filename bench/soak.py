@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from delta_control.demo import DEFAULT_PACE
 from delta_control.launch import Proc, config, ros_env, start_node
 from delta_control.msgs import cartesian_trajectory_msg
 from delta_control.trajectory import pick_and_place
@@ -37,7 +38,7 @@ def main(argv) -> int:
     env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "64")))
     # the demo's settings = the shipped ones (watchdogs included); only diagnostics more often
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", "3"))})   # as make demo
+                       {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE)))})   # as make demo
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 1.0})
     rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
                             "--priority", os.environ.get("DELTA_SOAK_RECORDER_PRIORITY", "0")], env, tmp)

@@ -19,6 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+# realtime: the sim waits while the newest command is older than this many periods (1.2 ms):
+# 6 against 3 took the demo's real-time factor from 0.68-0.70 to 0.82 (A/B, recorder on)
+DEFAULT_PACE = 6
+
 
 def say(msg: str) -> None:
     print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -139,10 +143,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
     ap.add_argument("--controller-mode", default="pid_ff", choices=["pid", "pid_ff", "computed_torque"])
     ap.add_argument("--spin-margin-us", type=float, default=None, help="override the servo's loop.spin_margin_us")
-    ap.add_argument("--pace", type=int, default=3,
+    ap.add_argument("--pace", type=int, default=DEFAULT_PACE,
                     help="realtime: the sim waits while the newest command is older than this many periods "
                          "(0 = never, like hardware: a starved controller then leaves the drives on the last torque; "
-                         "unpaced soak on this 2-core host: 6.3 mm RMS, 128 mm max in a minute)")
+                         "unpaced soak minutes on this 2-core host: 6.3-10.3 mm RMS, 128-239 mm max; default %(default)s)")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)
