@@ -35,8 +35,8 @@ SECONDS = float(os.environ.get("DELTA_BENCH_SECONDS", "8"))
 REPO = Path(__file__).resolve().parents[1]
 # the last commit with the clocked controller (the feedback-driven one replaced it)
 OLD_COMMIT = os.environ.get("DELTA_BENCH_OLD", "7075504")
-# the empty loop runs with the servo's loop settings (config/servo.yaml): spin 20 us, SCHED_FIFO 50
-EMPTY = LoopOptions(spin_margin_us=20.0, sched_fifo=50)
+# the empty loop runs with the servo's loop settings (config/servo.yaml): spin 150 us, normal scheduling
+EMPTY = LoopOptions(spin_margin_us=150.0)
 
 
 def proc_cpu(pid) -> float:

@@ -23,6 +23,6 @@ mujoco_servo:
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
     loop:
-      spin_margin_us: 20.0       # under SCHED_FIFO its sleeps wake on time (150 us of spinning: +0.05 RTF for ~20 % of a core)
+      spin_margin_us: 150.0      # at normal priority sleeps wake late: spin the last 150 us before each deadline (20 is enough with thread_priority 50)
       gc_mode: freeze
-      thread_priority: 50        # realtime: SCHED_FIFO for the 5 kHz loop (its DDS receive threads 51); a host that refuses it gets a warning and normal scheduling
+      thread_priority: 0         # realtime, opt-in: 50 = SCHED_FIFO for the 5 kHz loop (DDS receive threads 51); see controller.yaml for why it is off by default

@@ -329,10 +329,10 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
     ap.add_argument("--recover", metavar="BROKEN", help="rebuild a bag left by a killed recorder")
-    ap.add_argument("--priority", type=int, default=30,
+    ap.add_argument("--priority", type=int, default=0,
                     help="SCHED_FIFO priority of the thread that takes and writes messages and of its DDS "
-                         "receive threads (+1), below the controller's (40) and the servo's (50) loops; it works "
-                         "at most half the time; 0 = normal scheduling")
+                         "receive threads (+1), e.g. 30 below the loops' 40 and 50 when they run at "
+                         "real-time priority; it works at most half the time; default 0 = normal scheduling")
     args = ap.parse_args(argv)
     import math
     if not 0 <= args.priority <= 99:

@@ -113,7 +113,7 @@ def _build(node, ros):
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
                        switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
                                                      description="GIL switch interval (0 = CPython's 5 ms)"),
-                       sched_fifo=ros.number(node, "loop.thread_priority", 40, 0, 99, integer=True,
+                       sched_fifo=ros.number(node, "loop.thread_priority", 0, 0, 99, integer=True,
                                              description="SCHED_FIFO priority of the loop thread "
                                                          "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
     return DeltaRobot(P), cfg, shell, opts
