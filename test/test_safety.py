@@ -82,15 +82,17 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not
 
 
 def test_a_drive_fault_is_never_reported_as_hold(rig):
-    """Realtime: the controller is stopped for 1 s (4x the shipped 250 ms watchdog), the drives'
-    watchdog trips; when it runs again it must report FAULT naming the drives, not HOLD."""
+    """Realtime: the controller is stopped until the drives' watchdog trips (250 ms of sim time:
+    about 0.5 s of wall time on a 2-core host, more when it is loaded, so the stop is not a fixed
+    wall time); when it runs again it must report FAULT naming the drives, not HOLD."""
     bring_up(rig, mode="realtime")
     ctrl = rig.procs[1]
     n0 = len(rig.status)
     ctrl.p.send_signal(signal.SIGSTOP)
-    time.sleep(1.0)
-    ctrl.p.send_signal(signal.SIGCONT)
-    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault")
+    try:
+        rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 20, "drive fault")
+    finally:
+        ctrl.p.send_signal(signal.SIGCONT)
     rig.wait(lambda: any(x.startswith("FAULT: drives fault") or x.startswith("FAULT: stale feedback")
                          for x in rig.status[n0:]), 10, "the controller's FAULT naming the drives")
     rig.spin(1.0)
@@ -191,8 +193,10 @@ def test_a_controller_fault_commands_the_drives_off(rig):
     servo = rig.procs[0]
     n0 = len(rig.status)
     servo.p.send_signal(signal.SIGSTOP)                      # no answers: the controller faults
-    rig.wait_status("FAULT", 10, n0)
-    servo.p.send_signal(signal.SIGCONT)                      # the servo then takes the disable request
+    try:
+        rig.wait_status("FAULT", 10, n0)
+    finally:
+        servo.p.send_signal(signal.SIGCONT)                  # the servo then takes the disable request
     rig.wait(lambda: w["drive"] and w["drive"][-1]["state"] == "disabled", 10, "drives off after FAULT")
     assert w["drive"][-1]["brake_engaged"] == "True"
 
