@@ -669,9 +669,13 @@ class ControllerNode(LoopNode):
         t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
         while time.monotonic() - self._last_fb_wall > 0.5 and time.monotonic() < t_end:
             time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
-        st, d = self.core.state, self._drive_report
         if time.monotonic() - self._last_fb_wall > 0.5:
             return False, f"no joint feedback from the servo for {time.monotonic() - self._last_fb_wall:.1f} s"
+        while self._drive_report.state == DriveState.UNKNOWN and time.monotonic() < t_end:
+            time.sleep(0.01)                  # the latched drive state comes on its own topic
+        st, d = self.core.state, self._drive_report
+        if d.state == DriveState.UNKNOWN:
+            return False, "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
         if st == FAULT:
             return False, f"in FAULT ({self.core.reason}): call ~/reset"
         if st in (HOLD, TRACKING):

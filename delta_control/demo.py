@@ -186,7 +186,8 @@ def main(argv=None) -> int:
 
     def _interrupt(*_):
         raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, _interrupt)
+    for s in (signal.SIGINT, signal.SIGTERM):        # SIGINT too: a shell starts background jobs with it ignored
+        signal.signal(s, _interrupt)
     rclpy.init(args=["delta_demo"], signal_handler_options=SignalHandlerOptions.NO)
     procs = []
     interrupted = False

@@ -242,8 +242,10 @@ class ServoNode(LoopNode):
 
     def _srv_enable(self, req, resp):
         if req.data:
-            gid, name = self._find_owner()
-            if gid is None:
+            gid, name = self._find_owner() if self.sim.drives.state != "fault" else (None, None)
+            if name is None:
+                ok, msg = False, f"drives faulted ({self.sim.drives.fault_reason}): reset first"
+            elif gid is None:
                 ok, msg = False, name
             else:
                 ok, msg = self._run_op(lambda: self._enable_for(gid, name))

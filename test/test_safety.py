@@ -112,6 +112,25 @@ def test_enable_is_refused_while_the_drives_are_faulted(rig):
     assert not r.success and "drives fault" in r.message and "reset" in r.message, r.message
 
 
+def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):
+    """A feedback source without a drive state (a restarted controller before the latched state
+    has arrived, or a foreign feedback publisher): enabling is refused, the drives never asked."""
+    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    fb = rig.publisher(JointState, "/delta/servo/joint_feedback")
+
+    def feed():
+        m = JointState(name=["joint_1", "joint_2", "joint_3"], position=[0.3] * 3, velocity=[0.0] * 3,
+                       effort=[0.0] * 3)
+        fb.publish(m)
+    rig.node.create_timer(0.01, feed)
+    rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
+    rig.spin(1.0)
+    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=40)
+    assert not r.success and "have not reported their state" in r.message, r.message
+    rig.spin(0.3)
+    assert not any(x.startswith(("HOLD", "TRACKING", "STARTING")) for x in rig.status), rig.status
+
+
 # ------------------------------------------------------------------ 2. no jumps: stale targets never run
 def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
     pub = bring_up(rig)
