@@ -117,7 +117,7 @@ class Recorder:
             offered = [p.qos_profile for p in pubs]
             durable = any(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
             best_effort_only = offered and all(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                              reliability=ReliabilityPolicy.BEST_EFFORT if best_effort_only else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
             conn = self._call_writer(lambda: self.writer.add_connection(

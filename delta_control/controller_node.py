@@ -170,7 +170,7 @@ class ControllerNode(LoopNode):
         self.plat_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform", ros.STATE)
         self.pdes_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform_desired", ros.STATE)
         self.err_pub = self.rt_node.create_publisher(Vector3Stamped, f"{base}/tracking_error", ros.STATE)
-        self.status_pub = self.node.create_publisher(String, "~/status", ros.LATCHED)
+        self.status_pub = self.node.create_publisher(String, "~/status", ros.LATCHED_PUB)
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # targets are coalesced: callbacks keep only the newest, a timer validates it (a burst of
         # messages must not hold the GIL away from the 5 kHz loop one validation after another)

@@ -135,7 +135,7 @@ class ServoNode(LoopNode):
         from .wire import BlockingTake
         self._cmd_wait = BlockingTake(self.rt_node, self.cmd_sub.subscription)   # its wait (the latch)
         from diagnostic_msgs.msg import DiagnosticStatus
-        self.drive_pub = self.rt_node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", ros.LATCHED)
+        self.drive_pub = self.rt_node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", ros.LATCHED_PUB)
         self.owner: bytes | None = None       # GID of the publisher whose commands the drives take
         self.owner_name = ""
         self.foreign = 0                      # commands from other publishers while owned (rejected)
@@ -172,7 +172,8 @@ class ServoNode(LoopNode):
         self.plat_msg.header.frame_id = "delta_base"
         self.clock_msg = Clock()
         self.published = 0
-        self.published_commanded = 0      # feedback published after the first command arrived
+        self.published_commanded = 0      # feedback published after the first owner command was sent
+        self._first_cmd_sent = False
         self.commands = 0
         self.skipped_prev = 0
         self.wall0 = time.monotonic()
@@ -285,7 +286,12 @@ class ServoNode(LoopNode):
             data, gid = m
             self._last_seen[gid] = time.monotonic()
             if self.owner is None or gid == self.owner:
-                self._note_lag(self.cmd_sub.source_timestamp_ns)
+                sent = self.cmd_sub.source_timestamp_ns
+                if not self._first_cmd_sent:
+                    # count from the command's send time, as a recording of both topics does
+                    self._first_cmd_sent = True
+                    self.published_commanded = sum(1 for _s, wall in self._fb_sent if wall >= sent)
+                self._note_lag(sent)
                 return data
             self.foreign += 1
             self.foreign_gids[gid] = self.foreign_gids.get(gid, 0) + 1
@@ -358,7 +364,7 @@ class ServoNode(LoopNode):
         self._fb_sent.append((self.periods if self._rt else self.sim.steps, time.time_ns()))
         self.fb_pub.publish(data)
         self.published += 1
-        if self.commands:
+        if self._first_cmd_sent:
             self.published_commanded += 1
         steps = self.sim.steps
         if self.clock_pub is not None and steps % self.cfg["clock_decimation"] == 0:
