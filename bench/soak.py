@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from delta_control.demo import DEFAULT_PACE
+from delta_control.demo import DEFAULT_PACE, DEFAULT_THREAD_PRIORITIES
 from delta_control.launch import Proc, config, ros_env, start_node
 from delta_control.msgs import cartesian_trajectory_msg
 from delta_control.trajectory import pick_and_place
@@ -37,11 +37,15 @@ def main(argv) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="delta_soak_"))
     env = ros_env(int(os.environ.get("ROS_DOMAIN_ID", "64")))
     # the demo's settings = the shipped ones (watchdogs included); only diagnostics more often
+    # as make demo: its pace and its thread priorities (DELTA_SOAK_PRIORITIES=0,0,0: normal scheduling)
+    prio = [int(x) for x in os.environ.get("DELTA_SOAK_PRIORITIES", ",".join(map(str, DEFAULT_THREAD_PRIORITIES))).split(",")]
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE)))})   # as make demo
-    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 1.0})
+                       {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE))),
+                        "loop.thread_priority": prio[0]})
+    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
+                      {"diagnostics_rate": 1.0, "loop.thread_priority": prio[1]})
     rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
-                            "--priority", os.environ.get("DELTA_SOAK_RECORDER_PRIORITY", "0")], env, tmp)
+                            "--priority", str(prio[2])], env, tmp)
     procs = [servo, ctrl, rec]
     c = Client(int(env["ROS_DOMAIN_ID"]))
     rows = []

@@ -41,4 +41,4 @@ controller:
     loop:
       gc_mode: freeze
       switch_interval_us: 500.0  # GIL hand-over: validation in the I/O thread yields to the loop within 0.5 ms
-      thread_priority: 0         # realtime, opt-in: 40 = SCHED_FIFO for the loop thread (DDS receive threads 41), below the servo's 50 (bench: RTF 0.80-0.92, every message recorded); off by default: with it on, one CI run in six timed out waiting 10 s for the servo's diagnostics after a SIGSTOP attack (normal threads starved)
+      thread_priority: 0         # realtime: 0 = normal scheduling; 40 = SCHED_FIFO for the loop thread (DDS receive threads 41), below the servo's 50. make demo runs with 50/40/30 (demo --thread-priorities)

@@ -23,6 +23,7 @@ mujoco_servo:
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
     loop:
-      spin_margin_us: 150.0      # at normal priority sleeps wake late: spin the last 150 us before each deadline (20 is enough with thread_priority 50)
+      spin_margin_us: 150.0      # at normal priority sleeps wake late: spin the last 150 us before each deadline
+      fifo_spin_margin_us: 20.0  # the same under SCHED_FIFO (thread_priority granted): it wakes on time; 150 here starved the recorder (demo: 14-35 % recorded)
       gc_mode: freeze
-      thread_priority: 0         # realtime, opt-in: 50 = SCHED_FIFO for the 5 kHz loop (DDS receive threads 51); see controller.yaml for why it is off by default
+      thread_priority: 0         # realtime: 0 = normal scheduling; 50 = SCHED_FIFO for the 5 kHz loop (DDS receive threads 51); make demo runs with 50

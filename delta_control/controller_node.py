@@ -235,6 +235,7 @@ class ControllerNode(LoopNode):
         self._track_prev = None
         self._first_cmd_wall = None
         self._last_status = None
+        self._status_lock = threading.Lock()       # ~/status is published from two threads
         self.fault_wall_time = 0.0
         self._status_queue = collections.deque()
         self._mismatch = False
@@ -305,6 +306,10 @@ class ControllerNode(LoopNode):
             # alone would miss a TRACKING shorter than its period)
             self._last_reason = why
             self._transitions.append(f"{st}: {why}")
+            if self._status_open:
+                # published from the loop thread at once: its send time (the time a recorder
+                # logs) is the time of the change, however busy the executor thread is
+                self._flush_transitions()
         if st != self._last_state:
             if st == FAULT:
                 self.fault_wall_time = time.time()        # for measured detection times (bench)
@@ -786,15 +791,21 @@ class ControllerNode(LoopNode):
         self._status_open = True
         while self._status_queue:                 # rejections: every one is announced
             self.status_pub.publish(self._String(data=self._status_queue.popleft()))
-        while self._transitions:                  # and every state change, in order
-            text = self._transitions.popleft()
+        self._flush_transitions()                 # and every state change, in order
+        with self._status_lock:
+            text = f"{self.core.state}: {self.core.reason}"
             if text != self._last_status:
                 self._last_status = text
                 self.status_pub.publish(self._String(data=text))
-        text = f"{self.core.state}: {self.core.reason}"
-        if text != self._last_status:
-            self._last_status = text
-            self.status_pub.publish(self._String(data=text))
+
+    def _flush_transitions(self) -> None:
+        """Publish the queued state changes in order (loop or executor thread)."""
+        with self._status_lock:
+            while self._transitions:
+                text = self._transitions.popleft()
+                if text != self._last_status:
+                    self._last_status = text
+                    self.status_pub.publish(self._String(data=text))
 
     def _publish_markers(self):
         from .markers import robot_markers

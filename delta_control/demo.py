@@ -22,6 +22,9 @@ import numpy as np
 # realtime: the sim waits while the newest command is older than this many periods (1.2 ms):
 # 6 against 3 took the demo's real-time factor from 0.68-0.70 to 0.82 (A/B, recorder on)
 DEFAULT_PACE = 6
+# SCHED_FIFO priorities of the servo's loop, the controller's loop and the recorder's writer in
+# realtime (the nodes' own defaults are 0, normal scheduling); shared with bench.soak
+DEFAULT_THREAD_PRIORITIES = (50, 40, 30)
 
 
 def say(msg: str) -> None:
@@ -147,10 +150,25 @@ def main(argv=None) -> int:
                     help="realtime: the sim waits while the newest command is older than this many periods "
                          "(0 = never, like hardware: a starved controller then leaves the drives on the last torque; "
                          "unpaced soak minutes on this 2-core host: 6.3-10.3 mm RMS, 128-239 mm max; default %(default)s)")
+    ap.add_argument("--thread-priorities", default=",".join(map(str, DEFAULT_THREAD_PRIORITIES)),
+                    metavar="SERVO,CONTROLLER,RECORDER",
+                    help="realtime: SCHED_FIFO priorities of the servo's loop, the controller's loop and the "
+                         "recorder's writer (their DDS receive threads one above; the servo must be highest); "
+                         "0,0,0 = normal scheduling, as the nodes' own defaults; a host that refuses FIFO gets a "
+                         "warning and normal scheduling (default %(default)s)")
     ap.add_argument("--timeout-ms", type=float, default=None,
                     help="override the controller's feedback_timeout and the drives' command_timeout")
     args = ap.parse_args(argv)
     import math
+    try:
+        prio = [int(x) for x in args.thread_priorities.split(",")]
+        if len(prio) != 3 or not all(0 <= x <= 98 for x in prio):
+            raise ValueError
+    except ValueError:
+        ap.error(f"--thread-priorities {args.thread_priorities!r}: three integers in [0, 98], e.g. 50,40,30")
+    if prio[0] and not (prio[0] > prio[1] and prio[0] > prio[2]):
+        ap.error(f"--thread-priorities {args.thread_priorities}: the servo's must be the highest "
+                 "(the controller and the recorder answer it)")
     for name, val, lo, hi in (("--cycles", args.cycles, 1, 1000), ("--pace", args.pace, 0, 1000),
                               ("--timeout-ms", args.timeout_ms, 1.0, 10000.0),
                               ("--spin-margin-us", args.spin_margin_us, 0.0, 200.0)):
@@ -174,6 +192,10 @@ def main(argv=None) -> int:
     if args.mode == "realtime" and args.pace:
         overrides_s["pace_to_commands"] = args.pace
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
+    rec_prio = []
+    if args.mode == "realtime":
+        overrides_s["loop.thread_priority"], overrides_c["loop.thread_priority"] = prio[0], prio[1]
+        rec_prio = ["--priority", str(prio[2])]
     # the watchdogs are the shipped ones (config/*.yaml), measured to hold here (make soak)
     timeout_ms = args.timeout_ms
     spin = args.spin_margin_us
@@ -197,7 +219,7 @@ def main(argv=None) -> int:
     try:
         # every process starts inside try/finally: whatever fails, they are all stopped
         procs.append(Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
-                                           "--stats", str(out / "recorder_counts.json")], env, logs))
+                                           "--stats", str(out / "recorder_counts.json"), *rec_prio], env, logs))
         procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
         procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c))
         client = Client()

@@ -74,7 +74,11 @@ def _build(node, ros):
             fault_action=ros.choice(node, "drive.fault_action", d.fault_action, ("brake", "coast")))
     except ValueError as e:
         raise ParameterError(str(e)) from None
-    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0),
+    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0, 190.0,
+                                                 description="us spun before each deadline at normal priority"),
+                       fifo_spin_margin_us=ros.number(node, "loop.fifo_spin_margin_us", 20.0, 0.0, 190.0,
+                                                      description="us spun before each deadline when "
+                                                                  "loop.thread_priority was granted"),
                        gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
                        sched_fifo=ros.number(node, "loop.thread_priority", 0, 0, 99, integer=True,
                                              description="SCHED_FIFO priority of the 5 kHz loop thread "

@@ -93,6 +93,8 @@ class LoopStats:
 @dataclass
 class LoopOptions:
     spin_margin_us: float = 20.0      # busy-wait this long before each deadline (0 = sleep only)
+    fifo_spin_margin_us: float | None = None   # the same when SCHED_FIFO was granted (None = spin_margin_us):
+                                               # a real-time thread wakes on time and need not spin long
     timer_slack_ns: int = 1           # prctl timer slack for the loop thread (0 = leave as is)
     gc_mode: str = "freeze"           # "default" | "freeze" (freeze startup objects, raise thresholds) | "disable"
     switch_interval_us: float = 0.0   # sys.setswitchinterval (0 = leave CPython's 5 ms)
@@ -104,6 +106,8 @@ class LoopOptions:
             raise ValueError(f"loop.gc_mode: default|freeze|disable, got {self.gc_mode!r}")
         if self.spin_margin_us < 0:
             raise ValueError("loop.spin_margin_us must be >= 0")
+        if self.fifo_spin_margin_us is not None and self.fifo_spin_margin_us < 0:
+            raise ValueError("loop.fifo_spin_margin_us must be >= 0")
 
 
 def apply_interpreter_options(o: LoopOptions) -> None:
@@ -116,6 +120,11 @@ def apply_interpreter_options(o: LoopOptions) -> None:
         gc.disable()
     if o.switch_interval_us > 0:
         sys.setswitchinterval(o.switch_interval_us * 1e-6)
+
+
+def is_fifo() -> bool:
+    """The calling thread runs under SCHED_FIFO."""
+    return os.sched_getscheduler(0) == os.SCHED_FIFO
 
 
 def apply_thread_options(o: LoopOptions) -> list[str]:
@@ -189,7 +198,11 @@ class DeadlineLoop:
     def run(self) -> None:
         """The loop body (call in the thread that should own it)."""
         self._setup_thread()
-        period, margin = self.period_ns, int(self.opt.spin_margin_us * 1e3)
+        margin_us = self.opt.spin_margin_us
+        if self.opt.fifo_spin_margin_us is not None and is_fifo():
+            margin_us = self.opt.fifo_spin_margin_us
+        self.spin_margin_us = margin_us
+        period, margin = self.period_ns, int(margin_us * 1e3)
         stats, work, stop = self.stats, self.work, self._stop
         sleep = time.sleep
         deadline = _now() + period

@@ -84,3 +84,17 @@ def test_a_host_that_refuses_sched_fifo_gets_a_note_and_normal_priority(monkeypa
 def test_priority_zero_changes_nothing():
     box = _in_thread(lambda: apply_thread_options(LoopOptions(sched_fifo=0, timer_slack_ns=0, gc_mode="default")))
     assert box["r"] == [] and box["policy"] == os.SCHED_OTHER
+
+
+def test_the_fifo_spin_margin_applies_only_where_fifo_was_granted(monkeypatch):
+    """A real-time thread wakes on time and spins 20 us; a normal one keeps its longer margin."""
+    def margin(opts):
+        loop = rt_loop.DeadlineLoop(1e-3, lambda _t: None, opts)
+        loop.start()
+        loop.stop()
+        return loop.spin_margin_us
+    base = dict(spin_margin_us=150.0, fifo_spin_margin_us=20.0, timer_slack_ns=0, gc_mode="default")
+    assert margin(LoopOptions(sched_fifo=0, **base)) == 150.0
+    assert margin(LoopOptions(sched_fifo=30, **base)) == (20.0 if _fifo_permitted() else 150.0)
+    monkeypatch.setattr(rt_loop.os, "sched_setscheduler", lambda *_a: (_ for _ in ()).throw(PermissionError(1, "no")))
+    assert margin(LoopOptions(sched_fifo=30, **base)) == 150.0

@@ -198,3 +198,13 @@ def test_demo_interrupted_stops_everything_and_still_closes_the_bag(tmp_path):
     assert "closed" in (tmp_path / "logs" / "bag_recorder.log").read_text()
     for name in ("controller", "mujoco_servo"):
         assert "stopped" in (tmp_path / "logs" / f"{name}.log").read_text()   # clean shutdowns, no kills
+
+
+@pytest.mark.parametrize("value,why", [("50,40", "three integers"), ("50,x,30", "three integers"),
+                                       ("30,40,20", "the servo's must be the highest"),
+                                       ("99,40,30", "three integers")])
+def test_demo_refuses_bad_thread_priorities_before_starting_anything(tmp_path, value, why):
+    r = subprocess.run([PY, "-m", "delta_control.cli", "demo", "--thread-priorities", value, "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--thread-priorities" in r.stderr and why in r.stderr, r.stderr
+    assert not (tmp_path / "logs").exists()
