@@ -203,6 +203,14 @@ def main(argv=None) -> int:
         overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
     if spin is not None:
         overrides_s["loop.spin_margin_us"] = spin
+    empty_rtf = None
+    if args.mode == "realtime":
+        # the host's own limit in this run: the servo's deadline loop with no work, 2 s
+        from .rt_loop import LoopOptions, empty_loop_baseline
+        st = empty_loop_baseline(1.0 / 5000, 2.0, LoopOptions(spin_margin_us=150.0, fifo_spin_margin_us=20.0,
+                                                              sched_fifo=prio[0], gc_mode="default"))
+        empty_rtf = st["rate_hz"] / st["target_hz"]
+        say(f"empty 5 kHz deadline loop on this host now: {st['rate_hz']:.0f} Hz (real-time factor {empty_rtf:.2f})")
     # Ctrl-C / SIGTERM: our own handling (rclpy's would pull the context away mid-spin)
     from rclpy.signals import SignalHandlerOptions
 
@@ -247,17 +255,17 @@ def main(argv=None) -> int:
         say(f"FAILED: {e}")
     finally:
         diag = dict(client.diag) if client is not None else {}
-        try:
-            if client is not None:
-                client.node.destroy_node()
-            rclpy.shutdown()
-        except Exception:
-            pass
         for p in procs[:0:-1]:                         # the publishers first (controller, servo) ...
             p.stop(signal.SIGINT)
         time.sleep(0.3)
         if procs:
             procs[0].stop(signal.SIGINT, timeout=30.0)  # ... then the recorder closes the bag
+        try:                                           # our node last: a node leaving the graph made the
+            if client is not None:                     # recorder miss 265 ms of the 5 kHz topics
+                client.node.destroy_node()
+            rclpy.shutdown()
+        except Exception:
+            pass
     if interrupted:
         return 130
     cl, sl = procs[2].log(), procs[1].log()
@@ -280,12 +288,19 @@ def main(argv=None) -> int:
     s["joint_feedback_recorded_after_first_command"] = fb_rec
     s["bag_messages_published"] = published_cmd + published_fb
     s["bag_messages_recorded"] = s["effort_command_recorded"] + fb_rec
+    rtf = s.get("servo", {}).get("real_time_factor")
+    if empty_rtf and isinstance(rtf, (int, float)):
+        s["empty_loop_real_time_factor"] = empty_rtf
+        s["servo_rtf_vs_empty_loop"] = rtf / empty_rtf
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str))
     from .report import markdown
     (out / "summary.md").write_text(markdown(s) + "\n")
     say(f"5 kHz topics: published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']} "
         f"(effort_command {published_cmd} / {s['effort_command_recorded']}, joint_feedback after the first "
         f"command {published_fb} / {fb_rec})")
+    if "servo_rtf_vs_empty_loop" in s:
+        say(f"servo real-time factor {s['servo']['real_time_factor']:.2f} = {s['servo_rtf_vs_empty_loop']:.2f} of the "
+            f"empty loop's {empty_rtf:.2f}; {s['fresh_periods_pct']:.0f} % of the periods answer the previous feedback")
     say(f"summary: {out / 'summary.md'}, plots in {out}")
     return code or rc
 

@@ -2,12 +2,13 @@
 graph names, diagnostics, and the spin/exit wrapper.
 
 QoS (documented in README):
-  * hot topics (effort command, joint feedback, 5 kHz): publishers RELIABLE, KEEP_LAST 1000
-    (200 ms), so a reliable reader (lockstep, a recorder) can subscribe and have a sample it
-    missed during a stall of up to 200 ms sent again; realtime readers take BEST_EFFORT and only
+  * hot topics (effort command, joint feedback, 5 kHz): publishers RELIABLE, KEEP_LAST 5000
+    (1 s), so a reliable reader (lockstep, a recorder) can subscribe and have a sample it missed
+    during a stall of up to 1 s sent again (a node leaving the graph stalled the recorder's
+    reception for 265 ms); realtime readers take BEST_EFFORT and only
     the newest sample; lockstep readers take RELIABLE (a lost sample would stall lockstep).
   * state topics (/joint_states, ~/reference, platform, error, 1 kHz; /clock): RELIABLE,
-    KEEP_LAST 200 (200 ms at 1 kHz), for the same reason.
+    KEEP_LAST 1000 (1 s at 1 kHz), for the same reason.
   * ~/status and /delta/servo/drive_state: publishers RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 50, so
     a recorder that missed a brief state can have it again; readers that want only the current
     state subscribe with depth 1 (LATCHED) and late joiners get the newest.
@@ -24,10 +25,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .params import DeltaParams, ParameterError, default_config_path, robot_section
 
-HOT_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+HOT_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 HOT_SUB_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 HOT_SUB_LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
-STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE)
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
