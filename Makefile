@@ -28,10 +28,10 @@ soak: venv
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-64} $(VPY) -m bench.soak $(or $(MINUTES),10)
 
 validate: venv
-	$(VPY) -m delta_control.cli validate --out out
+	$(VPY) -m delta_control.tools.cli validate --out out
 
 demo: venv
-	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(VPY) -m delta_control.cli demo --out out $(if $(MODE),--mode $(MODE),)
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(VPY) -m delta_control.tools.cli demo --out out $(if $(MODE),--mode $(MODE),)
 
 clean:
 	rm -rf build install log out .pytest_cache

@@ -24,11 +24,11 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "delta-control = delta_control.cli:main",
-            "mujoco_servo = delta_control.mujoco_servo_node:main",
-            "controller = delta_control.controller_node:main",
-            "trajectory_publisher = delta_control.trajectory_publisher:main",
-            "bag_recorder = delta_control.bag_recorder:main",
+            "delta-control = delta_control.tools.cli:main",
+            "mujoco_servo = delta_control.ros.mujoco_servo_node:main",
+            "controller = delta_control.ros.controller_node:main",
+            "trajectory_publisher = delta_control.tools.trajectory_publisher:main",
+            "bag_recorder = delta_control.tools.bag_recorder:main",
         ],
     },
 )

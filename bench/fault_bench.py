@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from delta_control.launch import config, ros_env, start_node
-from delta_control.msgs import cartesian_trajectory_msg
-from delta_control.trajectory import paper_line
+from delta_control.tools.launch import config, ros_env, start_node
+from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.control.trajectory import paper_line
 
 from .common import table
 from .loop_bench import Client, f
@@ -100,7 +100,7 @@ def _watch(c):
     from geometry_msgs.msg import PointStamped
     from sensor_msgs.msg import JointState
 
-    from delta_control.ros_common import LATCHED
+    from delta_control.ros.common import LATCHED
     w = {"v": [], "p": [], "drive": []}
     c.node.create_subscription(JointState, "/joint_states", lambda m: w["v"].append(np.abs(m.velocity).max()), 1000)
     c.node.create_subscription(PointStamped, "/delta/servo/platform_position",

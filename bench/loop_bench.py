@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from delta_control.launch import Proc, ros_env
-from delta_control.rt_loop import LoopOptions, empty_loop_baseline
+from delta_control.tools.launch import Proc, ros_env
+from delta_control.control.rt_loop import LoopOptions, empty_loop_baseline
 
 from .common import table
 
@@ -109,7 +109,8 @@ SERVO, CTRL = "delta_control: servo drives", "delta_control: controller"
 
 def _node(tree: Path, name, module, env, logs, overrides):
     cfg = tree / "config"
-    cmd = [sys.executable, "-m", f"delta_control.{module}", "--ros-args", "--params-file", str(cfg / "delta.yaml"),
+    pkg = "delta_control.ros" if (tree / "delta_control" / "ros").is_dir() else "delta_control"   # an older tree is flat
+    cmd = [sys.executable, "-m", f"{pkg}.{module}", "--ros-args", "--params-file", str(cfg / "delta.yaml"),
            "--params-file", str(cfg / ("servo.yaml" if "servo" in module else "controller.yaml"))]
     node = "mujoco_servo" if "servo" in module else "controller"
     for k, v in overrides.items():
@@ -133,11 +134,11 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
         servo_ov.update({"pace_to_commands": 1, "loop.spin_margin_us": 20.0})
         ctrl_ov.update({"loop.spin_margin_us": 20.0})
     elif design == "feedback-paced":
-        from delta_control.demo import DEFAULT_PACE
+        from delta_control.tools.demo import DEFAULT_PACE
         servo_ov.update({"pace_to_commands": DEFAULT_PACE})          # make demo's setting
     procs = []
     if recorder:
-        procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
+        procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(tmp / "bag"),
                                        "--topics", "/delta/servo/joint_feedback", "/delta/servo/effort_command",
                                        "--stats", str(tmp / "counts.json")], env, tmp))
     servo = _node(REPO, "servo", "mujoco_servo_node", env, tmp, servo_ov)     # the same servo (it measures)
@@ -163,8 +164,8 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
         # the 7 m/s lines, realtime
         from geometry_msgs.msg import PointStamped
 
-        from delta_control.msgs import cartesian_trajectory_msg
-        from delta_control.trajectory import paper_line
+        from delta_control.ros.msgs import cartesian_trajectory_msg
+        from delta_control.control.trajectory import paper_line
         goal = c.node.create_publisher(PointStamped, "/controller/goal", 10)
         c.spin(0.3)
         for axis in ("x", "y"):
@@ -200,11 +201,11 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
 
 def lockstep_lines():
     """The same lines in deterministic lockstep, in one process (the reference)."""
-    from delta_control.control import ControllerConfig, ControllerCore
-    from delta_control.lockstep import LockstepRunner
-    from delta_control.model import DeltaRobot
-    from delta_control.servo_sim import DeltaSim, DriveConfig
-    from delta_control.trajectory import paper_line
+    from delta_control.control.core import ControllerConfig, ControllerCore
+    from delta_control.sim.lockstep import LockstepRunner
+    from delta_control.model.robot import DeltaRobot
+    from delta_control.sim.servo_sim import DeltaSim, DriveConfig
+    from delta_control.control.trajectory import paper_line
     R = DeltaRobot()
     res = {}
     for axis in ("x", "y"):

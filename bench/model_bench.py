@@ -5,8 +5,8 @@ import time
 import mujoco
 import numpy as np
 
-from delta_control.mjcf import MjDelta
-from delta_control.model import DeltaRobot
+from delta_control.sim.mjcf import MjDelta
+from delta_control.model.robot import DeltaRobot
 
 from .common import machine, per_call_us, table
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from delta_control.demo import DEFAULT_PACE, DEFAULT_THREAD_PRIORITIES
-from delta_control.launch import Proc, config, ros_env, start_node
-from delta_control.msgs import cartesian_trajectory_msg
-from delta_control.trajectory import pick_and_place
+from delta_control.tools.demo import DEFAULT_PACE, DEFAULT_THREAD_PRIORITIES
+from delta_control.tools.launch import Proc, config, ros_env, start_node
+from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.control.trajectory import pick_and_place
 
 from .common import table
 from .loop_bench import Client, f, proc_cpu
@@ -44,7 +44,7 @@ def main(argv) -> int:
                         "loop.thread_priority": prio[0]})
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
                       {"diagnostics_rate": 1.0, "loop.thread_priority": prio[1]})
-    rec = Proc("recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(tmp / "bag"),
+    rec = Proc("recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(tmp / "bag"),
                             "--priority", str(prio[2])], env, tmp)
     procs = [servo, ctrl, rec]
     c = Client(int(env["ROS_DOMAIN_ID"]))

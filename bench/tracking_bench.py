@@ -2,12 +2,12 @@
 variant (payload 0.5 kg): pid vs pid_ff vs computed_torque with the same gains."""
 import numpy as np
 
-from delta_control.control import ControllerConfig, ControllerCore
-from delta_control.lockstep import LockstepRunner
-from delta_control.model import DeltaRobot
-from delta_control.params import DeltaParams
-from delta_control.servo_sim import DeltaSim, DriveConfig
-from delta_control.trajectory import paper_line, pick_and_place
+from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.sim.lockstep import LockstepRunner
+from delta_control.model.robot import DeltaRobot
+from delta_control.model.params import DeltaParams
+from delta_control.sim.servo_sim import DeltaSim, DriveConfig
+from delta_control.control.trajectory import paper_line, pick_and_place
 
 from .common import table
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
-from delta_control.launch import config, ros_env, start_node
+from delta_control.tools.launch import config, ros_env, start_node
 
 _domain = itertools.count(int(os.environ.get("DELTA_TEST_DOMAIN_BASE", "120")) + (os.getpid() % 20) * 5)
 

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from delta_control.control import FAULT, HOLD, IDLE, TRACKING, ControllerConfig, ControllerCore
-from delta_control.lockstep import LockstepRunner
-from delta_control.model import DeltaRobot
-from delta_control.pid import JointPID, PidGains
-from delta_control.servo_sim import DeltaSim, DriveConfig
-from delta_control.trajectory import paper_line
+from delta_control.control.core import FAULT, HOLD, IDLE, TRACKING, ControllerConfig, ControllerCore
+from delta_control.sim.lockstep import LockstepRunner
+from delta_control.model.robot import DeltaRobot
+from delta_control.control.pid import JointPID, PidGains
+from delta_control.sim.servo_sim import DeltaSim, DriveConfig
+from delta_control.control.trajectory import paper_line
 
 ROBOT = DeltaRobot()
 P = ROBOT.params
@@ -227,7 +227,7 @@ def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
 
 
 def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dropped():
-    from delta_control.control import STARTING, DriveReport, DriveState
+    from delta_control.control.core import STARTING, DriveReport, DriveState
     sim, core, run = make()
     t, p, v, a = paper_line("x").sample_uniform(1000)
     ref = core.prepare_goal(np.array(P.home) + [0.01, 0, 0], start=sim.t)     # validated now ...
@@ -245,7 +245,7 @@ def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dr
 
 
 def test_drives_that_never_confirm_fault_the_enable():
-    from delta_control.control import STARTING
+    from delta_control.control.core import STARTING
     sim = DeltaSim(P, "full", DriveConfig())
     core = ControllerCore(ROBOT, ControllerConfig(drive_enable_timeout=0.05))
     fb = sim.feedback()
@@ -260,7 +260,7 @@ def test_drives_that_never_confirm_fault_the_enable():
 
 def test_enable_outside_the_usable_workspace_retreats_into_it_without_a_jump():
     start = np.array([0.0, 0.0, 0.5616])                       # arms nearly stretched, inside the stops
-    from delta_control.kinematics import REASONS, workspace_check
+    from delta_control.model.kinematics import REASONS, workspace_check
     assert REASONS[workspace_check(P, start[None])[0][0]] == "serial_singularity"
     sim, core, run = make(home=start)
     assert core.state == TRACKING and "retreat" in core.reason

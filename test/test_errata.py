@@ -2,8 +2,8 @@
 check, the corrected form (what the code uses) passes it."""
 import numpy as np
 
-from delta_control import kinematics as kin
-from delta_control.model import DeltaRobot
+from delta_control.model import kinematics as kin
+from delta_control.model.robot import DeltaRobot
 
 ROBOT = DeltaRobot()
 P = ROBOT.params

@@ -1,22 +1,41 @@
-"""The package's imports form no cycle, function-level (lazy) imports included, imports for
-annotations only (``if TYPE_CHECKING:``) excepted: params <-> kinematics had one."""
+"""The package's layers and imports: every module lives in one layer, imports point down the
+layer order only, and they form no cycle (function-level imports included, imports for
+annotations only (``if TYPE_CHECKING:``) excepted: params <-> kinematics had one)."""
 import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "delta_control"
+LAYERS = ("model", "control", "sim", "ros", "tools")        # each may import the ones before it
+
+
+def _module(f: Path) -> str:
+    return ".".join(f.relative_to(PKG).with_suffix("").parts)
 
 
 def _graph():
+    """module ('layer.name') -> the package modules it imports."""
     g = {}
-    for f in PKG.glob("*.py"):
+    for f in PKG.rglob("*.py"):
+        if f.name == "__init__.py":
+            continue
+        me = _module(f)
         tree = ast.parse(f.read_text())
         skip = {id(n) for b in ast.walk(tree) if isinstance(b, ast.If) and ast.unparse(b.test) == "TYPE_CHECKING"
                 for n in ast.walk(b)}
         deps = set()
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1 and id(node) not in skip:
-                deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
-        g[f.stem] = deps - {f.stem}
+            if isinstance(node, ast.ImportFrom) and id(node) not in skip:
+                if node.level:
+                    mod = me.split(".")[:-node.level] + (node.module.split(".") if node.module else [])
+                elif node.module and node.module.split(".")[0] == "delta_control":
+                    mod = node.module.split(".")[1:]
+                else:
+                    continue
+                if len(mod) == 2:
+                    deps.add(".".join(mod))
+                else:                               # from . import a, b  /  from ..layer import a
+                    deps |= {".".join(mod + [a.name]) for a in node.names}
+        g[me] = deps - {me}
     return g
 
 
@@ -36,10 +55,26 @@ def _cycle(g):
     return None
 
 
+def test_every_module_lives_in_a_layer():
+    top = sorted(f.name for f in PKG.glob("*.py"))
+    assert top == ["__init__.py"], top
+    g = _graph()
+    assert len(g) > 20 and all(m.split(".")[0] in LAYERS for m in g), sorted(g)
+    assert all(d in g for deps in g.values() for d in deps), "an import names a module that does not exist"
+
+
+def test_imports_point_down_the_layers_only():
+    up = [(m, d) for m, deps in _graph().items() for d in deps
+          if LAYERS.index(d.split(".")[0]) > LAYERS.index(m.split(".")[0])]
+    assert not up, up
+
+
 def test_no_import_cycle():
     assert _cycle(_graph()) is None, " -> ".join(_cycle(_graph()))
 
 
-def test_the_cycle_finder_finds_one():
+def test_the_checks_find_what_they_look_for():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+    g = _graph()
+    assert "model.kinematics" in g["control.core"] and "model.params" in g["model.kinematics"] | g["model.dynamics"]

@@ -3,7 +3,7 @@ a virtual-work derivation written here from scratch, and energy balance."""
 import numpy as np
 import pytest
 
-from delta_control.model import DeltaRobot, WorkspaceError
+from delta_control.model.robot import DeltaRobot, WorkspaceError
 
 ROBOT = DeltaRobot()
 P = ROBOT.params

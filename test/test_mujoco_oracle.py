@@ -3,11 +3,11 @@ implementation of the same mechanics: its own mass matrix, bias forces and const
 import numpy as np
 import pytest
 
-from delta_control import kinematics as kin
-from delta_control.mjcf import MjDelta, build_mjcf
-from delta_control.model import DeltaRobot
-from delta_control.trajectory import paper_line
-from delta_control.validate import fig5, mujoco_torques
+from delta_control.model import kinematics as kin
+from delta_control.sim.mjcf import MjDelta, build_mjcf
+from delta_control.model.robot import DeltaRobot
+from delta_control.control.trajectory import paper_line
+from delta_control.tools.validate import fig5, mujoco_torques
 
 ROBOT = DeltaRobot()
 P = ROBOT.params

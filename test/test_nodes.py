@@ -11,9 +11,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from delta_control.launch import config, node_cmd, ros_env
-from delta_control.msgs import cartesian_trajectory_msg
-from delta_control.trajectory import paper_line
+from delta_control.tools.launch import config, node_cmd, ros_env
+from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.control.trajectory import paper_line
 
 
 def bring_up(rig, mode="lockstep", **ctrl):
@@ -48,7 +48,7 @@ def test_every_state_change_reaches_the_status_topic_however_brief(rig):
     """Goals of 1 um take 5 ms of sim time (~20 ms of lockstep), less than the 50 ms status period: each
     one still shows TRACKING, then HOLD: trajectory finished, in that order."""
     from geometry_msgs.msg import PointStamped
-    from delta_control.params import DeltaParams
+    from delta_control.model.params import DeltaParams
     bring_up(rig)
     goal = rig.publisher(PointStamped, "/controller/goal")
     rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
@@ -181,7 +181,7 @@ def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
 
 def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
     from trajectory_msgs.msg import JointTrajectory
-    from delta_control.msgs import joint_trajectory_msg
+    from delta_control.ros.msgs import joint_trajectory_msg
     bring_up(rig, mode="lockstep")
     pub = rig.publisher(JointTrajectory, "/controller/joint_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 10, "joint trajectory subscriber")

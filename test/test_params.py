@@ -4,7 +4,7 @@ import textwrap
 import pytest
 import yaml
 
-from delta_control.params import DeltaParams, ParameterError, default_config_path
+from delta_control.model.params import DeltaParams, ParameterError, default_config_path
 
 
 def write(tmp_path, robot: dict):

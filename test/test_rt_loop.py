@@ -4,8 +4,8 @@ import ctypes
 import os
 import threading
 
-from delta_control import rt_loop
-from delta_control.rt_loop import LoopOptions, apply_thread_options, raise_receive_threads
+from delta_control.control import rt_loop
+from delta_control.control.rt_loop import LoopOptions, apply_thread_options, raise_receive_threads
 
 PR_SET_NAME = 15
 

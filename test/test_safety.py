@@ -15,9 +15,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from delta_control.msgs import cartesian_trajectory_msg
-from delta_control.ros_common import LATCHED
-from delta_control.trajectory import paper_line
+from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.ros.common import LATCHED
+from delta_control.control.trajectory import paper_line
 
 SERVO_DIAG = "delta_control: servo drives"
 
@@ -247,7 +247,7 @@ P_HOME = (0.0, 0.0, 0.32)
 
 # ------------------------------------------------------------------ 7. bad input ends cleanly
 def _run_node(module, *args):
-    from delta_control.launch import node_cmd, ros_env
+    from delta_control.tools.launch import node_cmd, ros_env
     return subprocess.run(node_cmd(module) + list(args), env=ros_env(198), capture_output=True, text=True, timeout=60)
 
 

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from delta_control.model import DeltaRobot
-from delta_control.servo_sim import DISABLED, ENABLED, FAULT, DeltaSim, DriveConfig
-from delta_control.trajectory import paper_line
+from delta_control.model.robot import DeltaRobot
+from delta_control.sim.servo_sim import DISABLED, ENABLED, FAULT, DeltaSim, DriveConfig
+from delta_control.control.trajectory import paper_line
 
 ROBOT = DeltaRobot()
 P = ROBOT.params

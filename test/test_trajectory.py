@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from delta_control.trajectory import (CircleTrajectory, SCurve, Trapezoid, hermite_sample, load_waypoints,
+from delta_control.control.trajectory import (CircleTrajectory, SCurve, Trapezoid, hermite_sample, load_waypoints,
                                       paper_line, pick_and_place, ruckig_move, waypoints)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from delta_control.launch import ros_env
+from delta_control.tools.launch import ros_env
 
 PY = sys.executable
 REPO = Path(__file__).resolve().parents[1]
@@ -22,8 +22,8 @@ def pump(rig, seconds, n_per_topic_rate=5000):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from delta_control.ros_common import HOT_PUB
-    from delta_control.rt_loop import DeadlineLoop
+    from delta_control.ros.common import HOT_PUB
+    from delta_control.control.rt_loop import DeadlineLoop
     p1 = rig.node.create_publisher(JointState, "/delta/servo/joint_feedback", HOT_PUB)
     p2 = rig.node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", HOT_PUB)
     rig.wait(lambda: p1.get_subscription_count() and p2.get_subscription_count(), 15, "the recorder")
@@ -45,7 +45,7 @@ def pump(rig, seconds, n_per_topic_rate=5000):
 
 
 def recorder(rig, out, extra=()):
-    cmd = [PY, "-m", "delta_control.bag_recorder", "-o", str(out), "--topics", "/delta/servo/joint_feedback",
+    cmd = [PY, "-m", "delta_control.tools.bag_recorder", "-o", str(out), "--topics", "/delta/servo/joint_feedback",
            "/delta/servo/effort_command", *extra]
     return subprocess.Popen(cmd, env=rig.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -83,7 +83,7 @@ def test_recorder_killed_with_sigkill_loses_at_most_one_second(rig, tmp_path):
     rec.kill()
     rec.wait()
     assert not (bag / "metadata.yaml").exists()        # no clean close happened
-    r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "--recover", str(bag)], capture_output=True,
+    r = subprocess.run([PY, "-m", "delta_control.tools.bag_recorder", "--recover", str(bag)], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     pos, _ = read_positions(tmp_path / "bag_recovered")
@@ -111,16 +111,16 @@ def test_a_full_disk_leaves_a_readable_bag_with_the_true_count(rig, tmp_path):
 
 def test_recorder_refuses_an_unwritable_or_existing_path(rig, tmp_path):
     for out, why in ((tmp_path / "missing_dir" / "bag", "does not exist"), (tmp_path, "exists")):
-        r = subprocess.run([PY, "-m", "delta_control.bag_recorder", "-o", str(out), "--duration", "1"],
+        r = subprocess.run([PY, "-m", "delta_control.tools.bag_recorder", "-o", str(out), "--duration", "1"],
                            env=rig.env, capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and why in r.stderr, r.stderr
 
 
 def test_trajectory_publisher_validates_before_publishing():
-    ok = subprocess.run([PY, "-m", "delta_control.trajectory_publisher", "--dry-run", "line", "--axis", "y"],
+    ok = subprocess.run([PY, "-m", "delta_control.tools.trajectory_publisher", "--dry-run", "line", "--axis", "y"],
                         capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0 and "joint 1 torque" in ok.stdout and "7.000 m/s" in ok.stdout
-    bad = subprocess.run([PY, "-m", "delta_control.trajectory_publisher", "--dry-run", "line", "--center", "0", "0",
+    bad = subprocess.run([PY, "-m", "delta_control.tools.trajectory_publisher", "--dry-run", "line", "--center", "0", "0",
                           "0.5"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 3 and "REJECTED" in bad.stderr and "not usable" in bad.stderr
 
@@ -147,7 +147,7 @@ def test_colcon_build_installs_the_executables(tmp_path):
 
 def test_demo_end_to_end_in_lockstep(tmp_path):
     env = ros_env(190 + os.getpid() % 9)
-    r = subprocess.run([PY, "-m", "delta_control.cli", "demo", "--mode", "lockstep", "--quick", "--cycles", "1",
+    r = subprocess.run([PY, "-m", "delta_control.tools.cli", "demo", "--mode", "lockstep", "--quick", "--cycles", "1",
                         "--out", str(tmp_path)], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     s = json.loads((tmp_path / "summary.json").read_text())
@@ -165,8 +165,8 @@ def test_demo_end_to_end_in_lockstep(tmp_path):
 
 def test_markers_draw_the_closed_chain_from_fk():
     from visualization_msgs.msg import Marker
-    from delta_control.markers import robot_markers
-    from delta_control.model import DeltaRobot
+    from delta_control.ros.markers import robot_markers
+    from delta_control.model.robot import DeltaRobot
     R = DeltaRobot()
     p = np.array([0.05, -0.03, 0.35])
     arr = robot_markers(R.params, R.inverse_kinematics(p), desired_path=[p, p + 0.01], actual_path=[p, p])
@@ -181,7 +181,7 @@ def test_markers_draw_the_closed_chain_from_fk():
 
 def test_demo_interrupted_stops_everything_and_still_closes_the_bag(tmp_path):
     env = ros_env(180 + os.getpid() % 9)
-    p = subprocess.Popen([PY, "-m", "delta_control.cli", "demo", "--mode", "lockstep", "--out", str(tmp_path)],
+    p = subprocess.Popen([PY, "-m", "delta_control.tools.cli", "demo", "--mode", "lockstep", "--out", str(tmp_path)],
                          env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen = ""
     t_end = time.monotonic() + 120
@@ -204,7 +204,7 @@ def test_demo_interrupted_stops_everything_and_still_closes_the_bag(tmp_path):
                                        ("30,40,20", "the servo's must be the highest"),
                                        ("99,40,30", "three integers")])
 def test_demo_refuses_bad_thread_priorities_before_starting_anything(tmp_path, value, why):
-    r = subprocess.run([PY, "-m", "delta_control.cli", "demo", "--thread-priorities", value, "--out", str(tmp_path)],
+    r = subprocess.run([PY, "-m", "delta_control.tools.cli", "demo", "--thread-priorities", value, "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--thread-priorities" in r.stderr and why in r.stderr, r.stderr
     assert not (tmp_path / "logs").exists()

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kinematics as kin
-from .params import DeltaParams
+from ..model import kinematics as kin
+from ..model.params import DeltaParams
 
 
 def robot_markers(P: DeltaParams, theta, desired_path=None, actual_path=None, frame: str = "delta_base", stamp=None):

@@ -24,7 +24,7 @@ import numpy as np
 
 
 def make_trajectory(args):
-    from . import trajectory as tj
+    from ..control import trajectory as tj
     if args.kind == "line":
         return tj.LineTrajectory(*_line_ends(args), tj.Trapezoid(args.length, args.vmax, args.amax)), "paper line"
     if args.kind == "scurve":
@@ -49,7 +49,7 @@ def _line_ends(args):
 
 def validate_offline(robot, cfg, t, p, v, a):
     """Validate like the controller would from HOLD at the trajectory's start.  Returns the Reference."""
-    from .control import ControllerCore, TrajectoryRejected
+    from ..control.core import ControllerCore, TrajectoryRejected
     if not np.isfinite(p[0]).all():
         raise TrajectoryRejected(f"start point {p[0]} is not finite")
     code, reason = robot.workspace_check(p[0])
@@ -126,7 +126,7 @@ _RANGES = {"rate": (0.0, 20000.0, False), "timeout": (0.0, 3600.0, False), "leng
 def _controller_setting(key):
     import yaml
 
-    from .params import default_config_path
+    from ..model.params import default_config_path
     doc = yaml.safe_load(default_config_path("controller.yaml").read_text())
     return doc["controller"]["ros__parameters"][key]
 
@@ -153,9 +153,9 @@ def main(argv=None) -> int:
     bad = check_numbers(args)
     if bad:
         ap.error(bad)                      # usage + the reason, exit code 2
-    from .control import ControllerConfig, TrajectoryRejected
-    from .model import DeltaRobot
-    from .params import DeltaParams, ParameterError
+    from ..control.core import ControllerConfig, TrajectoryRejected
+    from ..model.robot import DeltaRobot
+    from ..model.params import DeltaParams, ParameterError
     try:
         P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
         traj, name = make_trajectory(args)
@@ -195,7 +195,7 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import String
 
-    from .msgs import cartesian_trajectory_msg, joint_trajectory_msg
+    from ..ros.msgs import cartesian_trajectory_msg, joint_trajectory_msg
     rclpy.init(args=["trajectory_publisher", *ros_args])
     node = rclpy.create_node("trajectory_publisher")
     try:

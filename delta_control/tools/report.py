@@ -251,8 +251,8 @@ def render_robot(d, out: Path, params) -> str:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
-    from .mjcf import MjDelta
-    from .model import DeltaRobot
+    from ..sim.mjcf import MjDelta
+    from ..model.robot import DeltaRobot
     P = d["desired"]
     if len(P) < 3:
         return "no path"
@@ -280,7 +280,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--extra", default=None, help="JSON file whose keys are merged into the summary")
     args = ap.parse_args(argv)
-    from .params import DeltaParams
+    from ..model.params import DeltaParams
     bag_path = Path(args.bag)
     out = Path(args.out) if args.out else bag_path.parent
     out.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,7 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .params import DeltaParams, ParameterError, default_config_path, robot_section
+from ..model.params import DeltaParams, ParameterError, default_config_path, robot_section
 
 HOT_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 HOT_SUB_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)

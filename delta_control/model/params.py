@@ -27,9 +27,10 @@ class ParameterError(ValueError):
 
 
 def _package_share_candidates(filename: str) -> list[Path]:
-    here = Path(__file__).resolve().parent
+    pkg = Path(__file__).resolve().parent.parent              # delta_control/
+    here = pkg
     cands = [
-        here.parent / "config" / filename,                       # source tree / editable install
+        pkg.parent / "config" / filename,                        # source tree / editable install
         Path(sys.prefix) / "share" / "delta_control" / "config" / filename,
     ]
     # colcon install: <install>/delta_control/lib/pythonX.Y/site-packages/delta_control/

@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from .mjcf import MjDelta, SimSettings
-from .params import DeltaParams
+from ..model.params import DeltaParams
 
 DISABLED, ENABLED, FAULT = "disabled", "enabled", "fault"
 
@@ -217,7 +217,7 @@ class DeltaSim:
         self.t = 0.0
         self.steps = 0
         if home is not None:
-            from .model import DeltaRobot
+            from ..model.robot import DeltaRobot
             h = np.asarray(home, dtype=float)
             self.mj.set_configuration(DeltaRobot(params).inverse_kinematics(h), h)
         mujoco.mj_forward(m, self.data)

@@ -115,14 +115,14 @@ class Client:
     def trajectory(self, traj, rate: float = 1000.0, max_points: int = 2000) -> None:
         """Sampled at `rate`, or sparser where that would exceed the controller's max_points
         (the controller interpolates between points)."""
-        from .msgs import cartesian_trajectory_msg
+        from ..ros.msgs import cartesian_trajectory_msg
         rate = min(rate, (max_points - 1) / max(traj.duration, 1e-9))
         t, p, v, a = traj.sample_uniform(rate)
         self.traj_pub.publish(cartesian_trajectory_msg(t, p, v, a))
 
 
 def plan(cycles: int, quick: bool):
-    from .trajectory import paper_line, pick_and_place
+    from ..control.trajectory import paper_line, pick_and_place
     P_home = (0.0, 0.0, 0.32)
     segs = [("line x, 7 m/s", paper_line("x", center=P_home)),
             ("line y, 7 m/s", paper_line("y", center=P_home))]
@@ -206,7 +206,7 @@ def main(argv=None) -> int:
     empty_rtf = None
     if args.mode == "realtime":
         # the host's own limit in this run: the servo's deadline loop with no work, 2 s
-        from .rt_loop import LoopOptions, empty_loop_baseline
+        from ..control.rt_loop import LoopOptions, empty_loop_baseline
         st = empty_loop_baseline(1.0 / 5000, 2.0, LoopOptions(spin_margin_us=150.0, fifo_spin_margin_us=20.0,
                                                               sched_fifo=prio[0], gc_mode="default"))
         empty_rtf = st["rate_hz"] / st["target_hz"]
@@ -226,7 +226,7 @@ def main(argv=None) -> int:
     client = None
     try:
         # every process starts inside try/finally: whatever fails, they are all stopped
-        procs.append(Proc("bag_recorder", [sys.executable, "-m", "delta_control.bag_recorder", "-o", str(bag),
+        procs.append(Proc("bag_recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(bag),
                                            "--stats", str(out / "recorder_counts.json"), *rec_prio], env, logs))
         procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
         procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c))

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import dynamics as dyn
-from . import kinematics as kin
-from .mjcf import MjDelta
-from .params import DeltaParams
-from .trajectory import Trajectory, paper_line
+from ..model import dynamics as dyn
+from ..model import kinematics as kin
+from ..sim.mjcf import MjDelta
+from ..model.params import DeltaParams
+from ..control.trajectory import Trajectory, paper_line
 
 
 def mujoco_torques(sim: MjDelta, traj: Trajectory, t: np.ndarray, h: float = 5e-5):

@@ -28,18 +28,18 @@ import time
 
 import numpy as np
 
-from .control import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
-from .params import ParameterError
+from ..control.core import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
+from ..model.params import ParameterError
 from .wire import BlockingTake, encode_float64_array
 
 JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
 
 
 def _build(node, ros):
-    from .control import MODES, ControllerConfig
-    from .model import DeltaRobot
-    from .pid import PidGains
-    from .rt_loop import LoopOptions
+    from ..control.core import MODES, ControllerConfig
+    from ..model.robot import DeltaRobot
+    from ..control.pid import PidGains
+    from ..control.rt_loop import LoopOptions
     P = ros.declare_robot(node)
     d = ControllerConfig()
     gains = []
@@ -123,7 +123,7 @@ def _dur(d) -> float:
     return d.sec + d.nanosec * 1e-9
 
 
-from .ros_common import LoopNode
+from .common import LoopNode
 
 CMD_TOPIC = "/delta/servo/effort_command"
 DRIVE_STATE_TOPIC = "/delta/servo/drive_state"
@@ -141,8 +141,8 @@ class ControllerNode(LoopNode):
 
         from diagnostic_msgs.msg import DiagnosticStatus
 
-        from . import ros_common as ros
-        from .control import ControllerCore, DriveReport
+        from . import common as ros
+        from ..control.core import ControllerCore, DriveReport
         from .wire import publisher_gid
         self.rclpy, self.ros = rclpy, ros
         self.node = rclpy.create_node("controller")
@@ -473,7 +473,7 @@ class ControllerNode(LoopNode):
     def _setup_thread(self) -> None:
         from dataclasses import replace
 
-        from .rt_loop import apply_thread_options
+        from ..control.rt_loop import apply_thread_options
         realtime = self.shell["loop_mode"] == "realtime"      # lockstep: normal priority
         for note in apply_thread_options(self.opts if realtime else replace(self.opts, sched_fifo=0)):
             self.core.events.append(f"controller loop: {note}")
@@ -488,7 +488,7 @@ class ControllerNode(LoopNode):
         header.stamp if that is later (stamps are on the controller's clock: the servo's sim
         time).  A stamp further than max_start_delay from that clock is rejected: it is on
         another clock (wall time?) or a mistake, and the robot would wait for it silently."""
-        from .control import TrajectoryRejected
+        from ..control.core import TrajectoryRejected
         t = self.now + self.shell["start_lead"]
         st = header.stamp.sec + header.stamp.nanosec * 1e-9
         if st == 0:
@@ -502,7 +502,7 @@ class ControllerNode(LoopNode):
         return max(t, st)
 
     def _prepare(self, what, fn):
-        from .control import TrajectoryRejected
+        from ..control.core import TrajectoryRejected
         try:
             ref = fn()
         except TrajectoryRejected as e:
@@ -567,7 +567,7 @@ class ControllerNode(LoopNode):
 
     def _on_cartesian(self, msg):
         def fn():
-            from .control import TrajectoryRejected
+            from ..control.core import TrajectoryRejected
             if self.shell["loop_mode"] == "lockstep" and self.fb is None:
                 raise TrajectoryRejected("no feedback yet")
             if msg.header.frame_id not in ("", self.shell["base_frame"]):
@@ -597,7 +597,7 @@ class ControllerNode(LoopNode):
 
     def _on_joint(self, msg):
         def fn():
-            from .control import TrajectoryRejected
+            from ..control.core import TrajectoryRejected
             names = list(msg.joint_names)
             if sorted(names) != sorted(self.P.joint_names):
                 raise TrajectoryRejected(f"joint_names {names} must be {list(self.P.joint_names)} (any order)")
@@ -622,7 +622,7 @@ class ControllerNode(LoopNode):
 
     def _on_goal(self, msg):
         def fn():
-            from .control import TrajectoryRejected
+            from ..control.core import TrajectoryRejected
             if msg.header.frame_id not in ("", self.shell["base_frame"]):
                 raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not {self.shell['base_frame']!r}")
             return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell["start_lead"])
@@ -881,7 +881,7 @@ class ControllerNode(LoopNode):
 
 
 def main(argv=None) -> int:
-    from .ros_common import spin_node
+    from .common import spin_node
     return spin_node("controller", ControllerNode, argv)
 
 

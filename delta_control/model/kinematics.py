@@ -6,7 +6,7 @@ radially out).  Lengths in m, angles in rad, time in s.
 
 Arrays: a point batch ``p`` has shape (N, 3) (columns x, y, z); per-leg quantities have shape
 (N, 3) (column i = leg i).  Every function here takes batches; the lean single-sample path for
-the 1 kHz loop lives in :mod:`delta_control.fastpath` and is tested against this module.
+the 1 kHz loop lives in :mod:`delta_control.model.fastpath` and is tested against this module.
 
 Errata applied (see docs/paper_errata.md): Eq 6's ``u_3i`` is ``u_2i``; Eq 9 needs the
 leg-frame velocity ``R^T p_dot``, not the base-frame components.

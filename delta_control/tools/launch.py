@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from .params import default_config_path
+from ..model.params import default_config_path
 
 
 def ros_env(domain_id: int | None = None) -> dict:
@@ -28,7 +28,7 @@ NODE_NAMES = {"mujoco_servo_node": "mujoco_servo", "controller_node": "controlle
 def node_cmd(module: str, params_files=(), overrides: dict | None = None) -> list[str]:
     """Command line for a node; overrides are node-prefixed (-p node:key:=value) because a
     global -p loses to a node-specific entry of a parameter file."""
-    cmd = [sys.executable, "-m", f"delta_control.{module}", "--ros-args"]
+    cmd = [sys.executable, "-m", f"delta_control.ros.{module}", "--ros-args"]
     for f in (default_config_path("delta.yaml"), *params_files):
         cmd += ["--params-file", str(f)]
     node = NODE_NAMES.get(module)

@@ -44,13 +44,13 @@ import math
 
 import numpy as np
 
-from .params import ParameterError
+from ..model.params import ParameterError
 
 
 def _build(node, ros):
-    from .mjcf import SimSettings
-    from .rt_loop import LoopOptions
-    from .servo_sim import DeltaSim, DriveConfig
+    from ..sim.mjcf import SimSettings
+    from ..control.rt_loop import LoopOptions
+    from ..sim.servo_sim import DeltaSim, DriveConfig
     P = ros.declare_robot(node)
     mode = ros.choice(node, "mode", "realtime", ("realtime", "lockstep"), "realtime | lockstep")
     rate = ros.number(node, "rate", 5000, 1, 20000, integer=True, description="servo rate, Hz")
@@ -105,7 +105,7 @@ def _build(node, ros):
     return P, sim, cfg, opts
 
 
-from .ros_common import LoopNode
+from .common import LoopNode
 
 
 CMD_TOPIC = "/delta/servo/effort_command"
@@ -124,7 +124,7 @@ class ServoNode(LoopNode):
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import SetBool, Trigger
 
-        from . import ros_common as ros
+        from . import common as ros
         self.rclpy, self.ros = rclpy, ros
         self.node = rclpy.create_node("mujoco_servo", automatically_declare_parameters_from_overrides=False)
         self.log = self.node.get_logger()
@@ -510,7 +510,7 @@ class ServoNode(LoopNode):
 
     # ------------------------------------------------------------ lifecycle
     def start(self):
-        from .rt_loop import DeadlineLoop
+        from ..control.rt_loop import DeadlineLoop
         if self.cfg["mode"] == "realtime":
             self.loop = DeadlineLoop(self.cfg["period"], self._tick_realtime, self.opts, name="servo-loop").start()
             self._thread = self.loop._thread
@@ -525,7 +525,7 @@ class ServoNode(LoopNode):
 
 
 def main(argv=None) -> int:
-    from .ros_common import spin_node
+    from .common import spin_node
     return spin_node("mujoco_servo", ServoNode, argv)
 
 

@@ -19,8 +19,8 @@ def _validate(args) -> int:
 
 
 def _mjcf(args) -> int:
-    from .mjcf import SimSettings, build_mjcf
-    from .params import DeltaParams
+    from ..sim.mjcf import SimSettings, build_mjcf
+    from ..model.params import DeltaParams
     P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
     sys.stdout.write(build_mjcf(P, args.variant, SimSettings(timestep=args.timestep)))
     return 0
@@ -28,7 +28,7 @@ def _mjcf(args) -> int:
 
 def _forward(module: str, argv: list[str]) -> int:
     import importlib
-    return importlib.import_module(f"delta_control.{module}").main(argv)
+    return importlib.import_module(f"delta_control.tools.{module}").main(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     ts = getattr(args, "timestep", None)
     if ts is not None and not (0 < ts < 1):
         ap.error(f"--timestep {ts:g}: must be in (0, 1) s")
-    from .params import ParameterError
+    from ..model.params import ParameterError
     try:
         return args.fn(args)
     except ParameterError as e:              # one line, no traceback

@@ -128,7 +128,7 @@ class Recorder:
             # their bytes itself (no callback, no queue per message)
             self.subs.append(self.node.create_subscription(_import_msg(typename), topic, lambda _m: None, qos,
                                                            raw=True))
-        from .wire import SenderTake
+        from ..ros.wire import SenderTake
         self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096)) for t, sub in zip(self.topics, self.subs))
 
     def _call_writer(self, fn):
@@ -387,7 +387,7 @@ def main(argv=None) -> int:
         if args.priority:
             # the recorder must keep up with 5 kHz topics next to two real-time loops: its receive,
             # take and write threads run at real-time priority below theirs
-            from .rt_loop import raise_receive_threads
+            from ..control.rt_loop import raise_receive_threads
             _, notes = raise_receive_threads(min(99, args.priority + 1))
             try:
                 os.sched_setscheduler(rec.writer_thread_id, os.SCHED_FIFO, os.sched_param(args.priority))

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control import TRACKING, ControllerCore, DriveReport, DriveState
+from ..control.core import TRACKING, ControllerCore, DriveReport, DriveState
 from .servo_sim import DeltaSim
 
 

@@ -21,10 +21,10 @@ from enum import Enum
 
 import numpy as np
 
-from . import dynamics as dyn
-from . import kinematics as kin
-from .kinematics import REASONS, WorkspaceError
-from .model import DeltaRobot
+from ..model import dynamics as dyn
+from ..model import kinematics as kin
+from ..model.kinematics import REASONS, WorkspaceError
+from ..model.robot import DeltaRobot
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 

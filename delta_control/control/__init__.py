@@ -1,0 +1,1 @@
+"""Control, free of ROS: PID, trajectories, admission and the tick, deadline loops."""

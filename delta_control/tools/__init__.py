@@ -1,0 +1,1 @@
+"""User tools: trajectory publisher, bag recorder, report, demo, validation, process launcher, CLI."""
