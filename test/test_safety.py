@@ -291,15 +291,19 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
 
     def counts():
         s, c = rig.diag[SERVO_DIAG], rig.diag["delta_control: controller"]
-        return round(float(s["sim_time_s"]) / 2e-4), int(s["commands_accepted"]), int(c["commands_published"])
-    steps0, acc0, pub0 = counts()
+        return (round(float(s["sim_time_s"]) / 2e-4), int(s["commands_accepted"]), int(c["commands_published"]),
+                int(c["commands_resent"]), int(s["stale_commands_dropped"]))
+    steps0, acc0, pub0, res0, stale0 = counts()
     rig.spin(2.0)
-    steps1, acc1, pub1 = counts()
+    steps1, acc1, pub1, res1, stale1 = counts()
     assert steps1 - steps0 > 300
     assert abs((steps1 - steps0) - (acc1 - acc0)) <= 1               # one step per accepted command
-    assert int(rig.diag[SERVO_DIAG]["stale_commands_dropped"]) == 0
+    # a host stall > lockstep.republish_period makes the servo repeat its state and the controller
+    # answer it again: only such repeated answers may be dropped as stale (none without a stall)
+    resent = res1 - res0
+    assert stale1 - stale0 <= resent + 1, (stale1 - stale0, resent)
     # the two nodes' diagnostics are sampled at different moments: 5 % covers the offset
-    assert abs((pub1 - pub0) - (steps1 - steps0)) <= 0.05 * (steps1 - steps0) + 5     # one answer per state
+    assert abs((pub1 - pub0 - resent) - (steps1 - steps0)) <= 0.05 * (steps1 - steps0) + 5   # one answer per state
     lo, hi = min(fb), max(fb)
     inside = [t for t in js if lo <= t <= hi]
     assert len(inside) > 50 and set(inside) <= set(fb)              # stamped with the feedback's sim time

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -28,12 +28,29 @@ from ..model.robot import DeltaRobot
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 
-MODES = ("pid", "pid_ff", "computed_torque")
-IDLE, STARTING, HOLD, TRACKING, FAULT = "IDLE", "STARTING", "HOLD", "TRACKING", "FAULT"
+class ControlMode(StrEnum):
+    """What the controller commands: PID alone, PID + the 1 kHz dynamics feedforward (the
+    paper's scheme), or computed torque (the model's M and h around the PID)."""
+    PID = "pid"
+    PID_FF = "pid_ff"
+    COMPUTED_TORQUE = "computed_torque"
+
+
+class ControllerState(StrEnum):
+    """The controller's state; ``~/status`` lines start with it ("HOLD: ...")."""
+    IDLE = "IDLE"             # not commanding, drives off
+    STARTING = "STARTING"     # hold torque commanded, waiting for the drives to report enabled
+    HOLD = "HOLD"             # holding the reference's last point
+    TRACKING = "TRACKING"     # following a trajectory or goal
+    FAULT = "FAULT"           # latched until ~/reset; drives commanded off
+
+
+MODES = tuple(m.value for m in ControlMode)
+IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
 COMMANDING = (STARTING, HOLD, TRACKING)
 
 
-class DriveState(str, Enum):
+class DriveState(StrEnum):
     """What the drives report (the servo's /delta/servo/drive_state)."""
     UNKNOWN = "unknown"
     DISABLED = "disabled"
@@ -69,7 +86,7 @@ class TrajectoryRejected(ValueError):
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    mode: str = "pid_ff"
+    mode: ControlMode = ControlMode.PID_FF
     update_rate: int = 5000               # Hz, PID
     dynamics_rate: int = 1000             # Hz, feedforward / M, h
     gains: tuple = (PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 0.0),) * 3
@@ -97,6 +114,7 @@ class ControllerConfig:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode: one of {MODES}, got {self.mode!r}")
+        object.__setattr__(self, "mode", ControlMode(self.mode))     # a str from a parameter file
         if not (isinstance(self.update_rate, int) and isinstance(self.dynamics_rate, int)
                 and self.update_rate > 0 and self.dynamics_rate > 0):
             raise ValueError(f"update_rate/dynamics_rate: positive integers (Hz), got "
@@ -216,7 +234,7 @@ class ControllerCore:
         if d.state == DriveState.ENABLED and not d.owned:
             return False, f"{d.describe()}: another controller owns the drives"
         self._new_epoch()
-        self._hold_at(q, v, now)
+        self.hold_at(q, v, now)
         self._hold_reason = ("fault reset: holding the measured position" if after_reset
                              else "enabled: holding the measured position")
         self.state, self._starting_since = STARTING, now
@@ -285,7 +303,13 @@ class ControllerCore:
         self.ref = None
         self.state = HOLD
 
-    def _hold_at(self, q, v, now: float) -> None:
+    @property
+    def integral_peak(self) -> float:
+        """N m, the largest PID integral term of the three joints (a sustained one means the
+        model's gravity or inertia is off, e.g. the payload)."""
+        return max(abs(x) for x in self.pid.integ)
+
+    def hold_at(self, q, v, now: float) -> None:
         """Enter HOLD at a measured position, bumpless (PID filter seeded with the measured rate,
         integral empty).  A point outside the usable workspace gets a retreat move, started once
         the drives confirm."""
@@ -680,9 +704,9 @@ class ControllerCore:
             self.last_des = (qr, vr)
             u = self.pid.update(qr, vr, q, v)
             mode = c.mode
-            if mode == "pid":
+            if mode == ControlMode.PID:
                 tau = u
-            elif mode == "pid_ff":
+            elif mode == ControlMode.PID_FF:
                 # 1 kHz: a new feedforward every `decimation` ticks of this reference
                 if not (0 <= k - self._ff_k < c.decimation):
                     self.did_ff = True

@@ -240,6 +240,11 @@ class DeadlineLoop:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def thread(self) -> threading.Thread | None:
+        """The loop's thread (None before start())."""
+        return self._thread
+
 
 def empty_loop_baseline(period_s: float, seconds: float, options: LoopOptions = LoopOptions()) -> dict:
     """The same deadline loop with no work: the machine's own limit, for side-by-side figures."""

@@ -148,31 +148,16 @@ def jacobian_rates(params: DeltaParams, legs: LegState, theta_dot, theta2_dot, t
 def joint_accelerations(params: DeltaParams, p, p_dot, p_ddot, legs: LegState | None = None):
     """Eq 11: theta_ddot = J_q^-1 (J_x_dot p_dot + J_x p_ddot - J_q_dot theta_dot), (N, 3).
 
-    Returns (theta_ddot, theta_dot, legs).  Written per component (no (N,3,3) temporaries) since
-    this is the batch hot path; ``jacobians``/``jacobian_rates`` give the same matrices.
+    Returns (theta_ddot, theta_dot, legs).  Built from the one copy of each equation
+    (``jacobians``: Eq 8, ``passive_rates``: Eq 9, ``jacobian_rates``: the rates under Eq 11).
     """
     legs = inverse_kinematics_legs(params, p) if legs is None else legs
-    c, s = _phi(params)
-    l1, l2 = params.l1, params.l2
-    t1, t2, t3 = legs.theta1, legs.theta2, legs.theta3
-    c1, s1, c2, s2 = np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2)
-    c3, s3 = np.cos(t3), np.sin(t3)
-    cp, sp = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
-    ux, uz = cp * s3, sp * s3
-    vx, vy, vz = p_dot[:, 0:1], p_dot[:, 1:2], p_dot[:, 2:3]
-    ax, ay, az = p_ddot[:, 0:1], p_ddot[:, 1:2], p_ddot[:, 2:3]
-    v1, v2 = c * vx + s * vy, -s * vx + c * vy                 # leg-frame velocity (Eq 9 erratum)
-    a1, a2 = c * ax + s * ay, -s * ax + c * ay
-    jq = l1 * s2 * s3
-    theta_dot = (ux * v1 + c3 * v2 + uz * vz) / jq              # Eq 8
-    t3d = -v2 / (l2 * s3)                                       # Eq 9
-    t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / (l2 * s2 * s3) - theta_dot
-    psid = theta_dot + t2d
-    dux = t3d * c3 * cp - psid * s3 * sp
-    duy = -t3d * s3
-    duz = t3d * c3 * sp + psid * s3 * cp
-    jqd = l1 * (c2 * s3 * t2d + s2 * c3 * t3d)
-    theta_ddot = (dux * v1 + duy * v2 + duz * vz + ux * a1 + c3 * a2 + uz * az - jqd * theta_dot) / jq
+    Jx, jq = jacobians(params, legs)
+    theta_dot = np.einsum("nij,nj->ni", Jx, p_dot) / jq                          # Eq 8
+    theta3_dot, theta2_dot = passive_rates(params, legs, theta_dot, p_dot)        # Eq 9
+    Jx_dot, jq_dot = jacobian_rates(params, legs, theta_dot, theta2_dot, theta3_dot)
+    theta_ddot = (np.einsum("nij,nj->ni", Jx_dot, p_dot) + np.einsum("nij,nj->ni", Jx, p_ddot)
+                  - jq_dot * theta_dot) / jq                                      # Eq 11
     return theta_ddot, theta_dot, legs
 
 

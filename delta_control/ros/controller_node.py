@@ -235,6 +235,7 @@ class ControllerNode(LoopNode):
         self._track_prev = None
         self._first_cmd_wall = None
         self._last_status = None
+        self.notes = collections.deque()           # the node's own log lines (the core has its events)
         self._status_lock = threading.Lock()       # ~/status is published from two threads
         self.fault_wall_time = 0.0
         self._status_queue = collections.deque()
@@ -296,7 +297,7 @@ class ControllerNode(LoopNode):
         return q, v, stamp
 
     def _note_bad_feedback(self, what):
-        self.core.events.append(f"ignored {what}")
+        self.notes.append(f"ignored {what}")
 
     def _after_core(self) -> None:
         """Loop thread, after every core call: leaving motion for FAULT commands the drives off."""
@@ -322,9 +323,9 @@ class ControllerNode(LoopNode):
         from the loop thread); their own watchdog brakes too if this request is lost."""
         if self.servo_enable.service_is_ready():
             self.servo_enable.call_async(self._SetBool.Request(data=False))
-            self.core.events.append("commanded the drives off (brakes on)")
+            self.notes.append("commanded the drives off (brakes on)")
         else:
-            self.core.events.append("drives' enable service not available: relying on their command watchdog")
+            self.notes.append("drives' enable service not available: relying on their command watchdog")
 
     def _command(self, tau):
         self._last_cmd = encode_float64_array(tau)              # bytes from rclpy's own template
@@ -437,7 +438,7 @@ class ControllerNode(LoopNode):
                     continue
             q, v, stamp = f
             if stamp < last_stamp - 0.5 * self.cfg.dt:
-                self.core.events.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
+                self.notes.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
                 last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
@@ -476,7 +477,7 @@ class ControllerNode(LoopNode):
         from ..control.rt_loop import apply_thread_options
         realtime = self.shell["loop_mode"] == "realtime"      # lockstep: normal priority
         for note in apply_thread_options(self.opts if realtime else replace(self.opts, sched_fifo=0)):
-            self.core.events.append(f"controller loop: {note}")
+            self.notes.append(f"controller loop: {note}")
 
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):
@@ -642,7 +643,7 @@ class ControllerNode(LoopNode):
             self._fb_gid = bytes.fromhex(vals["feedback_gid"])
         if report != self._drive_report:
             self._drive_report = report           # the loop hands it to the core on its next tick
-            self.core.events.append(f"{report.describe()}"
+            self.notes.append(f"{report.describe()}"
                                     + (f"; owner {vals.get('owner_node') or '-'}" if state == DriveState.ENABLED else ""))
 
     # ------------------------------------------------------------ services (they call the servo)
@@ -767,9 +768,9 @@ class ControllerNode(LoopNode):
 
     # ------------------------------------------------------------ status and diagnostics (executor thread)
     def _publish_status(self):
-        ev = self.core.events
-        while ev:
-            line = ev.pop(0)
+        ev, notes = self.core.events, self.notes
+        while ev or notes:
+            line = ev.pop(0) if ev else notes.popleft()
             # rclpy binds a severity to each call site: one call per severity
             if line.startswith(("FAULT", "trajectory rejected", "goal rejected", "rejected")):
                 self.log.error(line)
@@ -778,7 +779,7 @@ class ControllerNode(LoopNode):
         # a sustained integral means the model's gravity/inertia is off: most often a payload that
         # differs from robot.payload.  Said once per episode, cleared when it goes away.
         warn = self.shell["mismatch_warn"]
-        integ = max(abs(x) for x in self.core.pid.integ) if self.core.state == HOLD else 0.0
+        integ = self.core.integral_peak if self.core.state == HOLD else 0.0
         if warn > 0 and integ > warn and not self._mismatch:
             self._mismatch = True
             self._status_queue.append(f"{self.core.state}: model mismatch: the PID integral carries {integ:.1f} N m "
@@ -819,7 +820,7 @@ class ControllerNode(LoopNode):
             self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
                                                   self.shell["base_frame"], self.node.get_clock().now().to_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
-            self.core.events.append(f"markers skipped: {e}")
+            self.notes.append(f"markers skipped: {e}")
 
     def loop_statistics(self) -> dict:
         """Rates per wall-clock second (PID: commands since the first one; feedforward: updates

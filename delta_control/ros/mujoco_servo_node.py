@@ -513,7 +513,7 @@ class ServoNode(LoopNode):
         from ..control.rt_loop import DeadlineLoop
         if self.cfg["mode"] == "realtime":
             self.loop = DeadlineLoop(self.cfg["period"], self._tick_realtime, self.opts, name="servo-loop").start()
-            self._thread = self.loop._thread
+            self._thread = self.loop.thread
         else:
             self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)
             self._thread.start()

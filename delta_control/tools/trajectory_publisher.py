@@ -56,7 +56,7 @@ def validate_offline(robot, cfg, t, p, v, a):
     if code:
         raise TrajectoryRejected(f"start {np.round(p[0], 4).tolist()} m is not usable ({reason})")
     core = ControllerCore(robot, cfg)
-    core._hold_at(robot.inverse_kinematics(p[0]), np.zeros(3), 0.0)
+    core.hold_at(robot.inverse_kinematics(p[0]), np.zeros(3), 0.0)
     return core.prepare_cartesian(t, p, v, a, start=0.0, label="offline")
 
 
