@@ -24,6 +24,7 @@ controller:
     drive_enable_timeout: 3.0    # s for the drives to report enabled for this controller after enable
     ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
     start_lead: 0.05             # s from receipt to the start of a preempting trajectory (header.stamp 0)
+    model_mismatch_warn: 1.0     # N m of PID integral in HOLD that flags a payload/model mismatch (0 = off)
     base_frame: delta_base
     platform_joint: platform     # the one joint name of ~/cartesian_trajectory
     goal:                        # ~/goal moves and approach moves (ruckig, jerk-limited)

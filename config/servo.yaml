@@ -8,6 +8,9 @@ mujoco_servo:
     platform_rate: 1000          # Hz, /delta/servo/platform_position
     clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
+    publish_clock: true          # /clock (sim time): every node runs on it
+    pace_to_commands: 0          # realtime: pause the sim while the newest command is older than this many periods (0 = off, like hardware; make demo paces at 6)
+    max_catchup: 1               # realtime: most periods run in one tick after a host stall (1 = never catch up)
     command_owner: /controller   # the drives take effort commands from this node's publisher only
     command_latch_us: 60.0       # realtime: wait up to this long into the period for the answer to the last feedback (bench: fresh 13 -> 22 %, same RTF)
     drive:

@@ -188,7 +188,7 @@ def test_preemption_continues_smoothly_or_is_refused():
 
 
 def test_stale_feedback_faults_and_reset_reseeds():
-    sim, core, run = make()
+    sim, core, run = make(feedback_timeout=0.010)
     fb = sim.feedback()
     assert core.tick(sim.t + 0.005, fb.position, fb.velocity, fb.t) is not None
     assert core.tick(sim.t + 0.011, fb.position, fb.velocity, fb.t) is None

@@ -1,4 +1,5 @@
 """The parameter file: one source of truth, validated with messages that name the key."""
+import re
 import textwrap
 
 import pytest
@@ -82,3 +83,61 @@ def test_payload_change_revalidates():
     assert P.with_payload(1.0).mp_total == pytest.approx(P.mp_total + 0.5)
     with pytest.raises(ParameterError, match="payload"):
         P.with_payload(-1.0)
+
+
+# ------------------------------------------------------------------ the nodes' parameter tables
+from pathlib import Path  # noqa: E402
+
+from delta_control.control.controller_params import CONTROLLER_PARAMS  # noqa: E402
+from delta_control.control.param_table import Param, expand, markdown  # noqa: E402
+from delta_control.sim.servo_params import SERVO_PARAMS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLES = {"controller": ("controller.yaml", CONTROLLER_PARAMS), "mujoco_servo": ("servo.yaml", SERVO_PARAMS)}
+ROS_OWNED = {"use_sim_time"}                 # declared by rclpy itself
+
+
+def _flat(m, prefix=""):
+    for k, v in m.items():
+        if isinstance(v, dict):
+            yield from _flat(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+@pytest.mark.parametrize("node", TABLES)
+def test_the_shipped_yaml_is_the_table_every_key_and_value(node):
+    """config/<node>.yaml lists exactly the table's parameters with the table's defaults (the
+    robot's values where the table takes them from config/delta.yaml): one source, no drift."""
+    fname, table = TABLES[node]
+    P = DeltaParams.default()
+    doc = yaml.safe_load((ROOT / "config" / fname).read_text())[node]["ros__parameters"]
+    shipped = {k: v for k, v in _flat(doc) if k not in ROS_OWNED}
+    want = {name: (getattr(P, p.from_robot) if p.from_robot else p.default) for name, p in expand(table, P.joint_names)}
+    assert sorted(shipped) == sorted(want), sorted(set(shipped) ^ set(want))
+    wrong = {k: (shipped[k], want[k]) for k in want if shipped[k] != want[k]}
+    assert not wrong, wrong
+
+
+@pytest.mark.parametrize("node", TABLES)
+def test_readme_shows_the_table(node):
+    s = (ROOT / "README.md").read_text()
+    start = s.index(f"<!-- params: {node} -->\n") + len(f"<!-- params: {node} -->\n")
+    assert s[start:s.index("\n<!-- /params -->", start)] == markdown(TABLES[node][1]), \
+        f"README's {node} table is stale: paste `delta-control params {node}`"
+
+
+def test_a_table_entry_checks_type_and_range_naming_the_key():
+    p = Param("gains.{joint}.p", 3000.0, "proportional gain", "N m/rad", 0.0)
+    assert p.check(10) == 10.0 and isinstance(p.check(10), float)
+    for bad, why in ((-1.0, "outside [0, inf]"), (True, "expected a finite number"), (float("nan"), "finite"),
+                     ("3", "finite number")):
+        with pytest.raises(ValueError, match=re.escape(why)):
+            p.check(bad, "gains.joint_2.p")
+    with pytest.raises(ValueError, match="gains.joint_2.p"):
+        p.check(-1.0, "gains.joint_2.p")
+    assert [n for n, _ in expand([p], ["a", "b"])] == ["gains.a.p", "gains.b.p"]
+    with pytest.raises(ValueError, match="one of"):
+        Param("mode", "pid", "x", choices=("pid", "pid_ff")).check("nonsense")
+    with pytest.raises(ValueError, match="either a default or from_robot"):
+        Param("x", None, "no default")

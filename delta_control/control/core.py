@@ -16,7 +16,7 @@ PID rate; the ticks then only index arrays and run the PID.  Units: SI, rad.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -25,8 +25,11 @@ from ..model import dynamics as dyn
 from ..model import kinematics as kin
 from ..model.kinematics import REASONS, WorkspaceError
 from ..model.robot import DeltaRobot
+from .controller_params import DEFAULTS as D
+from .controller_params import MODES, gain_defaults
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
+
 
 class ControlMode(StrEnum):
     """What the controller commands: PID alone, PID + the 1 kHz dynamics feedforward (the
@@ -45,7 +48,6 @@ class ControllerState(StrEnum):
     FAULT = "FAULT"           # latched until ~/reset; drives commanded off
 
 
-MODES = tuple(m.value for m in ControlMode)
 IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
 COMMANDING = (STARTING, HOLD, TRACKING)
 
@@ -86,26 +88,27 @@ class TrajectoryRejected(ValueError):
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    mode: ControlMode = ControlMode.PID_FF
-    update_rate: int = 5000               # Hz, PID
-    dynamics_rate: int = 1000             # Hz, feedforward / M, h
-    gains: tuple = (PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 0.0),) * 3
-    torque_limit: float = 60.0            # N m, clamp on the total command (the drive limit)
-    torque_margin: float = 0.95           # predicted |tau_ff| must stay below margin * torque_limit
-    feedback_timeout: float = 0.010       # s without new feedback -> FAULT
-    start_tolerance: float = 0.002        # m, trajectory start vs current reference position
-    velocity_tolerance: float = 0.05      # m/s, trajectory start vs current reference velocity
-    auto_approach: bool = True            # from HOLD: prepend a jerk-limited move to a far start
-    max_cartesian_velocity: float = 10.0  # m/s
-    max_cartesian_acceleration: float = 150.0  # m/s^2
-    approach_velocity: float = 0.5        # m/s, ~/goal and approach moves
-    approach_acceleration: float = 5.0    # m/s^2
-    approach_jerk: float = 200.0          # m/s^3
-    max_duration: float = 60.0            # s, longest trajectory accepted (memory: 5 kHz samples)
-    stopped_velocity_tolerance: float = 0.01  # m/s (Cartesian) or rad/s (joint): the last point must be at rest
-    drive_enable_timeout: float = 3.0     # s (controller time) for the drives to report enabled and ours
-    retreat_margin: float = 0.010         # m past the first usable point when retreating into the workspace
-    ff_interpolation: bool = True         # pid_ff: interpolate tau_ff between 1 kHz updates
+    # defaults: the controller's parameter table (controller_params.py), the one source
+    mode: ControlMode = ControlMode(D["mode"])
+    update_rate: int = D["update_rate"]                     # Hz, PID
+    dynamics_rate: int = D["dynamics_rate"]                 # Hz, feedforward / M, h
+    gains: tuple = (PidGains(**gain_defaults()),) * 3
+    torque_limit: float | None = None                       # N m, clamp on the total command; None = the drives' (robot.*)
+    torque_margin: float = D["torque_margin"]               # predicted |tau_ff| must stay below margin * torque_limit
+    feedback_timeout: float = D["feedback_timeout"]         # s without new feedback -> FAULT
+    start_tolerance: float = D["start_tolerance"]           # m, trajectory start vs current reference position
+    velocity_tolerance: float = D["velocity_tolerance"]     # m/s, trajectory start vs current reference velocity
+    auto_approach: bool = D["auto_approach"]                # from HOLD: prepend a jerk-limited move to a far start
+    max_cartesian_velocity: float = D["max_cartesian_velocity"]          # m/s
+    max_cartesian_acceleration: float = D["max_cartesian_acceleration"]  # m/s^2
+    approach_velocity: float = D["goal.max_velocity"]       # m/s, ~/goal and approach moves
+    approach_acceleration: float = D["goal.max_acceleration"]  # m/s^2
+    approach_jerk: float = D["goal.max_jerk"]               # m/s^3
+    max_duration: float = D["max_duration"]                 # s, longest trajectory accepted (memory: 5 kHz samples)
+    stopped_velocity_tolerance: float = D["stopped_velocity_tolerance"]  # m/s or rad/s: the last point must be at rest
+    drive_enable_timeout: float = D["drive_enable_timeout"]  # s (controller time) for the drives to report enabled
+    retreat_margin: float = 0.010         # m past the first usable point when retreating into the workspace (internal)
+    ff_interpolation: bool = D["ff_interpolation"]          # pid_ff: interpolate tau_ff between 1 kHz updates
     # per-joint limits (ros2_control joint_limits.<joint>.*); None = the robot parameters' values
     max_joint_velocity: tuple | None = None       # rad/s
     max_joint_acceleration: tuple | None = None   # rad/s^2
@@ -121,7 +124,9 @@ class ControllerConfig:
                              f"{self.update_rate!r}/{self.dynamics_rate!r}")
         if self.update_rate % self.dynamics_rate:
             raise ValueError(f"dynamics_rate {self.dynamics_rate} Hz must divide update_rate {self.update_rate} Hz")
-        for k in ("torque_limit", "feedback_timeout", "start_tolerance", "velocity_tolerance",
+        if self.torque_limit is not None and not (math.isfinite(self.torque_limit) and self.torque_limit > 0):
+            raise ValueError(f"torque_limit: must be finite and > 0, got {self.torque_limit}")
+        for k in ("feedback_timeout", "start_tolerance", "velocity_tolerance",
                   "max_cartesian_velocity", "max_cartesian_acceleration", "approach_velocity",
                   "approach_acceleration", "approach_jerk", "max_duration", "stopped_velocity_tolerance",
                   "drive_enable_timeout", "retreat_margin"):
@@ -169,6 +174,8 @@ class ControllerCore:
     (N m, 3) or None when the controller must not command (IDLE, FAULT)."""
 
     def __init__(self, robot: DeltaRobot, cfg: ControllerConfig):
+        if cfg.torque_limit is None:
+            cfg = replace(cfg, torque_limit=robot.params.drive_torque_limit)
         self.robot, self.cfg = robot, cfg
         self.fast = robot.fast
         self.P = robot.params

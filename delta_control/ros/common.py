@@ -43,6 +43,25 @@ def declare(node, name: str, default: Any, description: str = "", read_only: boo
     return node.get_parameter(name).value
 
 
+def declare_table(node, table, P: DeltaParams) -> dict[str, Any]:
+    """Declare every parameter of a node's table (per-joint entries for P's joints) with its
+    description, unit, range and read-only flag, and return name -> validated value.  Raises
+    ParameterError naming the key."""
+    from ..control.param_table import expand
+    out = {}
+    for name, prm in expand(table, P.joint_names):
+        default = getattr(P, prm.from_robot) if prm.from_robot else prm.default
+        text = prm.description + (f" [{prm.unit}]" if prm.unit else "")
+        d = ParameterDescriptor(dynamic_typing=True, description=text, read_only=not prm.live,
+                                additional_constraints=prm.range_text())
+        node.declare_parameter(name, default, d)
+        try:
+            out[name] = prm.check(node.get_parameter(name).value, name)
+        except ValueError as e:
+            raise ParameterError(str(e)) from None
+    return out
+
+
 def declare_robot(node) -> DeltaParams:
     """Declare every ``robot.*`` parameter (defaults: the packaged config/delta.yaml) and build
     the validated dataclass.  Raises ParameterError naming the bad key."""

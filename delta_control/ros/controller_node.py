@@ -25,6 +25,7 @@ import queue
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,22 +33,35 @@ from ..control.core import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveRep
 from ..model.params import ParameterError
 from .wire import BlockingTake, encode_float64_array
 
-JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
+@dataclass(frozen=True)
+class NodeSettings:
+    """The node's own settings (the core's are ControllerConfig); from the parameter table."""
+    loop_mode: str
+    state_decimation: int                  # update_rate / state_publish_rate
+    lockstep_feedback_timeout: float       # s
+    diagnostics_period: float              # s
+    base_frame: str
+    platform_joint: str
+    mismatch_warn: float                   # N m
+    start_lead: float                      # s
+    max_start_delay: float                 # s
+    max_points: int
 
 
 def _build(node, ros):
-    from ..control.core import MODES, ControllerConfig
-    from ..model.robot import DeltaRobot
+    """Every parameter from the table (control/controller_params.py), validated, into the
+    typed config objects: (robot, ControllerConfig, NodeSettings, LoopOptions)."""
+    from ..control.controller_params import CONTROLLER_PARAMS, JOINT_LIMIT_KEYS, PID_KEYS
+    from ..control.core import ControllerConfig
     from ..control.pid import PidGains
     from ..control.rt_loop import LoopOptions
+    from ..model.robot import DeltaRobot
     P = ros.declare_robot(node)
-    d = ControllerConfig()
+    v = ros.declare_table(node, CONTROLLER_PARAMS, P)
     gains = []
-    for j, name in enumerate(P.joint_names):
-        g0 = d.gains[j]
+    for name in P.joint_names:
         try:
-            gains.append(PidGains(**{k: ros.number(node, f"gains.{name}.{k}", getattr(g0, k), 0.0)
-                                     for k in ("p", "i", "d", "i_clamp", "u_clamp", "d_filter")}))
+            gains.append(PidGains(**{k: v[f"gains.{name}.{k}"] for k in PID_KEYS}))
         except ValueError as e:
             raise ParameterError(f"gains.{name}: {e}") from None
     lim = {k: [] for k in JOINT_LIMIT_KEYS}
@@ -55,67 +69,40 @@ def _build(node, ros):
                  "max_effort": P.drive_torque_limit}
     for name in P.joint_names:
         for k in JOINT_LIMIT_KEYS:
-            has = ros.flag(node, f"joint_limits.{name}.has_{k[4:]}_limits", True)
-            v = ros.number(node, f"joint_limits.{name}.{k}", robot_lim[k], 0.0)
-            if v > robot_lim[k]:
-                raise ParameterError(f"joint_limits.{name}.{k}: {v} exceeds the robot's {robot_lim[k]} "
+            x = v[f"joint_limits.{name}.{k}"]
+            if x > robot_lim[k]:
+                raise ParameterError(f"joint_limits.{name}.{k}: {x} exceeds the robot's {robot_lim[k]} "
                                      "(robot.* in config/delta.yaml); joint limits may only tighten it")
-            lim[k].append(v if has else robot_lim[k])
-    update_rate = ros.number(node, "update_rate", 5000, 1, 20000, integer=True, description="PID rate, Hz")
-    dynamics_rate = ros.number(node, "dynamics_rate", 1000, 1, 20000, integer=True, description="feedforward rate, Hz")
+            lim[k].append(x if v[f"joint_limits.{name}.has_{k[4:]}_limits"] else robot_lim[k])
+    update_rate, dynamics_rate, state_rate = v["update_rate"], v["dynamics_rate"], v["state_publish_rate"]
     if update_rate % dynamics_rate:
         raise ParameterError(f"dynamics_rate: {dynamics_rate} Hz must divide update_rate {update_rate} Hz")
-    state_rate = ros.number(node, "state_publish_rate", 1000, 1, update_rate, integer=True)
-    if update_rate % state_rate:
+    if state_rate > update_rate or update_rate % state_rate:
         raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
     try:
         cfg = ControllerConfig(
-            mode=ros.choice(node, "mode", d.mode, MODES), update_rate=update_rate, dynamics_rate=dynamics_rate,
-            gains=tuple(gains), torque_limit=min(lim["max_effort"]),
-            torque_margin=ros.number(node, "torque_margin", d.torque_margin, 0.0, 1.0),
-            feedback_timeout=ros.number(node, "feedback_timeout", d.feedback_timeout, 0.0),
-            start_tolerance=ros.number(node, "start_tolerance", d.start_tolerance, 0.0),
-            velocity_tolerance=ros.number(node, "velocity_tolerance", d.velocity_tolerance, 0.0),
-            auto_approach=ros.flag(node, "auto_approach", d.auto_approach),
-            max_cartesian_velocity=ros.number(node, "max_cartesian_velocity", d.max_cartesian_velocity, 0.0),
-            max_cartesian_acceleration=ros.number(node, "max_cartesian_acceleration", d.max_cartesian_acceleration, 0.0),
-            approach_velocity=ros.number(node, "goal.max_velocity", d.approach_velocity, 0.0),
-            approach_acceleration=ros.number(node, "goal.max_acceleration", d.approach_acceleration, 0.0),
-            approach_jerk=ros.number(node, "goal.max_jerk", d.approach_jerk, 0.0),
-            max_duration=ros.number(node, "max_duration", d.max_duration, 0.0),
-            stopped_velocity_tolerance=ros.number(node, "stopped_velocity_tolerance", d.stopped_velocity_tolerance, 0.0,
-                                                  description="m/s (Cartesian) or rad/s (joint): a trajectory's "
-                                                              "last point must be at rest within this"),
-            drive_enable_timeout=ros.number(node, "drive_enable_timeout", d.drive_enable_timeout, 0.0,
-                                            description="s for the drives to report enabled and owned after enable"),
-            ff_interpolation=ros.flag(node, "ff_interpolation", d.ff_interpolation),
+            mode=v["mode"], update_rate=update_rate, dynamics_rate=dynamics_rate,
+            gains=tuple(gains), torque_limit=min(lim["max_effort"]), torque_margin=v["torque_margin"],
+            feedback_timeout=v["feedback_timeout"], start_tolerance=v["start_tolerance"],
+            velocity_tolerance=v["velocity_tolerance"], auto_approach=v["auto_approach"],
+            max_cartesian_velocity=v["max_cartesian_velocity"],
+            max_cartesian_acceleration=v["max_cartesian_acceleration"],
+            approach_velocity=v["goal.max_velocity"], approach_acceleration=v["goal.max_acceleration"],
+            approach_jerk=v["goal.max_jerk"], max_duration=v["max_duration"],
+            stopped_velocity_tolerance=v["stopped_velocity_tolerance"],
+            drive_enable_timeout=v["drive_enable_timeout"], ff_interpolation=v["ff_interpolation"],
             max_joint_velocity=tuple(lim["max_velocity"]), max_joint_acceleration=tuple(lim["max_acceleration"]),
             max_joint_effort=tuple(lim["max_effort"]))
     except ValueError as e:
         raise ParameterError(str(e)) from None
-    shell = dict(
-        loop_mode=ros.choice(node, "loop_mode", "realtime", ("realtime", "lockstep")),
-        state_decimation=update_rate // state_rate,
-        lockstep_feedback_timeout=ros.number(node, "lockstep_feedback_timeout", 2.0, 0.0),
-        diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
-        base_frame=ros.declare(node, "base_frame", "delta_base"),
-        platform_joint=ros.declare(node, "platform_joint", "platform"),
-        mismatch_warn=ros.number(node, "model_mismatch_warn", 1.0, 0.0,
-                                 description="N m of PID integral in HOLD that flags a payload/model mismatch "
-                                             "(1 N m ~ 1.7 kg at home; 0 = off)"),
-        start_lead=ros.number(node, "start_lead", 0.05, 0.0, 1.0,
-                              description="s from receipt to the start of a preempting trajectory"),
-        max_start_delay=ros.number(node, "max_start_delay", 10.0, 0.0,
-                                   description="s: a header.stamp further from the controller's clock is rejected"),
-        max_points=ros.number(node, "max_points", 2000, 1, 1000000, integer=True,
-                              description="most points in one trajectory message (larger ones are rejected unread)"))
+    shell = NodeSettings(
+        loop_mode=v["loop_mode"], state_decimation=update_rate // state_rate,
+        lockstep_feedback_timeout=v["lockstep_feedback_timeout"], diagnostics_period=1.0 / v["diagnostics_rate"],
+        base_frame=v["base_frame"], platform_joint=v["platform_joint"], mismatch_warn=v["model_mismatch_warn"],
+        start_lead=v["start_lead"], max_start_delay=v["max_start_delay"], max_points=v["max_points"])
     opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it
-                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
-                       switch_interval_us=ros.number(node, "loop.switch_interval_us", 500.0, 0.0,
-                                                     description="GIL switch interval (0 = CPython's 5 ms)"),
-                       sched_fifo=ros.number(node, "loop.thread_priority", 0, 0, 99, integer=True,
-                                             description="SCHED_FIFO priority of the loop thread "
-                                                         "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
+                       gc_mode=v["loop.gc_mode"], switch_interval_us=v["loop.switch_interval_us"],
+                       sched_fifo=v["loop.thread_priority"])
     return DeltaRobot(P), cfg, shell, opts
 
 
@@ -150,7 +137,7 @@ class ControllerNode(LoopNode):
         self.robot, self.cfg, self.shell, self.opts = _build(self.node, ros)
         self.core = ControllerCore(self.robot, self.cfg)
         self.P = self.robot.params
-        lock = self.shell["loop_mode"] == "lockstep"
+        lock = self.shell.loop_mode == "lockstep"
         base = self.node.get_fully_qualified_name()            # e.g. /controller
         self.rt_node = rclpy.create_node("_controller_rt")
         # the hot path: feedback taken raw (with its sender) by a thread that blocks on it
@@ -201,7 +188,7 @@ class ControllerNode(LoopNode):
         self._drive_values: dict = {}
         self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
         self.extra_nodes = (self.client_node,)
-        ros.steady_timer(self.node, self.shell["diagnostics_period"], self._publish_diagnostics)
+        ros.steady_timer(self.node, self.shell.diagnostics_period, self._publish_diagnostics)
         ros.steady_timer(self.node, 0.05, self._publish_status)
         # the robot for RViz / Foxglove (our FK; URDF cannot express the closed chain)
         from visualization_msgs.msg import MarkerArray
@@ -214,8 +201,8 @@ class ControllerNode(LoopNode):
         # preallocated messages for the loop
         from .wire import StampedVector3Layout
         self.js_layout = JointStateLayout(self.P.joint_names)
-        self.point_layout = StampedVector3Layout(PointStamped, self.shell["base_frame"])
-        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.shell["base_frame"])
+        self.point_layout = StampedVector3Layout(PointStamped, self.shell.base_frame)
+        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.shell.base_frame)
         self.ops: queue.Queue = queue.Queue()
         self.pending = collections.deque()
         self.fb = None                 # (q, v, stamp_s)
@@ -249,7 +236,7 @@ class ControllerNode(LoopNode):
         self._started = time.monotonic()
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
         ros.steady_timer(self.node, 0.5, self._check_unique)
-        self.log.info(f"controller: mode {self.cfg.mode}, {self.shell['loop_mode']} loop, PID {self.cfg.update_rate} Hz, "
+        self.log.info(f"controller: mode {self.cfg.mode}, {self.shell.loop_mode} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
 
     # ------------------------------------------------------------ loop-thread plumbing
@@ -336,7 +323,7 @@ class ControllerNode(LoopNode):
         """The three state groups go out once per state period (k: the period's index within it),
         on different periods when it is at least 3 long (spreading the publish cost), all at once
         otherwise."""
-        dec = self.shell["state_decimation"]
+        dec = self.shell.state_decimation
         if dec >= 3:
             if k < 3:
                 self._publish_states(k)
@@ -400,10 +387,10 @@ class ControllerNode(LoopNode):
                     answered is skipped."""
         from builtin_interfaces.msg import Time
         self._setup_thread()
-        lock = self.shell["loop_mode"] == "lockstep"
-        limit = self.shell["lockstep_feedback_timeout"] if lock else self.cfg.feedback_timeout
+        lock = self.shell.loop_mode == "lockstep"
+        limit = self.shell.lockstep_feedback_timeout if lock else self.cfg.feedback_timeout
         take = BlockingTake(self.rt_node, self.fb_raw_sub)
-        dec, rate = self.shell["state_decimation"], self.cfg.update_rate
+        dec, rate = self.shell.state_decimation, self.cfg.update_rate
         self._sim_stamp = Time()
         last_stamp = commanded_stamp = -1.0
         sent_at = None                         # wall (monotonic) of the unanswered command (lockstep)
@@ -475,7 +462,7 @@ class ControllerNode(LoopNode):
         from dataclasses import replace
 
         from ..control.rt_loop import apply_thread_options
-        realtime = self.shell["loop_mode"] == "realtime"      # lockstep: normal priority
+        realtime = self.shell.loop_mode == "realtime"      # lockstep: normal priority
         for note in apply_thread_options(self.opts if realtime else replace(self.opts, sched_fifo=0)):
             self.notes.append(f"controller loop: {note}")
 
@@ -490,11 +477,11 @@ class ControllerNode(LoopNode):
         time).  A stamp further than max_start_delay from that clock is rejected: it is on
         another clock (wall time?) or a mistake, and the robot would wait for it silently."""
         from ..control.core import TrajectoryRejected
-        t = self.now + self.shell["start_lead"]
+        t = self.now + self.shell.start_lead
         st = header.stamp.sec + header.stamp.nanosec * 1e-9
         if st == 0:
             return t
-        lim = self.shell["max_start_delay"]
+        lim = self.shell.max_start_delay
         if abs(st - self.now) > lim:
             raise TrajectoryRejected(
                 f"header.stamp {st:.3f} s is {st - self.now:+.3f} s from the controller's clock ({self.now:.3f} s, "
@@ -515,7 +502,7 @@ class ControllerNode(LoopNode):
         if ref.t0 < self.now:
             if ref.after_tracking:
                 # a preemption must start exactly where the running reference will be
-                self._reject(what, f"validation took longer than start_lead ({self.shell['start_lead'] * 1e3:.1f} ms) "
+                self._reject(what, f"validation took longer than start_lead ({self.shell.start_lead * 1e3:.1f} ms) "
                                    "while preempting a moving trajectory; resend with a later header.stamp")
                 return
             ref.t0 = self.now       # from HOLD the robot is at rest: starting late changes nothing
@@ -539,7 +526,7 @@ class ControllerNode(LoopNode):
         except ValueError as e:
             self._reject(what, f"malformed message: {e}")
             return
-        lim = self.shell["max_points"]
+        lim = self.shell.max_points
         if n > lim:
             self._reject(what, f"{n} points exceed max_points {lim} (not read: deserialising it would stall "
                                f"the node); sample the trajectory more sparsely - points are interpolated")
@@ -569,13 +556,13 @@ class ControllerNode(LoopNode):
     def _on_cartesian(self, msg):
         def fn():
             from ..control.core import TrajectoryRejected
-            if self.shell["loop_mode"] == "lockstep" and self.fb is None:
+            if self.shell.loop_mode == "lockstep" and self.fb is None:
                 raise TrajectoryRejected("no feedback yet")
-            if msg.header.frame_id not in ("", self.shell["base_frame"]):
+            if msg.header.frame_id not in ("", self.shell.base_frame):
                 raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not the base frame "
-                                         f"{self.shell['base_frame']!r}")
-            if list(msg.joint_names) != [self.shell["platform_joint"]]:
-                raise TrajectoryRejected(f"joint_names must be [{self.shell['platform_joint']!r}] (the platform, "
+                                         f"{self.shell.base_frame!r}")
+            if list(msg.joint_names) != [self.shell.platform_joint]:
+                raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
                                          f"platform_joint), got {list(msg.joint_names)}")
             start = self._start_time(msg.header)
             pts = msg.points
@@ -624,9 +611,9 @@ class ControllerNode(LoopNode):
     def _on_goal(self, msg):
         def fn():
             from ..control.core import TrajectoryRejected
-            if msg.header.frame_id not in ("", self.shell["base_frame"]):
-                raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not {self.shell['base_frame']!r}")
-            return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell["start_lead"])
+            if msg.header.frame_id not in ("", self.shell.base_frame):
+                raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not {self.shell.base_frame!r}")
+            return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell.start_lead)
         self._prepare("goal", fn)
 
     # ------------------------------------------------------------ the drives' state (clients' thread)
@@ -778,7 +765,7 @@ class ControllerNode(LoopNode):
                 self.log.info(line)
         # a sustained integral means the model's gravity/inertia is off: most often a payload that
         # differs from robot.payload.  Said once per episode, cleared when it goes away.
-        warn = self.shell["mismatch_warn"]
+        warn = self.shell.mismatch_warn
         integ = self.core.integral_peak if self.core.state == HOLD else 0.0
         if warn > 0 and integ > warn and not self._mismatch:
             self._mismatch = True
@@ -818,7 +805,7 @@ class ControllerNode(LoopNode):
             ref = self.core.ref
             desired = None if ref is None or ref.p is None else ref.p[:: max(1, ref.n // 300)]
             self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
-                                                  self.shell["base_frame"], self.node.get_clock().now().to_msg()))
+                                                  self.shell.base_frame, self.node.get_clock().now().to_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
             self.notes.append(f"markers skipped: {e}")
 
@@ -841,7 +828,7 @@ class ControllerNode(LoopNode):
 
     def _publish_diagnostics(self):
         c = self.core
-        vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell["loop_mode"],
+        vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell.loop_mode,
                 "commands_published": self.commands, "feedback_received": self.fb_count,
                 "commands_resent": self.resent,
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,

@@ -35,73 +35,67 @@ Modes
 from __future__ import annotations
 
 import collections
+import math
 import queue
 import sys
 import threading
 import time
-
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..model.params import ParameterError
 
 
+@dataclass(frozen=True)
+class ServoSettings:
+    """The node's settings (the drives' are DriveConfig); from the parameter table."""
+    mode: str
+    rate: int                   # Hz
+    period: float               # s
+    platform_decimation: int    # periods per /delta/servo/platform_position
+    publish_clock: bool
+    clock_decimation: int       # periods per /clock
+    diagnostics_period: float   # s
+    republish_period: float     # s (wall), lockstep
+    pace_to_commands: int       # periods
+    max_catchup: int            # periods
+    command_latch_us: float
+    command_owner: str
+
+
 def _build(node, ros):
-    from ..sim.mjcf import SimSettings
+    """Every parameter from the table (sim/servo_params.py), validated, into the typed config
+    objects: (robot parameters, DeltaSim, ServoSettings, LoopOptions)."""
     from ..control.rt_loop import LoopOptions
+    from ..sim.mjcf import SimSettings
+    from ..sim.servo_params import SERVO_PARAMS
     from ..sim.servo_sim import DeltaSim, DriveConfig
     P = ros.declare_robot(node)
-    mode = ros.choice(node, "mode", "realtime", ("realtime", "lockstep"), "realtime | lockstep")
-    rate = ros.number(node, "rate", 5000, 1, 20000, integer=True, description="servo rate, Hz")
-    variant = ros.choice(node, "variant", "full", ("full", "simplified"))
-    ts = ros.number(node, "physics_timestep", 1e-4, 1e-6, 1e-2, description="MuJoCo timestep, s")
+    v = ros.declare_table(node, SERVO_PARAMS, P)
+    rate, ts = v["rate"], v["physics_timestep"]
     period = 1.0 / rate
     if abs(round(period / ts) * ts - period) > 1e-12:
         raise ParameterError(f"physics_timestep {ts} s must divide the servo period {period} s")
-    d = DriveConfig()
+    for k in ("platform_rate", "clock_rate"):
+        if v[k] > rate:
+            raise ParameterError(f"{k}: {v[k]} Hz is more than the servo rate {rate} Hz")
     try:
-        drive = DriveConfig(
-            torque_limit=ros.number(node, "drive.torque_limit", P.drive_torque_limit, 0.0),
-            current_lag=ros.number(node, "drive.current_lag", d.current_lag, 0.0),
-            transport_delay=ros.number(node, "drive.transport_delay", d.transport_delay, 0.0),
-            encoder_counts=ros.number(node, "drive.encoder_counts", d.encoder_counts, 0, integer=True),
-            gear_ratio=P.gear_ratio,
-            velocity_filter=ros.number(node, "drive.velocity_filter", d.velocity_filter, 0.0),
-            viscous=ros.number(node, "drive.viscous", d.viscous, 0.0),
-            coulomb=ros.number(node, "drive.coulomb", d.coulomb, 0.0),
-            command_timeout=ros.number(node, "drive.command_timeout", d.command_timeout, 0.0),
-            fault_action=ros.choice(node, "drive.fault_action", d.fault_action, ("brake", "coast")))
+        drive = DriveConfig(gear_ratio=P.gear_ratio,
+                            **{k: v[f"drive.{k}"] for k in ("torque_limit", "current_lag", "transport_delay",
+                                                             "encoder_counts", "velocity_filter", "viscous",
+                                                             "coulomb", "command_timeout", "fault_action")})
     except ValueError as e:
         raise ParameterError(str(e)) from None
-    opts = LoopOptions(spin_margin_us=ros.number(node, "loop.spin_margin_us", 150.0, 0.0, 190.0,
-                                                 description="us spun before each deadline at normal priority"),
-                       fifo_spin_margin_us=ros.number(node, "loop.fifo_spin_margin_us", 20.0, 0.0, 190.0,
-                                                      description="us spun before each deadline when "
-                                                                  "loop.thread_priority was granted"),
-                       gc_mode=ros.choice(node, "loop.gc_mode", "freeze", ("default", "freeze", "disable")),
-                       sched_fifo=ros.number(node, "loop.thread_priority", 0, 0, 99, integer=True,
-                                             description="SCHED_FIFO priority of the 5 kHz loop thread "
-                                                         "(0 = normal scheduling; needs CAP_SYS_NICE or rtprio)"))
-    cfg = dict(mode=mode, rate=rate, period=period,
-               platform_decimation=max(1, rate // int(ros.number(node, "platform_rate", 1000, 1, rate, integer=True))),
-               publish_clock=ros.flag(node, "publish_clock", True,
-                                      "publish /clock (sim time, clock_rate): every node runs on the servo's time"),
-               clock_decimation=max(1, rate // int(ros.number(node, "clock_rate", 100, 1, rate, integer=True,
-                                                                 description="Hz of /clock (each costs every use_sim_time node a Python callback)"))),
-               diagnostics_period=1.0 / ros.number(node, "diagnostics_rate", 1.0, 0.01, 100.0),
-               republish_period=ros.number(node, "lockstep.republish_period", 0.1, 0.001),
-               pace_to_commands=ros.number(node, "pace_to_commands", 0, 0, 1000, integer=True,
-                                           description="realtime: pause the sim while the newest command is older "
-                                                       "than this many periods (0 = off: drives hold it, like hardware)"),
-               max_catchup=ros.number(node, "max_catchup", 1, 1, 10000, integer=True,
-                                      description="realtime: most periods run in one tick (1 = never catch up)"),
-               command_latch_us=ros.number(node, "command_latch_us", 60.0, 0.0, 180.0,
-                                           description="realtime: wait up to this long into the period for the "
-                                                       "answer to the last feedback before stepping"),
-               command_owner=ros.declare(node, "command_owner", "/controller",
-                                         "fully qualified name of the node whose effort commands the drives take"))
-    sim = DeltaSim(P, variant, drive, period=period, settings=SimSettings(timestep=ts))
+    opts = LoopOptions(spin_margin_us=v["loop.spin_margin_us"], fifo_spin_margin_us=v["loop.fifo_spin_margin_us"],
+                       gc_mode=v["loop.gc_mode"], sched_fifo=v["loop.thread_priority"])
+    cfg = ServoSettings(
+        mode=v["mode"], rate=rate, period=period, platform_decimation=max(1, rate // v["platform_rate"]),
+        publish_clock=v["publish_clock"], clock_decimation=max(1, rate // v["clock_rate"]),
+        diagnostics_period=1.0 / v["diagnostics_rate"], republish_period=v["lockstep.republish_period"],
+        pace_to_commands=v["pace_to_commands"], max_catchup=v["max_catchup"],
+        command_latch_us=v["command_latch_us"], command_owner=v["command_owner"])
+    sim = DeltaSim(P, v["variant"], drive, period=period, settings=SimSettings(timestep=ts))
     return P, sim, cfg, opts
 
 
@@ -131,7 +125,7 @@ class ServoNode(LoopNode):
         self.P, self.sim, self.cfg, self.opts = _build(self.node, ros)
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy.create_node("_mujoco_servo_rt")
-        lock = self.cfg["mode"] == "lockstep"
+        lock = self.cfg.mode == "lockstep"
         from .wire import SenderTake
         self.cmd_sub = SenderTake(self.rt_node.create_subscription(
             Float64MultiArray, CMD_TOPIC, lambda _m: None, ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME,
@@ -150,22 +144,22 @@ class ServoNode(LoopNode):
         # freshness: which feedback does each command answer (by its DDS source timestamp)?
         # (index, wall ns) of each feedback published; the index is the sync cycle (realtime: the
         # report comes first in its cycle) or the step that produced it (lockstep: after the step)
-        self._rt = self.cfg["mode"] == "realtime"
+        self._rt = self.cfg.mode == "realtime"
         self._fb_sent = collections.deque(maxlen=256)
         self.periods = 0
         self.fresh_periods = 0                # periods whose new command answers the previous feedback
         self.cmd_lag = collections.deque(maxlen=20000)    # periods from the answered feedback to its use
         self._fresh_cmd = False
-        self._latch_ns = int(self.cfg["command_latch_us"] * 1e3)
+        self._latch_ns = int(self.cfg.command_latch_us * 1e3)
         self.stale_commands = 0               # lockstep: commands that answered an older state (dropped)
         self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
-        self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg["publish_clock"] else None
+        self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg.publish_clock else None
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.node.create_service(SetBool, "/delta/servo/enable", self._srv_enable)
         self.node.create_service(Trigger, "/delta/servo/reset", self._srv_reset)
         self.node.add_on_set_parameters_callback(self._on_params)
-        ros.steady_timer(self.node, self.cfg["diagnostics_period"], self._publish_diagnostics)
+        ros.steady_timer(self.node, self.cfg.diagnostics_period, self._publish_diagnostics)
         self._SetParametersResult = SetParametersResult
         self._msgs = (JointState, PointStamped, Clock, DiagnosticArray)
         self.ops: queue.Queue = queue.Queue()
@@ -186,13 +180,13 @@ class ServoNode(LoopNode):
         self._stop = threading.Event()
         self.loop = None
         self._t0_ns = None
-        self._period_ns = int(round(self.cfg["period"] * 1e9))
+        self._period_ns = int(round(self.cfg.period * 1e9))
         self.catchup_periods = 0          # periods run late to keep sim time = wall time
         self.dropped_periods = 0          # periods dropped from sim time (stall > max_catchup)
         self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
         self.last_cmd_step = 0
         self.waited_periods = 0           # pace_to_commands: periods the sim waited for a command
-        self.log.info(f"mujoco_servo: {self.cfg['mode']} at {self.cfg['rate']} Hz, variant "
+        self.log.info(f"mujoco_servo: {self.cfg.mode} at {self.cfg.rate} Hz, variant "
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
 
     # ------------------------------------------------------------ loop-thread operations
@@ -202,7 +196,7 @@ class ServoNode(LoopNode):
         arrived within the last ``live`` seconds (a controller asks for enable while it already
         commands its hold torque; a crashed one can linger in the graph until its DDS lease ends).
         Node names reach the graph after the endpoints: wait for them, bounded."""
-        want = self.cfg["command_owner"]
+        want = self.cfg.command_owner
         t_end = time.monotonic() + wait
         while True:
             infos = self.node.get_publishers_info_by_topic(CMD_TOPIC)
@@ -371,10 +365,10 @@ class ServoNode(LoopNode):
         if self._first_cmd_sent:
             self.published_commanded += 1
         steps = self.sim.steps
-        if self.clock_pub is not None and steps % self.cfg["clock_decimation"] == 0:
+        if self.clock_pub is not None and steps % self.cfg.clock_decimation == 0:
             self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
             self.clock_pub.publish(self.clock_msg)
-        if steps % self.cfg["platform_decimation"] == 0:
+        if steps % self.cfg.platform_decimation == 0:
             pm = self.plat_msg
             pm.header.stamp.sec, pm.header.stamp.nanosec = sec, nsec
             x, y, z = self.sim.platform_position()
@@ -415,14 +409,14 @@ class ServoNode(LoopNode):
         if self._t0_ns is None:
             self._t0_ns = start_ns - self.sim.steps * self._period_ns
         due = (start_ns - self._t0_ns) // self._period_ns - self.sim.steps
-        if due > self.cfg["max_catchup"]:
-            drop = due - self.cfg["max_catchup"]
+        if due > self.cfg.max_catchup:
+            drop = due - self.cfg.max_catchup
             self._t0_ns += drop * self._period_ns
             self.dropped_periods += drop
-            due = self.cfg["max_catchup"]
+            due = self.cfg.max_catchup
         if due > 1:
             self.catchup_periods += due - 1
-        pace = self.cfg["pace_to_commands"]
+        pace = self.cfg.pace_to_commands
         if pace and self.sim.drives.state == "enabled" and self.sim.steps - self.last_cmd_step >= pace:
             # the controller is behind (host stall): sim time waits for it instead of the robot
             # running on the held command; counted, and the same state is repeated
@@ -431,7 +425,7 @@ class ServoNode(LoopNode):
             # the watchdog counts waited periods too: pacing never disables it
             self._waited_since_cmd += 1
             timeout = self.sim.drives.cfg.command_timeout
-            waited = (self.sim.steps - self.last_cmd_step + self._waited_since_cmd) * self.cfg["period"]
+            waited = (self.sim.steps - self.last_cmd_step + self._waited_since_cmd) * self.cfg.period
             if waited > timeout + 1e-12:
                 self.sim.trip(f"command timeout: no valid command for {1e3 * waited:.1f} ms "
                               f"(limit {1e3 * timeout:.1f} ms, counted while paced)")
@@ -459,7 +453,7 @@ class ServoNode(LoopNode):
                 continue
             if msg is None:
                 now = time.monotonic()
-                if now - last_pub > self.cfg["republish_period"]:
+                if now - last_pub > self.cfg.republish_period:
                     self._publish(sim.feedback(), stamp_sim=True)
                     last_pub = now
                 time.sleep(20e-6)
@@ -488,7 +482,7 @@ class ServoNode(LoopNode):
                 "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
                 "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
                 "fault_wall_time": self.fault_wall_time, "waited_for_controller_periods": self.waited_periods,
-                "brake_engaged": dr.brake_engaged, "mode": self.cfg["mode"],
+                "brake_engaged": dr.brake_engaged, "mode": self.cfg.mode,
                 "command_owner": self.owner_name, "foreign_commands_rejected": self.foreign,
                 "fresh_periods_pct": 100.0 * self.fresh_periods / max(1, self.periods),
                 "command_lag_p50_periods": float(np.percentile(self.cmd_lag, 50)) if self.cmd_lag else math.nan,
@@ -511,8 +505,8 @@ class ServoNode(LoopNode):
     # ------------------------------------------------------------ lifecycle
     def start(self):
         from ..control.rt_loop import DeadlineLoop
-        if self.cfg["mode"] == "realtime":
-            self.loop = DeadlineLoop(self.cfg["period"], self._tick_realtime, self.opts, name="servo-loop").start()
+        if self.cfg.mode == "realtime":
+            self.loop = DeadlineLoop(self.cfg.period, self._tick_realtime, self.opts, name="servo-loop").start()
             self._thread = self.loop.thread
         else:
             self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)

@@ -21,6 +21,7 @@ import numpy as np
 
 from .mjcf import MjDelta, SimSettings
 from ..model.params import DeltaParams
+from .servo_params import DEFAULTS as D
 
 DISABLED, ENABLED, FAULT = "disabled", "enabled", "fault"
 
@@ -29,20 +30,27 @@ DISABLED, ENABLED, FAULT = "disabled", "enabled", "fault"
 class DriveConfig:
     """Servo drive settings (joint side, SI units).  0 switches an effect off."""
 
-    torque_limit: float = 60.0          # N m, peak joint torque of each drive
-    current_lag: float = 2.5e-4         # s, time constant of the first-order current-loop lag
-    transport_delay: float = 0.0        # s, command-to-torque dead time (whole servo periods)
-    encoder_counts: int = 131072        # counts per motor revolution (17 bit); joint = x gear ratio
-    gear_ratio: float = 25.0            # -, motor revolutions per joint revolution
-    velocity_filter: float = 1e-4       # s, time constant of the drive's velocity estimate
-    viscous: float = 0.0                # N m s/rad, joint-side viscous friction
-    coulomb: float = 0.0                # N m, joint-side Coulomb friction (smoothed over 1e-3 rad/s)
-    command_timeout: float = 0.010      # s of sim time without a valid command -> FAULT
-    fault_action: str = "brake"         # "brake" (engage the holding brake) or "coast" (torque off only)
+    # defaults: the servo's parameter table (servo_params.py); None = the robot's (config/delta.yaml)
+    torque_limit: float | None = None                 # N m, peak joint torque of each drive
+    current_lag: float = D["drive.current_lag"]       # s, time constant of the first-order current-loop lag
+    transport_delay: float = D["drive.transport_delay"]  # s, command-to-torque dead time (whole servo periods)
+    encoder_counts: int = D["drive.encoder_counts"]   # counts per motor revolution (17 bit); joint = x gear ratio
+    gear_ratio: float | None = None                   # -, motor revolutions per joint revolution
+    velocity_filter: float = D["drive.velocity_filter"]  # s, time constant of the drive's velocity estimate
+    viscous: float = D["drive.viscous"]               # N m s/rad, joint-side viscous friction
+    coulomb: float = D["drive.coulomb"]               # N m, joint-side Coulomb friction (smoothed over 1e-3 rad/s)
+    command_timeout: float = D["drive.command_timeout"]  # s of sim time without a valid command -> FAULT
+    fault_action: str = D["drive.fault_action"]       # "brake" (engage the holding brake) or "coast" (torque off only)
+
+    def for_robot(self, params: DeltaParams) -> "DriveConfig":
+        """The robot's values where this config leaves them open (None)."""
+        from dataclasses import replace
+        return replace(self, torque_limit=params.drive_torque_limit if self.torque_limit is None else self.torque_limit,
+                       gear_ratio=params.gear_ratio if self.gear_ratio is None else self.gear_ratio)
 
     def __post_init__(self):
         for k in ("torque_limit", "gear_ratio"):
-            if not getattr(self, k) > 0:
+            if getattr(self, k) is not None and not getattr(self, k) > 0:
                 raise ValueError(f"drive.{k}: must be > 0, got {getattr(self, k)}")
         for k in ("current_lag", "transport_delay", "velocity_filter", "viscous", "coulomb", "command_timeout"):
             v = getattr(self, k)
@@ -210,7 +218,7 @@ class DeltaSim:
         self.mj = MjDelta(params, variant, settings)
         self.model, self.data = self.mj.model, self.mj.data
         self.mj.set_payload(params.payload)
-        self.drives = ServoDrives(drive, period)
+        self.drives = ServoDrives(drive.for_robot(params), period)
         m = self.model
         self._brakes = list(self.mj.brake_eq)
         self._brake_on = None

@@ -6,6 +6,7 @@
     delta-control record ...                      record a rosbag2 (MCAP) bag
     delta-control report BAG [--out DIR]          plots and summary of a recorded run
     delta-control demo [--mode realtime|lockstep] the simulated robot under control, end to end
+    delta-control params controller|mujoco_servo  a node's parameter table (markdown)
 """
 from __future__ import annotations
 
@@ -23,6 +24,19 @@ def _mjcf(args) -> int:
     from ..model.params import DeltaParams
     P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
     sys.stdout.write(build_mjcf(P, args.variant, SimSettings(timestep=args.timestep)))
+    return 0
+
+
+def node_params(node: str):
+    """The parameter table of a node."""
+    from ..control.controller_params import CONTROLLER_PARAMS
+    from ..sim.servo_params import SERVO_PARAMS
+    return {"controller": CONTROLLER_PARAMS, "mujoco_servo": SERVO_PARAMS}[node]
+
+
+def _params(args) -> int:
+    from ..control.param_table import markdown
+    print(markdown(node_params(args.node)))
     return 0
 
 
@@ -49,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--timestep", type=float, default=2e-4)
     m.add_argument("--params-file", default=None)
     m.set_defaults(fn=_mjcf)
+    pr = sub.add_parser("params", help="a node's parameter table as markdown (README's tables come from it)")
+    pr.add_argument("node", choices=["controller", "mujoco_servo"])
+    pr.set_defaults(fn=_params)
     for name in forwarded:
         sub.add_parser(name, help=f"see 'delta-control {name} --help'")
     args = ap.parse_args(argv)

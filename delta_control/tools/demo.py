@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.controller_params import DEFAULTS as CONTROLLER_DEFAULTS
+
 # realtime: the sim waits while the newest command is older than this many periods (1.2 ms):
 # 6 against 3 took the demo's real-time factor from 0.68-0.70 to 0.82 (A/B, recorder on)
 DEFAULT_PACE = 6
@@ -112,7 +114,7 @@ class Client:
         m.point.x, m.point.y, m.point.z = (float(x) for x in p)
         self.goal_pub.publish(m)
 
-    def trajectory(self, traj, rate: float = 1000.0, max_points: int = 2000) -> None:
+    def trajectory(self, traj, rate: float = 1000.0, max_points: int = CONTROLLER_DEFAULTS["max_points"]) -> None:
         """Sampled at `rate`, or sparser where that would exceed the controller's max_points
         (the controller interpolates between points)."""
         from ..ros.msgs import cartesian_trajectory_msg
@@ -207,8 +209,10 @@ def main(argv=None) -> int:
     if args.mode == "realtime":
         # the host's own limit in this run: the servo's deadline loop with no work, 2 s
         from ..control.rt_loop import LoopOptions, empty_loop_baseline
-        st = empty_loop_baseline(1.0 / 5000, 2.0, LoopOptions(spin_margin_us=150.0, fifo_spin_margin_us=20.0,
-                                                              sched_fifo=prio[0], gc_mode="default"))
+        from ..sim.servo_params import DEFAULTS as S
+        st = empty_loop_baseline(1.0 / S["rate"], 2.0, LoopOptions(
+            spin_margin_us=S["loop.spin_margin_us"], fifo_spin_margin_us=S["loop.fifo_spin_margin_us"],
+            sched_fifo=prio[0], gc_mode="default"))
         empty_rtf = st["rate_hz"] / st["target_hz"]
         say(f"empty 5 kHz deadline loop on this host now: {st['rate_hz']:.0f} Hz (real-time factor {empty_rtf:.2f})")
     # Ctrl-C / SIGTERM: our own handling (rclpy's would pull the context away mid-spin)

@@ -62,7 +62,7 @@ def validate_offline(robot, cfg, t, p, v, a):
 
 def summary(t, p, v, a, ref, cfg, P) -> str:
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
-    lim = cfg.torque_margin * min(cfg.torque_limit, P.drive_torque_limit)
+    lim = cfg.torque_margin * min(cfg.torque_limit or P.drive_torque_limit, P.drive_torque_limit)
     lines = [f"  duration        {t[-1]:.3f} s, {len(t)} points",
              f"  path length     {seg:.4f} m",
              f"  peak speed      {np.linalg.norm(ref.pd, axis=1).max():.3f} m/s (as the controller samples it)",
@@ -124,11 +124,8 @@ _RANGES = {"rate": (0.0, 20000.0, False), "timeout": (0.0, 3600.0, False), "leng
 
 
 def _controller_setting(key):
-    import yaml
-
-    from ..model.params import default_config_path
-    doc = yaml.safe_load(default_config_path("controller.yaml").read_text())
-    return doc["controller"]["ros__parameters"][key]
+    from ..control.controller_params import DEFAULTS
+    return DEFAULTS[key]
 
 
 def check_numbers(args) -> str | None:
@@ -203,7 +200,7 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
             from trajectory_msgs.msg import JointTrajectory
             topic = args.topic or "/controller/joint_trajectory"
             pub = node.create_publisher(JointTrajectory, topic, 10)
-            k = np.minimum(np.round(t * 5000).astype(int), ref.n - 1)      # the validated 5 kHz samples
+            k = np.minimum(np.round(t * _controller_setting("update_rate")).astype(int), ref.n - 1)  # validated samples
             msg = joint_trajectory_msg(t, ref.q[k], ref.qd[k], ref.qdd[k], P.joint_names)
         else:
             from trajectory_msgs.msg import MultiDOFJointTrajectory

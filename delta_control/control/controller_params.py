@@ -1,0 +1,74 @@
+"""The controller node's parameters, the one table (see :mod:`param_table`).  config/controller.yaml
+ships these defaults; robot geometry, masses and robot-wide limits come from config/delta.yaml."""
+from __future__ import annotations
+
+from .param_table import Param, defaults
+
+MODES = ("pid", "pid_ff", "computed_torque")
+PID_KEYS = ("p", "i", "d", "i_clamp", "u_clamp", "d_filter")
+JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
+
+_GAIN_DEFAULTS = {"p": 3000.0, "i": 60000.0, "d": 20.0, "i_clamp": 20.0, "u_clamp": 60.0, "d_filter": 0.0}
+_GAIN_TEXT = {"p": ("N m/rad", "proportional gain"), "i": ("N m/(rad s)", "integral gain"),
+              "d": ("N m s/rad", "derivative gain on v_ref - v_meas"),
+              "i_clamp": ("N m", "limit of the integral term (anti-windup)"),
+              "u_clamp": ("N m", "limit of the PID output"),
+              "d_filter": ("s", "time constant of the derivative's low-pass (0 = none)")}
+_LIMIT_ROBOT = {"max_velocity": ("max_velocity", "rad/s"), "max_acceleration": ("max_acceleration", "rad/s^2"),
+                "max_effort": ("drive_torque_limit", "N m")}
+
+CONTROLLER_PARAMS: tuple[Param, ...] = (
+    Param("mode", "pid_ff", "pid | pid_ff (the paper: PID + 1 kHz dynamics feedforward) | computed_torque",
+          choices=MODES),
+    Param("loop_mode", "realtime", "realtime: answer the servo's 5 kHz feedback; lockstep: the servo steps per "
+          "command (deterministic)", choices=("realtime", "lockstep")),
+    Param("update_rate", 5000, "PID rate", "Hz", 1, 20000, integer=True),
+    Param("dynamics_rate", 1000, "feedforward / M(q), h(q, q_dot) rate; must divide update_rate", "Hz", 1, 20000,
+          integer=True),
+    Param("state_publish_rate", 1000, "/joint_states, ~/reference, ~/platform, ~/tracking_error; must divide "
+          "update_rate", "Hz", 1, 20000, integer=True),
+    Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
+    Param("feedback_timeout", 0.250, "without new joint feedback while commanding -> FAULT (10 min soak: no "
+          "spurious fault)", "s", 0.0),
+    Param("lockstep_feedback_timeout", 2.0, "wall time without feedback in lockstep -> FAULT", "s", 0.0),
+    Param("start_tolerance", 0.002, "trajectory start vs the current reference position", "m", 0.0),
+    Param("velocity_tolerance", 0.05, "trajectory start vs the current reference velocity (preemption)", "m/s", 0.0),
+    Param("auto_approach", True, "from HOLD, prepend a jerk-limited move to a far trajectory start"),
+    Param("torque_margin", 0.95, "predicted |tau_ff| must stay below this fraction of max_effort", "", 0.0, 1.0),
+    Param("max_cartesian_velocity", 10.0, "fastest platform speed a trajectory may ask for", "m/s", 0.0),
+    Param("max_cartesian_acceleration", 150.0, "largest platform acceleration a trajectory may ask for", "m/s^2", 0.0),
+    Param("max_duration", 60.0, "longest trajectory accepted (memory: 5 kHz samples)", "s", 0.0),
+    Param("max_points", 2000, "most points per trajectory message; larger ones are rejected unread", "", 1, 1000000,
+          integer=True),
+    Param("stopped_velocity_tolerance", 0.01, "a trajectory's last point must be at rest within this "
+          "(m/s Cartesian, rad/s joint)", "m/s | rad/s", 0.0),
+    Param("max_start_delay", 10.0, "a header.stamp further from the controller's (sim) clock is rejected", "s", 0.0),
+    Param("drive_enable_timeout", 3.0, "for the drives to report enabled for this controller after enable", "s", 0.0),
+    Param("ff_interpolation", True, "interpolate the 1 kHz feedforward over the 5 kHz ticks"),
+    Param("start_lead", 0.05, "from receipt to the start of a preempting trajectory (header.stamp 0)", "s", 0.0, 1.0),
+    Param("base_frame", "delta_base", "frame_id of the Cartesian topics"),
+    Param("platform_joint", "platform", "the one joint name of ~/cartesian_trajectory"),
+    Param("model_mismatch_warn", 1.0, "PID integral in HOLD that flags a payload/model mismatch (1 N m ~ 1.7 kg "
+          "at home; 0 = off)", "N m", 0.0),
+    Param("goal.max_velocity", 0.5, "~/goal and approach moves (ruckig, jerk-limited)", "m/s", 0.0),
+    Param("goal.max_acceleration", 5.0, "~/goal and approach moves", "m/s^2", 0.0),
+    Param("goal.max_jerk", 200.0, "~/goal and approach moves", "m/s^3", 0.0),
+    *(Param(f"gains.{{joint}}.{k}", v, _GAIN_TEXT[k][1], _GAIN_TEXT[k][0], 0.0) for k, v in _GAIN_DEFAULTS.items()),
+    *(p for k in JOINT_LIMIT_KEYS for p in (
+        Param(f"joint_limits.{{joint}}.has_{k[4:]}_limits", True, f"false: the robot's {k} applies"),
+        Param(f"joint_limits.{{joint}}.{k}", None, "may only tighten the robot's limit (robot.* in "
+              "config/delta.yaml), which is the default", _LIMIT_ROBOT[k][1], 0.0, from_robot=_LIMIT_ROBOT[k][0]))),
+    Param("loop.gc_mode", "freeze", "the loop process's garbage collector", choices=("default", "freeze", "disable")),
+    Param("loop.switch_interval_us", 500.0, "GIL hand-over: validation in the I/O thread yields to the loop "
+          "within this (0 = CPython's 5 ms)", "us", 0.0),
+    Param("loop.thread_priority", 0, "realtime: SCHED_FIFO priority of the loop thread, its DDS receive threads one "
+          "above (0 = normal scheduling; needs CAP_SYS_NICE or rtprio; must be below the servo's)", "", 0, 98,
+          integer=True),
+)
+
+DEFAULTS = defaults(CONTROLLER_PARAMS)
+
+
+def gain_defaults() -> dict[str, float]:
+    """One joint's PID gains from the table (every joint has the same defaults)."""
+    return {k: DEFAULTS[f"gains.{{joint}}.{k}"] for k in PID_KEYS}

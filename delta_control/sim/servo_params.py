@@ -1,0 +1,53 @@
+"""The mujoco_servo node's parameters, the one table (see :mod:`..control.param_table`).
+config/servo.yaml ships these defaults; robot geometry and masses come from config/delta.yaml."""
+from __future__ import annotations
+
+from ..control.param_table import Param, defaults
+
+SERVO_PARAMS: tuple[Param, ...] = (
+    Param("mode", "realtime", "realtime: a 5 kHz deadline loop, the clock of the whole system; lockstep: one "
+          "period per command (deterministic)", choices=("realtime", "lockstep")),
+    Param("rate", 5000, "servo period = feedback rate", "Hz", 1, 20000, integer=True),
+    Param("variant", "full", "full (distributed rod mass) | simplified (the paper's point masses)",
+          choices=("full", "simplified")),
+    Param("physics_timestep", 0.0001, "MuJoCo step; must divide the servo period (docs/modelling.md)", "s",
+          1e-6, 1e-2),
+    Param("platform_rate", 1000, "/delta/servo/platform_position (the true platform point); at most rate", "Hz",
+          1, 20000, integer=True),
+    Param("publish_clock", True, "publish /clock (sim time): every node runs on the servo's time"),
+    Param("clock_rate", 100, "/clock (each costs every use_sim_time node a Python callback); at most rate", "Hz",
+          1, 20000, integer=True),
+    Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
+    Param("command_owner", "/controller", "fully qualified name of the node whose effort commands the drives take"),
+    Param("command_latch_us", 60.0, "realtime: wait up to this long into the period for the answer to the last "
+          "feedback before stepping", "us", 0.0, 180.0),
+    Param("pace_to_commands", 0, "realtime: pause the sim while the newest command is older than this many "
+          "periods (0 = off: drives hold it, like hardware; the waited periods count for the watchdog)", "periods",
+          0, 1000, integer=True),
+    Param("max_catchup", 1, "realtime: most periods run in one tick after a host stall (1 = never catch up; a "
+          "longer stall is dropped from sim time)", "periods", 1, 10000, integer=True),
+    Param("lockstep.republish_period", 0.1, "lockstep: repeat the state while no command comes (wall time)", "s",
+          0.001),
+    Param("drive.torque_limit", None, "peak joint torque of each drive; default robot.drive_torque_limit", "N m",
+          0.0, from_robot="drive_torque_limit"),
+    Param("drive.current_lag", 0.00025, "time constant of the first-order current loop", "s", 0.0),
+    Param("drive.transport_delay", 0.0, "command-to-torque dead time (whole servo periods)", "s", 0.0),
+    Param("drive.encoder_counts", 131072, "counts per motor revolution (x gear ratio on the joint; 0 = ideal)", "",
+          0, integer=True),
+    Param("drive.velocity_filter", 0.0001, "time constant of the drive's velocity estimate", "s", 0.0),
+    Param("drive.viscous", 0.0, "joint-side viscous friction", "N m s/rad", 0.0),
+    Param("drive.coulomb", 0.0, "joint-side Coulomb friction", "N m", 0.0),
+    Param("drive.command_timeout", 0.250, "sim time without a valid command from the owner -> FAULT, brakes "
+          "(10 min soak: no spurious fault)", "s", 0.0),
+    Param("drive.fault_action", "brake", "brake: engage the holding brake; coast: torque off only",
+          choices=("brake", "coast")),
+    Param("loop.spin_margin_us", 150.0, "spun before each deadline at normal priority (sleeps wake late)", "us",
+          0.0, 190.0),
+    Param("loop.fifo_spin_margin_us", 20.0, "the same when loop.thread_priority was granted (it wakes on time; "
+          "150 us spun at FIFO starved the recorder)", "us", 0.0, 190.0),
+    Param("loop.gc_mode", "freeze", "the loop process's garbage collector", choices=("default", "freeze", "disable")),
+    Param("loop.thread_priority", 0, "realtime: SCHED_FIFO priority of the 5 kHz loop, its DDS receive threads "
+          "one above (0 = normal scheduling; needs CAP_SYS_NICE or rtprio)", "", 0, 98, integer=True),
+)
+
+DEFAULTS = defaults(SERVO_PARAMS)
