@@ -230,3 +230,20 @@ def test_state_topics_all_publish_at_the_full_update_rate(rig):
     rig.node.create_subscription(PointStamped, "/controller/platform", lambda m: got.__setitem__("plat", got["plat"] + 1), 100)
     bring_up(rig, mode="lockstep", state_publish_rate=5000)
     rig.wait(lambda: got["ref"] > 50 and got["plat"] > 50, 20, "reference and platform at the full rate")
+
+
+def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig):
+    """`ros2 param set /controller gains.joint_1.p 1.0` used to answer successful and change
+    nothing; read-only parameters are now refused by rclpy with the reason."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    bring_up(rig)
+    req = SetParameters.Request(parameters=[
+        Parameter(name="gains.joint_1.p", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.0)),
+        Parameter(name="mode", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="nonsense"))])
+    r = rig.call(SetParameters, "/controller/set_parameters", req)
+    assert [x.successful for x in r.results] == [False, False], r.results
+    assert all("read-only" in x.reason for x in r.results), r.results
+    d = rig.call(DescribeParameters, "/controller/describe_parameters",
+                 DescribeParameters.Request(names=["gains.joint_1.p", "torque_margin"])).descriptors
+    assert "proportional gain" in d[0].description and d[1].additional_constraints == "[0, 1]", d
