@@ -31,6 +31,7 @@ class RosRig:
         self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
                                       QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.diag = {}
+        self._clients = {}
         from diagnostic_msgs.msg import DiagnosticArray
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
 
@@ -61,8 +62,7 @@ class RosRig:
         """Call a service; the request is sent again once if no answer came in half the time.
         A request sent just after discovery can be lost, and a killed node's server lingers in
         the graph for a while, so `service_is_ready` can be true before the live server matched."""
-        cli = self.node.create_client(srv_type, name)
-        self.wait(cli.service_is_ready, timeout, f"service {name}")
+        cli = self.client(srv_type, name, timeout)
         fut = cli.call_async(req)
         t_half = time.monotonic() + timeout / 2
         while not fut.done() and time.monotonic() < t_half:
@@ -72,6 +72,14 @@ class RosRig:
             fut = cli.call_async(req)
         self.wait(fut.done, timeout / 2, f"answer from {name} (sent twice)")
         return fut.result()
+
+    def client(self, srv_type, name, timeout=20.0):
+        """A client of `name`, matched (kept: later calls do not wait for discovery again)."""
+        cli = self._clients.get(name)
+        if cli is None:
+            cli = self._clients[name] = self.node.create_client(srv_type, name)
+        self.wait(cli.service_is_ready, timeout, f"service {name}")
+        return cli
 
     def publisher(self, msg_type, topic, depth=10):
         return self.node.create_publisher(msg_type, topic, depth)

@@ -64,6 +64,42 @@ def test_every_state_change_reaches_the_status_topic_however_brief(rig):
         assert "TRACKING" in seen and seen.index("TRACKING") < len(seen) - 1, rig.status[n0:]
 
 
+def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_counters(rig):
+    """~/state (DiagnosticStatus, latched): state, reason, event, sim_time_s and counters, one per
+    ~/status line, so that clients need not parse "STATE: reason" prefixes."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from delta_control.model.params import DeltaParams
+    states = []
+    rig.node.create_subscription(DiagnosticStatus, "/controller/state",
+                                 lambda m: states.append({kv.key: kv.value for kv in m.values} | {"level": m.level}),
+                                 QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    pub = bring_up(rig)
+    goal = rig.publisher(PointStamped, "/controller/goal")
+    rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
+    g = PointStamped()
+    g.header.frame_id = "delta_base"
+    home = DeltaParams.default().home
+    g.point.x, g.point.y, g.point.z = home[0] + 1e-6, home[1], home[2]
+    goal.publish(g)
+    rig.wait(lambda: any(x["reason"].startswith("trajectory finished") for x in states), 20, "HOLD after the goal")
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    p[3, 0] = np.nan
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait(lambda: any(x["event"] == "rejected" for x in states), 20, "the rejection on ~/state")
+    rig.spin(0.3)
+    moves = [x["state"] for x in states if x["event"] == "transition"]
+    assert moves[:2] == ["STARTING", "HOLD"] and "TRACKING" in moves and moves[-1] == "HOLD", moves
+    times = [float(x["sim_time_s"]) for x in states]
+    assert times == sorted(times) and times[-1] > times[0], times
+    rej = next(x for x in states if x["event"] == "rejected")
+    assert rej["state"] == "HOLD" and "NaN" in rej["reason"] and rej["level"] in (1, b"\x01"), rej
+    assert int(rej["rejected_count"]) == 1 and int(rej["transition_count"]) >= 4, rej
+    lines = [f"{x['state']}: {x['reason']}" for x in states]
+    assert lines == rig.status[-len(lines):], (lines, rig.status)
+
+
 def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
     pub = bring_up(rig)
     t, p, v, a = paper_line("x").sample_uniform(1000)

@@ -17,7 +17,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.ros.common import LATCHED
-from delta_control.control.trajectory import paper_line
+from delta_control.control.trajectory import paper_line, pick_and_place
 
 SERVO_DIAG = "delta_control: servo drives"
 
@@ -57,9 +57,12 @@ def sim_time(rig):
 
 # ------------------------------------------------------------------ 1. one truth about the drives
 def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not_jump(rig):
+    """Lockstep; the trajectory lasts 3.7 s of sim time and the servo's service is matched before
+    it starts, so that the disable lands while TRACKING however slow the host is."""
     pub = bring_up(rig)
     w = watch(rig)
-    t, p, v, a = paper_line("x").sample_uniform(1000)
+    rig.client(SetBool, "/delta/servo/enable")
+    t, p, v, a = pick_and_place(center=(0.0, 0.0, 0.40), cycles=8).sample_uniform(500)   # <= max_points
     n0 = len(rig.status)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
     rig.wait_status("TRACKING", 10, n0)

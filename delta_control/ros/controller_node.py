@@ -26,12 +26,21 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
 from ..control.core import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
 from ..model.params import ParameterError
 from .wire import BlockingTake, encode_float64_array
+
+class StatusEvent(StrEnum):
+    """What a ~/state message reports."""
+    TRANSITION = "transition"     # the controller entered `state` (or its reason changed)
+    REJECTED = "rejected"         # a target was rejected or dropped; the state is unchanged
+    SUPERSEDED = "superseded"     # a newer target replaced one before it was validated
+    NOTICE = "notice"             # e.g. a model mismatch flagged or cleared
+
 
 @dataclass(frozen=True)
 class NodeSettings:
@@ -158,6 +167,8 @@ class ControllerNode(LoopNode):
         self.pdes_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform_desired", ros.STATE)
         self.err_pub = self.rt_node.create_publisher(Vector3Stamped, f"{base}/tracking_error", ros.STATE)
         self.status_pub = self.node.create_publisher(String, "~/status", ros.LATCHED_PUB)
+        self.state_pub = self.node.create_publisher(DiagnosticStatus, "~/state", ros.LATCHED_PUB)
+        self.status_counts = {e: 0 for e in StatusEvent}
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # targets are coalesced: callbacks keep only the newest, a timer validates it (a burst of
         # messages must not hold the GIL away from the 5 kHz loop one validation after another)
@@ -293,7 +304,7 @@ class ControllerNode(LoopNode):
             # every transition reaches ~/status, however briefly it lasted (the status timer
             # alone would miss a TRACKING shorter than its period)
             self._last_reason = why
-            self._transitions.append(f"{st}: {why}")
+            self._transitions.append((st, why, StatusEvent.TRANSITION, self.now))
             if self._status_open:
                 # published from the loop thread at once: its send time (the time a recorder
                 # logs) is the time of the change, however busy the executor thread is
@@ -469,7 +480,7 @@ class ControllerNode(LoopNode):
     # ------------------------------------------------------------ targets (executor thread)
     def _reject(self, what, msg):
         self.log.error(f"{what} rejected: {msg}; robot keeps {self.core.state}")
-        self._status_queue.append(f"{self.core.state}: {what} rejected: {msg}")
+        self._queue_status(f"{what} rejected: {msg}", StatusEvent.REJECTED)
 
     def _start_time(self, header):
         """Controller (sim) time at which the trajectory starts: now + start_lead, or the
@@ -514,8 +525,8 @@ class ControllerNode(LoopNode):
     def _receive(self, handler, msg):
         if self._inbox is not None:
             self.superseded += 1
-            self._status_queue.append(f"{self.core.state}: target superseded by a newer one before validation "
-                                      f"({self.superseded} so far)")
+            self._queue_status(f"target superseded by a newer one before validation ({self.superseded} so far)",
+                               StatusEvent.SUPERSEDED)
         self._inbox = (handler, msg, self.core.epoch)
 
     def _receive_raw(self, handler, msg_type, what, data: bytes):
@@ -548,8 +559,8 @@ class ControllerNode(LoopNode):
             return
         handler, msg, epoch = item
         if epoch != self.core.epoch:
-            self._status_queue.append(f"{self.core.state}: a target received before the controller was last "
-                                      "enabled, reset, disabled or faulted was dropped (resend it)")
+            self._queue_status("a target received before the controller was last enabled, reset, disabled or "
+                               "faulted was dropped (resend it)", StatusEvent.REJECTED)
             return
         handler(msg)
 
@@ -769,31 +780,46 @@ class ControllerNode(LoopNode):
         integ = self.core.integral_peak if self.core.state == HOLD else 0.0
         if warn > 0 and integ > warn and not self._mismatch:
             self._mismatch = True
-            self._status_queue.append(f"{self.core.state}: model mismatch: the PID integral carries {integ:.1f} N m "
-                                      f"(> {warn:g}); is the payload {self.P.payload} kg of robot.payload right?")
+            self._queue_status(f"model mismatch: the PID integral carries {integ:.1f} N m (> {warn:g}); is the "
+                               f"payload {self.P.payload} kg of robot.payload right?", StatusEvent.NOTICE)
         elif self._mismatch and integ < 0.5 * warn and self.core.state == HOLD:
             self._mismatch = False
-            self._status_queue.append(f"{self.core.state}: model mismatch cleared (integral {integ:.1f} N m)")
+            self._queue_status(f"model mismatch cleared (integral {integ:.1f} N m)", StatusEvent.NOTICE)
         if not self._status_open and self.core.state not in COMMANDING:
             return
         self._status_open = True
-        while self._status_queue:                 # rejections: every one is announced
-            self.status_pub.publish(self._String(data=self._status_queue.popleft()))
+        with self._status_lock:
+            while self._status_queue:             # rejections: every one is announced
+                self._emit(*self._status_queue.popleft())
         self._flush_transitions()                 # and every state change, in order
         with self._status_lock:
-            text = f"{self.core.state}: {self.core.reason}"
-            if text != self._last_status:
-                self._last_status = text
-                self.status_pub.publish(self._String(data=text))
+            if (self.core.state, self.core.reason) != self._last_status:
+                self._emit(self.core.state, self.core.reason, StatusEvent.TRANSITION, self.now)
+
+    def _queue_status(self, reason: str, event: "StatusEvent") -> None:
+        self._status_queue.append((self.core.state, reason, event, self.now))
 
     def _flush_transitions(self) -> None:
         """Publish the queued state changes in order (loop or executor thread)."""
         with self._status_lock:
             while self._transitions:
-                text = self._transitions.popleft()
-                if text != self._last_status:
-                    self._last_status = text
-                    self.status_pub.publish(self._String(data=text))
+                st, why, event, t = self._transitions.popleft()
+                if (st, why) != self._last_status:
+                    self._emit(st, why, event, t)
+
+    def _emit(self, state, reason: str, event: "StatusEvent", t: float) -> None:
+        """One status line on ~/status ("STATE: reason") and the same, structured, on ~/state
+        (clients read the state from there instead of parsing prefixes).  Holds _status_lock."""
+        if event == StatusEvent.TRANSITION:
+            self._last_status = (state, reason)
+        self.status_counts[event] += 1
+        self.status_pub.publish(self._String(data=f"{state}: {reason}"))
+        from .common import diag_status
+        level = 2 if state == FAULT else (1 if event == StatusEvent.REJECTED else 0)
+        self.state_pub.publish(diag_status(
+            "delta_control: controller state", "controller", level, reason,
+            {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}",
+             **{f"{e}_count": n for e, n in self.status_counts.items()}}))
 
     def _publish_markers(self):
         from .markers import robot_markers

@@ -51,3 +51,9 @@ def joint_trajectory_msg(t, q, qd=None, qdd=None, names=("joint_1", "joint_2", "
         pt.time_from_start = _duration(float(t[k]))
         msg.points.append(pt)
     return msg
+
+
+def controller_state(m) -> dict[str, str]:
+    """A controller ``~/state`` message (diagnostic_msgs/DiagnosticStatus) as a dict: ``state``,
+    ``reason``, ``event`` (transition | rejected | superseded | notice), ``sim_time_s`` and counters."""
+    return {kv.key: kv.value for kv in m.values}

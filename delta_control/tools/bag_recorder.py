@@ -47,6 +47,7 @@ DEFAULT_TOPICS = {
     "/controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
     "/controller/goal": "geometry_msgs/msg/PointStamped",
     "/controller/status": "std_msgs/msg/String",
+    "/controller/state": "diagnostic_msgs/msg/DiagnosticStatus",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/demo/segment": "std_msgs/msg/String",
     "/controller/markers": "visualization_msgs/msg/MarkerArray",

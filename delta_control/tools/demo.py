@@ -46,10 +46,13 @@ class Client:
         from diagnostic_msgs.msg import DiagnosticArray
         self.rclpy = rclpy
         self.node = rclpy.create_node("delta_demo")
-        self.status: list[str] = []
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from ..ros.msgs import controller_state
+        self.states: list[dict] = []          # the controller's ~/state, structured
         self.diag: dict = {}
-        self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
-                                      QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.node.create_subscription(DiagnosticStatus, "/controller/state",
+                                      lambda m: self.states.append(controller_state(m)),
+                                      QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.traj_pub = self.node.create_publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory", 10)
         self.goal_pub = self.node.create_publisher(PointStamped, "/controller/goal", 10)
@@ -92,21 +95,25 @@ class Client:
         """Send a target and wait until the controller has tracked it and holds again."""
         self.mark_pub.publish(self._String(data=label))
         self.spin(0.05)
-        n0 = len(self.status)
+        n0 = len(self.states)
         send()
         t0 = time.monotonic()
         tracking = False
         while time.monotonic() - t0 < timeout:
             self.spin(0.05)
-            for s in self.status[n0:]:
-                if s.startswith("TRACKING"):
+            for s in self.states[n0:]:
+                line = f"{s['state']}: {s['reason']}"
+                if s["event"] == "rejected" or s["state"] == "FAULT":
+                    raise RuntimeError(f"{label}: {line}")
+                if s["event"] != "transition":
+                    continue
+                if s["state"] == "TRACKING":
                     tracking = True
-                elif "rejected" in s or s.startswith("FAULT"):
-                    raise RuntimeError(f"{label}: {s}")
-                elif tracking and s.startswith("HOLD"):
-                    return s
-            n0 = len(self.status)
-        raise RuntimeError(f"{label}: no completion within {timeout} s (last status {self.status[-1:]})")
+                elif tracking and s["state"] == "HOLD":
+                    return line
+            n0 = len(self.states)
+        last = self.states[-1:] and f"{self.states[-1]['state']}: {self.states[-1]['reason']}"
+        raise RuntimeError(f"{label}: no completion within {timeout} s (last state {last!r})")
 
     def goal(self, p) -> None:
         m = self._Point()

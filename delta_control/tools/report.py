@@ -58,7 +58,14 @@ def extract(bag: dict) -> dict:
     d["cmd"] = np.array([list(m.data)[:3] for _, m in cmd if len(m.data) >= 3]).reshape(-1, 3)
     fb = M.get("/delta/servo/joint_feedback", [])
     d["fb_t"] = np.array([t for t, _ in fb])
-    d["status"] = [(t, m.data) for t, m in M.get("/controller/status", [])]
+    # the controller's structured ~/state: (time, state, event, reason); bags from before it existed
+    # have ~/status lines only ("STATE: reason")
+    st = [(t, {kv.key: kv.value for kv in m.values}) for t, m in M.get("/controller/state", [])]
+    if st:
+        d["states"] = [(t, v["state"], v["event"], v["reason"]) for t, v in st]
+    else:
+        d["states"] = [(t, m.data.split(":")[0], "transition", m.data.split(":", 1)[-1].strip())
+                       for t, m in M.get("/controller/status", [])]
     d["segments_marks"] = [(t, m.data) for t, m in M.get("/demo/segment", [])]
     diag = {}
     for t, m in M.get("/diagnostics", []):
@@ -69,17 +76,19 @@ def extract(bag: dict) -> dict:
 
 
 def segments(d) -> list[dict]:
-    """Windows of TRACKING: from a 'tracking ...' status to the next HOLD/FAULT status.  The
-    label is the latest /demo/segment mark before it (else the status text)."""
+    """Windows of TRACKING: from the transition into TRACKING to the next one into HOLD or
+    FAULT.  The label is the latest /demo/segment mark before it (else the reason)."""
     segs, cur = [], None
     marks = d["segments_marks"]
-    for t, s in d["status"]:
-        if s.startswith("TRACKING") and cur is None:
+    for t, state, event, reason in d["states"]:
+        if event != "transition":
+            continue
+        if state == "TRACKING" and cur is None:
             label = [m for tm, m in marks if tm <= t]
-            cur = {"label": label[-1] if label else s.split(":", 1)[-1].strip()[:60], "t0": t}
-        elif cur is not None and (s.startswith("HOLD") or s.startswith("FAULT")):
+            cur = {"label": label[-1] if label else reason[:60], "t0": t}
+        elif cur is not None and state in ("HOLD", "FAULT"):
             cur["t1"] = t
-            cur["ended"] = s.split(":")[0]
+            cur["ended"] = state
             segs.append(cur)
             cur = None
     return segs

@@ -190,7 +190,6 @@ def main(argv=None) -> int:
 def publish(args, t, p, v, a, ref, P, ros_args) -> int:
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
-    from std_msgs.msg import String
 
     from ..ros.msgs import cartesian_trajectory_msg, joint_trajectory_msg
     rclpy.init(args=["trajectory_publisher", *ros_args])
@@ -207,16 +206,24 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
             topic = args.topic or "/controller/cartesian_trajectory"
             pub = node.create_publisher(MultiDOFJointTrajectory, topic, 10)
             msg = cartesian_trajectory_msg(t, p, v, a)
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from ..ros.msgs import controller_state
         status = []
-        node.create_subscription(String, "/controller/status", lambda m: status.append(m.data),
-                                 QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        state_sub = node.create_subscription(DiagnosticStatus, "/controller/state",
+                                             lambda m: status.append(controller_state(m)),
+                                             QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         t0 = time.monotonic()
-        while pub.get_subscription_count() == 0:
+        while pub.get_subscription_count() == 0 or args.wait and state_sub.get_publisher_count() == 0:
             if time.monotonic() - t0 > 5.0:
                 print(f"[trajectory] nobody subscribes to {topic} (is the controller running?)", file=sys.stderr)
                 return 4
             rclpy.spin_once(node, timeout_sec=0.05)
-        rclpy.spin_once(node, timeout_sec=0.2)
+        t_quiet = time.monotonic() + 0.3          # the latched history arrives first: it is not about this target
+        while time.monotonic() < t_quiet:
+            n = len(status)
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if len(status) != n:
+                t_quiet = time.monotonic() + 0.3
         n0 = len(status)
         pub.publish(msg)
         print(f"[trajectory] published {len(t)} points on {topic}", flush=True)
@@ -226,13 +233,15 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
             while time.monotonic() - t0 < args.timeout:
                 rclpy.spin_once(node, timeout_sec=0.05)
                 for s in status[n0:]:
-                    print(f"[trajectory] controller: {s}", flush=True)
-                    if "rejected" in s:
+                    print(f"[trajectory] controller: {s['state']}: {s['reason']}", flush=True)
+                    if s["event"] == "rejected":
                         return 3
-                    if s.startswith("TRACKING"):
+                    if s["event"] != "transition":
+                        continue
+                    if s["state"] == "TRACKING":
                         tracking = True
-                    if tracking and (s.startswith("HOLD") or s.startswith("FAULT")):
-                        return 0 if s.startswith("HOLD") else 5
+                    if s["state"] == "FAULT" or tracking and s["state"] == "HOLD":
+                        return 0 if s["state"] == "HOLD" else 5
                 n0 = len(status)
             print("[trajectory] timed out waiting for the controller", file=sys.stderr)
             return 6
