@@ -125,6 +125,30 @@ def test_trajectory_publisher_validates_before_publishing():
     assert bad.returncode == 3 and "REJECTED" in bad.stderr and "not usable" in bad.stderr
 
 
+def test_trajectory_publisher_options_go_before_or_after_the_kind():
+    """README's `trajectory_publisher line --axis x --wait` once failed: options worked only before
+    the subcommand.  After it they override what came before it."""
+    def run(*args):
+        return subprocess.run([PY, "-m", "delta_control.tools.trajectory_publisher", *args],
+                              capture_output=True, text=True, timeout=60)
+    after = run("line", "--axis", "x", "--dry-run", "--rate", "500")
+    before = run("--rate", "500", "--dry-run", "line", "--axis", "x")
+    both = run("--rate", "1000", "line", "--rate", "500", "--dry-run")
+    for r in (after, before, both):
+        assert r.returncode == 0 and "dry run" in r.stdout, r.stderr
+    assert "74 points" in after.stdout and after.stdout == before.stdout == both.stdout, after.stdout
+
+
+@pytest.mark.parametrize("module,node", [("controller_node", "controller"), ("mujoco_servo_node", "mujoco_servo")])
+def test_node_help_prints_usage_and_exits_0_and_stray_arguments_exit_2(module, node):
+    """`controller --help` used to start the node."""
+    h = subprocess.run([PY, "-m", f"delta_control.ros.{module}", "--help"], capture_output=True, text=True, timeout=60)
+    assert h.returncode == 0 and f"ros2 run delta_control {node}" in h.stdout and "--ros-args" in h.stdout, h
+    bad = subprocess.run([PY, "-m", f"delta_control.ros.{module}", "--bogus"], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "--bogus" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+
+
 def test_colcon_build_installs_the_executables(tmp_path):
     colcon = Path(PY).parent / "colcon"
     r = subprocess.run([str(colcon), "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(REPO),

@@ -145,6 +145,16 @@ def spin_node(name: str, make, argv=None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     args = list(sys.argv if argv is None else argv)
+    own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if "-h" in own or "--help" in own:
+        mod = sys.modules.get(make.__module__)
+        print(f"usage: ros2 run delta_control {name} [--ros-args "
+              f"--params-file FILE ... -p {name}:KEY:=VALUE ...]\n\n{(mod.__doc__ or '').strip()}\n\n"
+              f"Parameters: delta-control params {name}")
+        return 0
+    if own:
+        return fail_startup(name, ParameterError(f"unknown arguments {own}: this node takes only --ros-args "
+                                                 "(see --help)"))
     try:
         check_params_files(args)
     except ParameterError as e:

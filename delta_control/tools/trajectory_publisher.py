@@ -74,37 +74,52 @@ def summary(t, p, v, a, ref, cfg, P) -> str:
     return "\n".join(lines)
 
 
+def _common_options(in_subcommand: bool) -> argparse.ArgumentParser:
+    """The options every kind takes, before or after the subcommand (`line --axis x --wait`);
+    after it they only override what was given (SUPPRESS keeps the value from before)."""
+    p = argparse.ArgumentParser(add_help=False)
+
+    def d(v):
+        return argparse.SUPPRESS if in_subcommand else v
+    p.add_argument("--rate", type=float, default=d(1000.0), help="points per second in the message")
+    p.add_argument("--dry-run", action="store_true", default=d(False), help="validate and print; publish nothing")
+    p.add_argument("--joint-space", action="store_true", default=d(False),
+                   help="publish a JointTrajectory (IK done here)")
+    p.add_argument("--topic", default=d(None), help="default /controller/cartesian_trajectory (or joint_trajectory)")
+    p.add_argument("--params-file", default=d(None), help="robot parameter YAML (default: config/delta.yaml)")
+    p.add_argument("--wait", action="store_true", default=d(False),
+                   help="wait until the controller reports the trajectory finished")
+    p.add_argument("--timeout", type=float, default=d(60.0))
+    p.add_argument("--max-points", type=int, default=d(None), help="the controller's max_points (default: its "
+                   "parameter table)")
+    return p
+
+
 def build_parser():
-    ap = argparse.ArgumentParser(prog="trajectory_publisher", description=__doc__,
+    ap = argparse.ArgumentParser(prog="trajectory_publisher", description=__doc__, parents=[_common_options(False)],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rate", type=float, default=1000.0, help="points per second in the message")
-    ap.add_argument("--dry-run", action="store_true", help="validate and print; publish nothing")
-    ap.add_argument("--joint-space", action="store_true", help="publish a JointTrajectory (IK done here)")
-    ap.add_argument("--topic", default=None, help="default /controller/cartesian_trajectory (or joint_trajectory)")
-    ap.add_argument("--params-file", default=None, help="robot parameter YAML (default: config/delta.yaml)")
-    ap.add_argument("--wait", action="store_true", help="wait until the controller reports the trajectory finished")
-    ap.add_argument("--timeout", type=float, default=60.0)
-    ap.add_argument("--max-points", type=int, default=None,
-                    help="the controller's max_points (default: config/controller.yaml)")
     sub = ap.add_subparsers(dest="kind", required=True)
-    li = sub.add_parser("line", help="the paper's trapezoidal line")
+
+    def kind(name, **kw):
+        return sub.add_parser(name, parents=[_common_options(True)], **kw)
+    li = kind("line", help="the paper's trapezoidal line")
     li.add_argument("--axis", choices=["x", "y", "z"], default="x")
     li.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.32])
     li.add_argument("--length", type=float, default=0.525)
     li.add_argument("--vmax", type=float, default=7.0)
     li.add_argument("--amax", type=float, default=100.0)
-    sc = sub.add_parser("scurve", help="jerk-limited line")
+    sc = kind("scurve", help="jerk-limited line")
     sc.add_argument("--start", type=float, nargs=3, required=True)
     sc.add_argument("--end", type=float, nargs=3, required=True)
-    pp = sub.add_parser("pick-place", help="25/305/25 mm cycles")
+    pp = kind("pick-place", help="25/305/25 mm cycles")
     pp.add_argument("--cycles", type=int, default=3)
     pp.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.40])
     pp.add_argument("--dwell", type=float, default=0.05)
-    ci = sub.add_parser("circle", help="horizontal circle")
+    ci = kind("circle", help="horizontal circle")
     ci.add_argument("--center", type=float, nargs=3, default=[0.0, 0.0, 0.35])
     ci.add_argument("--radius", type=float, default=0.1)
     ci.add_argument("--revolutions", type=float, default=2.0)
-    wp = sub.add_parser("waypoints", help="S-curve lines through points from a CSV or YAML file")
+    wp = kind("waypoints", help="S-curve lines through points from a CSV or YAML file")
     wp.add_argument("file")
     for p_, (v, a, j) in ((sc, (2.0, 50.0, 2000.0)), (pp, (4.0, 100.0, 5000.0)), (ci, (1.0, 20.0, 1000.0)),
                           (wp, (1.0, 20.0, 1000.0))):
