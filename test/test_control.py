@@ -298,3 +298,23 @@ def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
     ok, msg = core.install(late, sim.t)
     assert late.after_tracking
     assert not ok and "arrived 2.0 ms after its start time" in msg and core.state == TRACKING and core.ref is not late
+
+
+def test_admission_reads_only_its_snapshot_and_the_tick_refuses_a_stale_one():
+    """Admission is a function of (snapshot, target): a snapshot taken in HOLD validates the same
+    whatever the loop does meanwhile, and the tick refuses the result once the state has moved on."""
+    from delta_control.control.admission import Admission, ReferenceSnapshot
+    t, p, v, a = paper_line("x", center=P.home).sample_uniform(1000)
+    sim, core, run = make(home=p[0])
+    snap = core.snapshot()
+    assert isinstance(snap, ReferenceSnapshot) and snap.state == HOLD and snap.ref is None
+    adm = Admission(ROBOT, core.cfg)
+    first = adm.cartesian(snap, t, p, v, a, sim.t, "line")
+    assert core.submit_cartesian(t, p, v, a, now=sim.t, label="running")[0] and core.state == TRACKING
+    run.run(50)
+    again = adm.cartesian(snap, t, p, v, a, sim.t, "line")        # the live state is TRACKING now
+    assert not again.after_tracking and again.epoch == snap.epoch
+    assert np.array_equal(first.q, again.q) and np.array_equal(first.peak_tau, again.peak_tau)
+    ok, msg = core.install(again, sim.t + 0.5 * core.cfg.dt)
+    assert not ok and "validated while HOLD but the controller is now TRACKING" in msg, msg
+    assert core.ref.label == "running"

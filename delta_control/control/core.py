@@ -27,6 +27,8 @@ from ..model.kinematics import REASONS, WorkspaceError
 from ..model.robot import DeltaRobot
 from .controller_params import DEFAULTS as D
 from .controller_params import MODES, gain_defaults
+from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, Admission,  # noqa: F401
+                        ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected)
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 
@@ -39,17 +41,6 @@ class ControlMode(StrEnum):
     COMPUTED_TORQUE = "computed_torque"
 
 
-class ControllerState(StrEnum):
-    """The controller's state; ``~/status`` lines start with it ("HOLD: ...")."""
-    IDLE = "IDLE"             # not commanding, drives off
-    STARTING = "STARTING"     # hold torque commanded, waiting for the drives to report enabled
-    HOLD = "HOLD"             # holding the reference's last point
-    TRACKING = "TRACKING"     # following a trajectory or goal
-    FAULT = "FAULT"           # latched until ~/reset; drives commanded off
-
-
-IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
-COMMANDING = (STARTING, HOLD, TRACKING)
 
 
 class DriveState(StrEnum):
@@ -80,10 +71,6 @@ class DriveReport:
         if self.state == DriveState.ENABLED and not self.owned:
             s += " and commanded by another publisher"
         return s
-
-
-class TrajectoryRejected(ValueError):
-    """A target trajectory failed validation; the message says what and where."""
 
 
 @dataclass(frozen=True)
@@ -147,28 +134,6 @@ class ControllerConfig:
         return self.update_rate // self.dynamics_rate
 
 
-@dataclass
-class Reference:
-    """Desired motion sampled at the PID rate, starting at controller time t0 (s)."""
-
-    t0: float
-    q: np.ndarray                 # (n, 3) rad
-    qd: np.ndarray                # (n, 3) rad/s
-    qdd: np.ndarray               # (n, 3) rad/s^2
-    p: np.ndarray | None = None   # (n, 3) m, Cartesian desired (None for joint trajectories)
-    pd: np.ndarray | None = None
-    pdd: np.ndarray | None = None
-    label: str = ""
-    peak_tau: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    after_tracking: bool = False      # validated against a running trajectory (a preemption)
-    epoch: int = 0                    # the controller's epoch it was validated in (see ControllerCore.epoch)
-    retreat_distance: float = 0.0     # m, for a retreat move into the usable workspace
-
-    @property
-    def n(self) -> int:
-        return len(self.q)
-
-
 class ControllerCore:
     """Call :meth:`tick` at the PID rate with the latest feedback; it returns the torque command
     (N m, 3) or None when the controller must not command (IDLE, FAULT)."""
@@ -177,6 +142,7 @@ class ControllerCore:
         if cfg.torque_limit is None:
             cfg = replace(cfg, torque_limit=robot.params.drive_torque_limit)
         self.robot, self.cfg = robot, cfg
+        self.admission = Admission(robot, cfg)
         self.fast = robot.fast
         self.P = robot.params
         self.pid = JointPID(cfg.gains, cfg.dt)
@@ -353,39 +319,40 @@ class ControllerCore:
         c = self.cfg
         mv = ruckig_move(p0, np.zeros(3), np.zeros(3), target, c.approach_velocity, c.approach_acceleration,
                          c.approach_jerk, rate_hz=c.dynamics_rate)
-        ref = self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "retreat into the usable workspace",
-                                    allow_prefix=False, unusable_start_ok=True)
+        ref = self.admission.cartesian(self.snapshot(), mv.t_pts, mv.p, mv.v, mv.a, now,
+                                       "retreat into the usable workspace", allow_prefix=False, unusable_start_ok=True)
         ref.retreat_distance = float(np.linalg.norm(target - p0))
         return ref
 
     # ------------------------------------------------------------ trajectories
+    # Admission (admission.py) validates against a snapshot of the reference state and the tick
+    # starts the result (install); a node takes the snapshot on its loop thread, validates in its
+    # I/O thread and hands the Reference over.  `start` is the controller time (s) at which the
+    # trajectory's t = 0 will be played.
+    def snapshot(self) -> ReferenceSnapshot:
+        """The reference state admission needs, at this instant (call it on the loop thread)."""
+        ref = self.ref if self.state == TRACKING else None
+        return ReferenceSnapshot(self.state, self.epoch, None if self.hold_q is None else tuple(self.hold_q),
+                                 tuple(self.last_des), ref, ref.t0 if ref is not None else 0.0)
+
     def current_reference_state(self, now: float):
         """Desired Cartesian (p, v, a) right now (m, m/s, m/s^2)."""
-        if self.state == TRACKING and self.ref is not None:
-            k = min(max(int(round((now - self.ref.t0) * self.cfg.update_rate)), 0), self.ref.n - 1)
-            if self.ref.p is not None:
-                return self.ref.p[k].copy(), self.ref.pd[k].copy(), self.ref.pdd[k].copy()
-            q, qd = self.ref.q[k], self.ref.qd[k]
-            J = self.robot.jacobian(self.robot.forward_kinematics(q))
-            return self.robot.forward_kinematics(q), np.linalg.solve(J, qd), np.zeros(3)
-        if self.hold_q is not None:
-            return np.array(self.fast.fk(*self.hold_q)), np.zeros(3), np.zeros(3)
-        raise TrajectoryRejected("controller has no position yet (no feedback / not enabled)")
+        return self.admission.reference_state(self.snapshot(), now)
 
-    # Validation (prepare_*) and start (install) are split so that a node can validate in its
-    # I/O thread and hand the finished Reference to the real-time thread; `start` is the
-    # controller time (s) at which the trajectory's t = 0 will be played.
-    def prepare_cartesian(self, t_pts, p, v=None, a=None, start: float = 0.0, label: str = "cartesian") -> Reference:
-        """Validate a platform trajectory (times from start, s; points m, m/s, m/s^2); raises TrajectoryRejected."""
-        return self._counted(lambda: self._build_cartesian(np.asarray(t_pts, float), p, v, a, start, label))
+    def prepare_cartesian(self, t_pts, p, v=None, a=None, start: float = 0.0, label: str = "cartesian",
+                          snap: ReferenceSnapshot | None = None) -> Reference:
+        """Validate a platform trajectory (times from start, s; points m, m/s, m/s^2) against `snap`
+        (default: a snapshot now); raises TrajectoryRejected."""
+        return self._counted(lambda: self.admission.cartesian(snap or self.snapshot(), t_pts, p, v, a, start, label))
 
-    def prepare_joint(self, t_pts, q, qd=None, qdd=None, start: float = 0.0, label: str = "joint") -> Reference:
+    def prepare_joint(self, t_pts, q, qd=None, qdd=None, start: float = 0.0, label: str = "joint",
+                      snap: ReferenceSnapshot | None = None) -> Reference:
         """Validate a joint-space trajectory (rad, rad/s, rad/s^2); raises TrajectoryRejected."""
-        return self._counted(lambda: self._build_joint(np.asarray(t_pts, float), q, qd, qdd, start, label))
+        return self._counted(lambda: self.admission.joint(snap or self.snapshot(), t_pts, q, qd, qdd, start, label))
 
-    def prepare_goal(self, goal, start: float = 0.0) -> Reference:
+    def prepare_goal(self, goal, start: float = 0.0, snap: ReferenceSnapshot | None = None) -> Reference:
         """Plan a jerk-limited move (ruckig) from the reference state at `start` to `goal` (m)."""
-        return self._counted(lambda: self._build_goal(goal, start))
+        return self._counted(lambda: self.admission.goal(snap or self.snapshot(), goal, start))
 
     def _counted(self, fn):
         try:
@@ -432,28 +399,6 @@ class ControllerCore:
             return False, f"rejected: {e}"
         return self._start(ref, now)
 
-    def _build_goal(self, goal, now):
-        """Plan the ruckig move and validate it like any Cartesian trajectory."""
-        try:
-            g = np.asarray(goal, dtype=float).reshape(3)
-        except (TypeError, ValueError):
-            raise TrajectoryRejected(f"goal must be 3 numbers (x, y, z) m, got {goal!r}") from None
-        if not np.isfinite(g).all():
-            raise TrajectoryRejected(f"goal {g} is not finite")
-        code, reason = self.robot.workspace_check(g)
-        if code:
-            raise TrajectoryRejected(f"goal {np.round(g, 4).tolist()} m is not usable ({reason})")
-        p0, v0, a0 = self.current_reference_state(now)
-        c = self.cfg
-        vl, al, jl = c.approach_velocity, c.approach_acceleration, c.approach_jerk
-        if np.linalg.norm(v0) > vl or np.linalg.norm(a0) > al:
-            # preempting a fast motion: brake and redirect within the trajectory limits,
-            # not the gentle approach limits (which would overshoot the workspace)
-            vl, al = c.max_cartesian_velocity / math.sqrt(3), c.max_cartesian_acceleration / math.sqrt(3)
-            jl = 100.0 * al
-        mv = ruckig_move(p0, v0, a0, g, vl, al, jl, rate_hz=c.dynamics_rate)
-        return self._build_cartesian(mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
-
     def _start(self, ref: Reference, now: float):
         if ref.epoch != self.epoch:
             self.rejected += 1
@@ -484,189 +429,6 @@ class ControllerCore:
         self.reason = msg
         self._event(msg)
         return True, msg
-
-    def _check_points(self, t_pts, arrays, names, dim_name):
-        if t_pts.ndim != 1 or len(t_pts) == 0:
-            raise TrajectoryRejected("empty trajectory (no points)")
-        if not np.isfinite(t_pts).all():
-            raise TrajectoryRejected("time_from_start contains NaN/inf")
-        if t_pts[0] < 0:
-            raise TrajectoryRejected(f"time_from_start must be >= 0, first point has {t_pts[0]} s")
-        dt = np.diff(t_pts)
-        if (dt <= 0).any():
-            i = int(np.flatnonzero(dt <= 0)[0]) + 1
-            raise TrajectoryRejected(f"time_from_start must increase strictly: point {i} at {t_pts[i]:.6f} s "
-                                     f"follows {t_pts[i - 1]:.6f} s")
-        if t_pts[-1] > self.cfg.max_duration:
-            raise TrajectoryRejected(f"duration {t_pts[-1]:.1f} s exceeds max_duration {self.cfg.max_duration} s")
-        out = []
-        for arr, name in zip(arrays, names):
-            if arr is None or (hasattr(arr, "__len__") and len(arr) == 0):
-                out.append(None)
-                continue
-            try:
-                x = np.asarray(arr, dtype=float)
-            except (TypeError, ValueError):
-                raise TrajectoryRejected(f"{name}: not numeric") from None
-            if x.shape != (len(t_pts), 3):
-                raise TrajectoryRejected(f"{name}: expected {len(t_pts)} points x 3 {dim_name}, got shape {x.shape}")
-            if not np.isfinite(x).all():
-                i = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
-                raise TrajectoryRejected(f"{name}: point {i} contains NaN/inf")
-            out.append(x)
-        if out[0] is None:
-            raise TrajectoryRejected("positions missing")
-        if out[1] is None and out[2] is not None:
-            out[2] = None     # accelerations without velocities: cubic from positions only
-        return out
-
-    def _prefix_current(self, t_pts, p, v, a, now, label):
-        """JTC semantics: a first point after t = 0 means 'move there from the current state'."""
-        p0, v0, a0 = self.current_reference_state(now)
-        t_pts = np.r_[0.0, t_pts]
-        p = np.vstack([p0, p])
-        v = None if v is None else np.vstack([v0, v])
-        a = None if a is None else np.vstack([a0, a])
-        return t_pts, p, v, a
-
-    def _check_at_rest(self, speed_end: float, unit: str) -> None:
-        tol = self.cfg.stopped_velocity_tolerance
-        if speed_end > tol:
-            raise TrajectoryRejected(f"the last point is not at rest: {speed_end:.4g} {unit} > "
-                                     f"stopped_velocity_tolerance {tol:g} {unit} (the robot would run on past "
-                                     f"the validated end)")
-
-    def _build_cartesian(self, t_pts, p, v, a, now, label, allow_prefix=True, unusable_start_ok=False) -> Reference:
-        c, robot = self.cfg, self.robot
-        epoch = self.epoch
-        p, v, a = self._check_points(t_pts, (p, v, a), ("positions", "velocities", "accelerations"), "(x, y, z) m")
-        if t_pts[0] > 0 and allow_prefix:
-            t_pts, p, v, a = self._prefix_current(t_pts, p, v, a, now, label)
-        # the start must continue the current reference (smooth preemption) or, from HOLD, be near
-        p_now, v_now, _ = self.current_reference_state(now)
-        d = float(np.linalg.norm(p[0] - p_now))
-        v_start = np.zeros(3) if v is None else v[0]
-        if d > c.start_tolerance or np.linalg.norm(v_start - v_now) > c.velocity_tolerance:
-            if self.state == HOLD and c.auto_approach and np.linalg.norm(v_start) <= c.velocity_tolerance:
-                code, reason = robot.workspace_check(p[0])
-                if code:
-                    raise TrajectoryRejected(f"start {np.round(p[0], 4).tolist()} m is not usable ({reason})")
-                mv = ruckig_move(p_now, np.zeros(3), np.zeros(3), p[0], c.approach_velocity,
-                                 c.approach_acceleration, c.approach_jerk, rate_hz=c.dynamics_rate)
-                label = f"{label} (after a {mv.duration:.3f} s approach move of {1e3 * d:.1f} mm)"
-                vv = np.zeros_like(p) if v is None else v
-                aa = np.zeros_like(p) if a is None else a
-                t_pts = np.r_[mv.t_pts, mv.t_pts[-1] + t_pts[1:] - t_pts[0] if len(t_pts) > 1 else []]
-                p = np.vstack([mv.p, p[1:]]); v = np.vstack([mv.v, vv[1:]]); a = np.vstack([mv.a, aa[1:]])
-            else:
-                raise TrajectoryRejected(
-                    f"start {np.round(p[0], 4).tolist()} m (v {np.round(v_start, 3).tolist()} m/s) is "
-                    f"{1e3 * d:.1f} mm / {np.linalg.norm(v_start - v_now):.3f} m/s from the current reference "
-                    f"{np.round(p_now, 4).tolist()} m (v {np.round(v_now, 3).tolist()}); tolerance "
-                    f"{1e3 * c.start_tolerance:.1f} mm / {c.velocity_tolerance} m/s"
-                    + ("" if self.state == HOLD else " (a moving trajectory is only preempted by one that continues it)"))
-        T = float(t_pts[-1] - t_pts[0])
-        n = int(round(T * c.update_rate)) + 1
-        ts = t_pts[0] + np.arange(n) * c.dt
-        P_, V_, A_ = hermite_sample(t_pts, p, v, a, ts)
-        sp = np.linalg.norm(V_, axis=1)
-        if sp.max() > c.max_cartesian_velocity * (1 + 1e-9):
-            k = int(np.argmax(sp))
-            raise TrajectoryRejected(f"speed {sp[k]:.2f} m/s at t={ts[k]:.4f} s exceeds {c.max_cartesian_velocity} m/s")
-        ac = np.linalg.norm(A_, axis=1)
-        if ac.max() > c.max_cartesian_acceleration * (1 + 1e-9):
-            k = int(np.argmax(ac))
-            raise TrajectoryRejected(f"acceleration {ac[k]:.1f} m/s^2 at t={ts[k]:.4f} s exceeds "
-                                     f"{c.max_cartesian_acceleration} m/s^2")
-        self._check_at_rest(float(sp[-1]), "m/s")
-        code, legs, _, _ = kin.workspace_check(self.P, P_)
-        if unusable_start_ok and code.any():
-            # a retreat: samples before the first usable one may be unusable, but IK must exist
-            first_ok = int(np.argmax(code == 0)) if (code == 0).any() else n
-            pre = code[:first_ok]
-            if (pre == REASONS.index("unreachable")).any() or (pre == REASONS.index("not_finite")).any():
-                raise TrajectoryRejected("the retreat path starts at a point the legs cannot reach")
-            code = code.copy()
-            code[:first_ok] = 0
-        if code.any():
-            k = int(np.flatnonzero(code)[0])
-            raise TrajectoryRejected(f"point at t={ts[k]:.4f} s, p={np.round(P_[k], 4).tolist()} m is not usable "
-                                     f"({REASONS[code[k]]}; {np.count_nonzero(code)} of {n} samples)")
-        qdd, qd, _ = kin.joint_accelerations(self.P, P_, V_, A_, legs)
-        q = legs.theta1
-        self._check_joint_limits(ts, qd, qdd)
-        # predicted feedforward at the dynamics rate: one batch call
-        sl = slice(0, n, c.decimation)
-        tau = dyn.inverse_dynamics(self.P, P_[sl], V_[sl], A_[sl]).tau
-        peak = self._check_torque(ts[sl], tau)
-        return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak,
-                         after_tracking=self.state == TRACKING, epoch=epoch)
-
-    def _build_joint(self, t_pts, q, qd, qdd, now, label) -> Reference:
-        c = self.cfg
-        epoch = self.epoch
-        q, qd, qdd = self._check_points(t_pts, (q, qd, qdd), ("positions", "velocities", "accelerations"), "joints rad")
-        if t_pts[0] > 0:
-            qn = np.array(self.hold_q if self.state == HOLD else self.last_des[0] if self.last_des[0] is not None
-                          else self.hold_q, dtype=float)
-            t_pts = np.r_[0.0, t_pts]
-            q = np.vstack([qn, q])
-            qd = None if qd is None else np.vstack([np.zeros(3) if self.state == HOLD else self.last_des[1], qd])
-            qdd = None if qdd is None else np.vstack([np.zeros(3), qdd])
-        q_now = np.array(self.hold_q if self.state == HOLD or self.last_des[0] is None else self.last_des[0])
-        if np.abs(q[0] - q_now).max() > c.start_tolerance / self.P.l1:
-            raise TrajectoryRejected(f"start {np.round(q[0], 4).tolist()} rad is {np.abs(q[0] - q_now).max():.4f} rad "
-                                     f"from the current reference {np.round(q_now, 4).tolist()} rad")
-        T = float(t_pts[-1] - t_pts[0])
-        n = int(round(T * c.update_rate)) + 1
-        ts = t_pts[0] + np.arange(n) * c.dt
-        Q, QD, QDD = hermite_sample(t_pts, q, qd, qdd, ts)
-        self._check_at_rest(float(np.abs(QD[-1]).max()), "rad/s")
-        lo, hi = self.P.theta_min, self.P.theta_max
-        bad = ((Q < lo) | (Q > hi)).any(axis=1)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise TrajectoryRejected(f"joint angles {np.round(Q[k], 4).tolist()} rad at t={ts[k]:.4f} s leave the "
-                                     f"limits [{lo:.3f}, {hi:.3f}] rad")
-        P_, ok = kin.forward_kinematics(self.P, Q)
-        code, *_ = kin.workspace_check(self.P, np.where(ok[:, None], P_, np.nan))
-        if code.any():
-            k = int(np.flatnonzero(code)[0])
-            raise TrajectoryRejected(f"joint point at t={ts[k]:.4f} s maps to a non-usable platform point "
-                                     f"({REASONS[code[k]]})")
-        self._check_joint_limits(ts, QD, QDD)
-        sl = slice(0, n, c.decimation)
-        js = dyn.joint_space_terms(self.P, Q[sl], QD[sl])
-        tau = np.einsum("nij,nj->ni", js.M, QDD[sl]) + js.h
-        peak = self._check_torque(ts[sl], tau)
-        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=self.state == TRACKING,
-                         epoch=epoch)
-
-    def _limits(self, given, robot_value):
-        return np.full(3, robot_value) if given is None else np.minimum(np.asarray(given, float), robot_value)
-
-    def _check_joint_limits(self, ts, qd, qdd):
-        P, c = self.P, self.cfg
-        for arr, lim, what, unit in ((qd, self._limits(c.max_joint_velocity, P.max_velocity), "speed", "rad/s"),
-                                     (qdd, self._limits(c.max_joint_acceleration, P.max_acceleration),
-                                      "acceleration", "rad/s^2")):
-            over = np.abs(arr) / lim
-            if over.max() > 1.0:
-                k, j = np.unravel_index(np.argmax(over), arr.shape)
-                raise TrajectoryRejected(f"joint {j + 1} {what} {arr[k, j]:.2f} {unit} at t={ts[k]:.4f} s exceeds "
-                                         f"the limit {lim[j]:g} {unit}")
-
-    def _check_torque(self, ts, tau):
-        c = self.cfg
-        lim = c.torque_margin * self._limits(c.max_joint_effort, min(c.torque_limit, self.P.drive_torque_limit))
-        peak = np.abs(tau).max(axis=0)
-        over = np.abs(tau) / lim
-        if over.max() > 1.0:
-            k, j = np.unravel_index(np.argmax(over), tau.shape)
-            raise TrajectoryRejected(f"predicted feedforward torque {tau[k, j]:.2f} N m on joint {j + 1} at "
-                                     f"t={ts[k]:.4f} s exceeds {lim[j]:.1f} N m ({100 * c.torque_margin:.0f} % "
-                                     f"of the drive limit)")
-        return peak
 
     # ------------------------------------------------------------ the 5 kHz tick
     def tick(self, now: float, q, v, fb_time: float):

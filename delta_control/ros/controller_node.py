@@ -590,7 +590,7 @@ class ControllerNode(LoopNode):
                           for pt in pts]) if nv == {1} else None
             a = np.array([[pt.accelerations[0].linear.x, pt.accelerations[0].linear.y,
                            pt.accelerations[0].linear.z] for pt in pts]) if na == {1} else None
-            return self.core.prepare_cartesian(t, p, v, a, start=start,
+            return self.core.prepare_cartesian(t, p, v, a, start=start, snap=self._snapshot(),
                                                label=f"cartesian trajectory ({len(pts)} points)")
         self._prepare("cartesian trajectory", fn)
 
@@ -616,7 +616,7 @@ class ControllerNode(LoopNode):
             if q is None:
                 raise TrajectoryRejected("positions missing")
             return self.core.prepare_joint(t, q, col("velocities"), col("accelerations"), start=start,
-                                           label=f"joint trajectory ({len(pts)} points)")
+                                           snap=self._snapshot(), label=f"joint trajectory ({len(pts)} points)")
         self._prepare("joint trajectory", fn)
 
     def _on_goal(self, msg):
@@ -624,8 +624,19 @@ class ControllerNode(LoopNode):
             from ..control.core import TrajectoryRejected
             if msg.header.frame_id not in ("", self.shell.base_frame):
                 raise TrajectoryRejected(f"header.frame_id {msg.header.frame_id!r} is not {self.shell.base_frame!r}")
-            return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell.start_lead)
+            return self.core.prepare_goal([msg.point.x, msg.point.y, msg.point.z], start=self.now + self.shell.start_lead,
+                                          snap=self._snapshot())
         self._prepare("goal", fn)
+
+    def _snapshot(self):
+        """The core's reference state, taken on the loop thread between two ticks: admission
+        validates against it here, and the tick starts the result only if the controller is
+        still in that state and epoch."""
+        from ..control.core import ReferenceSnapshot, TrajectoryRejected
+        snap = self._run_op(self.core.snapshot)
+        if not isinstance(snap, ReferenceSnapshot):
+            raise TrajectoryRejected(f"not validated: {snap[1]}")
+        return snap
 
     # ------------------------------------------------------------ the drives' state (clients' thread)
     def _on_drive_state(self, msg):
