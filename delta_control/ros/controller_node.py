@@ -32,6 +32,7 @@ import numpy as np
 
 from ..control.core import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
 from ..model.params import ParameterError
+from .msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
 from .wire import BlockingTake, encode_float64_array
 
 class StatusEvent(StrEnum):
@@ -113,10 +114,6 @@ def _build(node, ros):
                        gc_mode=v["loop.gc_mode"], switch_interval_us=v["loop.switch_interval_us"],
                        sched_fifo=v["loop.thread_priority"])
     return DeltaRobot(P), cfg, shell, opts
-
-
-def _dur(d) -> float:
-    return d.sec + d.nanosec * 1e-9
 
 
 from .common import LoopNode
@@ -576,47 +573,17 @@ class ControllerNode(LoopNode):
                 raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
                                          f"platform_joint), got {list(msg.joint_names)}")
             start = self._start_time(msg.header)
-            pts = msg.points
-            t = np.array([_dur(pt.time_from_start) for pt in pts])
-            if any(len(pt.transforms) != 1 for pt in pts):
-                raise TrajectoryRejected("every point needs exactly one transform (the platform)")
-            p = np.array([[pt.transforms[0].translation.x, pt.transforms[0].translation.y,
-                           pt.transforms[0].translation.z] for pt in pts]).reshape(-1, 3)
-            nv = {len(pt.velocities) for pt in pts}
-            na = {len(pt.accelerations) for pt in pts}
-            if not nv <= {0, 1} or len(nv) > 1 or not na <= {0, 1} or len(na) > 1:
-                raise TrajectoryRejected("velocities/accelerations must be given for every point or for none")
-            v = np.array([[pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z]
-                          for pt in pts]) if nv == {1} else None
-            a = np.array([[pt.accelerations[0].linear.x, pt.accelerations[0].linear.y,
-                           pt.accelerations[0].linear.z] for pt in pts]) if na == {1} else None
+            t, p, v, a = cartesian_trajectory_arrays(msg)
             return self.core.prepare_cartesian(t, p, v, a, start=start, snap=self._snapshot(),
-                                               label=f"cartesian trajectory ({len(pts)} points)")
+                                               label=f"cartesian trajectory ({len(t)} points)")
         self._prepare("cartesian trajectory", fn)
 
     def _on_joint(self, msg):
         def fn():
-            from ..control.core import TrajectoryRejected
-            names = list(msg.joint_names)
-            if sorted(names) != sorted(self.P.joint_names):
-                raise TrajectoryRejected(f"joint_names {names} must be {list(self.P.joint_names)} (any order)")
+            t, q, qd, qdd = joint_trajectory_arrays(msg, self.P.joint_names)     # names checked first
             start = self._start_time(msg.header)
-            order = [names.index(n) for n in self.P.joint_names]
-            pts = msg.points
-            t = np.array([_dur(pt.time_from_start) for pt in pts])
-
-            def col(field):
-                lens = {len(getattr(pt, field)) for pt in pts}
-                if lens == {0}:
-                    return None
-                if lens != {3}:
-                    raise TrajectoryRejected(f"{field}: every point needs 3 values (or none), got lengths {sorted(lens)}")
-                return np.array([[getattr(pt, field)[i] for i in order] for pt in pts])
-            q = col("positions")
-            if q is None:
-                raise TrajectoryRejected("positions missing")
-            return self.core.prepare_joint(t, q, col("velocities"), col("accelerations"), start=start,
-                                           snap=self._snapshot(), label=f"joint trajectory ({len(pts)} points)")
+            return self.core.prepare_joint(t, q, qd, qdd, start=start, snap=self._snapshot(),
+                                           label=f"joint trajectory ({len(t)} points)")
         self._prepare("joint trajectory", fn)
 
     def _on_goal(self, msg):
