@@ -248,5 +248,12 @@ def test_one_sample_in_any_form_gives_the_batch_answer(kind):
     bad[1] = np.inf
     with pytest.raises(WorkspaceError, match="non-finite"):
         ROBOT.inverse_dynamics(kind(bad), kind(v[0]), kind(a[0]))
+    for k in range(3):                       # a NaN velocity or acceleration component is caught too
+        vb, ab = v[0].copy(), a[0].copy()
+        vb[k] = np.nan
+        ab[k] = -np.inf
+        for args in ((p[0], vb, a[0]), (p[0], v[0], ab)):
+            with pytest.raises(WorkspaceError, match="non-finite"):
+                ROBOT.inverse_dynamics(*(kind(x) for x in args))
     with pytest.raises(WorkspaceError, match="non-finite"):
         ROBOT.inverse_kinematics(kind(bad))

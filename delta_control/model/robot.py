@@ -156,12 +156,18 @@ class DeltaRobot:
             else:
                 x, v, a = _one_sample(p), _one_sample(p_dot), _one_sample(p_ddot)
             if x is not None and v is not None and a is not None:   # one sample: the float path
-                # c * 0.0 is 0.0 for every finite c and NaN otherwise: one check for nine values
-                if not _isfinite(x[0] * 0.0 + x[1] * 0.0 + x[2] * 0.0 + v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0
-                                 + a[0] * 0.0 + a[1] * 0.0 + a[2] * 0.0):
-                    raise WorkspaceError("inverse_dynamics: non-finite input")
                 f = None if f_ext is None else tuple(float(c) for c in np.asarray(f_ext).ravel())
-                return np.array(self.fast.inverse_dynamics(x, v, a, f)[3])
+                try:
+                    t = self.fast.inverse_dynamics(x, v, a, f)[3]
+                except WorkspaceError:
+                    if not _isfinite(x[0] * 0.0 + x[1] * 0.0 + x[2] * 0.0):
+                        raise WorkspaceError("inverse_dynamics: non-finite input") from None
+                    raise
+                # every input reaches every torque (a NaN or inf anywhere makes one non-finite), and
+                # c * 0.0 is 0.0 for every finite c and NaN otherwise: one check for the three
+                if not _isfinite(t[0] * 0.0 + t[1] * 0.0 + t[2] * 0.0):
+                    raise WorkspaceError("inverse_dynamics: non-finite input")
+                return np.array(t)
         pb, single = _as_batch(p, "p")
         vb, _ = _as_batch(p_dot, "p_dot")
         ab, _ = _as_batch(p_ddot, "p_ddot")
