@@ -318,3 +318,21 @@ def test_admission_reads_only_its_snapshot_and_the_tick_refuses_a_stale_one():
     ok, msg = core.install(again, sim.t + 0.5 * core.cfg.dt)
     assert not ok and "validated while HOLD but the controller is now TRACKING" in msg, msg
     assert core.ref.label == "running"
+
+
+def test_new_gains_between_ticks_are_bumpless_beyond_what_the_gain_itself_means():
+    """The integral is kept as the torque it contributes: a new I gain does not step the output,
+    a new P gain steps it by exactly dP * e; a smaller i_clamp clamps the kept integral."""
+    g = PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 0.0)
+    pid = JointPID((g,) * 3, 2e-4)
+    q_ref, q = [0.0010, -0.0005, 0.0], [0.0, 0.0, 0.0]
+    for _ in range(50):
+        u0 = pid.update(q_ref, [0.0] * 3, q, [0.0] * 3)
+    integ = list(pid.integ)
+    pid.set_gains((PidGains(4000.0, 60000.0, 20.0, 20.0, 60.0, 0.0), PidGains(3000.0, 1.0, 20.0, 20.0, 60.0, 0.0),
+                   PidGains(3000.0, 60000.0, 20.0, 0.001, 60.0, 0.0)))
+    assert pid.integ[:2] == integ[:2] and abs(pid.integ[2]) <= 0.001
+    u1 = pid.update(q_ref, [0.0] * 3, q, [0.0] * 3)
+    step0 = u1[0] - u0[0] - (pid.integ[0] - integ[0])
+    assert abs(step0 - 1000.0 * q_ref[0]) < 1e-9                         # dP * e, nothing else
+    assert abs(u1[1] - u0[1] - (pid.integ[1] - integ[1])) < 1e-9          # new I: no step

@@ -269,13 +269,13 @@ def test_state_topics_all_publish_at_the_full_update_rate(rig):
 
 
 def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig):
-    """`ros2 param set /controller gains.joint_1.p 1.0` used to answer successful and change
-    nothing; read-only parameters are now refused by rclpy with the reason."""
+    """`ros2 param set /controller update_rate 7` used to answer successful and change nothing;
+    read-only parameters are now refused by rclpy with the reason."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import DescribeParameters, SetParameters
     bring_up(rig)
     req = SetParameters.Request(parameters=[
-        Parameter(name="gains.joint_1.p", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.0)),
+        Parameter(name="update_rate", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=7)),
         Parameter(name="mode", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="nonsense"))])
     r = rig.call(SetParameters, "/controller/set_parameters", req)
     assert [x.successful for x in r.results] == [False, False], r.results
@@ -283,3 +283,26 @@ def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig
     d = rig.call(DescribeParameters, "/controller/describe_parameters",
                  DescribeParameters.Request(names=["gains.joint_1.p", "torque_margin"])).descriptors
     assert "proportional gain" in d[0].description and d[1].additional_constraints == "[0, 1]", d
+
+
+def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(rig):
+    """The gains are live: a valid one is applied between two ticks (the controller's diagnostics
+    report the gains it uses) while it holds; an invalid one is refused naming the key."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    def setp(name, value):
+        req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+        return rig.call(SetParameters, "/controller/set_parameters", req).results[0]
+    bring_up(rig, diagnostics_rate=10.0)
+    r = setp("gains.joint_2.p", 2500.0)
+    assert r.successful, r.reason
+    rig.wait(lambda: "p=2500 " in rig.diag.get("delta_control: controller", {}).get("gains_joint_2", ""), 10,
+             "the new gain in the controller's diagnostics")
+    assert rig.diag["delta_control: controller"]["gains_joint_1"].startswith("p=3000 ")
+    bad = setp("gains.joint_2.i_clamp", -1.0)
+    assert not bad.successful and "gains.joint_2.i_clamp" in bad.reason, bad.reason
+    rig.spin(0.5)
+    assert "i_clamp=20 " in rig.diag["delta_control: controller"]["gains_joint_2"]
+    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]

@@ -28,6 +28,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("state_publish_rate", 1000, "/joint_states, ~/reference, ~/platform, ~/tracking_error; must divide "
           "update_rate", "Hz", 1, 20000, integer=True),
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
+    Param("marker_rate", 20.0, "~/markers (visualization_msgs/MarkerArray, the robot for RViz); 0 = off", "Hz",
+          0.0, 100.0),
     Param("feedback_timeout", 0.250, "without new joint feedback while commanding -> FAULT (10 min soak: no "
           "spurious fault)", "s", 0.0),
     Param("lockstep_feedback_timeout", 2.0, "wall time without feedback in lockstep -> FAULT", "s", 0.0),
@@ -53,7 +55,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("goal.max_velocity", 0.5, "~/goal and approach moves (ruckig, jerk-limited)", "m/s", 0.0),
     Param("goal.max_acceleration", 5.0, "~/goal and approach moves", "m/s^2", 0.0),
     Param("goal.max_jerk", 200.0, "~/goal and approach moves", "m/s^3", 0.0),
-    *(Param(f"gains.{{joint}}.{k}", v, _GAIN_TEXT[k][1], _GAIN_TEXT[k][0], 0.0) for k, v in _GAIN_DEFAULTS.items()),
+    *(Param(f"gains.{{joint}}.{k}", v, _GAIN_TEXT[k][1], _GAIN_TEXT[k][0], 0.0, live=True)
+      for k, v in _GAIN_DEFAULTS.items()),
     *(p for k in JOINT_LIMIT_KEYS for p in (
         Param(f"joint_limits.{{joint}}.has_{k[4:]}_limits", True, f"false: the robot's {k} applies"),
         Param(f"joint_limits.{{joint}}.{k}", None, "may only tighten the robot's limit (robot.* in "

@@ -276,6 +276,11 @@ class ControllerCore:
         self.ref = None
         self.state = HOLD
 
+    def set_gains(self, gains) -> None:
+        """PID gains changed at run time (loop thread, between ticks; bumpless, see JointPID)."""
+        self.pid.set_gains(tuple(gains))
+        self.cfg = replace(self.cfg, gains=tuple(gains))
+
     @property
     def integral_peak(self) -> float:
         """N m, the largest PID integral term of the three joints (a sustained one means the

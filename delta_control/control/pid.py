@@ -49,6 +49,16 @@ class JointPID:
         self.vf = [0.0, 0.0, 0.0]
         self.u = [0.0, 0.0, 0.0]
 
+    def set_gains(self, gains: tuple[PidGains, PidGains, PidGains]) -> None:
+        """New gains between two ticks, bumpless: the integral is kept as the torque it already
+        contributes (clamped to the new i_clamp), so the output changes only by what the new P and
+        D gains themselves mean for the present error."""
+        if len(gains) != 3:
+            raise ValueError("need gains for 3 joints")
+        self.g = tuple(gains)
+        self.alpha = tuple((1.0 - math.exp(-self.dt / g.d_filter)) if g.d_filter > 0 else 1.0 for g in gains)
+        self.integ = [max(-g.i_clamp, min(g.i_clamp, x)) for g, x in zip(self.g, self.integ)]
+
     def reset(self, v_meas=(0.0, 0.0, 0.0), integral=(0.0, 0.0, 0.0)) -> None:
         """Bumpless (re)start: filter state = measured rate, integral = given torque (clamped)."""
         self.vf = [float(v) for v in v_meas]

@@ -50,6 +50,7 @@ class NodeSettings:
     state_decimation: int                  # update_rate / state_publish_rate
     lockstep_feedback_timeout: float       # s
     diagnostics_period: float              # s
+    marker_rate: float                     # Hz, 0 = off
     base_frame: str
     platform_joint: str
     mismatch_warn: float                   # N m
@@ -108,7 +109,8 @@ def _build(node, ros):
     shell = NodeSettings(
         loop_mode=v["loop_mode"], state_decimation=update_rate // state_rate,
         lockstep_feedback_timeout=v["lockstep_feedback_timeout"], diagnostics_period=1.0 / v["diagnostics_rate"],
-        base_frame=v["base_frame"], platform_joint=v["platform_joint"], mismatch_warn=v["model_mismatch_warn"],
+        marker_rate=v["marker_rate"], base_frame=v["base_frame"], platform_joint=v["platform_joint"],
+        mismatch_warn=v["model_mismatch_warn"],
         start_lead=v["start_lead"], max_start_delay=v["max_start_delay"], max_points=v["max_points"])
     opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it
                        gc_mode=v["loop.gc_mode"], switch_interval_us=v["loop.switch_interval_us"],
@@ -195,6 +197,9 @@ class ControllerNode(LoopNode):
         self._drive_report = DriveReport()
         self._drive_values: dict = {}
         self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
+        from rcl_interfaces.msg import SetParametersResult
+        self._SetParametersResult = SetParametersResult
+        self.node.add_on_set_parameters_callback(self._on_params)
         self.extra_nodes = (self.client_node,)
         ros.steady_timer(self.node, self.shell.diagnostics_period, self._publish_diagnostics)
         ros.steady_timer(self.node, 0.05, self._publish_status)
@@ -202,7 +207,7 @@ class ControllerNode(LoopNode):
         from visualization_msgs.msg import MarkerArray
         self.marker_pub = self.node.create_publisher(MarkerArray, "~/markers", 1)
         self._trail = collections.deque(maxlen=400)
-        rate = ros.number(self.node, "marker_rate", 20.0, 0.0, 100.0, description="Hz, 0 = off")
+        rate = self.shell.marker_rate
         if rate > 0:
             ros.steady_timer(self.node, 1.0 / rate, self._publish_markers)
         self._SetBool, self._Trigger, self._String, self._DiagArray = SetBool, Trigger, String, DiagnosticArray
@@ -595,6 +600,33 @@ class ControllerNode(LoopNode):
                                           snap=self._snapshot())
         self._prepare("goal", fn)
 
+    def _on_params(self, params):
+        """Live parameters (the table's `live` ones: the PID gains), validated with the table's
+        checks and PidGains', applied between two ticks (bumpless).  The others are read-only:
+        rclpy refuses them before this is called."""
+        from ..control.controller_params import CONTROLLER_PARAMS, PID_KEYS
+        from ..control.param_table import entry
+        from ..control.pid import PidGains
+        gains = {n: dict(vars(g)) for n, g in zip(self.P.joint_names, self.core.cfg.gains)}
+        for prm in params:
+            parts = prm.name.split(".")
+            if len(parts) != 3 or parts[0] != "gains" or parts[1] not in gains or parts[2] not in PID_KEYS:
+                return self._SetParametersResult(successful=False, reason=f"{prm.name}: cannot change at run time")
+            try:
+                gains[parts[1]][parts[2]] = entry(CONTROLLER_PARAMS, f"gains.{{joint}}.{parts[2]}").check(
+                    prm.value, prm.name)
+            except ValueError as e:
+                return self._SetParametersResult(successful=False, reason=str(e))
+        try:
+            new = tuple(PidGains(**gains[n]) for n in self.P.joint_names)
+        except ValueError as e:
+            return self._SetParametersResult(successful=False, reason=str(e))
+        r = self._run_op(lambda: self.core.set_gains(new))
+        if isinstance(r, tuple):                       # the loop did not answer: nothing changed
+            return self._SetParametersResult(successful=False, reason=r[1])
+        self.notes.append("gains changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
+        return self._SetParametersResult(successful=True)
+
     def _snapshot(self):
         """The core's reference state, taken on the loop thread between two ticks: admission
         validates against it here, and the tick starts the result only if the controller is
@@ -835,6 +867,8 @@ class ControllerNode(LoopNode):
         vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell.loop_mode,
                 "commands_published": self.commands, "feedback_received": self.fb_count,
                 "commands_resent": self.resent,
+                **{f"gains_{n}": " ".join(f"{k}={v:g}" for k, v in vars(g).items())
+                   for n, g in zip(self.P.joint_names, self.core.cfg.gains)},
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
                 "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded,
                 "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch,
