@@ -77,20 +77,63 @@ def inverse_kinematics_legs(params: DeltaParams, p: np.ndarray) -> LegState:
     return LegState(theta1, theta2, theta3, b1, b2, b3, legok.all(axis=1))
 
 
+# Eqs 8-11 once each, per component in the leg frame (each (N, 3 legs)); the matrix forms
+# (J_x, its rate) are these components rotated into the base frame and stacked.
+def _trig(legs: LegState):
+    """cos/sin of theta1, theta2, theta3 and of psi = theta1 + theta2."""
+    c1, s1 = np.cos(legs.theta1), np.sin(legs.theta1)
+    c2, s2 = np.cos(legs.theta2), np.sin(legs.theta2)
+    c3, s3 = np.cos(legs.theta3), np.sin(legs.theta3)
+    return c1, s1, c2, s2, c3, s3, c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+
+
+def _leg_frame(params: DeltaParams, x: np.ndarray):
+    """R_i^T x for each leg: the leg-frame components of a base-frame vector (Eq 9 erratum)."""
+    c, s = _phi(params)
+    vx, vy, vz = x[:, 0:1], x[:, 1:2], x[:, 2:3]
+    return c * vx + s * vy, -s * vx + c * vy, np.broadcast_to(vz, (len(x), 3))
+
+
+def _rates(params: DeltaParams, tr, v1, v2, v3, theta_dot=None):
+    """Eq 8 (theta_dot = u2 . v / jq, unless given) and Eq 9 (theta3_dot, theta2_dot) from the
+    leg-frame velocity; returns (theta_dot, theta2_dot, theta3_dot, jq)."""
+    c1, s1, c2, s2, c3, s3, cp, sp = tr
+    l1, l2 = params.l1, params.l2
+    jq = l1 * s2 * s3                                                   # diag(J_q), Eq 8
+    if theta_dot is None:
+        theta_dot = (cp * s3 * v1 + c3 * v2 + sp * s3 * v3) / jq        # Eq 8
+    t3d = -v2 / (l2 * s3)                                               # Eq 9
+    t2d = (-v1 * c1 - v3 * s1 + l2 * c2 * c3 * t3d) / (l2 * s2 * s3) - theta_dot
+    return theta_dot, t2d, t3d, jq
+
+
+def _rod_rates(params: DeltaParams, tr, theta_dot, theta2_dot, theta3_dot):
+    """The terms the paper omits under Eq 11, leg frame: d/dt of u2 = [c(psi) s3, c3, s(psi) s3]
+    and of diag(J_q) = l1 s2 s3.  Returns (dux, duy, duz, jq_dot)."""
+    c1, s1, c2, s2, c3, s3, cp, sp = tr
+    psi_dot = theta_dot + theta2_dot
+    dux = theta3_dot * c3 * cp - psi_dot * s3 * sp
+    duy = -theta3_dot * s3
+    duz = theta3_dot * c3 * sp + psi_dot * s3 * cp
+    jq_dot = params.l1 * (c2 * s3 * theta2_dot + s2 * c3 * theta3_dot)
+    return dux, duy, duz, jq_dot
+
+
+def _to_base(params: DeltaParams, ux, uy, uz) -> np.ndarray:
+    """Leg-frame components of one vector per leg -> base-frame rows (N, 3 legs, 3)."""
+    c, s = _phi(params)
+    return np.stack([ux * c - uy * s, ux * s + uy * c, uz], axis=-1)
+
+
 def rod_directions(params: DeltaParams, legs: LegState) -> np.ndarray:
     """Rows of J_x (Eq 8): unit rod vectors R u_2i in the base frame, shape (N, 3 legs, 3)."""
-    c, s = _phi(params)
-    psi = legs.theta1 + legs.theta2
-    s3, c3 = np.sin(legs.theta3), np.cos(legs.theta3)
-    ux, uy, uz = np.cos(psi) * s3, c3, np.sin(psi) * s3
-    return np.stack([ux * c - uy * s, ux * s + uy * c, uz], axis=-1)
+    c1, s1, c2, s2, c3, s3, cp, sp = _trig(legs)
+    return _to_base(params, cp * s3, c3, sp * s3)
 
 
 def jacobians(params: DeltaParams, legs: LegState):
     """J_x (N,3,3) and the diagonal of J_q (N,3) of Eq 8: J_x p_dot = J_q theta_dot."""
-    Jx = rod_directions(params, legs)
-    jq = params.l1 * np.sin(legs.theta2) * np.sin(legs.theta3)
-    return Jx, jq
+    return rod_directions(params, legs), params.l1 * np.sin(legs.theta2) * np.sin(legs.theta3)
 
 
 def jacobian(params: DeltaParams, p: np.ndarray) -> np.ndarray:
@@ -102,62 +145,37 @@ def jacobian(params: DeltaParams, p: np.ndarray) -> np.ndarray:
 
 def passive_rates(params: DeltaParams, legs: LegState, theta1_dot: np.ndarray, p_dot: np.ndarray):
     """Eq 9, corrected: theta3_dot, theta2_dot (N, 3) from the LEG-frame velocity R^T p_dot."""
-    c, s = _phi(params)
-    l2 = params.l2
-    vx, vy, vz = p_dot[:, 0:1], p_dot[:, 1:2], p_dot[:, 2:3]
-    v1 = c * vx + s * vy            # ^i p_dot, leg-frame components
-    v2 = -s * vx + c * vy
-    v3 = np.broadcast_to(vz, v1.shape)
-    t1, t2, t3 = legs.theta1, legs.theta2, legs.theta3
-    s3 = np.sin(t3)
-    theta3_dot = -v2 / (l2 * s3)
-    theta2_dot = ((-v1 * np.cos(t1) - v3 * np.sin(t1) + l2 * np.cos(t2) * np.cos(t3) * theta3_dot)
-                  / (l2 * np.sin(t2) * s3) - theta1_dot)
-    return theta3_dot, theta2_dot
+    _, t2d, t3d, _ = _rates(params, _trig(legs), *_leg_frame(params, p_dot), theta_dot=theta1_dot)
+    return t3d, t2d
 
 
 def joint_velocities(params: DeltaParams, p: np.ndarray, p_dot: np.ndarray, legs: LegState | None = None):
     """Eqs 8-9: (theta_dot, theta2_dot, theta3_dot), each (N, 3)."""
     legs = inverse_kinematics_legs(params, p) if legs is None else legs
-    Jx, jq = jacobians(params, legs)
-    theta_dot = np.einsum("nij,nj->ni", Jx, p_dot) / jq
-    theta3_dot, theta2_dot = passive_rates(params, legs, theta_dot, p_dot)
-    return theta_dot, theta2_dot, theta3_dot
+    theta_dot, t2d, t3d, _ = _rates(params, _trig(legs), *_leg_frame(params, p_dot))
+    return theta_dot, t2d, t3d
 
 
 def jacobian_rates(params: DeltaParams, legs: LegState, theta_dot, theta2_dot, theta3_dot):
-    """d/dt of J_x (N,3,3) and of diag(J_q) (N,3), the terms the paper omits under Eq 11.
-
-    Row i of J_x is R u_2i, so its rate is R u2_dot with
-    u2_dot = theta3_dot [c3 c(psi), -s3, c3 s(psi)] + psi_dot s3 [-s(psi), 0, c(psi)], psi = theta1 + theta2;
-    diag(J_q) = l1 s2 s3, so its rate is l1 (c2 s3 theta2_dot + s2 c3 theta3_dot).
-    """
-    c, s = _phi(params)
-    t2, t3 = legs.theta2, legs.theta3
-    psi = legs.theta1 + t2
-    cp, sp, s3, c3 = np.cos(psi), np.sin(psi), np.sin(t3), np.cos(t3)
-    psi_dot = theta_dot + theta2_dot
-    dux = theta3_dot * c3 * cp - psi_dot * s3 * sp
-    duy = -theta3_dot * s3
-    duz = theta3_dot * c3 * sp + psi_dot * s3 * cp
-    Jx_dot = np.stack([dux * c - duy * s, dux * s + duy * c, duz], axis=-1)
-    jq_dot = params.l1 * (np.cos(t2) * s3 * theta2_dot + np.sin(t2) * c3 * theta3_dot)
-    return Jx_dot, jq_dot
+    """d/dt of J_x (N,3,3) and of diag(J_q) (N,3), the terms the paper omits under Eq 11."""
+    dux, duy, duz, jq_dot = _rod_rates(params, _trig(legs), theta_dot, theta2_dot, theta3_dot)
+    return _to_base(params, dux, duy, duz), jq_dot
 
 
 def joint_accelerations(params: DeltaParams, p, p_dot, p_ddot, legs: LegState | None = None):
     """Eq 11: theta_ddot = J_q^-1 (J_x_dot p_dot + J_x p_ddot - J_q_dot theta_dot), (N, 3).
 
-    Returns (theta_ddot, theta_dot, legs).  Built from the one copy of each equation
-    (``jacobians``: Eq 8, ``passive_rates``: Eq 9, ``jacobian_rates``: the rates under Eq 11).
-    """
+    Returns (theta_ddot, theta_dot, legs).  Evaluated per component in the leg frame with the
+    same helpers as the matrix forms (no (N,3,3) temporaries: this is the batch hot path)."""
     legs = inverse_kinematics_legs(params, p) if legs is None else legs
-    Jx, jq = jacobians(params, legs)
-    theta_dot = np.einsum("nij,nj->ni", Jx, p_dot) / jq                          # Eq 8
-    theta3_dot, theta2_dot = passive_rates(params, legs, theta_dot, p_dot)        # Eq 9
-    Jx_dot, jq_dot = jacobian_rates(params, legs, theta_dot, theta2_dot, theta3_dot)
-    theta_ddot = (np.einsum("nij,nj->ni", Jx_dot, p_dot) + np.einsum("nij,nj->ni", Jx, p_ddot)
-                  - jq_dot * theta_dot) / jq                                      # Eq 11
+    tr = _trig(legs)
+    c3, s3, cp, sp = tr[4], tr[5], tr[6], tr[7]
+    v1, v2, v3 = _leg_frame(params, p_dot)
+    a1, a2, a3 = _leg_frame(params, p_ddot)
+    theta_dot, t2d, t3d, jq = _rates(params, tr, v1, v2, v3)                   # Eqs 8-9
+    dux, duy, duz, jqd = _rod_rates(params, tr, theta_dot, t2d, t3d)
+    theta_ddot = (dux * v1 + duy * v2 + duz * v3 + cp * s3 * a1 + c3 * a2 + sp * s3 * a3
+                  - jqd * theta_dot) / jq                                     # Eq 11
     return theta_ddot, theta_dot, legs
 
 
