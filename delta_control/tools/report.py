@@ -205,23 +205,39 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
         fig.tight_layout(); fig.savefig(out / "path_3d.png", dpi=100); plt.close(fig)
         made.append("path_3d.png")
         fig, axs = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
+        E = d["error"]
         for k, name in enumerate("xyz"):
             axs[k].plot(D[:, 0], D[:, 2 + k], "k-", lw=1.0, label="desired")
             axs[k].plot(P[:, 0], P[:, 2 + k], "r--", lw=0.8, label="actual")
             axs[k].set_ylabel(f"{name} [m]"); axs[k].grid(alpha=0.3)
+            if len(E):      # the error is sub-millimetre: on its own axis, or it hides under the path
+                ex = axs[k].twinx()
+                ex.plot(E[:, 0], E[:, 2 + k] * 1e3, color="tab:blue", lw=0.5, alpha=0.7, label="desired - actual")
+                ex.set_ylabel(f"{name} error [mm]", color="tab:blue")
+                ex.tick_params(axis="y", colors="tab:blue")
+                if k == 0:
+                    ex.legend(loc="lower right", fontsize=8)
         axs[0].legend(loc="upper right"); axs[-1].set_xlabel("time [s]")
         fig.tight_layout(); fig.savefig(out / "path_axes.png", dpi=100); plt.close(fig)
         made.append("path_axes.png")
     E = d["error"]
     if len(E):
-        fig, ax = plt.subplots(figsize=(10, 3.6))
+        import textwrap
+        fig, ax = plt.subplots(figsize=(10, 4.2))
         ax.plot(E[:, 0], np.linalg.norm(E[:, 2:5], axis=1) * 1e3, lw=0.7)
-        for s in segs:
-            ax.axvspan(s["t0"], s["t1"], color="tab:green", alpha=0.12)
-            ax.text(s["t0"], ax.get_ylim()[1] * 0.92, s["label"][:18], fontsize=7)
+        names = []
+        for i, s in enumerate(segs, 1):          # numbered spans, the names in a caption: no overlap
+            approach = s["label"].startswith("approach")
+            ax.axvspan(s["t0"], s["t1"], color="tab:gray" if approach else "tab:green", alpha=0.12 if approach else 0.2)
+            ax.text(0.5 * (s["t0"] + s["t1"]), 0.97, str(i), transform=ax.get_xaxis_transform(), ha="center",
+                    va="top", fontsize=8)
+            names.append(f"{i} {s['label']}")
         ax.set_xlabel("time [s]"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
-        ax.set_title("Cartesian tracking error (shaded: tracked segments)")
-        fig.tight_layout(); fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
+        ax.set_title("Cartesian tracking error (green: target segments, grey: approach moves)")
+        caption = "\n".join(textwrap.wrap("   ".join(names), 150))
+        fig.text(0.01, 0.01, caption, fontsize=7, va="bottom")
+        fig.tight_layout(rect=(0, 0.04 + 0.03 * caption.count("\n"), 1, 1))
+        fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
         made.append("tracking_error.png")
     if len(d["cmd"]) and len(d["ff"]):
         fig, axs = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
