@@ -284,7 +284,8 @@ def render_robot(d, out: Path, params) -> str:
     v = np.linalg.norm(np.diff(P[:, 2:5], axis=0), axis=1)
     p = P[int(np.argmax(v)), 2:5]
     sim = MjDelta(params, "full")
-    sim.set_configuration(DeltaRobot(params).inverse_kinematics(p), p)
+    theta = DeltaRobot(params).inverse_kinematics(p)
+    sim.set_configuration(theta, p)
     mujoco.mj_forward(sim.model, sim.data)
     with mujoco.Renderer(sim.model, 480, 640) as r:
         cam = mujoco.MjvCamera()
@@ -294,7 +295,16 @@ def render_robot(d, out: Path, params) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    plt.imsave(out / "robot.png", img[::-1])       # world z points down: flip to hang the robot
+    fig, ax = plt.subplots(figsize=(6.4, 5.3))
+    ax.imshow(img[::-1])                           # world z points down: flip to hang the robot
+    ax.set_axis_off()
+    ax.set_title("the MuJoCo model (full variant) at the fastest point of the desired path", fontsize=9)
+    fig.text(0.02, 0.02, f"platform p = {np.round(p, 4).tolist()} m,  arm angles theta = {np.round(theta, 3).tolist()} rad\n"
+             "orange: arms (actuated), grey: rod pairs, top: the fixed base; view 60 deg azimuth, 20 deg elevation",
+             fontsize=7.5, color="0.2")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(out / "robot.png", dpi=100)
+    plt.close(fig)
     return "robot.png"
 
 
