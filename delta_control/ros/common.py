@@ -18,7 +18,6 @@ QoS (documented in README):
 """
 from __future__ import annotations
 
-import math
 import sys
 from typing import Any
 
@@ -35,9 +34,6 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-_DYN = ParameterDescriptor(dynamic_typing=True)
-
 
 def declare(node, name: str, default: Any, description: str = "", read_only: bool = False):
     d = ParameterDescriptor(dynamic_typing=True, description=description, read_only=read_only)
@@ -74,32 +70,6 @@ def declare_robot(node) -> DeltaParams:
     for k, v in defaults.items():
         flat[k] = declare(node, f"robot.{k}", v, read_only=(k != "payload"))
     return DeltaParams.from_mapping(flat, source=f"node {node.get_name()} parameters")
-
-
-def number(node, name: str, default: float, lo: float | None = None, hi: float | None = None,
-           integer: bool = False, description: str = ""):
-    v = declare(node, name, default, description)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, float) and not math.isfinite(v)):
-        raise ParameterError(f"{name}: expected a finite number, got {v!r}")
-    if integer and (not float(v).is_integer()):
-        raise ParameterError(f"{name}: expected an integer, got {v!r}")
-    if lo is not None and v < lo or hi is not None and v > hi:
-        raise ParameterError(f"{name}: {v} outside [{lo}, {hi}]")
-    return int(v) if integer else float(v)
-
-
-def choice(node, name: str, default: str, options: tuple[str, ...], description: str = "") -> str:
-    v = declare(node, name, default, description)
-    if v not in options:
-        raise ParameterError(f"{name}: one of {list(options)}, got {v!r}")
-    return v
-
-
-def flag(node, name: str, default: bool, description: str = "") -> bool:
-    v = declare(node, name, default, description)
-    if not isinstance(v, bool):
-        raise ParameterError(f"{name}: expected true/false, got {v!r}")
-    return v
 
 
 def steady_timer(node, period_s: float, callback):

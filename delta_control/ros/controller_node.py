@@ -824,9 +824,8 @@ class ControllerNode(LoopNode):
             self._last_status = (state, reason)
         self.status_counts[event] += 1
         self.status_pub.publish(self._String(data=f"{state}: {reason}"))
-        from .common import diag_status
         level = 2 if state == FAULT else (1 if event == StatusEvent.REJECTED else 0)
-        self.state_pub.publish(diag_status(
+        self.state_pub.publish(self.ros.diag_status(
             "delta_control: controller state", "controller", level, reason,
             {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}",
              **{f"{e}_count": n for e, n in self.status_counts.items()}}))
