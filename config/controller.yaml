@@ -20,7 +20,7 @@ controller:
     max_cartesian_acceleration: 150.0  # m/s^2
     max_duration: 60.0           # s
     max_points: 2000             # most points per trajectory message; larger ones are rejected unread
-    stopped_velocity_tolerance: 0.01   # m/s (Cartesian) or rad/s (joint): a trajectory must end at rest
+    allow_nonzero_velocity_at_trajectory_end: false   # true: a stop is appended to a trajectory that ends in motion
     max_start_delay: 10.0        # s: a header.stamp further from the controller's (sim) clock is rejected
     drive_enable_timeout: 3.0    # s for the drives to report enabled for this controller after enable
     ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
@@ -32,6 +32,13 @@ controller:
       max_velocity: 0.5
       max_acceleration: 5.0
       max_jerk: 200.0
+    constraints:                 # joint_trajectory_controller's names; 0 = not checked
+      stopped_velocity_tolerance: 0.01   # rad/s (m/s for a Cartesian last point): at rest
+      goal_time: 0.5             # s after the end to meet the goal tolerances, else "goal not reached"
+      joint_1: {trajectory: 0.02, goal: 0.005}   # rad; trajectory: beyond it abort, stop on the path, HOLD
+      joint_2: {trajectory: 0.02, goal: 0.005}
+      joint_3: {trajectory: 0.02, goal: 0.005}
+      cartesian: {trajectory: 0.005, goal: 0.001}   # m, platform vs path (Cartesian trajectories)
     gains:                       # per joint: u = p e + i int(e) + d (v_ref - v_meas)
       joint_1: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
       joint_2: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}

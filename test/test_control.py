@@ -219,7 +219,8 @@ def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
     p = np.array(P.home) + np.array([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]])
     v = np.array([[0, 0, 0], [0.2, 0, 0], [0.2, 0, 0]])            # still moving at its end
     ok, msg = core.submit_cartesian(t, p, v, now=sim.t)
-    assert not ok and "not at rest" in msg and "stopped_velocity_tolerance" in msg
+    assert not ok and "not at rest" in msg and "constraints.stopped_velocity_tolerance" in msg
+    assert "allow_nonzero_velocity_at_trajectory_end is false" in msg
     q = np.array(core.hold_q)
     ok, msg = core.submit_joint(t, np.vstack([q, q + 0.01, q + 0.02]), np.array([[0, 0, 0], [0.1] * 3, [0.1] * 3]), now=sim.t)
     assert not ok and "not at rest" in msg
@@ -336,3 +337,107 @@ def test_new_gains_between_ticks_are_bumpless_beyond_what_the_gain_itself_means(
     step0 = u1[0] - u0[0] - (pid.integ[0] - integ[0])
     assert abs(step0 - 1000.0 * q_ref[0]) < 1e-9                         # dP * e, nothing else
     assert abs(u1[1] - u0[1] - (pid.integ[1] - integ[1])) < 1e-9          # new I: no step
+
+
+# ------------------------------------------------------------------ execution constraints (JTC's names)
+def _run_line(sim, core, run, tr, ticks=60000):
+    t, p, v, a = tr.sample_uniform(1000)
+    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    assert ok, msg
+    i0 = len(run.log.t)
+    run.run_until_idle(ticks)
+    run.run(int(0.6 / sim.period))                  # past goal_time
+    return run.log.arrays(), i0
+
+
+@pytest.mark.parametrize("name", ["line x", "line y", "pick-and-place x3"])
+def test_the_demo_trajectories_pass_the_default_constraints_with_a_margin(name):
+    """The shipped defaults: no abort on the demo's trajectories, the goal reached within
+    goal_time, and the tracking errors at most a fifth of the path tolerances."""
+    from delta_control.control.trajectory import pick_and_place
+    tr = {"line x": paper_line("x", center=P.home), "line y": paper_line("y", center=P.home),
+          "pick-and-place x3": pick_and_place(center=(0.0, 0.0, 0.40), cycles=3)}[name]
+    sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0])
+    c = core.cfg
+    L, i0 = _run_line(sim, core, run, tr)
+    assert core.aborted == 0 and core.goals_reached == 1 and core.goals_missed == 0, core.reason
+    assert core.state == HOLD and "goal reached" in core.reason
+    late = float(core.reason.split("goal reached ")[1].split(" ms")[0]) * 1e-3
+    assert late < c.goal_time / 5
+    tracking = [i for i in range(i0, len(L["t"])) if L["state"][i] == TRACKING]
+    e = np.linalg.norm(L["p"][tracking] - L["p_des"][tracking], axis=1)
+    assert e.max() < c.cartesian_trajectory_tolerance / 5
+    eq = np.abs(L["q"][tracking] - L["q_des"][tracking])
+    assert (eq.max(axis=0) < np.array(c.joint_trajectory_tolerance) / 5).all()
+
+
+def test_a_robot_that_cannot_follow_is_aborted_to_a_stop_on_its_path():
+    """Drives too weak for the 7 m/s line (12 N m of the 35 it needs): the joint error passes
+    constraints.<joint>.trajectory, the reference stops on the line instead of running on,
+    and the controller holds there - no fault, no slam, the arm ends on the line."""
+    tr = paper_line("x", center=P.home)
+    start = tr.sample(np.array([0.0]))[0][0]
+    sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0))
+    L, i0 = _run_line(sim, core, run, tr)
+    assert core.aborted == 1 and core.state == HOLD, core.reason
+    assert "stopped on the path after an abort" in core.reason and "constraints.joint_" in core.reason
+    assert core.goals_reached == core.goals_missed == 0          # an aborted trajectory has no goal
+    end = sim.platform_position()
+    assert np.hypot(end[1] - start[1], end[2] - start[2]) < 1e-5              # m: on the line
+    assert end[0] - start[0] < 0.1                                           # stopped early, not at its end
+    qd = np.diff(L["q"][i0:], axis=0) / sim.period
+    assert np.abs(qd).max() < 12.0          # rad/s; running on to the end it reached 21 (a 7 m/s line: 35)
+    # with the constraint off (0) the same robot runs on to the end
+    sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0), joint_trajectory_tolerance=(0.0,) * 3,
+                          cartesian_trajectory_tolerance=0.0)
+    _run_line(sim, core, run, tr)
+    assert core.aborted == 0 and "trajectory finished" in core.reason
+
+
+def test_the_cartesian_path_tolerance_aborts_to_a_smooth_stop():
+    """constraints.cartesian.trajectory (m) is checked at dynamics_rate on Cartesian
+    trajectories; the stop's reference has no step in position or velocity."""
+    tr = paper_line("x", center=P.home)
+    sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0], cartesian_trajectory_tolerance=0.0002)
+    L, i0 = _run_line(sim, core, run, tr)
+    assert core.aborted == 1 and "constraints.cartesian.trajectory 0.2 mm" in core.reason, core.reason
+    pdes = L["p_des"][i0:]
+    vdes = np.diff(pdes, axis=0) / sim.period
+    assert np.linalg.norm(vdes, axis=1).max() < 7.0 * 1.01                    # never faster than the line
+    acc = np.linalg.norm(np.diff(vdes, axis=0), axis=1) / sim.period
+    assert acc.max() < core.cfg.max_cartesian_acceleration * 1.05             # no velocity step
+    assert np.linalg.norm(vdes[-100:], axis=1).max() < 1e-6                   # at rest
+
+
+def test_a_goal_not_reached_within_goal_time_is_reported_and_the_robot_holds():
+    tr = paper_line("x", center=P.home)
+    sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0], joint_goal_tolerance=(1e-9,) * 3, goal_time=0.05)
+    _run_line(sim, core, run, tr)
+    assert core.goals_missed == 1 and core.state == HOLD
+    assert "goal not reached within constraints.goal_time 0.05 s" in core.reason
+    assert "constraints.joint_" in core.reason and ".goal 1e-09 rad" in core.reason, core.reason
+
+
+def test_a_trajectory_ending_in_motion_gets_a_validated_stop_when_allowed():
+    """allow_nonzero_velocity_at_trajectory_end: true appends a jerk-limited stop (validated with
+    the rest) instead of a velocity step at the end."""
+    t = np.array([0.0, 0.1])
+    p = np.array([P.home, np.array(P.home) + [0.05, 0.0, 0.0]])
+    v = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    sim, core, run = make(home=P.home, allow_nonzero_velocity_at_trajectory_end=True)
+    ok, msg = core.submit_cartesian(t, p, v, now=sim.t)
+    assert ok and "stop from 0.5 m/s at its end" in msg, msg
+    i0 = len(run.log.t)
+    run.run_until_idle(5000)
+    run.run(3000)
+    pdes = run.log.arrays()["p_des"][i0:]
+    vdes = np.diff(pdes, axis=0) / sim.period
+    assert np.abs(np.diff(vdes, axis=0)).max() < 0.02                         # m/s per tick: no step
+    assert pdes[-1][0] > p[-1][0] and core.goals_reached == 1                 # it ran on, then stopped
+    # the stop is validated like the rest: one that would leave the workspace is rejected
+    sim, core, run = make(home=P.home, allow_nonzero_velocity_at_trajectory_end=True)
+    down = np.array([P.home, np.array(P.home) + [0.0, 0.0, 0.1]])
+    ok, msg = core.submit_cartesian(np.array([0.0, 0.1]), down, np.array([[0, 0, 0], [0, 0, 3.0]]), now=sim.t)
+    assert not ok and "not usable" in msg, msg                 # 3 m/s down at z = 0.42 m: the stop overruns
+    ok, msg = core.submit_cartesian(np.array([0.0, 0.1]), down, now=sim.t)
+    assert ok, msg                                             # the same points, ending at rest

@@ -254,6 +254,10 @@ def test_payload_beyond_the_model_is_reported_in_the_status(rig):
     assert r.results[0].successful
     s = rig.wait_status("HOLD: model mismatch", 30, n0)
     assert "payload" in s
+    # the controller's model takes the payload live too: its gravity feedforward carries the load
+    n1 = len(rig.status)
+    assert _set(rig, "controller", "robot.payload", 3.0).successful
+    rig.wait_status("HOLD: model mismatch cleared", 30, n1)
     assert not any(x.startswith("FAULT") for x in rig.status[n0:])
 
 
@@ -276,10 +280,12 @@ def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig
     bring_up(rig)
     req = SetParameters.Request(parameters=[
         Parameter(name="update_rate", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=7)),
+        Parameter(name="loop_mode", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="realtime")),
         Parameter(name="mode", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="nonsense"))])
     r = rig.call(SetParameters, "/controller/set_parameters", req)
-    assert [x.successful for x in r.results] == [False, False], r.results
-    assert all("read-only" in x.reason for x in r.results), r.results
+    assert [x.successful for x in r.results] == [False, False, False], r.results
+    assert all("read-only" in x.reason for x in r.results[:2]), r.results
+    assert "mode: one of ['pid', 'pid_ff', 'computed_torque']" in r.results[2].reason, r.results[2]
     d = rig.call(DescribeParameters, "/controller/describe_parameters",
                  DescribeParameters.Request(names=["gains.joint_1.p", "torque_margin"])).descriptors
     assert "proportional gain" in d[0].description and d[1].additional_constraints == "[0, 1]", d
@@ -305,4 +311,56 @@ def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(ri
     assert not bad.successful and "gains.joint_2.i_clamp" in bad.reason, bad.reason
     rig.spin(0.5)
     assert "i_clamp=20 " in rig.diag["delta_control: controller"]["gains_joint_2"]
+    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+
+
+def _set(rig, node, name, value):
+    from rcl_interfaces.msg import Parameter
+    from rclpy.parameter import Parameter as P
+    from rcl_interfaces.srv import SetParameters
+    req = SetParameters.Request(parameters=[Parameter(name=name, value=P(name, value=value).get_parameter_value())])
+    return rig.call(SetParameters, f"/{node}/set_parameters", req).results[0]
+
+
+def test_live_parameters_apply_between_ticks_or_are_refused_with_the_reason(rig):
+    """`ros2 param set` on each live group: mode (not while TRACKING), joint limits (only
+    tighter than the robot's), constraints (an abort with the reason on ~/status), the drives'
+    torque limit (not above their rating) and watchdog; read-only ones refused."""
+    pub = bring_up(rig, diagnostics_rate=10.0)
+    ctrl = "delta_control: controller"
+    assert _set(rig, "controller", "mode", "pid").successful
+    rig.wait(lambda: rig.diag.get(ctrl, {}).get("mode") == "pid", 10, "mode pid in the diagnostics")
+    assert _set(rig, "controller", "mode", "pid_ff").successful
+    # joint limits: tighter applies to the next target, looser than the robot is refused
+    bad = _set(rig, "controller", "joint_limits.joint_1.max_velocity", 100.0)
+    assert not bad.successful and "exceeds the robot's 50" in bad.reason, bad.reason
+    assert _set(rig, "controller", "joint_limits.joint_1.max_velocity", 0.5).successful
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    s = rig.wait_status("HOLD: cartesian trajectory rejected", 20, n0)
+    assert "joint 1 speed" in s and "the limit 0.5 rad/s" in s, s
+    assert _set(rig, "controller", "joint_limits.joint_1.max_velocity", 50.0).successful
+    # mode cannot change while TRACKING
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 20, n0)
+    r = _set(rig, "controller", "mode", "pid")
+    assert not r.successful and "cannot change while TRACKING" in r.reason, r.reason
+    rig.wait_status("HOLD: trajectory finished: goal reached", 60, n0)
+    # a path tolerance set live aborts the next trajectory to a stop on its path
+    assert _set(rig, "controller", "constraints.cartesian.trajectory", 1e-6).successful
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p[::-1].copy(), -v[::-1], a[::-1].copy()))     # the line back
+    s = rig.wait_status("HOLD: stopped on the path after an abort", 60, n0)
+    assert "constraints.cartesian.trajectory 0.001 mm" in s, s
+    assert any(x.startswith("TRACKING: aborted") for x in rig.status[n0:]), rig.status[n0:]
+    assert not any(x.startswith("FAULT") for x in rig.status[n0:])
+    # the drives: torque limit at most their rating, watchdog live, the encoder read-only
+    bad = _set(rig, "mujoco_servo", "drive.torque_limit", 100.0)
+    assert not bad.successful and "robot.drive_torque_limit" in bad.reason, bad.reason
+    assert _set(rig, "mujoco_servo", "drive.torque_limit", 40.0).successful
+    assert _set(rig, "mujoco_servo", "drive.command_timeout", 0.5).successful
+    ro = _set(rig, "mujoco_servo", "drive.encoder_counts", 4096)
+    assert not ro.successful and "read-only" in ro.reason, ro.reason
     assert rig.status[-1].startswith("HOLD"), rig.status[-3:]

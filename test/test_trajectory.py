@@ -97,3 +97,31 @@ def test_interpolated_reference_is_self_consistent():
     p, v, a = hermite_sample(t, P, V, A, tq)
     assert np.allclose(np.gradient(p[:, 0], tq), v[:, 0], atol=1e-3)
     assert np.allclose(np.gradient(v[:, 0], tq)[1:-1], a[1:-1, 0], atol=2.0)
+
+
+def test_a_stop_on_the_path_stays_on_it_and_decelerates_within_its_limit():
+    """path_stop against finite differences of its own positions (the oracle for q_dot, q_ddot):
+    from the 7 m/s cruise of a line the stop stays on the line, its speed only falls, its
+    deceleration stays within the limit given, and it ends at rest."""
+    from delta_control.control.path_stop import stop_on_path
+    rate, dec = 5000.0, 50.0
+    t, p, v, a = paper_line("x", center=(0.0, 0.0, 0.32), length=3.0).sample_uniform(rate)   # long cruise
+    q = p.copy()                                    # a 'joint' path equal to the platform's: both checked
+    k = int(np.argmax(np.linalg.norm(v, axis=1) > 6.9)) + 20        # cruising at 7 m/s
+    Q, QD, QDD, Pp, PD, PDD = stop_on_path(q, v, a, p, v, a, k, rate, np.full(3, 1e9), dec)
+    dt = 1.0 / rate
+    assert np.allclose(Pp[0], p[k]) and np.allclose(PD[0], v[k])
+    assert np.abs(Pp[:, 1]).max() < 1e-12 and np.allclose(Pp[:, 2], 0.32)          # on the line
+    sp = PD[:, 0]
+    assert (np.diff(sp) <= 1e-9).all() and abs(sp[-1]) < 1e-9                        # only slower, to rest
+    fd_v = np.gradient(Pp[:, 0], dt)
+    fd_a = np.gradient(PD[:, 0], dt)
+    assert np.abs(fd_v[1:-1] - PD[1:-1, 0]).max() < 0.01 * 7.0                        # q_dot = dq/dt
+    assert np.abs(fd_a[2:-2] - PDD[2:-2, 0]).max() < 0.02 * dec                       # q_ddot = dq_dot/dt
+    assert PDD[:, 0].min() > -1.02 * dec and abs(PDD[0, 0]) < 0.05 * dec              # within the limit, no step
+    assert np.allclose(Q, Pp) and np.allclose(QD, PD)
+    dist = Pp[-1, 0] - p[k, 0]
+    assert 0.9 * 1.5 * 7.0 ** 2 / dec / 2 < dist < 1.1 * 1.5 * 7.0 ** 2 / dec / 2   # v0 T / 2, T = 1.5 v0 / a
+    # from near the end the stop ends at the path's end, which it reaches at rest
+    Q, QD, *_ = stop_on_path(q, v, a, p, v, a, len(t) - 30, rate, np.full(3, 1e9), dec)
+    assert np.allclose(Q[-1], p[-1]) and np.abs(QD[-1]).max() < 1e-9

@@ -22,7 +22,7 @@ from ..model import dynamics as dyn
 from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
-from .trajectory import hermite_sample, ruckig_move
+from .trajectory import hermite_sample, ruckig_move, ruckig_stop
 
 
 class ControllerState(StrEnum):
@@ -37,10 +37,6 @@ class ControllerState(StrEnum):
 IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
 COMMANDING = (STARTING, HOLD, TRACKING)
 
-
-
-IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
-COMMANDING = (STARTING, HOLD, TRACKING)
 
 
 class TrajectoryRejected(ValueError):
@@ -63,6 +59,7 @@ class Reference:
     after_tracking: bool = False      # validated against a running trajectory (a preemption)
     epoch: int = 0                    # the controller's epoch it was validated in (see ControllerCore.epoch)
     retreat_distance: float = 0.0     # m, for a retreat move into the usable workspace
+    stop_reason: str = ""             # set: this is the stop on the path after an abort (why it was aborted)
 
     @property
     def n(self) -> int:
@@ -166,12 +163,28 @@ class Admission:
         a = None if a is None else np.vstack([a0, a])
         return t_pts, p, v, a
 
-    def _check_at_rest(self, speed_end: float, unit: str) -> None:
-        tol = self.cfg.stopped_velocity_tolerance
-        if speed_end > tol:
+    def _end_at_rest(self, ts, X, XD, XDD, speed_end: float, unit: str, a_max):
+        """A trajectory must end at rest.  With allow_nonzero_velocity_at_trajectory_end it may
+        not: then a jerk-limited stop (ruckig, a_max per axis, jerk 100 a_max) is appended, to be
+        validated with the rest.  Returns (ts, X, XD, XDD, note)."""
+        c = self.cfg
+        tol = c.stopped_velocity_tolerance
+        if speed_end <= tol:
+            return ts, X, XD, XDD, ""
+        if not c.allow_nonzero_velocity_at_trajectory_end:
             raise TrajectoryRejected(f"the last point is not at rest: {speed_end:.4g} {unit} > "
-                                     f"stopped_velocity_tolerance {tol:g} {unit} (the robot would run on past "
-                                     f"the validated end)")
+                                     f"constraints.stopped_velocity_tolerance {tol:g} {unit} and "
+                                     f"allow_nonzero_velocity_at_trajectory_end is false (the robot would run on "
+                                     f"past the validated end)")
+        a_max = np.asarray(a_max, float)
+        try:
+            st = ruckig_stop(X[-1], XD[-1], XDD[-1], a_max, 100.0 * a_max, rate_hz=c.update_rate)
+        except ValueError as e:
+            raise TrajectoryRejected(f"the last point is not at rest ({speed_end:.4g} {unit}) and no stop could be "
+                                     f"appended: {e}") from None
+        ts = np.r_[ts, ts[-1] + st.t_pts[1:]]
+        note = f" (+ a {st.duration:.3f} s stop from {speed_end:.3g} {unit} at its end)"
+        return ts, np.vstack([X, st.p[1:]]), np.vstack([XD, st.v[1:]]), np.vstack([XDD, st.a[1:]]), note
 
     def cartesian(self, snap: ReferenceSnapshot, t_pts, p, v, a, now: float, label: str, allow_prefix: bool = True,
                   unusable_start_ok: bool = False) -> Reference:
@@ -218,7 +231,10 @@ class Admission:
             k = int(np.argmax(ac))
             raise TrajectoryRejected(f"acceleration {ac[k]:.1f} m/s^2 at t={ts[k]:.4f} s exceeds "
                                      f"{c.max_cartesian_acceleration} m/s^2")
-        self._check_at_rest(float(sp[-1]), "m/s")
+        ts, P_, V_, A_, note = self._end_at_rest(ts, P_, V_, A_, float(sp[-1]), "m/s",
+                                                 0.5 * c.max_cartesian_acceleration / math.sqrt(3))
+        label += note
+        n = len(ts)
         code, legs, _, _ = kin.workspace_check(self.P, P_)
         if unusable_start_ok and code.any():
             # a retreat: samples before the first usable one may be unusable, but IK must exist
@@ -263,7 +279,11 @@ class Admission:
         n = int(round(T * c.update_rate)) + 1
         ts = t_pts[0] + np.arange(n) * c.dt
         Q, QD, QDD = hermite_sample(t_pts, q, qd, qdd, ts)
-        self._check_at_rest(float(np.abs(QD[-1]).max()), "rad/s")
+        ts, Q, QD, QDD, note = self._end_at_rest(
+            ts, Q, QD, QDD, float(np.abs(QD[-1]).max()), "rad/s",
+            0.5 * self.joint_acceleration_limits())
+        label += note
+        n = len(ts)
         lo, hi = self.P.theta_min, self.P.theta_max
         bad = ((Q < lo) | (Q > hi)).any(axis=1)
         if bad.any():
@@ -283,6 +303,10 @@ class Admission:
         peak = self._check_torque(ts[sl], tau)
         return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=snap.state == TRACKING,
                          epoch=epoch)
+
+    def joint_acceleration_limits(self) -> np.ndarray:
+        """rad/s^2 per joint: joint_limits.*.max_acceleration, at most the robot's."""
+        return self._limits(self.cfg.max_joint_acceleration, self.P.max_acceleration)
 
     def _limits(self, given, robot_value):
         return np.full(3, robot_value) if given is None else np.minimum(np.asarray(given, float), robot_value)

@@ -29,6 +29,7 @@ from .controller_params import DEFAULTS as D
 from .controller_params import MODES, gain_defaults
 from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, Admission,  # noqa: F401
                         ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected)
+from .path_stop import stop_on_path
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 
@@ -92,7 +93,14 @@ class ControllerConfig:
     approach_acceleration: float = D["goal.max_acceleration"]  # m/s^2
     approach_jerk: float = D["goal.max_jerk"]               # m/s^3
     max_duration: float = D["max_duration"]                 # s, longest trajectory accepted (memory: 5 kHz samples)
-    stopped_velocity_tolerance: float = D["stopped_velocity_tolerance"]  # m/s or rad/s: the last point must be at rest
+    # execution constraints (joint_trajectory_controller's constraints.*; 0 = not checked)
+    stopped_velocity_tolerance: float = D["constraints.stopped_velocity_tolerance"]  # rad/s (m/s for a Cartesian end)
+    goal_time: float = D["constraints.goal_time"]           # s after the end to reach the goal tolerances (0 = no limit)
+    joint_trajectory_tolerance: tuple = (D["constraints.{joint}.trajectory"],) * 3   # rad, |q_ref - q| while tracking
+    joint_goal_tolerance: tuple = (D["constraints.{joint}.goal"],) * 3               # rad, at the end
+    cartesian_trajectory_tolerance: float = D["constraints.cartesian.trajectory"]    # m, platform vs path
+    cartesian_goal_tolerance: float = D["constraints.cartesian.goal"]                # m, at the end
+    allow_nonzero_velocity_at_trajectory_end: bool = D["allow_nonzero_velocity_at_trajectory_end"]
     drive_enable_timeout: float = D["drive_enable_timeout"]  # s (controller time) for the drives to report enabled
     retreat_margin: float = 0.010         # m past the first usable point when retreating into the workspace (internal)
     ff_interpolation: bool = D["ff_interpolation"]          # pid_ff: interpolate tau_ff between 1 kHz updates
@@ -120,6 +128,14 @@ class ControllerConfig:
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{k}: must be finite and > 0, got {v}")
+        for k in ("goal_time", "cartesian_trajectory_tolerance", "cartesian_goal_tolerance"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{k}: must be finite and >= 0, got {v}")
+        for k in ("joint_trajectory_tolerance", "joint_goal_tolerance"):
+            v = getattr(self, k)
+            if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
+                raise ValueError(f"{k}: 3 finite values >= 0 (rad), got {v}")
         if not 0 < self.torque_margin <= 1:
             raise ValueError(f"torque_margin: in (0, 1], got {self.torque_margin}")
         if len(self.gains) != 3:
@@ -132,6 +148,17 @@ class ControllerConfig:
     @property
     def decimation(self) -> int:
         return self.update_rate // self.dynamics_rate
+
+
+@dataclass
+class GoalCheck:
+    """After a trajectory's end: is its last point reached (JTC's goal tolerances and
+    stopped_velocity_tolerance), and within goal_time?  Checked at dynamics_rate in HOLD."""
+    t_end: float                        # s, controller time of the trajectory's end
+    label: str
+    p_goal: tuple | None = None         # m, a Cartesian trajectory's last point
+    q_prev: tuple | None = None         # the measured position at the previous check (speed over 1 ms)
+    t_prev: float = 0.0
 
 
 class ControllerCore:
@@ -174,6 +201,11 @@ class ControllerCore:
         self._retreat: Reference | None = None
         self._hold_unusable = ""
         self._hold_reason = "enabled: holding the measured position"
+        self._goal: GoalCheck | None = None
+        self._check_slot = -1               # the 1 kHz slot of the last Cartesian / goal check
+        self.aborted = 0                    # trajectories aborted by a path tolerance
+        self.goals_reached = 0
+        self.goals_missed = 0
 
     # ------------------------------------------------------------ states
     # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
@@ -187,6 +219,7 @@ class ControllerCore:
         self.epoch += 1
         self.ref = None
         self._retreat = None
+        self._goal = None
 
     def set_drives(self, report: DriveReport) -> None:
         """The drives' newest report (call on the tick's thread); checked on every tick."""
@@ -278,8 +311,34 @@ class ControllerCore:
 
     def set_gains(self, gains) -> None:
         """PID gains changed at run time (loop thread, between ticks; bumpless, see JointPID)."""
-        self.pid.set_gains(tuple(gains))
-        self.cfg = replace(self.cfg, gains=tuple(gains))
+        self.reconfigure(replace(self.cfg, gains=tuple(gains)))
+
+    def set_robot(self, robot: DeltaRobot) -> None:
+        """A new model (robot.payload changed; loop thread, between two ticks; the caller refuses
+        it while TRACKING).  In HOLD the gravity feedforward becomes the new model's at once: the
+        torque steps by what the new payload itself means, and the PID integral that carried the
+        mismatch unwinds."""
+        self.robot, self.fast, self.P = robot, robot.fast, robot.params
+        self.admission = Admission(robot, self.cfg)
+        M0, _ = robot.joint_space(robot.inverse_kinematics(np.array(self.P.home)), np.zeros(3))
+        self.M0_diag = tuple(float(M0[i, i]) for i in range(3))
+        if self.state in (HOLD, STARTING) and self.hold_q is not None:
+            st = self.state
+            self._hold_still(self.hold_q)
+            self.state = st
+
+    def reconfigure(self, cfg: ControllerConfig) -> None:
+        """Live parameters (loop thread, between two ticks): new gains bumplessly (JointPID), new
+        limits and tolerances for the next target and the next check, a new mode from the next
+        tick (the caller refuses that while TRACKING).  The rates cannot change."""
+        if (cfg.update_rate, cfg.dynamics_rate) != (self.cfg.update_rate, self.cfg.dynamics_rate):
+            raise ValueError("update_rate / dynamics_rate cannot change at run time")
+        if cfg.torque_limit is None:
+            cfg = replace(cfg, torque_limit=self.P.drive_torque_limit)
+        if cfg.gains != self.cfg.gains:
+            self.pid.set_gains(tuple(cfg.gains))
+        self.cfg = cfg
+        self.admission = Admission(self.robot, cfg)
 
     @property
     def integral_peak(self) -> float:
@@ -423,6 +482,7 @@ class ControllerCore:
             self._event(msg)
             return False, msg
         preempt = self.state == TRACKING
+        self._goal = None                   # a new target ends the previous one's goal check
         ref.t0 = now
         self.ref = ref
         self._ff_k = self._ff_next_k = -10 ** 9
@@ -469,13 +529,29 @@ class ControllerCore:
         if st == TRACKING:
             k = int(round((now - ref.t0) * c.update_rate))
             if k >= ref.n:
-                self._hold_still(ref.q[-1])         # the PID keeps its state: bumpless
-                self.reason = "trajectory finished: holding its last point"
-                self._event(self.reason)
+                self._finished(ref, now)
                 return self._hold_tick(q, v)
             k = max(k, 0)
             qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
             self.last_des = (qr, vr)
+            if not ref.stop_reason:
+                # constraints.<joint>.trajectory every tick, the platform's path at dynamics_rate
+                jt = c.joint_trajectory_tolerance
+                for j in (0, 1, 2):
+                    if jt[j] and abs(qr[j] - q[j]) > jt[j]:
+                        self._abort(k, now, f"{self.P.joint_names[j]} {abs(qr[j] - q[j]):.4f} rad from its "
+                                            f"reference (constraints.{self.P.joint_names[j]}.trajectory "
+                                            f"{jt[j]:g} rad)")
+                        break
+                else:
+                    if ref.p is not None and c.cartesian_trajectory_tolerance and slot != self._check_slot:
+                        self._check_slot = slot
+                        d = self._platform_distance(q, ref.p[k])
+                        if d > c.cartesian_trajectory_tolerance:
+                            self._abort(k, now, f"platform {1e3 * d:.2f} mm from the path (constraints.cartesian."
+                                                f"trajectory {1e3 * c.cartesian_trajectory_tolerance:g} mm)")
+                if self.ref is not ref:
+                    ref, k = self.ref, 0                # the stop's first sample is this one
             u = self.pid.update(qr, vr, q, v)
             mode = c.mode
             if mode == ControlMode.PID:
@@ -514,11 +590,87 @@ class ControllerCore:
                 tau = tuple(M[r][0] * acc[0] + M[r][1] * acc[1] + M[r][2] * acc[2] + h[r] for r in range(3))
             self.last_u = tuple(u)
         else:
+            if self._goal is not None and slot != self._check_slot:
+                self._check_slot = slot
+                self._check_goal(now, q)
             return self._hold_tick(q, v)
         lim = c.torque_limit
         tau = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])), max(-lim, min(lim, tau[2])))
         self.last_tau = tau
         return tau
+
+    # ------------------------------------------------------------ constraints (JTC's names)
+    def _platform_distance(self, q, p_ref) -> float:
+        """m, measured platform (FK of q) to p_ref; inf where FK has no solution."""
+        try:
+            x, y, z = self.fast.fk(*q)
+        except (WorkspaceError, ValueError, ZeroDivisionError):
+            return math.inf
+        return math.sqrt((x - p_ref[0]) ** 2 + (y - p_ref[1]) ** 2 + (z - p_ref[2]) ** 2)
+
+    def _abort(self, k: int, now: float, why: str) -> None:
+        """A path tolerance is violated at reference sample k: the reference stops on its path
+        (path_stop.py: decelerating within the acceleration limits trajectories are held to), then HOLD."""
+        r, c = self.ref, self.cfg
+        jdec = self.admission.joint_acceleration_limits()
+        q, qd, qdd, p, pd, pdd = stop_on_path(r.q, r.qd, r.qdd, r.p, r.pd, r.pdd, k, c.update_rate, jdec,
+                                              c.max_cartesian_acceleration / math.sqrt(3))
+        self.ref = Reference(now, q, qd, qdd, p, pd, pdd, label=f"stop on the path of {r.label}",
+                             peak_tau=r.peak_tau, after_tracking=True, epoch=self.epoch, stop_reason=why)
+        self._ff_k = self._ff_next_k = -10 ** 9
+        self.aborted += 1
+        self.reason = (f"aborted {r.label} at t={k * c.dt:.4f} s: {why}; stopping on the path in "
+                       f"{(len(q) - 1) * c.dt:.3f} s")
+        self._event(self.reason)
+
+    def _finished(self, ref: Reference, now: float) -> None:
+        self._hold_still(ref.q[-1])         # the PID keeps its state: bumpless
+        if ref.stop_reason:
+            self.reason = f"stopped on the path after an abort ({ref.stop_reason}): holding"
+        else:
+            self.reason = "trajectory finished: holding its last point"
+            self._goal = GoalCheck(now, ref.label, None if ref.p is None else tuple(ref.p[-1].tolist()))
+        self._event(self.reason)
+
+    def _check_goal(self, now: float, q) -> None:
+        """JTC's goal check: every joint within constraints.<joint>.goal of the last point, the
+        platform within constraints.cartesian.goal (Cartesian trajectories) and every joint's
+        speed over the last check period within stopped_velocity_tolerance; reported once, either
+        way (HOLD continues)."""
+        g, c = self._goal, self.cfg
+        q = tuple(q)
+        if g.q_prev is None:
+            g.q_prev, g.t_prev = q, now
+            return
+        dt = now - g.t_prev
+        speed = max(abs(a - b) for a, b in zip(q, g.q_prev)) / dt if dt > 0 else math.inf
+        g.q_prev, g.t_prev = q, now
+        names, jg = self.P.joint_names, c.joint_goal_tolerance
+        misses = [f"{names[j]} {abs(self.hold_q[j] - q[j]):.4f} rad from its goal (constraints.{names[j]}.goal "
+                  f"{jg[j]:g} rad)" for j in (0, 1, 2) if jg[j] and abs(self.hold_q[j] - q[j]) > jg[j]]
+        d = None
+        if g.p_goal is not None and c.cartesian_goal_tolerance:
+            d = self._platform_distance(q, g.p_goal)
+            if d > c.cartesian_goal_tolerance:
+                misses.append(f"platform {1e3 * d:.3f} mm from its goal (constraints.cartesian.goal "
+                              f"{1e3 * c.cartesian_goal_tolerance:g} mm)")
+        if speed > c.stopped_velocity_tolerance:
+            misses.append(f"joints moving at {speed:.4f} rad/s (constraints.stopped_velocity_tolerance "
+                          f"{c.stopped_velocity_tolerance:g} rad/s)")
+        late = now - g.t_end
+        if not misses:
+            self.goals_reached += 1
+            err = max(abs(a - b) for a, b in zip(self.hold_q, q))
+            self.reason = (f"trajectory finished: goal reached {1e3 * late:.1f} ms after its end (joint error "
+                           f"{err:.2g} rad" + ("" if d is None else f", platform {1e3 * d:.3f} mm") + "); holding")
+        elif c.goal_time and late > c.goal_time:
+            self.goals_missed += 1
+            self.reason = (f"trajectory finished, goal not reached within constraints.goal_time {c.goal_time:g} s: "
+                           + "; ".join(misses) + "; holding its last point")
+        else:
+            return
+        self._goal = None
+        self._event(self.reason)
 
     def _hold_tick(self, q, v):
         u = self.pid.update(self.hold_q, (0.0, 0.0, 0.0), q, v)

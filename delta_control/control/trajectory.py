@@ -296,6 +296,38 @@ def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=10
     return SampledTrajectory(ts, P, V, A)
 
 
+
+def ruckig_stop(start_p, start_v, start_a, a_max, j_max, rate_hz=1000.0) -> SampledTrajectory:
+    """Jerk-limited, time-optimal stop from a moving state (ruckig's velocity interface: target
+    velocity and acceleration 0, the position where it ends), in any 3-dof space (Cartesian m or
+    joint rad); a_max, j_max scalars or per dof.  Resampled like :func:`ruckig_move`."""
+    from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization
+    from ruckig import Trajectory as RTraj
+    inp = InputParameter(3)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position = [float(x) for x in start_p]
+    inp.current_velocity = [float(x) for x in start_v]
+    inp.current_acceleration = [float(x) for x in start_a]
+    inp.target_velocity = [0.0, 0.0, 0.0]
+    inp.target_acceleration = [0.0, 0.0, 0.0]
+    inp.max_velocity = [1e9] * 3                     # not used by the velocity interface
+    inp.max_acceleration = [float(x) for x in np.broadcast_to(a_max, 3)]
+    inp.max_jerk = [float(x) for x in np.broadcast_to(j_max, 3)]
+    inp.synchronization = Synchronization.Phase     # the stop keeps the direction of motion
+    traj = RTraj(3)
+    res = Ruckig(3).calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        inp.synchronization = Synchronization.Time
+        res = Ruckig(3).calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise ValueError(f"ruckig could not plan the stop: {res}")
+    T = max(traj.duration, 1.0 / rate_hz)
+    n = int(math.ceil(T * rate_hz))
+    ts = np.linspace(0.0, T, n + 1)
+    P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
+    V[-1] = A[-1] = 0.0
+    return SampledTrajectory(ts, P, V, A)
+
 # ------------------------------------------------------------------ pick-and-place, circle, waypoints
 @dataclass
 class AxisMoves(Trajectory):

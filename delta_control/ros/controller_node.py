@@ -60,15 +60,22 @@ class NodeSettings:
 
 
 def _build(node, ros):
-    """Every parameter from the table (control/controller_params.py), validated, into the
-    typed config objects: (robot, ControllerConfig, NodeSettings, LoopOptions)."""
-    from ..control.controller_params import CONTROLLER_PARAMS, JOINT_LIMIT_KEYS, PID_KEYS
-    from ..control.core import ControllerConfig
-    from ..control.pid import PidGains
-    from ..control.rt_loop import LoopOptions
+    """Every parameter from the table (control/controller_params.py), declared and validated,
+    into the typed config objects: (robot, ControllerConfig, NodeSettings, LoopOptions, values)."""
+    from ..control.controller_params import CONTROLLER_PARAMS
     from ..model.robot import DeltaRobot
     P = ros.declare_robot(node)
     v = ros.declare_table(node, CONTROLLER_PARAMS, P)
+    return (DeltaRobot(P), *settings_from(P, v), v)
+
+
+def settings_from(P, v: dict):
+    """(ControllerConfig, NodeSettings, LoopOptions) from validated parameter values (name ->
+    value): the one code path for start-up and for live changes.  Raises ParameterError."""
+    from ..control.controller_params import JOINT_LIMIT_KEYS, PID_KEYS
+    from ..control.core import ControllerConfig
+    from ..control.pid import PidGains
+    from ..control.rt_loop import LoopOptions
     gains = []
     for name in P.joint_names:
         try:
@@ -90,6 +97,7 @@ def _build(node, ros):
         raise ParameterError(f"dynamics_rate: {dynamics_rate} Hz must divide update_rate {update_rate} Hz")
     if state_rate > update_rate or update_rate % state_rate:
         raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
+    joints = P.joint_names
     try:
         cfg = ControllerConfig(
             mode=v["mode"], update_rate=update_rate, dynamics_rate=dynamics_rate,
@@ -100,7 +108,13 @@ def _build(node, ros):
             max_cartesian_acceleration=v["max_cartesian_acceleration"],
             approach_velocity=v["goal.max_velocity"], approach_acceleration=v["goal.max_acceleration"],
             approach_jerk=v["goal.max_jerk"], max_duration=v["max_duration"],
-            stopped_velocity_tolerance=v["stopped_velocity_tolerance"],
+            stopped_velocity_tolerance=v["constraints.stopped_velocity_tolerance"],
+            goal_time=v["constraints.goal_time"],
+            joint_trajectory_tolerance=tuple(v[f"constraints.{j}.trajectory"] for j in joints),
+            joint_goal_tolerance=tuple(v[f"constraints.{j}.goal"] for j in joints),
+            cartesian_trajectory_tolerance=v["constraints.cartesian.trajectory"],
+            cartesian_goal_tolerance=v["constraints.cartesian.goal"],
+            allow_nonzero_velocity_at_trajectory_end=v["allow_nonzero_velocity_at_trajectory_end"],
             drive_enable_timeout=v["drive_enable_timeout"], ff_interpolation=v["ff_interpolation"],
             max_joint_velocity=tuple(lim["max_velocity"]), max_joint_acceleration=tuple(lim["max_acceleration"]),
             max_joint_effort=tuple(lim["max_effort"]))
@@ -115,7 +129,7 @@ def _build(node, ros):
     opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it
                        gc_mode=v["loop.gc_mode"], switch_interval_us=v["loop.switch_interval_us"],
                        sched_fifo=v["loop.thread_priority"])
-    return DeltaRobot(P), cfg, shell, opts
+    return cfg, shell, opts
 
 
 from .common import LoopNode
@@ -142,7 +156,7 @@ class ControllerNode(LoopNode):
         self.rclpy, self.ros = rclpy, ros
         self.node = rclpy.create_node("controller")
         self.log = self.node.get_logger()
-        self.robot, self.cfg, self.shell, self.opts = _build(self.node, ros)
+        self.robot, self.cfg, self.shell, self.opts, self._values = _build(self.node, ros)
         self.core = ControllerCore(self.robot, self.cfg)
         self.P = self.robot.params
         lock = self.shell.loop_mode == "lockstep"
@@ -601,30 +615,49 @@ class ControllerNode(LoopNode):
         self._prepare("goal", fn)
 
     def _on_params(self, params):
-        """Live parameters (the table's `live` ones: the PID gains), validated with the table's
-        checks and PidGains', applied between two ticks (bumpless).  The others are read-only:
-        rclpy refuses them before this is called."""
-        from ..control.controller_params import CONTROLLER_PARAMS, PID_KEYS
-        from ..control.param_table import entry
-        from ..control.pid import PidGains
-        gains = {n: dict(vars(g)) for n, g in zip(self.P.joint_names, self.core.cfg.gains)}
+        """Live parameters (the table's `live` ones; rclpy refuses the read-only ones before this
+        is called): the new values go through the same checks and config code as at start-up
+        (settings_from), and the result is applied between two ticks (ControllerCore.reconfigure:
+        gains bumpless, limits and constraints for the next target and the next check).
+        `mode` changes only while not TRACKING (in HOLD every mode commands the same)."""
+        from ..control.controller_params import CONTROLLER_PARAMS
+        from ..control.param_table import expand
+        table = dict(expand(CONTROLLER_PARAMS, self.P.joint_names))
+        values, robot = dict(self._values), None
         for prm in params:
-            parts = prm.name.split(".")
-            if len(parts) != 3 or parts[0] != "gains" or parts[1] not in gains or parts[2] not in PID_KEYS:
+            if prm.name == "robot.payload":            # the model's payload (the servo has its own)
+                try:
+                    robot = self.robot.with_payload(prm.value)
+                except (ValueError, TypeError) as e:
+                    return self._SetParametersResult(successful=False, reason=f"robot.payload: {e}")
+                continue
+            if prm.name not in table:
                 return self._SetParametersResult(successful=False, reason=f"{prm.name}: cannot change at run time")
             try:
-                gains[parts[1]][parts[2]] = entry(CONTROLLER_PARAMS, f"gains.{{joint}}.{parts[2]}").check(
-                    prm.value, prm.name)
+                values[prm.name] = table[prm.name].check(prm.value, prm.name)
             except ValueError as e:
                 return self._SetParametersResult(successful=False, reason=str(e))
         try:
-            new = tuple(PidGains(**gains[n]) for n in self.P.joint_names)
-        except ValueError as e:
+            cfg, shell, _ = settings_from(self.P, values)
+        except ParameterError as e:
             return self._SetParametersResult(successful=False, reason=str(e))
-        r = self._run_op(lambda: self.core.set_gains(new))
+        def apply():
+            if self.core.state == TRACKING and (cfg.mode != self.core.cfg.mode or robot is not None):
+                what = "mode" if cfg.mode != self.core.cfg.mode else "robot.payload"
+                return f"{what}: cannot change while TRACKING ({self.core.reason}); nothing changed"
+            self.core.reconfigure(cfg)
+            if robot is not None:
+                self.core.set_robot(robot)
+            return ""
+        r = self._run_op(apply)
         if isinstance(r, tuple):                       # the loop did not answer: nothing changed
             return self._SetParametersResult(successful=False, reason=r[1])
-        self.notes.append("gains changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
+        if r:
+            return self._SetParametersResult(successful=False, reason=r)
+        self._values, self.shell, self.cfg = values, shell, self.core.cfg
+        if robot is not None:
+            self.robot, self.P = robot, robot.params
+        self.notes.append("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
     def _snapshot(self):

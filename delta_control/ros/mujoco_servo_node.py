@@ -80,13 +80,7 @@ def _build(node, ros):
     for k in ("platform_rate", "clock_rate"):
         if v[k] > rate:
             raise ParameterError(f"{k}: {v[k]} Hz is more than the servo rate {rate} Hz")
-    try:
-        drive = DriveConfig(gear_ratio=P.gear_ratio,
-                            **{k: v[f"drive.{k}"] for k in ("torque_limit", "current_lag", "transport_delay",
-                                                             "encoder_counts", "velocity_filter", "viscous",
-                                                             "coulomb", "command_timeout", "fault_action")})
-    except ValueError as e:
-        raise ParameterError(str(e)) from None
+    drive = drive_config_from(P, v)
     opts = LoopOptions(spin_margin_us=v["loop.spin_margin_us"], fifo_spin_margin_us=v["loop.fifo_spin_margin_us"],
                        gc_mode=v["loop.gc_mode"], sched_fifo=v["loop.thread_priority"])
     cfg = ServoSettings(
@@ -96,7 +90,23 @@ def _build(node, ros):
         pace_to_commands=v["pace_to_commands"], max_catchup=v["max_catchup"],
         command_latch_us=v["command_latch_us"], command_owner=v["command_owner"])
     sim = DeltaSim(P, v["variant"], drive, period=period, settings=SimSettings(timestep=ts))
-    return P, sim, cfg, opts
+    return P, sim, cfg, opts, v
+
+
+def drive_config_from(P, v: dict):
+    """The drives' DriveConfig from validated parameter values: the one code path for start-up
+    and live changes.  Raises ParameterError."""
+    from ..sim.servo_sim import DriveConfig
+    if v["drive.torque_limit"] > P.drive_torque_limit:
+        raise ParameterError(f"drive.torque_limit: {v['drive.torque_limit']} N m exceeds the drives' rating "
+                             f"robot.drive_torque_limit {P.drive_torque_limit} N m (config/delta.yaml)")
+    try:
+        return DriveConfig(gear_ratio=P.gear_ratio,
+                           **{k: v[f"drive.{k}"] for k in ("torque_limit", "current_lag", "transport_delay",
+                                                            "encoder_counts", "velocity_filter", "viscous",
+                                                            "coulomb", "command_timeout", "fault_action")})
+    except ValueError as e:
+        raise ParameterError(str(e)) from None
 
 
 from .common import LoopNode
@@ -122,7 +132,7 @@ class ServoNode(LoopNode):
         self.rclpy, self.ros = rclpy, ros
         self.node = rclpy.create_node("mujoco_servo", automatically_declare_parameters_from_overrides=False)
         self.log = self.node.get_logger()
-        self.P, self.sim, self.cfg, self.opts = _build(self.node, ros)
+        self.P, self.sim, self.cfg, self.opts, self._values = _build(self.node, ros)
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy.create_node("_mujoco_servo_rt")
         lock = self.cfg.mode == "lockstep"
@@ -264,13 +274,45 @@ class ServoNode(LoopNode):
         return resp
 
     def _on_params(self, params):
+        """Live parameters: robot.payload (the load the arm carries) and the drive settings a
+        drive takes at run time (torque limit, watchdog, fault action, friction).  Validated by
+        the same code as at start-up, applied on the loop thread between two periods; the others
+        are read-only (rclpy refuses them before this is called)."""
+        from ..control.param_table import expand
+        from ..sim.servo_params import SERVO_PARAMS
+        table = dict(expand(SERVO_PARAMS, self.P.joint_names))
+        values, payload = dict(self._values), None
         for p in params:
             if p.name == "robot.payload":
                 v = p.value
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < 100):
                     return self._SetParametersResult(successful=False, reason=f"robot.payload: 0 <= kg < 100, got {v!r}")
-                self.ops.put(lambda v=float(v): self.sim.set_payload(v))
-                self.log.info(f"payload changed to {v} kg")
+                payload = float(v)
+                continue
+            if p.name not in table:
+                return self._SetParametersResult(successful=False, reason=f"{p.name}: cannot change at run time")
+            try:
+                values[p.name] = table[p.name].check(p.value, p.name)
+            except ValueError as e:
+                return self._SetParametersResult(successful=False, reason=str(e))
+        try:
+            drive = drive_config_from(self.P, values)
+        except ParameterError as e:
+            return self._SetParametersResult(successful=False, reason=str(e))
+
+        def apply():
+            try:
+                self.sim.reconfigure_drives(drive)
+            except ValueError as e:
+                return str(e)
+            if payload is not None:
+                self.sim.set_payload(payload)
+            return ""
+        r = self._run_op(apply)
+        if isinstance(r, tuple) or r:
+            return self._SetParametersResult(successful=False, reason=r[1] if isinstance(r, tuple) else r)
+        self._values = values
+        self.log.info("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ I/O

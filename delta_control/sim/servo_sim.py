@@ -271,6 +271,18 @@ class DeltaSim:
         self.drives.trip(reason, self.t)
         self._engage_brakes(self.drives.brake_engaged)
 
+    def reconfigure_drives(self, cfg: DriveConfig) -> None:
+        """New drive settings at run time (between two periods): the torque limit, the command
+        watchdog, the fault action and friction take effect from the next period; the settings
+        the drive model is built from (lags, delay, encoder) cannot change."""
+        cfg = cfg.for_robot(self.params)
+        fixed = ("current_lag", "transport_delay", "encoder_counts", "gear_ratio", "velocity_filter")
+        old = self.drives.cfg
+        changed = [k for k in fixed if getattr(cfg, k) != getattr(old, k)]
+        if changed:
+            raise ValueError(f"drive.{changed[0]}: cannot change at run time")
+        self.drives.cfg = cfg
+
     def set_payload(self, payload: float) -> None:
         """Change the payload carried by the platform (kg) - a pick-and-place robot picks things up."""
         if not (math.isfinite(payload) and payload >= 0):
