@@ -46,7 +46,7 @@ def test_lockstep_closed_loop_tracks_the_7ms_line(rig):
 
 def test_every_state_change_reaches_the_status_topic_however_brief(rig):
     """Goals of 1 um take 5 ms of sim time (~20 ms of lockstep), less than the 50 ms status period: each
-    one still shows TRACKING, then HOLD: trajectory finished, in that order."""
+    one still shows TRACKING, then HOLD: trajectory finished (then its goal reached), in that order."""
     from geometry_msgs.msg import PointStamped
     from delta_control.model.params import DeltaParams
     bring_up(rig)
@@ -59,14 +59,14 @@ def test_every_state_change_reaches_the_status_topic_however_brief(rig):
         g.point.x, g.point.y, g.point.z = home[0] + 1e-6 * (k % 2 + 1), home[1], home[2]
         n0 = len(rig.status)
         goal.publish(g)
-        rig.wait_status("HOLD: trajectory finished", 20, n0)
+        rig.wait_status("HOLD: trajectory finished: goal reached", 20, n0)     # its goal checked too
         seen = [x.split(":")[0] for x in rig.status[n0:]]
         assert "TRACKING" in seen and seen.index("TRACKING") < len(seen) - 1, rig.status[n0:]
 
 
 def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_counters(rig):
-    """~/state (DiagnosticStatus, latched): state, reason, event, sim_time_s and counters, one per
-    ~/status line, so that clients need not parse "STATE: reason" prefixes."""
+    """~/state (DiagnosticStatus, latched): state, reason, event, sim_time_s, the trajectory's result
+    (JTC's names) and counters, one per ~/status line, so that clients need not parse prefixes."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PointStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -83,7 +83,10 @@ def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_c
     home = DeltaParams.default().home
     g.point.x, g.point.y, g.point.z = home[0] + 1e-6, home[1], home[2]
     goal.publish(g)
-    rig.wait(lambda: any(x["reason"].startswith("trajectory finished") for x in states), 20, "HOLD after the goal")
+    rig.wait(lambda: any(x["result"] for x in states), 20, "the goal's result")
+    done = [x for x in states if x["result"]]
+    assert done[0]["result"] == "SUCCESSFUL" and done[0]["state"] == "HOLD" and "goal reached" in done[0]["reason"]
+    assert all(not x["result"] for x in states if x["state"] == "TRACKING")        # none while it runs
     t, p, v, a = paper_line("x").sample_uniform(1000)
     p[3, 0] = np.nan
     pub.publish(cartesian_trajectory_msg(t, p, v, a))

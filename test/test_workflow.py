@@ -179,6 +179,8 @@ def test_demo_end_to_end_in_lockstep(tmp_path):
     assert "line x, 7 m/s" in labels and "pick-and-place x1" in labels
     line = next(g for g in s["segments"] if g["label"] == "line x, 7 m/s")
     assert line["rms_tracking_error_mm"] < 0.5 and line["ended"] == "HOLD"
+    assert s["trajectory_results"] == {"line x, 7 m/s": "SUCCESSFUL", "pick-and-place x1": "SUCCESSFUL"}, s
+    assert "| line x, 7 m/s |" in (tmp_path / "summary.md").read_text()
     assert s["bag_messages_recorded"] >= 0.99 * s["bag_messages_published"] > 1000
     for k in ("rms_tracking_error_mm", "max_tracking_error_mm", "pid_rate_hz", "ff_rate_hz",
               "pid_ticks_within_50us_pct", "bag_messages_published", "bag_messages_recorded"):

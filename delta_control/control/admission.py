@@ -39,6 +39,14 @@ COMMANDING = (STARTING, HOLD, TRACKING)
 
 
 
+class TrajectoryResult(StrEnum):
+    """How a trajectory ended, with joint_trajectory_controller's result names
+    (control_msgs/FollowJointTrajectory); set once the robot is at rest again."""
+    SUCCESSFUL = "SUCCESSFUL"                              # the goal tolerances met within goal_time
+    PATH_TOLERANCE_VIOLATED = "PATH_TOLERANCE_VIOLATED"    # aborted: stopped on the path, holding
+    GOAL_TOLERANCE_VIOLATED = "GOAL_TOLERANCE_VIOLATED"    # not within the goal tolerances after goal_time
+
+
 class TrajectoryRejected(ValueError):
     """A target trajectory failed validation; the message says what and where."""
 

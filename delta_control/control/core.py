@@ -28,7 +28,7 @@ from ..model.robot import DeltaRobot
 from .controller_params import DEFAULTS as D
 from .controller_params import MODES, gain_defaults
 from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, Admission,  # noqa: F401
-                        ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected)
+                        ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected, TrajectoryResult)
 from .path_stop import stop_on_path
 from .pid import JointPID, PidGains
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
@@ -206,6 +206,7 @@ class ControllerCore:
         self.aborted = 0                    # trajectories aborted by a path tolerance
         self.goals_reached = 0
         self.goals_missed = 0
+        self.result: TrajectoryResult | None = None     # the last trajectory's, None while one runs
 
     # ------------------------------------------------------------ states
     # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
@@ -483,6 +484,7 @@ class ControllerCore:
             return False, msg
         preempt = self.state == TRACKING
         self._goal = None                   # a new target ends the previous one's goal check
+        self.result = None
         ref.t0 = now
         self.ref = ref
         self._ff_k = self._ff_next_k = -10 ** 9
@@ -627,6 +629,7 @@ class ControllerCore:
         self._hold_still(ref.q[-1])         # the PID keeps its state: bumpless
         if ref.stop_reason:
             self.reason = f"stopped on the path after an abort ({ref.stop_reason}): holding"
+            self.result = TrajectoryResult.PATH_TOLERANCE_VIOLATED
         else:
             self.reason = "trajectory finished: holding its last point"
             self._goal = GoalCheck(now, ref.label, None if ref.p is None else tuple(ref.p[-1].tolist()))
@@ -660,11 +663,13 @@ class ControllerCore:
         late = now - g.t_end
         if not misses:
             self.goals_reached += 1
+            self.result = TrajectoryResult.SUCCESSFUL
             err = max(abs(a - b) for a, b in zip(self.hold_q, q))
             self.reason = (f"trajectory finished: goal reached {1e3 * late:.1f} ms after its end (joint error "
                            f"{err:.2g} rad" + ("" if d is None else f", platform {1e3 * d:.3f} mm") + "); holding")
         elif c.goal_time and late > c.goal_time:
             self.goals_missed += 1
+            self.result = TrajectoryResult.GOAL_TOLERANCE_VIOLATED
             self.reason = (f"trajectory finished, goal not reached within constraints.goal_time {c.goal_time:g} s: "
                            + "; ".join(misses) + "; holding its last point")
         else:

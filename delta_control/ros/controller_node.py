@@ -320,7 +320,7 @@ class ControllerNode(LoopNode):
             # every transition reaches ~/status, however briefly it lasted (the status timer
             # alone would miss a TRACKING shorter than its period)
             self._last_reason = why
-            self._transitions.append((st, why, StatusEvent.TRANSITION, self.now))
+            self._transitions.append((st, why, StatusEvent.TRANSITION, self.now, self.core.result))
             if self._status_open:
                 # published from the loop thread at once: its send time (the time a recorder
                 # logs) is the time of the change, however busy the executor thread is
@@ -837,7 +837,7 @@ class ControllerNode(LoopNode):
         self._flush_transitions()                 # and every state change, in order
         with self._status_lock:
             if (self.core.state, self.core.reason) != self._last_status:
-                self._emit(self.core.state, self.core.reason, StatusEvent.TRANSITION, self.now)
+                self._emit(self.core.state, self.core.reason, StatusEvent.TRANSITION, self.now, self.core.result)
 
     def _queue_status(self, reason: str, event: "StatusEvent") -> None:
         self._status_queue.append((self.core.state, reason, event, self.now))
@@ -846,13 +846,14 @@ class ControllerNode(LoopNode):
         """Publish the queued state changes in order (loop or executor thread)."""
         with self._status_lock:
             while self._transitions:
-                st, why, event, t = self._transitions.popleft()
+                st, why, event, t, result = self._transitions.popleft()
                 if (st, why) != self._last_status:
-                    self._emit(st, why, event, t)
+                    self._emit(st, why, event, t, result)
 
-    def _emit(self, state, reason: str, event: "StatusEvent", t: float) -> None:
+    def _emit(self, state, reason: str, event: "StatusEvent", t: float, result=None) -> None:
         """One status line on ~/status ("STATE: reason") and the same, structured, on ~/state
-        (clients read the state from there instead of parsing prefixes).  Holds _status_lock."""
+        (clients read the state from there instead of parsing prefixes; `result`: the last
+        trajectory's TrajectoryResult, empty while one runs).  Holds _status_lock."""
         if event == StatusEvent.TRANSITION:
             self._last_status = (state, reason)
         self.status_counts[event] += 1
@@ -860,7 +861,7 @@ class ControllerNode(LoopNode):
         level = 2 if state == FAULT else (1 if event == StatusEvent.REJECTED else 0)
         self.state_pub.publish(self.ros.diag_status(
             "delta_control: controller state", "controller", level, reason,
-            {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}",
+            {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}", "result": result or "",
              **{f"{e}_count": n for e, n in self.status_counts.items()}}))
 
     def _publish_markers(self):
@@ -902,6 +903,8 @@ class ControllerNode(LoopNode):
                 **{f"gains_{n}": " ".join(f"{k}={v:g}" for k, v in vars(g).items())
                    for n, g in zip(self.P.joint_names, self.core.cfg.gains)},
                 "trajectories_accepted": c.accepted, "trajectories_rejected": c.rejected,
+                "trajectories_aborted": c.aborted, "goals_reached": c.goals_reached, "goals_missed": c.goals_missed,
+                "last_result": c.result or "",
                 "fault_wall_time": self.fault_wall_time, "targets_superseded": self.superseded,
                 "pid_integral_max_Nm": max(abs(x) for x in c.pid.integ), "model_mismatch": self._mismatch,
                 "drives": self._drive_report.describe(), "drives_owned": self._drive_report.owned}

@@ -56,7 +56,9 @@ def joint_trajectory_msg(t, q, qd=None, qdd=None, names=("joint_1", "joint_2", "
 
 def controller_state(m) -> dict[str, str]:
     """A controller ``~/state`` message (diagnostic_msgs/DiagnosticStatus) as a dict: ``state``,
-    ``reason``, ``event`` (transition | rejected | superseded | notice), ``sim_time_s`` and counters."""
+    ``reason``, ``event`` (transition | rejected | superseded | notice), ``sim_time_s``, ``result``
+    (the last trajectory's: SUCCESSFUL | PATH_TOLERANCE_VIOLATED | GOAL_TOLERANCE_VIOLATED, empty
+    while one runs) and counters."""
     return {kv.key: kv.value for kv in m.values}
 
 

@@ -91,8 +91,9 @@ class Client:
                 raise RuntimeError(f"enable failed: {None if r is None else r.message}")
             self.spin(0.5)                   # e.g. no feedback yet
 
-    def run(self, label: str, send, timeout: float = 60.0) -> str:
-        """Send a target and wait until the controller has tracked it and holds again."""
+    def run(self, label: str, send, timeout: float = 60.0) -> tuple[str, str]:
+        """Send a target and wait until the controller has tracked it, holds again and has
+        checked its goal: (the status line, the TrajectoryResult)."""
         self.mark_pub.publish(self._String(data=label))
         self.spin(0.05)
         n0 = len(self.states)
@@ -109,8 +110,8 @@ class Client:
                     continue
                 if s["state"] == "TRACKING":
                     tracking = True
-                elif tracking and s["state"] == "HOLD":
-                    return line
+                elif tracking and s["state"] == "HOLD" and s.get("result"):
+                    return line, s["result"]      # at rest again, its goal checked
             n0 = len(self.states)
         last = self.states[-1:] and f"{self.states[-1]['state']}: {self.states[-1]['reason']}"
         raise RuntimeError(f"{label}: no completion within {timeout} s (last state {last!r})")
@@ -233,7 +234,7 @@ def main(argv=None) -> int:
     procs = []
     interrupted = False
     code = 0
-    done_segments = []
+    done_segments, results = [], {}
     client = None
     try:
         # every process starts inside try/finally: whatever fails, they are all stopped
@@ -253,7 +254,9 @@ def main(argv=None) -> int:
             client.run(f"approach to {label}", lambda: client.goal(p0))
             client.spin(0.1)
             say(f"{label}: {traj.duration:.3f} s ...")
-            client.run(label, lambda: client.trajectory(traj))
+            line, result = client.run(label, lambda: client.trajectory(traj))
+            say(f"{label}: {result} ({line})")
+            results[label] = result
             done_segments.append(label)
             client.spin(0.2)
         say("all segments done; collecting statistics")
@@ -284,6 +287,7 @@ def main(argv=None) -> int:
     published_fb = _count(r"\((\d+) after the first command\)", sl)
     counts = json.loads((out / "recorder_counts.json").read_text()) if (out / "recorder_counts.json").exists() else {}
     extra = {"mode": args.mode, "controller_mode": args.controller_mode, "segments_completed": done_segments,
+             "trajectory_results": results,
              "effort_command_published": published_cmd,
              "effort_command_recorded": counts.get("/delta/servo/effort_command", 0),
              "joint_feedback_published_after_first_command": published_fb}

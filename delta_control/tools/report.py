@@ -154,12 +154,13 @@ def summarize(d, meta, extra: dict | None = None) -> dict:
 
 
 def markdown(s: dict) -> str:
-    L = ["| segment | duration s | RMS error mm | max error mm | ended |", "|---|---|---|---|---|"]
+    L = ["| segment | duration s | RMS error mm | max error mm | ended | result |", "|---|---|---|---|---|---|"]
+    results = s.get("trajectory_results", {})
     for g in s["segments"]:
         L.append(f"| {g['label']} | {g['duration_s']:.3f} | {g['rms_tracking_error_mm']:.3f} | "
-                 f"{g['max_tracking_error_mm']:.3f} | {g['ended']} |")
+                 f"{g['max_tracking_error_mm']:.3f} | {g['ended']} | {results.get(g['label'], '')} |")
     L.append(f"| **all target segments** (approach moves excluded) | | **{s['rms_tracking_error_mm']:.3f}** | "
-             f"**{s['max_tracking_error_mm']:.3f}** | |")
+             f"**{s['max_tracking_error_mm']:.3f}** | | |")
     L += ["", "| loop statistic | value |", "|---|---|"]
     keys = [("pid_rate_hz", "PID rate (commands per wall second), Hz"),
             ("ff_rate_hz", "feedforward rate (updates per wall second of TRACKING), Hz"),

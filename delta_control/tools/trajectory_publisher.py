@@ -13,6 +13,11 @@ Common: --rate 1000 (points per second sent), --dry-run (validate and print only
 Validation is the controller's own (the same code, offline): workspace and singularity margins,
 speed/acceleration limits, and the feedforward torque predicted by one batch inverse-dynamics
 call, against the drive limit.  A trajectory that fails is not published (exit code 3).
+
+With --wait it waits for the trajectory's result, as a FollowJointTrajectory client would:
+exit 0 SUCCESSFUL (goal tolerances met within constraints.goal_time), 3 rejected by the
+controller, 4 no controller, 5 FAULT, 6 timed out, 7 PATH_TOLERANCE_VIOLATED (aborted, stopped
+on the path), 8 GOAL_TOLERANCE_VIOLATED.  Bad options exit 2.
 """
 from __future__ import annotations
 
@@ -21,6 +26,9 @@ import sys
 import time
 
 import numpy as np
+
+
+RESULT_EXIT = {"SUCCESSFUL": 0, "PATH_TOLERANCE_VIOLATED": 7, "GOAL_TOLERANCE_VIOLATED": 8}
 
 
 def make_trajectory(args):
@@ -88,7 +96,7 @@ def _common_options(in_subcommand: bool) -> argparse.ArgumentParser:
     p.add_argument("--topic", default=d(None), help="default /controller/cartesian_trajectory (or joint_trajectory)")
     p.add_argument("--params-file", default=d(None), help="robot parameter YAML (default: config/delta.yaml)")
     p.add_argument("--wait", action="store_true", default=d(False),
-                   help="wait until the controller reports the trajectory finished")
+                   help="wait for the trajectory's result (exit code: see above)")
     p.add_argument("--timeout", type=float, default=d(60.0))
     p.add_argument("--max-points", type=int, default=d(None), help="the controller's max_points (default: its "
                    "parameter table)")
@@ -255,8 +263,10 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
                         continue
                     if s["state"] == "TRACKING":
                         tracking = True
-                    if s["state"] == "FAULT" or tracking and s["state"] == "HOLD":
-                        return 0 if s["state"] == "HOLD" else 5
+                    if s["state"] == "FAULT":
+                        return 5
+                    if tracking and s["state"] == "HOLD" and s.get("result"):
+                        return RESULT_EXIT[s["result"]]
                 n0 = len(status)
             print("[trajectory] timed out waiting for the controller", file=sys.stderr)
             return 6
