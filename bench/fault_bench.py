@@ -21,13 +21,11 @@ from .loop_bench import Client, f
 def rig(domain):
     tmp = Path(tempfile.mkdtemp(prefix="delta_fault_"))
     env = ros_env(domain)
-    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")], {"diagnostics_rate": 20.0})
+    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
+                       {"diagnostics_rate": 20.0, "autostart": True})
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 20.0})
     c = Client(domain)
-    c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30)
-    c.spin(1.0)
-    fut = c.enable.call_async(c.SetBool.Request(data=True))
-    c.wait(fut.done, 10)
+    c.bring_up()
     c.spin(0.5)
     return tmp, env, servo, ctrl, c
 
@@ -112,9 +110,9 @@ def _watch(c):
 
 def safety_rows():
     from std_msgs.msg import Float64MultiArray
-    from std_srvs.srv import SetBool, Trigger
+    from std_srvs.srv import SetBool
     rows = []
-    # 4. drives switched off behind the controller's back mid-trajectory, then ~/reset
+    # 4. drives switched off behind the controller's back mid-trajectory, then activate (= reset)
     tmp, env, servo, ctrl, c = rig(163)
     w = _watch(c)
     t, p, v, a = paper_line("x").sample_uniform(1000)
@@ -129,15 +127,13 @@ def safety_rows():
     dc = c.diag.get("delta_control: controller", {})
     tf = f(dc, "fault_wall_time", 0)
     st = f"controller {dc.get('state')}: {dc.get('reason', '')}"
-    rcli = c.node.create_client(Trigger, "/controller/reset")
     c.spin(0.5)
     w["v"].clear()
-    fut = rcli.call_async(Trigger.Request())
-    c.wait(fut.done, 20)
+    ok = c.transition("activate")                       # from the FAULT (inactive): the reset
     c.spin(1.5)
-    rows.append(("drives disabled behind the controller's back mid-trajectory, then ~/reset",
+    rows.append(("drives disabled behind the controller's back mid-trajectory, then activate",
                  "/delta/servo/enable false", f"{1e3 * (tf - t_inj):.1f} ms" if tf > t_inj - 1 else "not detected",
-                 f"{st[:80]}; reset {'ok' if fut.result() and fut.result().success else 'refused'}: joint speed "
+                 f"{st[:80]}; activate {'ok' if ok else 'refused'}: joint speed "
                  f"after it <= {max(w['v'] or [float('nan')]):.2f} rad/s (was 52 rad/s into the stop)", "the trajectory"))
     teardown(tmp, [ctrl, servo], c)
     # 5. a stray publisher commanding (-60, 60, -60) N m at ~1 kHz while the controller holds

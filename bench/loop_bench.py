@@ -73,13 +73,41 @@ class Client:
         self.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
                                       lambda m: self.err.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
         self.traj = self.node.create_publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory", 10)
-        self.enable = self.node.create_client(SetBool, "/controller/enable")
+        from lifecycle_msgs.srv import ChangeState
+        self.lifecycle = self.node.create_client(ChangeState, "/controller/change_state")
+        self.enable = self.node.create_client(SetBool, "/controller/enable")     # an older tree's controller
         self.SetBool = SetBool
 
     def _diag(self, m):
         for st in m.status:
             self.diag[st.name] = {kv.key: kv.value for kv in st.values}
             self.diag_t[st.name] = time.monotonic()
+
+    def transition(self, label: str, timeout: float = 30.0) -> bool:
+        """A lifecycle transition of /controller (ros/lifecycle.py)."""
+        from lifecycle_msgs.srv import ChangeState
+        req = ChangeState.Request()
+        req.transition.label = label
+        fut = self.lifecycle.call_async(req)
+        self.wait(fut.done, timeout)
+        return fut.done() and fut.result().success
+
+    def bring_up(self, timeout: float = 30.0) -> bool:
+        """The controller up and holding: configure + activate (lifecycle), or ~/enable for an
+        older tree's controller (the previous design, from the git history)."""
+        if not self.wait(lambda: self.lifecycle.service_is_ready() or self.enable.service_is_ready(), timeout):
+            return False
+        managed = self.lifecycle.service_is_ready()
+        if managed and not self.transition("configure"):
+            return False
+        if not self.wait(lambda: self.traj.get_subscription_count() > 0, timeout):
+            return False
+        self.spin(1.5)
+        if managed:
+            return self.transition("activate")
+        fut = self.enable.call_async(self.SetBool.Request(data=True))
+        self.wait(fut.done, 20)
+        return fut.done() and fut.result().success
 
     def spin(self, s):
         t_end = time.monotonic() + s
@@ -128,7 +156,7 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
     """One realtime system of `design` ("clocked" | "feedback"); returns the figures."""
     tmp = Path(tempfile.mkdtemp(prefix="delta_bench_"))
     env = ros_env(domain)
-    servo_ov = {"diagnostics_rate": 2.0}
+    servo_ov = {"diagnostics_rate": 2.0, "autostart": True}
     ctrl_ov = {"diagnostics_rate": 2.0}
     if design == "clocked":
         servo_ov.update({"pace_to_commands": 1, "loop.spin_margin_us": 20.0})
@@ -147,11 +175,8 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
     c = Client(domain)
     out = {"design": design, "recorder": recorder}
     try:
-        if not c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30):
+        if not c.bring_up():
             raise RuntimeError(f"{design}: the nodes did not come up:\n{ctrl.log()[-1500:]}\n{servo.log()[-1500:]}")
-        c.spin(1.5)
-        fut = c.enable.call_async(c.SetBool.Request(data=True))
-        c.wait(fut.done, 20)
         c.spin(1.0)
         s0, t0 = dict(c.diag.get(SERVO, {})), c.diag_t.get(SERVO, time.monotonic())
         cpu0, w0 = {p.name: proc_cpu(p.p.pid) for p in procs}, time.monotonic()

@@ -40,7 +40,7 @@ def main(argv) -> int:
     # as make demo: its pace and its thread priorities (DELTA_SOAK_PRIORITIES=0,0,0: normal scheduling)
     prio = [int(x) for x in os.environ.get("DELTA_SOAK_PRIORITIES", ",".join(map(str, DEFAULT_THREAD_PRIORITIES))).split(",")]
     servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
-                       {"diagnostics_rate": 1.0, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE))),
+                       {"diagnostics_rate": 1.0, "autostart": True, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE))),
                         "loop.thread_priority": prio[0]})
     ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
                       {"diagnostics_rate": 1.0, "loop.thread_priority": prio[1]})
@@ -50,10 +50,7 @@ def main(argv) -> int:
     c = Client(int(env["ROS_DOMAIN_ID"]))
     rows = []
     try:
-        c.wait(lambda: c.enable.service_is_ready() and c.traj.get_subscription_count() > 0, 30)
-        c.spin(1.5)
-        fut = c.enable.call_async(c.SetBool.Request(data=True))
-        c.wait(fut.done, 10)
+        c.bring_up()
         cyc = pick_and_place(center=(0.0, 0.0, 0.40), cycles=1)
         t, p, v, a = cyc.sample_uniform(1000)
         from geometry_msgs.msg import PointStamped

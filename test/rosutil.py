@@ -81,6 +81,17 @@ class RosRig:
         self.wait(cli.service_is_ready, timeout, f"service {name}")
         return cli
 
+    def transition(self, node, label, timeout=60.0) -> bool:
+        """A lifecycle transition of /node by its label (as `ros2 lifecycle set`): its success."""
+        from lifecycle_msgs.srv import ChangeState
+        req = ChangeState.Request()
+        req.transition.label = label
+        return self.call(ChangeState, f"/{node}/change_state", req, timeout).success
+
+    def lifecycle_state(self, node) -> str:
+        from lifecycle_msgs.srv import GetState
+        return self.call(GetState, f"/{node}/get_state", GetState.Request()).current_state.label
+
     def publisher(self, msg_type, topic, depth=10):
         return self.node.create_publisher(msg_type, topic, depth)
 

@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.tools.launch import config, node_cmd, ros_env
@@ -17,13 +16,15 @@ from delta_control.control.trajectory import paper_line
 
 
 def bring_up(rig, mode="lockstep", **ctrl):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode)
+    """Servo (autostart: configured and active) and controller, configured and activated
+    through its lifecycle: HOLD."""
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, autostart=True)
     rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+    assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
     rig.spin(1.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
-    assert r.success, r.message
+    assert rig.transition("controller", "activate"), rig.status[-3:]
     rig.wait_status("HOLD", 10)
     return pub
 
@@ -116,7 +117,7 @@ def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
 
 
 def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0)
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0, autostart=True)
     pub = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the servo")
     rig.spin(0.5)
@@ -130,7 +131,7 @@ def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
     assert rig.procs[0].alive()
 
 
-def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(rig):
+def test_servo_killed_mid_trajectory_controller_faults_then_activates_without_jump(rig):
     """Lockstep, so that load on the test machine cannot fake or hide a gap (the realtime
     detection time is measured in bench/fault_bench.py)."""
     pub = bring_up(rig, mode="lockstep", lockstep_feedback_timeout=0.5)
@@ -144,11 +145,11 @@ def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(
     s = rig.wait_status("FAULT", 10, n0)
     assert "stale feedback" in s and "commands stopped" in s
     # the servo comes back (a new process: drives disabled, robot at home); reset re-seeds from it
-    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="lockstep")
+    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
     rig.spin(1.5)
     n1 = len(rig.status)
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
-    assert r.success, r.message
+    assert rig.transition("controller", "activate"), rig.status[-3:]          # activating from FAULT resets it
     rig.wait_status("HOLD: fault reset", 10, n1)
     rig.spin(1.0)
     assert not any(s.startswith("FAULT") for s in rig.status[n1:])
@@ -161,7 +162,7 @@ def test_servo_killed_mid_trajectory_controller_faults_then_resets_without_jump(
     assert errs and max(errs) < 0.1e-3
 
 
-def test_controller_killed_drives_watchdog_brakes_and_needs_reset(rig):
+def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(rig):
     bring_up(rig, mode="realtime")
     ctrl = rig.procs[1]
     rig.spin(0.5)
@@ -169,13 +170,15 @@ def test_controller_killed_drives_watchdog_brakes_and_needs_reset(rig):
     rig.wait(lambda: rig.diag.get("delta_control: servo drives", {}).get("state") == "fault", 15, "drive fault")
     d = rig.diag["delta_control: servo drives"]
     assert "command timeout" in d["fault_reason"] and d["brake_engaged"] == "True"
-    # a restarted controller finds the drives faulted: enabling fails until reset
+    # a restarted controller: configuring it leaves the drives faulted and braked; only the
+    # explicit activate resets them, and says so
     rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    assert rig.transition("controller", "configure")
     rig.spin(2.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
-    assert not r.success and "reset" in r.message
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
-    assert r.success, r.message
+    assert rig.diag["delta_control: servo drives"]["state"] == "fault"
+    n0 = len(rig.status)
+    assert rig.transition("controller", "activate"), rig.status[-3:]
+    rig.wait_status("HOLD: fault reset", 10, n0)
 
 
 @pytest.mark.parametrize("module,override,key", [
@@ -214,8 +217,7 @@ def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
     rig.spin(2.0)
     rig.wait(lambda: rig.status and rig.status[-1].startswith(("HOLD", "TRACKING")), 60, "controller settles")
     assert not any(s.startswith("FAULT") for s in rig.status)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))      # still answers services
-    assert r.success
+    assert rig.lifecycle_state("controller") == "active"                       # still answers services
 
 
 def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
@@ -235,13 +237,15 @@ def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
 
 def test_start_order_controller_first_servo_later(rig):
     ctrl = rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    assert rig.transition("controller", "configure")
     rig.spin(3.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
-    assert not r.success and "no joint feedback" in r.message          # nothing to hold yet: refused
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime")
+    assert not rig.transition("controller", "activate")                # nothing to hold yet: refused ...
+    s = rig.wait_status("IDLE: activate refused", 10)
+    assert "no joint feedback" in s, s                                  # ... saying why
+    assert rig.lifecycle_state("controller") == "inactive"
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", autostart=True)
     rig.spin(2.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True))
-    assert r.success, r.message
+    assert rig.transition("controller", "activate"), rig.status[-3:]
     rig.wait_status("HOLD", 10)
     assert ctrl.alive()
 
@@ -367,3 +371,47 @@ def test_live_parameters_apply_between_ticks_or_are_refused_with_the_reason(rig)
     ro = _set(rig, "mujoco_servo", "drive.encoder_counts", 4096)
     assert not ro.successful and "read-only" in ro.reason, ro.reason
     assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+
+
+def test_the_lifecycle_round_trip_and_shutdown(rig):
+    """deactivate: IDLE, drives off; cleanup: the controller's topics are gone; configure +
+    activate: HOLD again; shutdown: the process exits 0 with the drives off."""
+    pub = bring_up(rig, diagnostics_rate=10.0)
+    drives = "delta_control: servo drives"
+    assert rig.transition("controller", "deactivate")
+    rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "disabled", 10, "drives off")
+    assert rig.status[-1].startswith("IDLE") and rig.lifecycle_state("controller") == "inactive"
+    assert rig.transition("controller", "cleanup")
+    rig.wait(lambda: pub.get_subscription_count() == 0, 10, "the trajectory subscription to go")
+    assert rig.lifecycle_state("controller") == "unconfigured"
+    assert not rig.transition("controller", "activate")              # not from unconfigured: refused, still up
+    assert rig.procs[1].alive() and rig.lifecycle_state("controller") == "unconfigured"
+    n0 = len(rig.status)
+    assert rig.transition("controller", "configure") and rig.transition("controller", "activate")
+    rig.wait_status("HOLD", 10, n0)
+    rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "enabled", 10, "drives on again")
+    assert rig.transition("controller", "shutdown")
+    rig.wait(lambda: not rig.procs[1].alive(), 10, "the controller to exit")
+    assert rig.procs[1].p.returncode == 0
+    rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "disabled", 10, "drives off after shutdown")
+
+
+@pytest.mark.parametrize("state", ["unconfigured", "inactive", "active"])
+def test_ctrl_c_in_every_lifecycle_state_stops_cleanly(rig, state):
+    import signal as sig
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
+    ctrl = rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    rig.lifecycle_state("controller")                                 # up and answering
+    if state != "unconfigured":
+        assert rig.transition("controller", "configure")
+    if state == "active":
+        rig.spin(1.0)
+        assert rig.transition("controller", "activate"), rig.status[-3:]
+    assert rig.lifecycle_state("controller") == state
+    assert ctrl.stop(sig.SIGINT, timeout=15) == 0
+    log = ctrl.log()
+    assert "Traceback" not in log and f"lifecycle state at exit: {state}" in log, log[-2000:]
+    if state == "active":
+        assert "exit: drives off" in log
+    servo = rig.procs[0]
+    assert servo.stop(sig.SIGINT, timeout=15) == 0 and "Traceback" not in servo.log()

@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import SetBool
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.ros.msgs import cartesian_trajectory_msg
@@ -23,13 +23,14 @@ SERVO_DIAG = "delta_control: servo drives"
 
 
 def bring_up(rig, mode="lockstep", servo=None, **ctrl):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, diagnostics_rate=10.0, **(servo or {}))
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, diagnostics_rate=10.0, autostart=True,
+              **(servo or {}))
     rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+    assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
     rig.spin(1.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
-    assert r.success, r.message
+    assert rig.transition("controller", "activate"), rig.status[-3:]
     rig.wait_status("HOLD", 10)
     return pub
 
@@ -56,7 +57,7 @@ def sim_time(rig):
 
 
 # ------------------------------------------------------------------ 1. one truth about the drives
-def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not_jump(rig):
+def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_does_not_jump(rig):
     """Lockstep; the trajectory lasts 3.7 s of sim time and the servo's service is matched before
     it starts, so that the disable lands while TRACKING however slow the host is."""
     pub = bring_up(rig)
@@ -72,10 +73,10 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reset_does_not
     s = rig.wait_status("FAULT", 10, n0)
     assert "drives disabled" in s and "TRACKING" in s, s
     assert not any(x.startswith("HOLD: trajectory finished") for x in rig.status[n0:])
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
     rig.spin(0.5)
     n1 = len(rig.status)
-    r = rig.call(Trigger, "/controller/reset", Trigger.Request(), timeout=30)
-    assert r.success, r.message
+    assert rig.transition("controller", "activate"), rig.status[-3:]          # the reset: explicit
     rig.wait_status("HOLD: fault reset", 10, n1)
     w["v"].clear(), w["err"].clear()
     rig.spin(1.5)
@@ -100,25 +101,33 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
                          for x in rig.status[n0:]), 10, "the controller's FAULT naming the drives")
     rig.spin(1.0)
     assert rig.status[-1].startswith("FAULT"), rig.status[-3:]
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to leave active")
+    assert rig.status[-1].startswith("FAULT")                                  # the latch stays
 
 
-def test_enable_is_refused_while_the_drives_are_faulted(rig):
-    bring_up(rig, mode="realtime")
-    ctrl = rig.procs[1]
-    ctrl.kill()
-    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 15, "drive fault")
-    rig.diag.pop("delta_control: controller", None)
-    rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
-    rig.wait(lambda: int(rig.diag.get("delta_control: controller", {}).get("feedback_received", 0)) > 0, 20,
-             "feedback at the new controller")
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
-    assert not r.success and "drives fault" in r.message and "reset" in r.message, r.message
+def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_to_enable(rig):
+    """Deactivating the hardware's node (drives off, brakes) is a FAULT for its controller, which
+    leaves active; activating the controller again is refused while the drives' node is inactive."""
+    bring_up(rig)
+    n0 = len(rig.status)
+    assert rig.transition("mujoco_servo", "deactivate")
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "drives disabled" in s, s
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the controller to leave active")
+    n1 = len(rig.status)
+    assert not rig.transition("controller", "activate")
+    s = rig.wait_status("IDLE: activate refused", 10, n1)          # the fault acknowledged, the drives refused
+    assert "mujoco_servo is not active" in s, s
+    assert rig.lifecycle_state("controller") == "inactive"
+    assert rig.transition("mujoco_servo", "activate") and rig.transition("controller", "activate")
+    rig.wait_status("HOLD: enabled", 10, n1)
 
 
 def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):
     """A feedback source without a drive state (a restarted controller before the latched state
     has arrived, or a foreign feedback publisher): enabling is refused, the drives never asked."""
     rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    assert rig.transition("controller", "configure")
     fb = rig.publisher(JointState, "/delta/servo/joint_feedback")
 
     def feed():
@@ -128,8 +137,9 @@ def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):
     rig.node.create_timer(0.01, feed)
     rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
     rig.spin(1.0)
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=40)
-    assert not r.success and "have not reported their state" in r.message, r.message
+    assert not rig.transition("controller", "activate")
+    s = rig.wait_status("IDLE: activate refused", 10)
+    assert "have not reported their state" in s, s
     rig.spin(0.3)
     assert not any(x.startswith(("HOLD", "TRACKING", "STARTING")) for x in rig.status), rig.status
 
@@ -146,9 +156,8 @@ def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
     pub.publish(msg)
     rig.spin(0.5)
     assert not any("rejected" in x for x in rig.status[n0:]), rig.status[n0:]
-    assert rig.call(SetBool, "/controller/enable", SetBool.Request(data=False)).success
-    r = rig.call(SetBool, "/controller/enable", SetBool.Request(data=True), timeout=30)
-    assert r.success, r.message
+    assert rig.transition("controller", "deactivate")
+    assert rig.transition("controller", "activate"), rig.status[-3:]
     n1 = len(rig.status)
     rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 30, "sim time past the stale start")
     rig.spin(0.3)

@@ -18,6 +18,8 @@ _LIMIT_ROBOT = {"max_velocity": ("max_velocity", "rad/s"), "max_acceleration": (
                 "max_effort": ("drive_torque_limit", "N m")}
 
 CONTROLLER_PARAMS: tuple[Param, ...] = (
+    Param("autostart", False, "configure and activate at start; false: wait (unconfigured) for `ros2 lifecycle "
+          "set NODE configure` / `activate` (or delta-control lifecycle)"),
     Param("mode", "pid_ff", "pid | pid_ff (the paper: PID + 1 kHz dynamics feedforward) | computed_torque; "
           "changes at run time except while TRACKING",
           choices=MODES, live=True),

@@ -19,6 +19,7 @@ QoS (documented in README):
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -58,6 +59,38 @@ def declare_table(node, table, P: DeltaParams) -> dict[str, Any]:
         except ValueError as e:
             raise ParameterError(str(e)) from None
     return out
+
+
+@dataclass
+class DeclaredParams:
+    """A node's parameters as declared and validated: the robot's (``robot.*``) and its table's
+    (name -> value).  The lifecycle shell keeps it across configure / cleanup, and live changes
+    update it, so that the next configure starts from the values in force."""
+    P: DeltaParams
+    values: dict
+    table: tuple
+
+    def change(self, params) -> str:
+        """Check rclpy Parameters against the table (and robot.payload) and take them; '' or
+        the reason for refusing them all."""
+        from ..control.param_table import expand
+        entries = dict(expand(self.table, self.P.joint_names))
+        values, P = dict(self.values), self.P
+        for prm in params:
+            if prm.name == "robot.payload":
+                try:
+                    P = P.with_payload(prm.value)
+                except (ValueError, TypeError) as e:
+                    return f"robot.payload: {e}"
+                continue
+            if prm.name not in entries:
+                return f"{prm.name}: cannot change at run time"
+            try:
+                values[prm.name] = entries[prm.name].check(prm.value, prm.name)
+            except ValueError as e:
+                return str(e)
+        self.values, self.P = values, P
+        return ""
 
 
 def declare_robot(node) -> DeltaParams:

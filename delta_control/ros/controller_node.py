@@ -11,9 +11,14 @@ Publishes   /delta/servo/effort_command (std_msgs/Float64MultiArray, update_rate
             /joint_states (measured), ~/reference (desired q, q_dot; effort = feedforward),
             ~/platform (FK of the measured joints), ~/platform_desired, ~/tracking_error
             (all state_publish_rate), ~/status (std_msgs/String, latched), /diagnostics
-Services    ~/enable (std_srvs/SetBool): true = HOLD here + drives on; false = drives off, IDLE
-            ~/reset (std_srvs/Trigger): clear faults (drives and controller), re-seed from the
-            measured state, enable, HOLD
+Lifecycle   a managed node (ros/lifecycle.py; `ros2 lifecycle set /controller ...` or
+            `delta-control lifecycle /controller ...`):
+              configure   topics, services, loop up; IDLE, not commanding
+              activate    STARTING (re-seeded from the measured state, hold torque commanded) ->
+                          drives enabled for this controller -> HOLD once they confirm; from a
+                          FAULT it first clears the drives' and the controller's faults
+              deactivate  IDLE, drives off (brakes); a FAULT deactivates by itself and stays latched
+              cleanup / shutdown   drives off, everything torn down
 The core (:mod:`control`) runs on a dedicated deadline thread (realtime) or once per received
 feedback (lockstep); validation of incoming trajectories runs in the executor thread.
 """
@@ -59,14 +64,15 @@ class NodeSettings:
     max_points: int
 
 
-def _build(node, ros):
-    """Every parameter from the table (control/controller_params.py), declared and validated,
-    into the typed config objects: (robot, ControllerConfig, NodeSettings, LoopOptions, values)."""
+def declare_controller(node):
+    """Declare every parameter from the table (control/controller_params.py) and the robot's,
+    and validate the whole (settings_from): a DeclaredParams, or ParameterError naming the key."""
     from ..control.controller_params import CONTROLLER_PARAMS
-    from ..model.robot import DeltaRobot
+    from . import common as ros
     P = ros.declare_robot(node)
     v = ros.declare_table(node, CONTROLLER_PARAMS, P)
-    return (DeltaRobot(P), *settings_from(P, v), v)
+    settings_from(P, v)
+    return ros.DeclaredParams(P, v, CONTROLLER_PARAMS)
 
 
 def settings_from(P, v: dict):
@@ -139,7 +145,9 @@ DRIVE_STATE_TOPIC = "/delta/servo/drive_state"
 
 
 class ControllerNode(LoopNode):
-    def __init__(self):
+    """The controller's worker: from the lifecycle's configure to its cleanup (ros/lifecycle.py)."""
+
+    def __init__(self, node, settings, lifecycle):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -153,10 +161,12 @@ class ControllerNode(LoopNode):
         from . import common as ros
         from ..control.core import ControllerCore, DriveReport
         from .wire import publisher_gid
+        from ..model.robot import DeltaRobot
         self.rclpy, self.ros = rclpy, ros
-        self.node = rclpy.create_node("controller")
+        self.node, self.settings, self.lifecycle = node, settings, lifecycle
         self.log = self.node.get_logger()
-        self.robot, self.cfg, self.shell, self.opts, self._values = _build(self.node, ros)
+        self.robot = DeltaRobot(settings.P)
+        self.cfg, self.shell, self.opts = settings_from(settings.P, settings.values)
         self.core = ControllerCore(self.robot, self.cfg)
         self.P = self.robot.params
         lock = self.shell.loop_mode == "lockstep"
@@ -197,8 +207,6 @@ class ControllerNode(LoopNode):
                                       100, raw=True)
         self.node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
         ros.steady_timer(self.node, 0.005, self._validate_newest)
-        self.node.create_service(SetBool, "~/enable", self._srv_enable)
-        self.node.create_service(Trigger, "~/reset", self._srv_reset)
         # servo service clients on a node of their own with its own executor thread (see _call)
         from rclpy.executors import SingleThreadedExecutor
         self.client_node = rclpy.create_node("_controller_clients")
@@ -213,7 +221,6 @@ class ControllerNode(LoopNode):
         self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
-        self.node.add_on_set_parameters_callback(self._on_params)
         self.extra_nodes = (self.client_node,)
         ros.steady_timer(self.node, self.shell.diagnostics_period, self._publish_diagnostics)
         ros.steady_timer(self.node, 0.05, self._publish_status)
@@ -260,9 +267,7 @@ class ControllerNode(LoopNode):
         self._last_reason = self.core.reason
         self._transitions = collections.deque(maxlen=1000)   # "STATE: reason" per change (loop thread)
         self.exit_code = None               # set to ask spin_node to exit (a second controller)
-        self._started = time.monotonic()
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
-        ros.steady_timer(self.node, 0.5, self._check_unique)
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell.loop_mode} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
 
@@ -614,7 +619,7 @@ class ControllerNode(LoopNode):
                                           snap=self._snapshot())
         self._prepare("goal", fn)
 
-    def _on_params(self, params):
+    def on_params(self, params):
         """Live parameters (the table's `live` ones; rclpy refuses the read-only ones before this
         is called): the new values go through the same checks and config code as at start-up
         (settings_from), and the result is applied between two ticks (ControllerCore.reconfigure:
@@ -623,7 +628,7 @@ class ControllerNode(LoopNode):
         from ..control.controller_params import CONTROLLER_PARAMS
         from ..control.param_table import expand
         table = dict(expand(CONTROLLER_PARAMS, self.P.joint_names))
-        values, robot = dict(self._values), None
+        values, robot = dict(self.settings.values), None
         for prm in params:
             if prm.name == "robot.payload":            # the model's payload (the servo has its own)
                 try:
@@ -654,9 +659,10 @@ class ControllerNode(LoopNode):
             return self._SetParametersResult(successful=False, reason=r[1])
         if r:
             return self._SetParametersResult(successful=False, reason=r)
-        self._values, self.shell, self.cfg = values, shell, self.core.cfg
+        self.settings.values, self.shell, self.cfg = values, shell, self.core.cfg
         if robot is not None:
             self.robot, self.P = robot, robot.params
+            self.settings.P = robot.params
         self.notes.append("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
@@ -711,11 +717,11 @@ class ControllerNode(LoopNode):
     def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
         """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
         enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
-        if self.fb is None:
-            return False, "no joint feedback from the servo yet"
         t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
         while time.monotonic() - self._last_fb_wall > 0.5 and time.monotonic() < t_end:
             time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
+        if self.fb is None:
+            return False, "no joint feedback from the servo (is /mujoco_servo configured?)"
         if time.monotonic() - self._last_fb_wall > 0.5:
             return False, f"no joint feedback from the servo for {time.monotonic() - self._last_fb_wall:.1f} s"
         while self._drive_report.state == DriveState.UNKNOWN and time.monotonic() < t_end:
@@ -724,11 +730,11 @@ class ControllerNode(LoopNode):
         if d.state == DriveState.UNKNOWN:
             return False, "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
         if st == FAULT:
-            return False, f"in FAULT ({self.core.reason}): call ~/reset"
+            return False, f"in FAULT ({self.core.reason}): activate again to reset it"
         if st in (HOLD, TRACKING):
             return True, f"already {st}; {d.describe()}"
         if d.state == DriveState.FAULT:
-            return False, f"{d.describe()}: call ~/reset"
+            return False, f"{d.describe()}: activate again to reset it"
         if d.state == DriveState.ENABLED and not d.owned:
             return False, (f"{d.describe()} (owner {self._drive_values.get('owner_node') or '?'}, gid "
                            f"{self._drive_values.get('owner_gid') or '?'}): another controller owns the drives; "
@@ -751,35 +757,37 @@ class ControllerNode(LoopNode):
             return False, f"the drives did not confirm ({self._drive_report.describe()}); controller IDLE, drives off"
         return False, f"{st}: {self.core.reason}"
 
-    def _srv_enable(self, req, resp):
-        if req.data:
-            resp.success, resp.message = self._enable_sequence()
+    # ------------------------------------------------------------ lifecycle (executor thread)
+    def activate(self) -> tuple[bool, str]:
+        """inactive -> active: the drives enabled for this controller and HOLD at the measured
+        position.  From a FAULT (the controller leaves active on one) activating is the reset:
+        the drives' and the controller's faults are cleared first, then it enables re-seeded
+        from the measured state."""
+        if self.core.state == FAULT or self._drive_report.state == DriveState.FAULT:
+            ok, msg = self._reset_sequence()
         else:
-            self._run_op(self.core.disable)          # stop commanding first, then torque off + brakes
-            ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
-            resp.success, resp.message = ok, f"controller IDLE; drives: {smsg}"
-        self.log.info(f"enable({req.data}): {resp.message}")
-        return resp
+            ok, msg = self._enable_sequence()
+        if not ok:
+            self._queue_status(f"activate refused: {msg}", StatusEvent.REJECTED)
+        return ok, msg
 
-    def _srv_reset(self, req, resp):
+    def deactivate(self) -> str:
+        """active -> inactive: IDLE (a FAULT stays latched: activate resets it), drives off."""
+        if self.core.state != FAULT:
+            self._run_op(self.core.disable)          # stop commanding first, then torque off + brakes
+        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+        return f"controller {self.core.state}; drives: {smsg}"
+
+    def _reset_sequence(self) -> tuple[bool, str]:
         """Clear the controller's and the drives' faults, then enable (re-seeded from the
-        measured state).  Holding with healthy drives: nothing to reset, nothing changes."""
-        if self.fb is None:
-            resp.success, resp.message = False, "no joint feedback from the servo yet"
-            return resp
-        if self.core.state in (HOLD, TRACKING):
-            resp.success, resp.message = True, f"no fault to reset: {self.core.state}; {self._drive_report.describe()}"
-            return resp
-        had_fault = self.core.state == FAULT or self._drive_report.state == DriveState.FAULT
+        measured state)."""
         ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
         t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
         while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
             time.sleep(0.005)
         self._run_op(self.core.clear_fault)
-        ok, msg = self._enable_sequence(after_reset=had_fault)
-        resp.success, resp.message = ok, (f"{msg}; drives reset: {msg_d}" if ok else msg)
-        self.log.info(f"reset: {resp.message}")
-        return resp
+        ok, msg = self._enable_sequence(after_reset=True)
+        return ok, (f"{msg}; faults reset (drives: {msg_d})" if ok else msg)
 
     def prepare_exit(self) -> None:
         """Every exit path: stop commanding, then drives off (brakes on) before going quiet."""
@@ -790,25 +798,10 @@ class ControllerNode(LoopNode):
         ok, msg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives", timeout=1.0)
         (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
 
-    def _check_unique(self):
-        """One node per name: a newcomer (up for less than 10 s, not commanding) that finds
-        another node with its name exits; the running one stays.  Its commands would be refused
-        by the servo anyway, but two latched ~/status streams would contradict each other."""
-        up = time.monotonic() - self._started
-        if self.core.state in COMMANDING or up > 10.0:
-            return
-        me = self.node.get_fully_qualified_name()
-        n = sum(1 for name, ns in self.node.get_node_names_and_namespaces()
-                if f"{ns.rstrip('/')}/{name}" == me)
-        if n <= 1 and up > 3.0:
-            self._status_open = True         # discovery has had its time: this one is the only one
-        if n > 1:
-            self.log.fatal(f"another node named {me} is running on ROS_DOMAIN_ID "
-                           f"{self.node.context.get_domain_id()}; this controller does not start a second one")
-            self.exit_code = 1
-
     # ------------------------------------------------------------ status and diagnostics (executor thread)
     def _publish_status(self):
+        if self.core.state == FAULT:
+            self.lifecycle.leave_active()        # a FAULT leaves active (activate resets it)
         ev, notes = self.core.events, self.notes
         while ev or notes:
             line = ev.pop(0) if ev else notes.popleft()
@@ -828,9 +821,10 @@ class ControllerNode(LoopNode):
         elif self._mismatch and integ < 0.5 * warn and self.core.state == HOLD:
             self._mismatch = False
             self._queue_status(f"model mismatch cleared (integral {integ:.1f} N m)", StatusEvent.NOTICE)
-        if not self._status_open and self.core.state not in COMMANDING:
-            return
-        self._status_open = True
+        if not self._status_open:
+            if not (self.lifecycle.name_unique or self.core.state in COMMANDING):
+                return
+            self._status_open = True
         with self._status_lock:
             while self._status_queue:             # rejections: every one is announced
                 self._emit(*self._status_queue.popleft())
@@ -933,6 +927,10 @@ class ControllerNode(LoopNode):
     def stop(self):
         super().stop()
         self._client_thread.join(1.0)
+        self._client_ex.remove_node(self.client_node)
+
+    def side_nodes(self):
+        return (self.rt_node, self.client_node)
 
     def shutdown_report(self):
         self._publish_status()
@@ -941,9 +939,15 @@ class ControllerNode(LoopNode):
                       + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()))
 
 
+def make_node():
+    """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode."""
+    from .lifecycle import ManagedNode
+    return ManagedNode("controller", declare_controller, ControllerNode, unique=True)
+
+
 def main(argv=None) -> int:
     from .common import spin_node
-    return spin_node("controller", ControllerNode, argv)
+    return spin_node("controller", make_node, argv)
 
 
 if __name__ == "__main__":

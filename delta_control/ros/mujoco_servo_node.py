@@ -13,7 +13,11 @@ Topics
                                                                   (disabled|enabled|fault), fault reason,
                                                                   brake, owner node and GID
   pub  /diagnostics                    diagnostic_msgs/DiagnosticArray  drive state, faults, RTF
-Services
+Lifecycle
+  a managed node (ros/lifecycle.py): configure builds the sim and starts the loop (feedback and
+  the clock run, drives disabled, brakes on); activate lets the drives be enabled; deactivate
+  disables them (brakes); cleanup / shutdown stop the loop, brakes on.
+Services (the controller's interface to its drives, like a drive bus's control word)
   /delta/servo/enable (std_srvs/SetBool)  true: torque on for the commands of ONE publisher (the one
                                           of node ``command_owner``, found in the ROS graph); the
                                           brakes release with its first command.  false: torque off, brakes
@@ -64,15 +68,21 @@ class ServoSettings:
     command_owner: str
 
 
-def _build(node, ros):
-    """Every parameter from the table (sim/servo_params.py), validated, into the typed config
-    objects: (robot parameters, DeltaSim, ServoSettings, LoopOptions)."""
-    from ..control.rt_loop import LoopOptions
-    from ..sim.mjcf import SimSettings
+def declare_servo(node):
+    """Declare every parameter from the table (sim/servo_params.py) and the robot's, and
+    validate the whole (servo_settings_from): a DeclaredParams, or ParameterError naming the key."""
     from ..sim.servo_params import SERVO_PARAMS
-    from ..sim.servo_sim import DeltaSim, DriveConfig
+    from . import common as ros
     P = ros.declare_robot(node)
     v = ros.declare_table(node, SERVO_PARAMS, P)
+    servo_settings_from(P, v)
+    return ros.DeclaredParams(P, v, SERVO_PARAMS)
+
+
+def servo_settings_from(P, v: dict):
+    """(DriveConfig, ServoSettings, LoopOptions) from validated parameter values: the one code
+    path for start-up, configure and live changes.  Raises ParameterError."""
+    from ..control.rt_loop import LoopOptions
     rate, ts = v["rate"], v["physics_timestep"]
     period = 1.0 / rate
     if abs(round(period / ts) * ts - period) > 1e-12:
@@ -89,8 +99,7 @@ def _build(node, ros):
         diagnostics_period=1.0 / v["diagnostics_rate"], republish_period=v["lockstep.republish_period"],
         pace_to_commands=v["pace_to_commands"], max_catchup=v["max_catchup"],
         command_latch_us=v["command_latch_us"], command_owner=v["command_owner"])
-    sim = DeltaSim(P, v["variant"], drive, period=period, settings=SimSettings(timestep=ts))
-    return P, sim, cfg, opts, v
+    return drive, cfg, opts
 
 
 def drive_config_from(P, v: dict):
@@ -116,9 +125,10 @@ CMD_TOPIC = "/delta/servo/effort_command"
 
 
 class ServoNode(LoopNode):
-    """Imperative shell around :class:`servo_sim.DeltaSim`; all sim access happens on the loop thread."""
+    """Imperative shell around :class:`servo_sim.DeltaSim`; all sim access happens on the loop
+    thread.  The servo's worker: from the lifecycle's configure to its cleanup (ros/lifecycle.py)."""
 
-    def __init__(self, args=None):
+    def __init__(self, node, settings, lifecycle):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -129,10 +139,16 @@ class ServoNode(LoopNode):
         from std_srvs.srv import SetBool, Trigger
 
         from . import common as ros
+        from ..sim.mjcf import SimSettings
+        from ..sim.servo_sim import DeltaSim
         self.rclpy, self.ros = rclpy, ros
-        self.node = rclpy.create_node("mujoco_servo", automatically_declare_parameters_from_overrides=False)
+        self.node, self.settings, self.lifecycle = node, settings, lifecycle
         self.log = self.node.get_logger()
-        self.P, self.sim, self.cfg, self.opts, self._values = _build(self.node, ros)
+        self.P, v = settings.P, settings.values
+        drive, self.cfg, self.opts = servo_settings_from(self.P, v)
+        self.sim = DeltaSim(self.P, v["variant"], drive, period=self.cfg.period,
+                            settings=SimSettings(timestep=v["physics_timestep"]))
+        self.active = False                   # lifecycle active: the drives may be enabled
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy.create_node("_mujoco_servo_rt")
         lock = self.cfg.mode == "lockstep"
@@ -168,7 +184,6 @@ class ServoNode(LoopNode):
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.node.create_service(SetBool, "/delta/servo/enable", self._srv_enable)
         self.node.create_service(Trigger, "/delta/servo/reset", self._srv_reset)
-        self.node.add_on_set_parameters_callback(self._on_params)
         ros.steady_timer(self.node, self.cfg.diagnostics_period, self._publish_diagnostics)
         self._SetParametersResult = SetParametersResult
         self._msgs = (JointState, PointStamped, Clock, DiagnosticArray)
@@ -250,6 +265,11 @@ class ServoNode(LoopNode):
         return r
 
     def _srv_enable(self, req, resp):
+        if req.data and not self.active:
+            resp.success, resp.message = False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle "
+                                                 "state inactive): activate it before enabling the drives")
+            self.log.warn(f"enable({req.data}) refused: {resp.message}")
+            return resp
         if req.data:
             gid, name = self._find_owner() if self.sim.drives.state != "fault" else (None, None)
             if name is None:
@@ -273,7 +293,7 @@ class ServoNode(LoopNode):
         self.log.info(f"reset: {msg}")
         return resp
 
-    def _on_params(self, params):
+    def on_params(self, params):
         """Live parameters: robot.payload (the load the arm carries) and the drive settings a
         drive takes at run time (torque limit, watchdog, fault action, friction).  Validated by
         the same code as at start-up, applied on the loop thread between two periods; the others
@@ -281,7 +301,7 @@ class ServoNode(LoopNode):
         from ..control.param_table import expand
         from ..sim.servo_params import SERVO_PARAMS
         table = dict(expand(SERVO_PARAMS, self.P.joint_names))
-        values, payload = dict(self._values), None
+        values, payload = dict(self.settings.values), None
         for p in params:
             if p.name == "robot.payload":
                 v = p.value
@@ -311,7 +331,9 @@ class ServoNode(LoopNode):
         r = self._run_op(apply)
         if isinstance(r, tuple) or r:
             return self._SetParametersResult(successful=False, reason=r[1] if isinstance(r, tuple) else r)
-        self._values = values
+        self.settings.values = values
+        if payload is not None:
+            self.settings.P = self.settings.P.with_payload(payload)
         self.log.info("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
@@ -554,15 +576,41 @@ class ServoNode(LoopNode):
             self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)
             self._thread.start()
 
+    # ------------------------------------------------------------ lifecycle (executor thread)
+    def activate(self) -> tuple[bool, str]:
+        self.active = True
+        return True, f"the drives may be enabled (by {self.cfg.command_owner}); drives {self.sim.drives.state}"
+
+    def deactivate(self) -> str:
+        self.active = False
+        r = self._run_op(self._disable)
+        return f"drives disabled, brakes on ({r[1]})"
+
+    def prepare_exit(self) -> None:
+        """Every exit path: the drives off, brakes on."""
+        self.active = False
+        if self.alive():
+            self._run_op(self._disable, timeout=0.5)
+
+    def side_nodes(self):
+        return (self.rt_node,)
+
     def shutdown_report(self):
         self.log.info(f"stopped: {self.published} feedback messages published "
                       f"({self.published_commanded} after the first command), "
                       f"{self.sim.drives.rejected} commands rejected, sim time {self.sim.t:.3f} s")
 
 
+def make_node():
+    """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode."""
+    from .lifecycle import ManagedNode
+    return ManagedNode("mujoco_servo", declare_servo, ServoNode,
+                       {"automatically_declare_parameters_from_overrides": False})
+
+
 def main(argv=None) -> int:
     from .common import spin_node
-    return spin_node("mujoco_servo", ServoNode, argv)
+    return spin_node("mujoco_servo", make_node, argv)
 
 
 if __name__ == "__main__":

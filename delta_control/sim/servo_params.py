@@ -5,6 +5,8 @@ from __future__ import annotations
 from ..control.param_table import Param, defaults
 
 SERVO_PARAMS: tuple[Param, ...] = (
+    Param("autostart", False, "configure and activate at start; false: wait (unconfigured) for `ros2 lifecycle "
+          "set NODE configure` / `activate` (or delta-control lifecycle)"),
     Param("mode", "realtime", "realtime: a 5 kHz deadline loop, the clock of the whole system; lockstep: one "
           "period per command (deterministic)", choices=("realtime", "lockstep")),
     Param("rate", 5000, "servo period = feedback rate", "Hz", 1, 20000, integer=True),

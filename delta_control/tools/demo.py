@@ -40,7 +40,6 @@ class Client:
         import rclpy
         from rclpy.qos import DurabilityPolicy, QoSProfile
         from std_msgs.msg import String
-        from std_srvs.srv import SetBool
         from trajectory_msgs.msg import MultiDOFJointTrajectory
         from geometry_msgs.msg import PointStamped
         from diagnostic_msgs.msg import DiagnosticArray
@@ -57,8 +56,9 @@ class Client:
         self.traj_pub = self.node.create_publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory", 10)
         self.goal_pub = self.node.create_publisher(PointStamped, "/controller/goal", 10)
         self.mark_pub = self.node.create_publisher(String, "/demo/segment", 10)
-        self.enable_cli = self.node.create_client(SetBool, "/controller/enable")
-        self._String, self._SetBool, self._Point = String, SetBool, PointStamped
+        from lifecycle_msgs.srv import ChangeState
+        self.lifecycle_cli = self.node.create_client(ChangeState, "/controller/change_state")
+        self._String, self._Point = String, PointStamped
 
     def _on_diag(self, m):
         for st in m.status:
@@ -71,7 +71,7 @@ class Client:
 
     def wait_ready(self, procs, timeout: float = 30.0) -> None:
         t0 = time.monotonic()
-        while not self.enable_cli.service_is_ready() or self.traj_pub.get_subscription_count() == 0:
+        while not self.lifecycle_cli.service_is_ready():
             for p in procs:
                 if not p.alive():
                     raise RuntimeError(f"{p.name} exited early:\n{p.log()[-2000:]}")
@@ -79,16 +79,25 @@ class Client:
                 raise RuntimeError("the controller did not come up in time")
             self.spin(0.1)
 
-    def enable(self) -> str:
+    def bring_up(self) -> str:
+        """The controller through its lifecycle: configure, then activate (drives on, HOLD)."""
+        from ..ros.lifecycle import request_transition
+        ok, st = request_transition(self.node, "/controller", "configure")
+        if not ok:
+            raise RuntimeError(f"controller configure failed (lifecycle state {st}); see its log")
+        t0 = time.monotonic()
+        while self.traj_pub.get_subscription_count() == 0:
+            if time.monotonic() - t0 > 20.0:
+                raise RuntimeError("the configured controller has no trajectory subscription")
+            self.spin(0.1)
         t0 = time.monotonic()
         while True:
-            fut = self.enable_cli.call_async(self._SetBool.Request(data=True))
-            self.rclpy.spin_until_future_complete(self.node, fut, timeout_sec=10.0)
-            r = fut.result()
-            if r is not None and r.success:
-                return r.message
+            ok, st = request_transition(self.node, "/controller", "activate")
+            if ok:
+                return f"/controller {st}: {self.states[-1]['reason'] if self.states else ''}"
             if time.monotonic() - t0 > 20.0:
-                raise RuntimeError(f"enable failed: {None if r is None else r.message}")
+                why = self.states[-1]["reason"] if self.states else "see its log"
+                raise RuntimeError(f"controller activate refused: {why}")
             self.spin(0.5)                   # e.g. no feedback yet
 
     def run(self, label: str, send, timeout: float = 60.0) -> tuple[str, str]:
@@ -198,7 +207,7 @@ def main(argv=None) -> int:
     logs = out / "logs"
     lock = args.mode == "lockstep"
     say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
-    overrides_s = {"mode": args.mode}
+    overrides_s = {"mode": args.mode, "autostart": True}      # the drives' node: up and active at start
     if args.mode == "realtime" and args.pace:
         overrides_s["pace_to_commands"] = args.pace
     overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
@@ -246,7 +255,7 @@ def main(argv=None) -> int:
         say("waiting for the nodes ...")
         client.wait_ready(procs)
         client.spin(1.0 if lock else 1.5)           # let the recorder match every publisher
-        say(f"enable: {client.enable()}")
+        say(f"lifecycle: {client.bring_up()}")
         client.spin(0.3)
         for label, traj in plan(args.cycles, args.quick):
             p0 = traj.sample(np.array([0.0]))[0][0]
