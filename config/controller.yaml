@@ -2,6 +2,7 @@
 # limits come from config/delta.yaml (pass both files).  SI units, radians.
 controller:
   ros__parameters:
+    autostart: false             # true: configure + activate at start (else: ros2 lifecycle set /controller configure, activate)
     mode: pid_ff                 # pid | pid_ff (the paper) | computed_torque
     loop_mode: realtime          # realtime (answers the servo's 5 kHz feedback) | lockstep (the servo steps per command)
     use_sim_time: true           # header stamps, /diagnostics and ~/status on the servo's /clock

@@ -1,6 +1,7 @@
 # MuJoCo servo hardware parameters.  Robot geometry/masses come from config/delta.yaml.
 mujoco_servo:
   ros__parameters:
+    autostart: false             # true: configure + activate at start (the drives can then be enabled)
     mode: realtime               # realtime | lockstep
     rate: 5000                   # Hz, servo period = feedback rate
     variant: full                # full (distributed rod mass) | simplified (the paper's point masses)
