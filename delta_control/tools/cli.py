@@ -8,6 +8,7 @@
     delta-control demo [--mode realtime|lockstep] the simulated robot under control, end to end
     delta-control params controller|mujoco_servo  a node's parameter table (markdown)
     delta-control lifecycle NODE TRANSITION       configure / activate / ... a node (as ros2 lifecycle set)
+    delta-control param set|get NODE NAME [VALUE] a node's parameter (as ros2 param set / get)
 """
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ def _forward(module: str, argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     forwarded = {"trajectory": "trajectory_publisher", "record": "bag_recorder", "report": "report",
-                 "lifecycle": "lifecycle",
+                 "lifecycle": "lifecycle", "param": "param",
                  "demo": "demo"}
     if argv and argv[0] in forwarded:
         return _forward(forwarded[argv[0]], argv[1:])

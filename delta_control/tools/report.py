@@ -232,10 +232,11 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             ax.axvspan(s["t0"], s["t1"], color="tab:gray" if approach else "tab:green", alpha=0.12 if approach else 0.2)
             ax.text(0.5 * (s["t0"] + s["t1"]), 0.97, str(i), transform=ax.get_xaxis_transform(), ha="center",
                     va="top", fontsize=8)
-            names.append(f"{i} {s['label']}")
+            st = error_stats(d, s["t0"], s["t1"])
+            names.append(f"{i} {s['label']}: {st['rms_tracking_error_mm']:.3f} / {st['max_tracking_error_mm']:.3f}")
         ax.set_xlabel("time [s]"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
         ax.set_title("Cartesian tracking error (green: target segments, grey: approach moves)")
-        caption = "\n".join(textwrap.wrap("   ".join(names), 150))
+        caption = "\n".join(textwrap.wrap("segment: RMS / max error mm -   " + "   ".join(names), 150))
         fig.text(0.01, 0.01, caption, fontsize=7, va="bottom")
         fig.tight_layout(rect=(0, 0.04 + 0.03 * caption.count("\n"), 1, 1))
         fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
