@@ -234,3 +234,36 @@ def test_demo_refuses_bad_thread_priorities_before_starting_anything(tmp_path, v
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--thread-priorities" in r.stderr and why in r.stderr, r.stderr
     assert not (tmp_path / "logs").exists()
+
+
+def _entry_points():
+    import re as _re
+    text = (REPO / "setup.py").read_text()
+    return _re.findall(r'"([\w-]+) = (delta_control[\w.]+):main"', text)
+
+
+_SUBCOMMANDS = ["validate", "mjcf", "params", "lifecycle", "param", "trajectory", "record", "report", "demo"]
+
+
+@pytest.mark.parametrize("argv", [[m] for _n, m in _entry_points()] +
+                         [["delta_control.tools.cli", sub] for sub in _SUBCOMMANDS])
+def test_help_on_every_executable_prints_usage_and_starts_nothing(argv):
+    """Every console script of setup.py and every delta-control subcommand: --help prints usage,
+    exits 0, within seconds, without a node (no ROS graph needed: no domain is set up here)."""
+    r = subprocess.run([PY, "-m", *argv, "--help"], capture_output=True, text=True, timeout=30,
+                       env=dict(os.environ, ROS_DOMAIN_ID="231", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    assert r.returncode == 0 and "usage" in r.stdout.lower() and "Traceback" not in r.stderr, r.stderr[-1000:]
+
+
+@pytest.mark.parametrize("argv", [["delta_control.tools.cli", "validate"], ["delta_control.tools.cli", "mjcf"],
+                                  ["delta_control.tools.trajectory_publisher", "line", "--dry-run"],
+                                  ["delta_control.ros.controller_node", "--ros-args"],
+                                  ["delta_control.ros.mujoco_servo_node", "--ros-args"]])
+@pytest.mark.parametrize("bad", ["missing", "malformed"])
+def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(argv, bad, tmp_path):
+    path = tmp_path / "robot.yaml"
+    if bad == "malformed":
+        path.write_text("robot: [unclosed\n")
+    r = subprocess.run([PY, "-m", *argv, "--params-file", str(path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert str(path) in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

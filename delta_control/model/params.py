@@ -63,6 +63,13 @@ def _num(key: str, v: Any) -> float:
     return v
 
 
+def yaml_error_text(e: Exception) -> str:
+    """A YAML parse error on one line: the problem and where ("line 1, column 8")."""
+    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+    mark = getattr(e, "problem_mark", None)
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else problem
+
+
 @dataclass(frozen=True)
 class DeltaParams:
     """Geometry, mass properties and limits of the Delta robot (SI units, paper's frames).
@@ -159,7 +166,7 @@ class DeltaParams:
         except OSError as e:
             raise ParameterError(f"{path}: cannot read parameter file: {e}") from None
         except yaml.YAMLError as e:
-            raise ParameterError(f"{path}: not valid YAML: {e}") from None
+            raise ParameterError(f"{path}: not valid YAML: {yaml_error_text(e)}") from None
         return cls.from_mapping(robot_section(doc, str(path)), source=str(path))
 
     @classmethod

@@ -25,7 +25,7 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..model.params import DeltaParams, ParameterError, default_config_path, robot_section
+from ..model.params import DeltaParams, ParameterError, default_config_path, robot_section, yaml_error_text
 
 HOT_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 HOT_SUB_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -279,7 +279,7 @@ def check_params_files(args) -> None:
             except OSError as e:
                 raise ParameterError(f"parameter file {path}: {e.strerror}") from None
             except yaml.YAMLError as e:
-                raise ParameterError(f"parameter file {path}: not valid YAML: {str(e).splitlines()[0]}") from None
+                raise ParameterError(f"parameter file {path}: not valid YAML: {yaml_error_text(e)}") from None
             if not isinstance(doc, dict):
                 raise ParameterError(f"parameter file {path}: expected '<node>: ros__parameters: ...' at the top")
 
