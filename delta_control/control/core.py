@@ -537,14 +537,11 @@ class ControllerCore:
             qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
             self.last_des = (qr, vr)
             if not ref.stop_reason:
-                # constraints.<joint>.trajectory every tick, the platform's path at dynamics_rate
-                jt = c.joint_trajectory_tolerance
-                for j in (0, 1, 2):
-                    if jt[j] and abs(qr[j] - q[j]) > jt[j]:
-                        self._abort(k, now, f"{self.P.joint_names[j]} {abs(qr[j] - q[j]):.4f} rad from its "
-                                            f"reference (constraints.{self.P.joint_names[j]}.trajectory "
-                                            f"{jt[j]:g} rad)")
-                        break
+                # constraints.<joint>.trajectory every tick (unrolled: ~1 us), the path at dynamics_rate
+                t0, t1, t2 = c.joint_trajectory_tolerance
+                if ((t0 and abs(qr[0] - q[0]) > t0) or (t1 and abs(qr[1] - q[1]) > t1)
+                        or (t2 and abs(qr[2] - q[2]) > t2)):
+                    self._abort_joint(k, now, qr, q)
                 else:
                     if ref.p is not None and c.cartesian_trajectory_tolerance and slot != self._check_slot:
                         self._check_slot = slot
@@ -609,6 +606,12 @@ class ControllerCore:
         except (WorkspaceError, ValueError, ZeroDivisionError):
             return math.inf
         return math.sqrt((x - p_ref[0]) ** 2 + (y - p_ref[1]) ** 2 + (z - p_ref[2]) ** 2)
+
+    def _abort_joint(self, k: int, now: float, qr, q) -> None:
+        tol, names = self.cfg.joint_trajectory_tolerance, self.P.joint_names
+        j = next(j for j in (0, 1, 2) if tol[j] and abs(qr[j] - q[j]) > tol[j])
+        self._abort(k, now, f"{names[j]} {abs(qr[j] - q[j]):.4f} rad from its reference "
+                            f"(constraints.{names[j]}.trajectory {tol[j]:g} rad)")
 
     def _abort(self, k: int, now: float, why: str) -> None:
         """A path tolerance is violated at reference sample k: the reference stops on its path

@@ -70,9 +70,10 @@ class DeclaredParams:
     values: dict
     table: tuple
 
-    def change(self, params) -> str:
-        """Check rclpy Parameters against the table (and robot.payload) and take them; '' or
-        the reason for refusing them all."""
+    def proposed(self, params) -> tuple[dict, DeltaParams]:
+        """(values, robot parameters) with rclpy Parameters applied, each checked against its
+        table entry (robot.payload against the robot's rules); ValueError naming the first bad
+        one.  Nothing is taken: the caller validates the whole, applies it, then ``take``s it."""
         from ..control.param_table import expand
         entries = dict(expand(self.table, self.P.joint_names))
         values, P = dict(self.values), self.P
@@ -81,15 +82,22 @@ class DeclaredParams:
                 try:
                     P = P.with_payload(prm.value)
                 except (ValueError, TypeError) as e:
-                    return f"robot.payload: {e}"
+                    raise ValueError(f"robot.payload: {e}") from None
                 continue
             if prm.name not in entries:
-                return f"{prm.name}: cannot change at run time"
-            try:
-                values[prm.name] = entries[prm.name].check(prm.value, prm.name)
-            except ValueError as e:
-                return str(e)
+                raise ValueError(f"{prm.name}: cannot change at run time")
+            values[prm.name] = entries[prm.name].check(prm.value, prm.name)
+        return values, P
+
+    def take(self, values: dict, P: DeltaParams) -> None:
         self.values, self.P = values, P
+
+    def change(self, params) -> str:
+        """proposed + take: '' or the reason for refusing them all (nothing taken)."""
+        try:
+            self.take(*self.proposed(params))
+        except ValueError as e:
+            return str(e)
         return ""
 
 

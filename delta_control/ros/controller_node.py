@@ -266,7 +266,7 @@ class ControllerNode(LoopNode):
         self._last_state = self.core.state
         self._last_reason = self.core.reason
         self._transitions = collections.deque(maxlen=1000)   # "STATE: reason" per change (loop thread)
-        self.exit_code = None               # set to ask spin_node to exit (a second controller)
+        self.exit_code = None               # set to ask spin_node to exit
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell.loop_mode} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")
@@ -625,27 +625,13 @@ class ControllerNode(LoopNode):
         (settings_from), and the result is applied between two ticks (ControllerCore.reconfigure:
         gains bumpless, limits and constraints for the next target and the next check).
         `mode` changes only while not TRACKING (in HOLD every mode commands the same)."""
-        from ..control.controller_params import CONTROLLER_PARAMS
-        from ..control.param_table import expand
-        table = dict(expand(CONTROLLER_PARAMS, self.P.joint_names))
-        values, robot = dict(self.settings.values), None
-        for prm in params:
-            if prm.name == "robot.payload":            # the model's payload (the servo has its own)
-                try:
-                    robot = self.robot.with_payload(prm.value)
-                except (ValueError, TypeError) as e:
-                    return self._SetParametersResult(successful=False, reason=f"robot.payload: {e}")
-                continue
-            if prm.name not in table:
-                return self._SetParametersResult(successful=False, reason=f"{prm.name}: cannot change at run time")
-            try:
-                values[prm.name] = table[prm.name].check(prm.value, prm.name)
-            except ValueError as e:
-                return self._SetParametersResult(successful=False, reason=str(e))
+        from ..model.robot import DeltaRobot
         try:
-            cfg, shell, _ = settings_from(self.P, values)
-        except ParameterError as e:
+            values, P = self.settings.proposed(params)      # robot.payload: the model's (the servo has its own)
+            cfg, shell, _ = settings_from(P, values)
+        except ValueError as e:                             # ParameterError is one
             return self._SetParametersResult(successful=False, reason=str(e))
+        robot = None if P is self.P else DeltaRobot(P)
         def apply():
             if self.core.state == TRACKING and (cfg.mode != self.core.cfg.mode or robot is not None):
                 what = "mode" if cfg.mode != self.core.cfg.mode else "robot.payload"
@@ -659,10 +645,10 @@ class ControllerNode(LoopNode):
             return self._SetParametersResult(successful=False, reason=r[1])
         if r:
             return self._SetParametersResult(successful=False, reason=r)
-        self.settings.values, self.shell, self.cfg = values, shell, self.core.cfg
+        self.settings.take(values, P)
+        self.shell, self.cfg = shell, self.core.cfg
         if robot is not None:
             self.robot, self.P = robot, robot.params
-            self.settings.P = robot.params
         self.notes.append("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 

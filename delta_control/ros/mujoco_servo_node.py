@@ -298,27 +298,12 @@ class ServoNode(LoopNode):
         drive takes at run time (torque limit, watchdog, fault action, friction).  Validated by
         the same code as at start-up, applied on the loop thread between two periods; the others
         are read-only (rclpy refuses them before this is called)."""
-        from ..control.param_table import expand
-        from ..sim.servo_params import SERVO_PARAMS
-        table = dict(expand(SERVO_PARAMS, self.P.joint_names))
-        values, payload = dict(self.settings.values), None
-        for p in params:
-            if p.name == "robot.payload":
-                v = p.value
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < 100):
-                    return self._SetParametersResult(successful=False, reason=f"robot.payload: 0 <= kg < 100, got {v!r}")
-                payload = float(v)
-                continue
-            if p.name not in table:
-                return self._SetParametersResult(successful=False, reason=f"{p.name}: cannot change at run time")
-            try:
-                values[p.name] = table[p.name].check(p.value, p.name)
-            except ValueError as e:
-                return self._SetParametersResult(successful=False, reason=str(e))
         try:
+            values, P = self.settings.proposed(params)
             drive = drive_config_from(self.P, values)
-        except ParameterError as e:
+        except ValueError as e:                             # ParameterError is one
             return self._SetParametersResult(successful=False, reason=str(e))
+        payload = None if P is self.settings.P else P.payload
 
         def apply():
             try:
@@ -331,9 +316,7 @@ class ServoNode(LoopNode):
         r = self._run_op(apply)
         if isinstance(r, tuple) or r:
             return self._SetParametersResult(successful=False, reason=r[1] if isinstance(r, tuple) else r)
-        self.settings.values = values
-        if payload is not None:
-            self.settings.P = self.settings.P.with_payload(payload)
+        self.settings.take(values, P)
         self.log.info("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
