@@ -223,7 +223,6 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
         made.append("path_axes.png")
     E = d["error"]
     if len(E):
-        import textwrap
         fig, ax = plt.subplots(figsize=(10, 4.2))
         ax.plot(E[:, 0], np.linalg.norm(E[:, 2:5], axis=1) * 1e3, lw=0.7)
         names = []
@@ -236,7 +235,14 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             names.append(f"{i} {s['label']}: {st['rms_tracking_error_mm']:.3f} / {st['max_tracking_error_mm']:.3f}")
         ax.set_xlabel("time [s]"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
         ax.set_title("Cartesian tracking error (green: target segments, grey: approach moves)")
-        caption = "\n".join(textwrap.wrap("segment: RMS / max error mm -   " + "   ".join(names), 150))
+        lines, cur = [], "segment: RMS / max error mm"
+        for n in names:                      # wrapped between entries, never inside one
+            if len(cur) + 3 + len(n) > 140:
+                lines.append(cur)
+                cur = n
+            else:
+                cur = f"{cur}   {n}"
+        caption = "\n".join(lines + [cur])
         fig.text(0.01, 0.01, caption, fontsize=7, va="bottom")
         fig.tight_layout(rect=(0, 0.04 + 0.03 * caption.count("\n"), 1, 1))
         fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
