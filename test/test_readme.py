@@ -38,7 +38,7 @@ COVERED = {
     "trajectory_publisher --wait": "block",
     # names of a command or an option in prose, run where the test named runs them
     "bag_recorder --recover": "test_workflow.py::test_recorder_killed_with_sigkill_loses_at_most_one_second",
-    "delta-control record": "block", "ros2 param set": "block", "ros2 run": "block",
+    "delta-control record": "block", "ros2 param set": "block", "ros2 run": "block", "ros2 lifecycle set": "block",
     "make -n": "this file",
 }
 TEMPLATE = re.compile(r"\.\.\.|\b(NODE|BAG|DIR|FILE)\b|[\[{]")         # syntax descriptions, not commands
