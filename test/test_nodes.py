@@ -94,6 +94,8 @@ def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_c
     rig.wait(lambda: any(x["event"] == "rejected" for x in states), 20, "the rejection on ~/state")
     rig.spin(0.3)
     moves = [x["state"] for x in states if x["event"] == "transition"]
+    if moves[0] == "IDLE":              # configured and idle long enough to say so before activate
+        moves = moves[1:]
     assert moves[:2] == ["STARTING", "HOLD"] and "TRACKING" in moves and moves[-1] == "HOLD", moves
     times = [float(x["sim_time_s"]) for x in states]
     assert times == sorted(times) and times[-1] > times[0], times
