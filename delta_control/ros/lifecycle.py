@@ -264,7 +264,7 @@ def request_transition(node, target: str, label: str, timeout: float = 30.0) -> 
     from lifecycle_msgs.srv import ChangeState
     cli = node.create_client(ChangeState, f"{target}/change_state")
     try:
-        if not cli.wait_for_service(timeout_sec=min(timeout, 10.0)):
+        if not cli.wait_for_service(timeout_sec=timeout):
             return None, f"{target}/change_state not available (is the node running?)"
         req = ChangeState.Request()
         req.transition.label = label
