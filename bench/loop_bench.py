@@ -161,14 +161,17 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
     if design == "clocked":
         servo_ov.update({"pace_to_commands": 1, "loop.spin_margin_us": 20.0})
         ctrl_ov.update({"loop.spin_margin_us": 20.0})
-    elif design == "feedback-paced":
-        from delta_control.tools.demo import DEFAULT_PACE
-        servo_ov.update({"pace_to_commands": DEFAULT_PACE})          # make demo's setting
+    rec_prio = []
+    if design == "feedback-paced":                                    # make demo's settings, priorities too
+        from delta_control.tools.demo import DEFAULT_PACE, DEFAULT_THREAD_PRIORITIES as PRIO
+        servo_ov.update({"pace_to_commands": DEFAULT_PACE, "loop.thread_priority": PRIO[0]})
+        ctrl_ov.update({"loop.thread_priority": PRIO[1]})
+        rec_prio = ["--priority", str(PRIO[2])]
     procs = []
     if recorder:
         procs.append(Proc("recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(tmp / "bag"),
                                        "--topics", "/delta/servo/joint_feedback", "/delta/servo/effort_command",
-                                       "--stats", str(tmp / "counts.json")], env, tmp))
+                                       "--stats", str(tmp / "counts.json"), *rec_prio], env, tmp))
     servo = _node(REPO, "servo", "mujoco_servo_node", env, tmp, servo_ov)     # the same servo (it measures)
     ctrl = _node(tree, "controller", "controller_node", env, tmp, ctrl_ov)
     procs += [servo, ctrl]
@@ -275,7 +278,7 @@ def run():
              "1.00", "-", "-", "-", "-", "-", "-", "-")]
     names = {"clocked": "clocked controller, servo paced to every command (before)",
              "feedback": "feedback-driven, no pacing (hardware-like)",
-             "feedback-paced": "feedback-driven, paced like make demo"}
+             "feedback-paced": "feedback-driven, paced and prioritised like make demo (SCHED_FIFO 50/40/30)"}
     for r in runs:
         s, c = r["servo"], r["ctrl"]
         fresh = f(s, "fresh_periods_pct")
