@@ -786,7 +786,7 @@ class ControllerNode(LoopNode):
 
     # ------------------------------------------------------------ status and diagnostics (executor thread)
     def _publish_status(self):
-        if self.core.state == FAULT:
+        if self.core.state == FAULT and not self._stop.is_set():
             self.lifecycle.leave_active()        # a FAULT leaves active (activate resets it)
         ev, notes = self.core.events, self.notes
         while ev or notes:

@@ -65,7 +65,6 @@ class ManagedNode:
         except Exception:
             self.node.destroy_node()
             raise
-        self._pending_leave = False
         # an impossible transition (activate while unconfigured) must be a refusal, not an
         # exception out of the executor that ends the process
         srv = self.node._service_change_state
@@ -82,13 +81,13 @@ class ManagedNode:
                 return resp
         srv.callback = change_state
         self.node.add_on_set_parameters_callback(self._on_params)
-        from .common import steady_timer
-        steady_timer(self.node, 0.02, self._poll_leave)
         import time
         self._started = time.monotonic()
         self.name_unique = not unique            # known to be the only node of its name
-        if unique:
-            steady_timer(self.node, 0.5, self._check_unique)
+        self._unique_timer = None
+        if unique:                               # (no other timer: each executor wake costs the loop GIL time)
+            from .common import steady_timer
+            self._unique_timer = steady_timer(self.node, 0.5, self._check_unique)
 
     # ------------------------------------------------------------ what spin_node calls
     @property
@@ -171,7 +170,6 @@ class ManagedNode:
         return self._R.SUCCESS if ok else self._R.FAILURE
 
     def _deactivate(self):
-        self._pending_leave = False
         msg = self.worker.deactivate()
         self.log.info(f"deactivated: {msg}")
         return self._R.SUCCESS
@@ -218,6 +216,7 @@ class ManagedNode:
         up = time.monotonic() - self._started
         if self.name_unique or self.state == "active" or up > 10.0:
             self.name_unique = True
+            self._unique_timer.cancel()          # done: no more wakes of the executor
             return
         me = self.node.get_fully_qualified_name()
         n = sum(1 for name, ns in self.node.get_node_names_and_namespaces() if f"{ns.rstrip('/')}/{name}" == me)
@@ -227,19 +226,15 @@ class ManagedNode:
             self._exit_code = 1
         elif up > 3.0:
             self.name_unique = True              # discovery has had its time
+            self._unique_timer.cancel()
 
     # ------------------------------------------------------------ the worker leaves active by itself
     def leave_active(self) -> None:
-        """Called from any thread: deactivate at the next poll (executor thread)."""
-        self._pending_leave = True
-
-    def _poll_leave(self) -> None:
-        if self._pending_leave and self.state == "active":
-            self._pending_leave = False
+        """Deactivate now if active (call it on the executor thread: the controller does from
+        its status timer when it is in FAULT)."""
+        if self.state == "active":
             self.log.warn("leaving active (see the status): deactivating")
             self.node.trigger_deactivate()
-        elif self.state != "active":
-            self._pending_leave = False
 
     # ------------------------------------------------------------ parameters
     def _on_params(self, params):
