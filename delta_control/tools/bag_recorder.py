@@ -143,14 +143,16 @@ class Recorder:
                 box["e"] = e
             ev.set()
         self.q.put(job)
-        ev.wait(10.0)
+        if not ev.wait(10.0):
+            raise RuntimeError(f"the bag writer thread did not answer within 10 s "
+                               f"({'it died: ' + repr(self.error) if self.error else 'it is stuck'})")
         if "e" in box:
             raise box["e"]
         return box["r"]
 
     def _wait(self, timeout_s: float) -> None:
         """Block (GIL released) until one of the subscriptions has data, or the timeout."""
-        subs = self.subs
+        subs = tuple(self.subs)        # a snapshot: start() may still be adding subscriptions
         if not subs:
             time.sleep(timeout_s)
             return
@@ -385,6 +387,9 @@ def main(argv=None) -> int:
         except (OSError, FileExistsError, FileNotFoundError) as e:
             print(f"[record] cannot record to {out}: {e}", file=sys.stderr)
             return 2
+        except RuntimeError as e:
+            print(f"[record] failed while starting: {e}", file=sys.stderr)
+            return 1
         if args.priority:
             # the recorder must keep up with 5 kHz topics next to two real-time loops: its receive,
             # take and write threads run at real-time priority below theirs

@@ -307,6 +307,9 @@ def main(argv=None) -> int:
         return 1
     from . import report
     rc = report.main([str(bag), "--out", str(out), "--extra", str(out / "demo_extra.json")])
+    if not (out / "summary.json").exists():
+        say(f"the report could not be made (see above; the recorder's log: {logs / 'bag_recorder.log'})")
+        return 1
     s = json.loads((out / "summary.json").read_text())
     fb_rec = _feedback_after_first_command(bag)
     s["joint_feedback_recorded_after_first_command"] = fb_rec
