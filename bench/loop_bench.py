@@ -152,6 +152,17 @@ def _count(pattern, text):
     return int(m[-1]) if m else 0
 
 
+def _finished(lines) -> bool:
+    """This target tracked and finished (its own TRACKING, then HOLD), or a FAULT / rejection.
+    (A line that came late about the previous target - its goal check, say - does not count.)"""
+    for i, s in enumerate(lines):
+        if s.startswith("FAULT") or "rejected" in s:
+            return True
+        if s.startswith("TRACKING"):
+            return any(x.startswith(("HOLD: trajectory finished", "FAULT")) for x in lines[i + 1:])
+    return False
+
+
 def system_run(design, tree: Path, recorder: bool, domain: int):
     """One realtime system of `design` ("clocked" | "feedback"); returns the figures."""
     tmp = Path(tempfile.mkdtemp(prefix="delta_bench_"))
@@ -203,13 +214,11 @@ def system_run(design, tree: Path, recorder: bool, domain: int):
             g.point.x, g.point.y, g.point.z = (float(x) for x in p[0])
             n0 = len(c.status)
             goal.publish(g)
-            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
-                               for s in c.status[n0:]), 30)
+            c.wait(lambda: _finished(c.status[n0:]), 30)
             c.spin(0.3)
             n1, k0 = len(c.status), len(c.err)
             c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
-            c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
-                               for s in c.status[n1:]), 30)
+            c.wait(lambda: _finished(c.status[n1:]), 30)
             c.spin(0.2)
             e = np.array(c.err[k0:]) * 1e3
             out[f"line_{axis}"] = (float(np.sqrt(np.mean(e ** 2))), float(e.max())) if len(e) else (math.nan, math.nan)

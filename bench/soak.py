@@ -19,7 +19,7 @@ from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import pick_and_place
 
 from .common import table
-from .loop_bench import Client, f, proc_cpu
+from .loop_bench import Client, _finished, f, proc_cpu
 
 
 def rss_mb(pid) -> float:
@@ -70,8 +70,7 @@ def main(argv) -> int:
         while time.monotonic() < t_end:
             n0 = len(c.status)
             c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
-            ok = c.wait(lambda: any(s.startswith(("HOLD: trajectory finished", "FAULT")) or "rejected" in s
-                                    for s in c.status[n0:]), 60)
+            ok = c.wait(lambda: _finished(c.status[n0:]), 60)
             cycles += 1
             if not ok or any(s.startswith("FAULT") for s in c.status[n0:]):
                 faults += 1

@@ -79,8 +79,9 @@ class Client:
                 raise RuntimeError("the controller did not come up in time")
             self.spin(0.1)
 
-    def bring_up(self) -> str:
-        """The controller through its lifecycle: configure, then activate (drives on, HOLD)."""
+    def bring_up(self, settle: float) -> str:
+        """The controller through its lifecycle: configure, `settle` s for the recorder to match
+        the publishers configure created, then activate (drives on, HOLD)."""
         from ..ros.lifecycle import request_transition
         ok, st = request_transition(self.node, "/controller", "configure")
         if not ok:
@@ -90,6 +91,7 @@ class Client:
             if time.monotonic() - t0 > 20.0:
                 raise RuntimeError("the configured controller has no trajectory subscription")
             self.spin(0.1)
+        self.spin(settle)         # matched late, the recorder missed up to 3.4 % of the 5 kHz topics
         t0 = time.monotonic()
         while True:
             ok, st = request_transition(self.node, "/controller", "activate")
@@ -254,8 +256,8 @@ def main(argv=None) -> int:
         client = Client()
         say("waiting for the nodes ...")
         client.wait_ready(procs)
-        client.spin(1.0 if lock else 1.5)           # let the recorder match every publisher
-        say(f"lifecycle: {client.bring_up()}")
+        client.spin(0.5)
+        say(f"lifecycle: {client.bring_up(settle=1.0 if lock else 1.5)}")   # the recorder matches meanwhile
         client.spin(0.3)
         for label, traj in plan(args.cycles, args.quick):
             p0 = traj.sample(np.array([0.0]))[0][0]
