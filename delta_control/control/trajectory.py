@@ -289,12 +289,17 @@ def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=10
     res = Ruckig(3).calculate(inp, traj)
     if res not in (Result.Working, Result.Finished):
         raise ValueError(f"ruckig could not plan the move: {res}")
+    return _resampled(traj, rate_hz)
+
+
+def _resampled(traj, rate_hz: float) -> SampledTrajectory:
+    """A ruckig trajectory as points at `rate_hz` (with velocities and accelerations), ending at rest."""
     T = max(traj.duration, 1.0 / rate_hz)
     n = int(math.ceil(T * rate_hz))
     ts = np.linspace(0.0, T, n + 1)
     P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
+    V[-1] = A[-1] = 0.0
     return SampledTrajectory(ts, P, V, A)
-
 
 
 def ruckig_stop(start_p, start_v, start_a, a_max, j_max, rate_hz=1000.0) -> SampledTrajectory:
@@ -321,12 +326,7 @@ def ruckig_stop(start_p, start_v, start_a, a_max, j_max, rate_hz=1000.0) -> Samp
         res = Ruckig(3).calculate(inp, traj)
     if res not in (Result.Working, Result.Finished):
         raise ValueError(f"ruckig could not plan the stop: {res}")
-    T = max(traj.duration, 1.0 / rate_hz)
-    n = int(math.ceil(T * rate_hz))
-    ts = np.linspace(0.0, T, n + 1)
-    P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
-    V[-1] = A[-1] = 0.0
-    return SampledTrajectory(ts, P, V, A)
+    return _resampled(traj, rate_hz)
 
 # ------------------------------------------------------------------ pick-and-place, circle, waypoints
 @dataclass
