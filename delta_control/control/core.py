@@ -615,7 +615,9 @@ class ControllerCore:
 
     def _abort(self, k: int, now: float, why: str) -> None:
         """A path tolerance is violated at reference sample k: the reference stops on its path
-        (path_stop.py: decelerating within the acceleration limits trajectories are held to), then HOLD."""
+        (path_stop.py: decelerating within the acceleration limits trajectories are held to), then HOLD.
+        Planned here, on the loop thread: 0.8 ms for a stop from the 7 m/s line (600 samples),
+        once per abort - the drives hold the last command for those 4 periods."""
         r, c = self.ref, self.cfg
         jdec = self.admission.joint_acceleration_limits()
         q, qd, qdd, p, pd, pdd = stop_on_path(r.q, r.qd, r.qdd, r.p, r.pd, r.pdd, k, c.update_rate, jdec,

@@ -293,15 +293,13 @@ def check_params_files(args) -> None:
 
 
 class LoopNode:
-    """What the two nodes share: a real-time thread that owns the core objects, and a queue
-    through which the executor thread runs work on it (services, parameter changes).
+    """What the two nodes' workers share (ros/lifecycle.py makes one at configure): a real-time
+    thread that owns the core objects, and a queue through which the executor thread runs work on
+    it (transitions, services, parameter changes).
 
-    Subclasses set ``self.node`` (spun), ``self.rt_node`` (never spun), ``self.ops``
-    (queue.Queue), ``self.loop`` (DeadlineLoop or None), ``self._thread``, ``self._stop``, and
-    may list more nodes in ``self.extra_nodes``."""
-
-    extra_nodes: tuple = ()
-    exit_code = None
+    Subclasses set ``self.node`` (the lifecycle node, spun), ``self.ops`` (queue.Queue),
+    ``self.loop`` (DeadlineLoop or None), ``self._thread``, ``self._stop``, and list the nodes
+    they create themselves in ``side_nodes()`` (destroyed at cleanup)."""
 
     def prepare_exit(self) -> None:
         """Make the hardware safe before the node goes quiet (override)."""
@@ -335,9 +333,3 @@ class LoopNode:
 
     def loop_error(self):
         return None if self.loop is None else self.loop.error
-
-    def spun_nodes(self):
-        return [self.node]
-
-    def all_nodes(self):
-        return [self.node, self.rt_node, *self.extra_nodes]

@@ -221,7 +221,6 @@ class ControllerNode(LoopNode):
         self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
-        self.extra_nodes = (self.client_node,)
         ros.steady_timer(self.node, self.shell.diagnostics_period, self._publish_diagnostics)
         ros.steady_timer(self.node, 0.05, self._publish_status)
         # the robot for RViz / Foxglove (our FK; URDF cannot express the closed chain)
@@ -266,7 +265,6 @@ class ControllerNode(LoopNode):
         self._last_state = self.core.state
         self._last_reason = self.core.reason
         self._transitions = collections.deque(maxlen=1000)   # "STATE: reason" per change (loop thread)
-        self.exit_code = None               # set to ask spin_node to exit
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell.loop_mode} loop, PID {self.cfg.update_rate} Hz, "
                       f"dynamics {self.cfg.dynamics_rate} Hz; state {self.core.state}")

@@ -97,9 +97,8 @@ class ManagedNode:
 
     @property
     def exit_code(self):
-        if self._exit_code is not None:
-            return self._exit_code
-        return None if self.worker is None else self.worker.exit_code
+        """Set when the process should end: 0 after shutdown, 1 for a second node of this name."""
+        return self._exit_code
 
     def start(self) -> None:
         """autostart (a read-only parameter of both nodes): configure and activate now."""
