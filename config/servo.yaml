@@ -10,7 +10,8 @@ mujoco_servo:
     clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
     publish_clock: true          # /clock (sim time): every node runs on it
-    pace_to_commands: 0          # realtime: pause the sim while the newest command is older than this many periods (0 = off, like hardware; make demo paces at 6)
+    pace_to_commands: 6          # realtime: pause the sim while the newest command is older than this many periods (0 = off: the drives hold it up to drive.command_timeout, like hardware)
+    pace_timeout: 0.25           # s (wall), paced: no command for this long -> drive FAULT (the controller is gone)
     max_catchup: 1               # realtime: most periods run in one tick after a host stall (1 = never catch up)
     command_owner: /controller   # the drives take effort commands from this node's publisher only
     command_latch_us: 60.0       # realtime: wait up to this long into the period for the answer to the last feedback (bench: fresh 13 -> 22 %, same RTF)
@@ -22,8 +23,11 @@ mujoco_servo:
       velocity_filter: 0.0001    # s
       viscous: 0.0               # N m s/rad
       coulomb: 0.0               # N m
-      command_timeout: 0.250     # s without a valid command from the owner -> FAULT, brakes (10 min soak: no spurious fault)
-      fault_action: brake        # brake | coast
+      command_timeout: 0.005     # s (sim) on a held command -> FAULT, quick stop (60 N m for 5 ms: <= 13.6 rad/s, 34 mrad)
+      fault_action: brake        # brake (quick stop, then the brakes) | coast (torque off at once)
+      overspeed: 60.0            # rad/s -> FAULT, quick stop
+      brake_torque: 30.0         # N m joint side per brake; slips above it
+      quick_stop_deceleration: 2000.0   # rad/s^2, the drives' quick-stop ramp (robot.max_acceleration)
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
     loop:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from delta_control.model.robot import DeltaRobot
-from delta_control.sim.servo_sim import DISABLED, ENABLED, FAULT, DeltaSim, DriveConfig
+from delta_control.sim.servo_sim import DISABLED, ENABLED, FAULT, STOPPING, DeltaSim, DriveConfig
 from delta_control.control.trajectory import paper_line
 
 ROBOT = DeltaRobot()
@@ -220,3 +220,104 @@ def test_reading_feedback_has_no_side_effects():
             b.feedback()
     assert a.feedback().velocity == b.feedback().velocity
     assert abs(a.feedback().velocity[0] - a.joint_state_true()[1][0]) < 0.05 * abs(a.joint_state_true()[1][0])
+
+
+# ------------------------------------------------------------------ stops the drives make on their own
+def spin_up(sim, tau, speed):
+    """Enable and command `tau` until some joint runs at `speed` rad/s (true)."""
+    assert sim.enable()[0]
+    for _ in range(2000):
+        sim.command(tau)
+        sim.step()
+        if np.abs(sim.joint_state_true()[1]).max() >= speed:
+            return
+    raise AssertionError("never reached the speed")
+
+
+def run_until(sim, cond, n=5000):
+    """Step until cond(); the true joint speeds of every period on the way."""
+    v = []
+    for _ in range(n):
+        sim.step()
+        v.append(sim.joint_state_true()[1].copy())
+        if cond():
+            return np.array(v)
+    raise AssertionError("condition never met")
+
+
+LIGHTEST = min(np.linalg.eigvalsh(ROBOT.mass_matrix(ROBOT.inverse_kinematics(np.array(P.home)))))
+
+
+def test_a_disable_at_speed_is_a_quick_stop_on_the_ramp_then_the_brakes():
+    sim = DeltaSim(P, "full", DriveConfig())
+    spin_up(sim, (40.0, -40.0, 40.0), 10.0)
+    v0 = np.abs(sim.joint_state_true()[1]).max()
+    ok, msg = sim.disable()
+    assert ok and "quick stop" in msg and sim.drives.state == STOPPING and not sim.drives.brake_engaged
+    v = run_until(sim, lambda: sim.drives.state == DISABLED)
+    a = sim.drives.cfg.quick_stop_deceleration
+    assert a == P.max_acceleration
+    decel = np.abs(np.diff(v, axis=0)).max() / sim.period
+    assert decel < 1.15 * a                                  # the ramp, not a lock
+    assert len(v) * sim.period <= v0 / a + 0.02 + 0.002       # ramp + settle, bounded
+    assert sim.drives.brake_engaged and np.abs(v[-1]).max() < 0.3
+    q1 = sim.joint_state_true()[0]
+    for _ in range(500):
+        sim.step()
+    assert np.abs(sim.joint_state_true()[0] - q1).max() < 1e-3   # then the brakes hold
+
+
+def test_a_command_timeout_is_a_quick_stop_and_bounded_by_what_60_nm_can_do_in_it():
+    sim = DeltaSim(P, "full", DriveConfig())
+    assert sim.drives.cfg.command_timeout == 0.005
+    assert sim.enable()[0]
+    sim.command((60.0, 60.0, 60.0))                          # the worst held torque, then silence
+    v = run_until(sim, lambda: sim.drives.state == FAULT)
+    assert "command timeout" in sim.drives.fault_reason
+    # 60 N m on the lightest inertia for the timeout: the figure README gives
+    bound = 60.0 * (0.005 + 2 * sim.period) / LIGHTEST
+    assert np.abs(v).max() <= bound
+    assert sim.drives.stopping and not sim.drives.brake_engaged
+    run_until(sim, lambda: not sim.drives.stopping)
+    assert sim.drives.state == FAULT and sim.drives.brake_engaged
+
+
+def test_overspeed_faults_the_drives_into_a_quick_stop():
+    sim = DeltaSim(P, "full", DriveConfig(overspeed=8.0, command_timeout=1.0))
+    assert sim.enable()[0]
+    while sim.drives.state == ENABLED:
+        sim.command((40.0, -40.0, 40.0))
+        sim.step()
+    assert sim.drives.state == FAULT and "overspeed" in sim.drives.fault_reason
+    assert np.abs(sim.joint_state_true()[1]).max() < 8.0 * 1.2
+    assert sim.drives.stopping
+    v = run_until(sim, lambda: not sim.drives.stopping)
+    assert np.abs(v[-1]).max() < 0.3 and sim.drives.brake_engaged
+    assert not sim.enable()[0] and sim.reset()[0]
+
+
+def test_the_brake_holds_up_to_its_torque_and_slips_above_it():
+    hold = DeltaSim(P.with_payload(5.0), "full", DriveConfig(brake_torque=30.0))
+    slip = DeltaSim(P.with_payload(5.0), "full", DriveConfig(brake_torque=0.5))
+    q0 = hold.joint_state_true()[0]
+    for sim in (hold, slip):
+        for _ in range(1000):
+            sim.step()
+    assert hold.drives.brake_engaged and slip.drives.brake_engaged
+    assert np.abs(hold.joint_state_true()[0] - q0).max() < 1e-4
+    assert np.abs(slip.joint_state_true()[0] - q0).max() > 0.01        # gravity beats a 0.5 N m brake
+
+
+def test_a_brake_engaged_at_speed_stops_the_arm_over_a_distance_not_at_once():
+    # drives too weak to brake (1 N m): the quick stop's settle runs out and the brakes stop the arm
+    sim = DeltaSim(P, "full", DriveConfig(command_timeout=1.0))
+    spin_up(sim, (40.0, -40.0, 40.0), 10.0)
+    sim.drives.cfg = DriveConfig(torque_limit=1.0, command_timeout=1.0).for_robot(P)
+    sim.disable()
+    run_until(sim, lambda: sim.drives.brake_engaged)
+    q0, v0 = sim.joint_state_true()
+    assert np.abs(v0).max() > 2.0
+    v = run_until(sim, lambda: np.abs(sim.joint_state_true()[1]).max() < 1e-3)
+    decel = np.abs(np.diff(np.vstack([v0, v]), axis=0)).max() / sim.period
+    assert np.abs(sim.joint_state_true()[0] - q0).max() > 1e-3          # it slid
+    assert decel < 2.0 * 30.0 / LIGHTEST                                 # finite torque, not a lock

@@ -49,6 +49,7 @@ class DriveState(StrEnum):
     UNKNOWN = "unknown"
     DISABLED = "disabled"
     ENABLED = "enabled"
+    STOPPING = "stopping"          # a quick stop of their own, then disabled
     FAULT = "fault"
 
 

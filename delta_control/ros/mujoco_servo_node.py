@@ -63,6 +63,7 @@ class ServoSettings:
     diagnostics_period: float   # s
     republish_period: float     # s (wall), lockstep
     pace_to_commands: int       # periods
+    pace_timeout: float         # s (wall)
     max_catchup: int            # periods
     command_latch_us: float
     command_owner: str
@@ -97,7 +98,7 @@ def servo_settings_from(P, v: dict):
         mode=v["mode"], rate=rate, period=period, platform_decimation=max(1, rate // v["platform_rate"]),
         publish_clock=v["publish_clock"], clock_decimation=max(1, rate // v["clock_rate"]),
         diagnostics_period=1.0 / v["diagnostics_rate"], republish_period=v["lockstep.republish_period"],
-        pace_to_commands=v["pace_to_commands"], max_catchup=v["max_catchup"],
+        pace_to_commands=v["pace_to_commands"], pace_timeout=v["pace_timeout"], max_catchup=v["max_catchup"],
         command_latch_us=v["command_latch_us"], command_owner=v["command_owner"])
     return drive, cfg, opts
 
@@ -113,7 +114,8 @@ def drive_config_from(P, v: dict):
         return DriveConfig(gear_ratio=P.gear_ratio,
                            **{k: v[f"drive.{k}"] for k in ("torque_limit", "current_lag", "transport_delay",
                                                             "encoder_counts", "velocity_filter", "viscous",
-                                                            "coulomb", "command_timeout", "fault_action")})
+                                                            "coulomb", "command_timeout", "fault_action",
+                                                            "overspeed", "brake_torque", "quick_stop_deceleration")})
     except ValueError as e:
         raise ParameterError(str(e)) from None
 
@@ -365,7 +367,7 @@ class ServoNode(LoopNode):
     def _publish_drive_state(self) -> None:
         """Latched drive state, published on every change (loop thread)."""
         dr = self.sim.drives
-        key = (dr.state, dr.fault_reason, dr.brake_engaged, self.owner)
+        key = (dr.state, dr.fault_reason, dr.brake_engaged, dr.stopping, self.owner)
         if key == self._drive_key:
             return
         if dr.state == "fault" and (self._drive_key is None or self._drive_key[:2] != key[:2]):
@@ -377,6 +379,7 @@ class ServoNode(LoopNode):
         st.name, st.hardware_id = "delta_control: servo drives", "mujoco_servo"
         st.message = f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else "")
         vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
+                "quick_stop": str(dr.stopping),
                 "owner_node": self.owner_name, "owner_gid": self.owner.hex() if self.owner else "",
                 "feedback_gid": self._fb_gid_hex,
                 "sim_time_s": f"{self.sim.t:.6f}"}
@@ -390,6 +393,8 @@ class ServoNode(LoopNode):
         except Exception as e:                 # undecodable bytes: rejected like any bad command
             values = f"undecodable message ({type(e).__name__})"
         self._waited_since_cmd = 0
+        if self.sim.drives.stopping:           # the drives stop on their own: nothing to apply
+            return
         ok = self.sim.command(values)
         self.commands += 1
         self.last_cmd_step = self.sim.steps
@@ -469,13 +474,13 @@ class ServoNode(LoopNode):
             # running on the held command; counted, and the same state is repeated
             self._t0_ns += self._period_ns
             self.waited_periods += 1
-            # the watchdog counts waited periods too: pacing never disables it
+            # a wall-time watchdog while paced: pacing never disables the drives' watchdog
             self._waited_since_cmd += 1
-            timeout = self.sim.drives.cfg.command_timeout
-            waited = (self.sim.steps - self.last_cmd_step + self._waited_since_cmd) * self.cfg.period
+            timeout = self.cfg.pace_timeout
+            waited = self._waited_since_cmd * self.cfg.period
             if waited > timeout + 1e-12:
-                self.sim.trip(f"command timeout: no valid command for {1e3 * waited:.1f} ms "
-                              f"(limit {1e3 * timeout:.1f} ms, counted while paced)")
+                self.sim.trip(f"command timeout: no valid command for {1e3 * waited:.1f} ms of wall time "
+                              f"(pace_timeout {1e3 * timeout:.1f} ms, counted while paced)")
                 self.fault_wall_time = time.time()
             self._publish_drive_state()
             return
@@ -497,6 +502,12 @@ class ServoNode(LoopNode):
             msg = self._take_command()
             if msg is not None and self._fb_sent and self.cmd_sub.source_timestamp_ns < self._fb_sent[-1][1]:
                 self.stale_commands += 1        # sent before the newest state: it answers an older one
+                continue
+            if msg is None and sim.drives.stopping:
+                # a quick stop is the drives' own motion: it runs without commands
+                self._publish(sim.step(), stamp_sim=True)
+                self._publish_drive_state()
+                last_pub = time.monotonic()
                 continue
             if msg is None:
                 now = time.monotonic()
@@ -570,10 +581,13 @@ class ServoNode(LoopNode):
         return f"drives disabled, brakes on ({r[1]})"
 
     def prepare_exit(self) -> None:
-        """Every exit path: the drives off, brakes on."""
+        """Every exit path: the drives off, brakes on - after their quick stop (bounded)."""
         self.active = False
         if self.alive():
             self._run_op(self._disable, timeout=0.5)
+            t_end = time.monotonic() + 1.0
+            while self.sim.drives.stopping and self.alive() and time.monotonic() < t_end:
+                time.sleep(0.002)
 
     def side_nodes(self):
         return (self.rt_node,)

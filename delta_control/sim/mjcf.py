@@ -109,7 +109,8 @@ def build_mjcf(params: DeltaParams, variant: str = "full", settings: SimSettings
         jn = P.joint_names[i]
         inner = [f'<joint name="{jn}" type="hinge" axis="0 -1 0" ref="{th_home[i]:.17g}" '
                  f'armature="{P.gear_ratio ** 2 * P.motor_inertia:.17g}" limited="true" '
-                 f'range="{P.theta_min:.17g} {P.theta_max:.17g}" solreflimit="{_f(s.eq_solref)}"/>',
+                 f'range="{P.theta_min:.17g} {P.theta_max:.17g}" solreflimit="{_f(s.eq_solref)}" '
+                 f'frictionloss="0" solreffriction="{_f(s.eq_solref)}" solimpfriction="{_f(s.eq_solimp)}"/>',
                  f'<inertial pos="{P.l1c:.17g} 0 0" mass="{P.m1:.17g}" diaginertia="{small} {I_cm:.17g} {I_cm:.17g}"/>',
                  f'<geom type="capsule" fromto="0 0 0 {P.l1:.17g} 0 0" size="0.012" rgba="0.8 0.4 0.1 1"/>',
                  f'<site name="elbow_{n}" pos="{P.l1:.17g} 0 0" size="0.006"/>']
@@ -133,8 +134,6 @@ def build_mjcf(params: DeltaParams, variant: str = "full", settings: SimSettings
         arms.append(f'<body name="arm_{n}" pos="{_f(P.a * e)}" quat="{_f(_quat_from_matrix(Rb))}">'
                     + "".join(inner) + "</body>")
         actuators.append(f'<motor name="motor_{n}" joint="{jn}" gear="1"/>')
-        # holding brake: locks the joint where it is when activated at run time (servo_sim)
-        equalities.append(f'<joint name="brake_{n}" joint1="{jn}" polycoef="0 0 0 0 0" active="false" {eq}/>')
         if variant == "simplified":
             sites_tendons.append(f'<spatial name="rod_{n}" width="0.004"><site site="elbow_{n}"/>'
                                  f'<site site="platform_{n}"/></spatial>')
@@ -195,7 +194,6 @@ class MjDelta:
             th_home = kin.inverse_kinematics_legs(params, p_home[None]).theta1[0]
             self._rod = [_rod_frame(params, i, th_home[i], p_home) for i in range(3)]
         self.loop_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"loop_{i}") for i in (1, 2, 3)])
-        self.brake_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"brake_{i}") for i in (1, 2, 3)])
         self.payload_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")
         self.tcp_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         mujoco.mj_forward(m, self.data)

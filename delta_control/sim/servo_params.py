@@ -23,9 +23,11 @@ SERVO_PARAMS: tuple[Param, ...] = (
     Param("command_owner", "/controller", "fully qualified name of the node whose effort commands the drives take"),
     Param("command_latch_us", 60.0, "realtime: wait up to this long into the period for the answer to the last "
           "feedback before stepping", "us", 0.0, 180.0),
-    Param("pace_to_commands", 0, "realtime: pause the sim while the newest command is older than this many "
-          "periods (0 = off: drives hold it, like hardware; the waited periods count for the watchdog)", "periods",
-          0, 1000, integer=True),
+    Param("pace_to_commands", 6, "realtime: pause the sim while the newest command is older than this many "
+          "periods, so that a starved controller never leaves the arm on a held torque (0 = off: the drives hold it "
+          "up to drive.command_timeout, like hardware)", "periods", 0, 1000, integer=True),
+    Param("pace_timeout", 0.25, "realtime, paced: wall time the sim waits for a command before the drives fault "
+          "(command timeout: the controller is gone)", "s", 0.001, 10.0),
     Param("max_catchup", 1, "realtime: most periods run in one tick after a host stall (1 = never catch up; a "
           "longer stall is dropped from sim time)", "periods", 1, 10000, integer=True),
     Param("lockstep.republish_period", 0.1, "lockstep: repeat the state while no command comes (wall time)", "s",
@@ -39,10 +41,17 @@ SERVO_PARAMS: tuple[Param, ...] = (
     Param("drive.velocity_filter", 0.0001, "time constant of the drive's velocity estimate", "s", 0.0),
     Param("drive.viscous", 0.0, "joint-side viscous friction", "N m s/rad", 0.0, live=True),
     Param("drive.coulomb", 0.0, "joint-side Coulomb friction", "N m", 0.0, live=True),
-    Param("drive.command_timeout", 0.250, "sim time without a valid command from the owner -> FAULT, brakes "
-          "(10 min soak: no spurious fault)", "s", 0.0, live=True),
-    Param("drive.fault_action", "brake", "brake: engage the holding brake; coast: torque off only",
+    Param("drive.command_timeout", 0.005, "sim time the drives run on a held command without a new valid one from "
+          "the owner -> FAULT, quick stop (60 N m held this long on the lightest joint inertia, 0.022 kg m^2: "
+          "13.6 rad/s, 34 mrad)", "s", 0.0002, 0.25, live=True),
+    Param("drive.fault_action", "brake", "brake: quick stop, then the holding brakes; coast: torque off at once",
           choices=("brake", "coast"), live=True),
+    Param("drive.overspeed", 60.0, "joint speed -> FAULT, quick stop (above the trajectories' robot.max_velocity)",
+          "rad/s", 1.0, 1000.0, live=True),
+    Param("drive.brake_torque", 30.0, "joint-side holding torque of each motor brake (1.2 N m motor side x gear 25); "
+          "it slips above it", "N m", 0.1, 1000.0, live=True),
+    Param("drive.quick_stop_deceleration", None, "the drives' quick-stop ramp (torque-limited)", "rad/s^2", 1.0,
+          from_robot="max_acceleration", live=True),
     Param("loop.spin_margin_us", 150.0, "spun before each deadline at normal priority (sleeps wake late)", "us",
           0.0, 190.0),
     Param("loop.fifo_spin_margin_us", 20.0, "the same when loop.thread_priority was granted (it wakes on time; "

@@ -3,8 +3,17 @@
 :class:`ServoDrives` models three joint-side servo amplifiers the way a controller sees them:
 torque commands in N m, a drive torque limit, a first-order current-loop lag and an optional
 transport delay, an encoder (counts per motor revolution through the gear) with the drive's own
-filtered velocity estimate, a holding brake, a command watchdog and the states
-DISABLED -> ENABLED -> FAULT (latched until :meth:`reset`).
+filtered velocity estimate, a holding brake of finite torque, a command watchdog, an overspeed
+limit and the states DISABLED -> ENABLED -> (STOPPING ->) DISABLED, and FAULT (latched until
+:meth:`reset`).
+
+Every stop the drives make on their own is a **quick stop** (CiA 402's quick-stop ramp, IEC
+60204-1 stop category 1): a disable request, a command timeout and an overspeed all keep the
+torque on under the drives' own velocity loop, which ramps each joint's speed to zero at
+``quick_stop_deceleration``; at rest the holding brakes engage and the torque goes off.  Only
+``fault_action: coast`` cuts the torque at once.  The brake holds up to ``brake_torque`` and
+slips above it (dry friction), so a brake engaged at speed stops the arm over a distance, as a
+real one does.
 
 :class:`DeltaSim` wires the drives to the MuJoCo closed chain and advances one servo period
 per :meth:`step` (several physics substeps if the MuJoCo timestep is shorter).  Everything is
@@ -23,7 +32,15 @@ from .mjcf import MjDelta, SimSettings
 from ..model.params import DeltaParams
 from .servo_params import DEFAULTS as D
 
-DISABLED, ENABLED, FAULT = "disabled", "enabled", "fault"
+DISABLED, ENABLED, STOPPING, FAULT = "disabled", "enabled", "stopping", "fault"
+
+# the drives' own velocity loop during a quick stop (joint side): 10 N m per rad/s is ~450 rad/s of
+# bandwidth on the lightest joint inertia (0.022 kg m^2), well inside the 5 kHz period and the
+# 0.25 ms current loop; it saturates at the torque limit, so the ramp is followed as far as the
+# drive can brake
+QUICK_STOP_GAIN = 10.0        # N m s/rad
+REST_SPEED = 0.2              # rad/s: after its ramp a quick stop engages the brakes below this ...
+QUICK_STOP_SETTLE = 0.02      # s: ... or this long after the ramp's end, whichever comes first
 
 
 @dataclass(frozen=True)
@@ -40,17 +57,22 @@ class DriveConfig:
     viscous: float = D["drive.viscous"]               # N m s/rad, joint-side viscous friction
     coulomb: float = D["drive.coulomb"]               # N m, joint-side Coulomb friction (smoothed over 1e-3 rad/s)
     command_timeout: float = D["drive.command_timeout"]  # s of sim time without a valid command -> FAULT
-    fault_action: str = D["drive.fault_action"]       # "brake" (engage the holding brake) or "coast" (torque off only)
+    fault_action: str = D["drive.fault_action"]       # "brake" (quick stop, then the brake) or "coast" (torque off)
+    overspeed: float = D["drive.overspeed"]           # rad/s, joint speed -> FAULT (quick stop)
+    brake_torque: float = D["drive.brake_torque"]     # N m, joint-side holding torque of each brake (slips above)
+    quick_stop_deceleration: float | None = None      # rad/s^2, the quick-stop ramp; None = robot.max_acceleration
 
     def for_robot(self, params: DeltaParams) -> "DriveConfig":
         """The robot's values where this config leaves them open (None)."""
         from dataclasses import replace
         return replace(self, torque_limit=params.drive_torque_limit if self.torque_limit is None else self.torque_limit,
-                       gear_ratio=params.gear_ratio if self.gear_ratio is None else self.gear_ratio)
+                       gear_ratio=params.gear_ratio if self.gear_ratio is None else self.gear_ratio,
+                       quick_stop_deceleration=(params.max_acceleration if self.quick_stop_deceleration is None
+                                                else self.quick_stop_deceleration))
 
     def __post_init__(self):
-        for k in ("torque_limit", "gear_ratio"):
-            if getattr(self, k) is not None and not getattr(self, k) > 0:
+        for k in ("torque_limit", "gear_ratio", "quick_stop_deceleration", "overspeed", "brake_torque"):
+            if getattr(self, k) is not None and not (math.isfinite(getattr(self, k)) and getattr(self, k) > 0):
                 raise ValueError(f"drive.{k}: must be > 0, got {getattr(self, k)}")
         for k in ("current_lag", "transport_delay", "velocity_filter", "viscous", "coulomb", "command_timeout"):
             v = getattr(self, k)
@@ -92,10 +114,13 @@ class ServoDrives:
         self._beta = 1.0 - math.exp(-period / cfg.velocity_filter) if cfg.velocity_filter > 0 else 1.0
         self._enc_prev = None
         self._vel = [0.0, 0.0, 0.0]
+        self._qs = None                    # a quick stop under way: (t0, speeds at t0, ramp time)
+        self.quick_stops = 0
 
     # ------------------------------------------------------------ commands and states
     def command(self, tau, now: float) -> bool:
-        """Offer a joint torque command (3 values, N m).  Invalid ones are rejected, not applied."""
+        """Offer a joint torque command (3 values, N m).  Invalid ones are rejected, not applied;
+        during a quick stop none is applied (the drives stop on their own)."""
         try:
             vals = tuple(float(x) for x in tau)
         except (TypeError, ValueError):
@@ -104,6 +129,8 @@ class ServoDrives:
             return self._reject(f"expected 3 joint torques, got {len(vals)}")
         if not all(math.isfinite(v) for v in vals):
             return self._reject(f"non-finite value in {vals}")
+        if self._qs is not None:
+            return self._reject("quick stop in progress: commands are not applied")
         self._cmd = vals
         self._last_cmd_t = now
         self.awaiting_command = False
@@ -115,9 +142,16 @@ class ServoDrives:
         self.last_reject = why
         return False
 
+    @property
+    def stopping(self) -> bool:
+        """A quick stop is under way (torque on under the drives' own velocity loop)."""
+        return self._qs is not None
+
     def enable(self, now: float) -> tuple[bool, str]:
         if self.state == FAULT:
             return False, f"drives faulted ({self.fault_reason}): reset first"
+        if self._qs is not None:
+            return False, "quick stop in progress: enable when it has ended"
         if self.state == ENABLED:
             return True, "already enabled"
         self.state = ENABLED
@@ -128,9 +162,16 @@ class ServoDrives:
         self.awaiting_command = True
         return True, "enabled: brakes release with the first command"
 
-    def disable(self) -> tuple[bool, str]:
+    def disable(self, now: float = math.nan) -> tuple[bool, str]:
+        """Torque off: with a quick stop first if the torque is on (then the brakes, then off)."""
         if self.state == FAULT:
-            return True, "faulted: torque already off"
+            return True, "faulted: " + ("quick stop in progress" if self._qs is not None else "torque already off")
+        if self.state == STOPPING:
+            return True, "quick stop in progress: torque off and brakes when at rest"
+        if self.state == ENABLED and not self.awaiting_command:
+            self.state = STOPPING
+            self._start_quick_stop(now)
+            return True, "quick stop: the joints ramp to rest, then the brakes engage and the torque goes off"
         self.state = DISABLED
         self._applied = [0.0, 0.0, 0.0]
         return True, "disabled: torque off, brakes engaged"
@@ -138,25 +179,73 @@ class ServoDrives:
     def reset(self) -> tuple[bool, str]:
         if self.state != FAULT:
             return True, f"no fault to reset (state {self.state})"
+        if self._qs is not None:
+            return False, "quick stop in progress: reset when it has ended"
         self.state, self.fault_reason = DISABLED, ""
         return True, "fault cleared: drives disabled, brakes engaged"
 
     def trip(self, reason: str, now: float = math.nan) -> None:
-        if self.state != FAULT:
-            self.state, self.fault_reason, self.fault_time = FAULT, reason, now
-        self._applied = [0.0, 0.0, 0.0]
+        """Latch a fault.  Its reaction: a quick stop if the torque was on and fault_action is
+        brake (the brakes engage at rest), else torque off at once."""
+        if self.state == FAULT:
+            return
+        torque_on = self._qs is not None or (self.state == ENABLED and not self.awaiting_command)
+        self.state, self.fault_reason, self.fault_time = FAULT, reason, now
+        if torque_on and self.cfg.fault_action == "brake":
+            if self._qs is None:
+                self._start_quick_stop(now)
+        else:
+            self._qs = None
+            self._applied = [0.0, 0.0, 0.0]
+
+    def _start_quick_stop(self, now: float) -> None:
+        v0 = tuple(self._vel)
+        ramp = max(abs(v) for v in v0) / self.cfg.quick_stop_deceleration
+        self._qs = (now, v0, ramp)
+        self.quick_stops += 1
+
+    def _quick_stop_torque(self, now: float):
+        """The drives' velocity loop on a speed ramp to zero; at rest: brakes on, torque off."""
+        t0, v0, ramp = self._qs
+        el = now - t0 if math.isfinite(t0) else 0.0
+        if not math.isfinite(t0):
+            self._qs = (now, v0, ramp)
+        vel = self._vel
+        if el >= ramp and (max(abs(v) for v in vel) < REST_SPEED or el >= ramp + QUICK_STOP_SETTLE):
+            self._qs = None
+            if self.state == STOPPING:
+                self.state = DISABLED
+            self._applied = [0.0, 0.0, 0.0]
+            return (0.0, 0.0, 0.0)
+        a, lim, ap, al = self.cfg.quick_stop_deceleration, self.cfg.torque_limit, self._applied, self._alpha
+        for j in range(3):
+            vr = math.copysign(max(0.0, abs(v0[j]) - a * el), v0[j])
+            c = max(-lim, min(lim, QUICK_STOP_GAIN * (vr - vel[j])))
+            ap[j] += al * (c - ap[j])
+        return tuple(ap)
 
     @property
     def brake_engaged(self) -> bool:
+        if self._qs is not None:
+            return False
         return (self.state == DISABLED or (self.state == FAULT and self.cfg.fault_action == "brake")
                 or (self.state == ENABLED and self.awaiting_command))
 
     # ------------------------------------------------------------ one servo period
     def torque(self, now: float):
         """Joint torques (N m) to apply during the next period; runs the watchdog."""
-        if self.state == ENABLED and now - self._last_cmd_t > self.cfg.command_timeout + 1e-12:
-            self.trip(f"command timeout: no valid command for {1e3 * (now - self._last_cmd_t):.1f} ms "
-                      f"(limit {1e3 * self.cfg.command_timeout:.1f} ms)", now)
+        if self.state == ENABLED:
+            if now - self._last_cmd_t > self.cfg.command_timeout + 1e-12:
+                self.trip(f"command timeout: no valid command for {1e3 * (now - self._last_cmd_t):.1f} ms "
+                          f"(limit {1e3 * self.cfg.command_timeout:.1f} ms)", now)
+            else:
+                vmax = max(abs(v) for v in self._vel)
+                if vmax > self.cfg.overspeed:
+                    j = max(range(3), key=lambda i: abs(self._vel[i]))
+                    self.trip(f"overspeed: joint {j + 1} at {self._vel[j]:.1f} rad/s (limit "
+                              f"{self.cfg.overspeed:g} rad/s)", now)
+        if self._qs is not None:
+            return self._quick_stop_torque(now)
         if self.state != ENABLED:
             if self._delay is not None:
                 self._delay.extend([(0.0, 0.0, 0.0)] * len(self._delay))
@@ -220,7 +309,6 @@ class DeltaSim:
         self.mj.set_payload(params.payload)
         self.drives = ServoDrives(drive.for_robot(params), period)
         m = self.model
-        self._brakes = list(self.mj.brake_eq)
         self._brake_on = None
         self.t = 0.0
         self.steps = 0
@@ -233,17 +321,16 @@ class DeltaSim:
         self._last_tau = (0.0, 0.0, 0.0)
         self._sample_encoder()
 
-    # ------------------------------------------------------------ brakes: joint equalities toggled at run time
+    # ------------------------------------------------------------ brakes: dry friction of finite torque
     def _engage_brakes(self, on: bool) -> None:
-        if on == self._brake_on:
+        """A holding brake is MuJoCo's joint friction loss (a dry-friction constraint): it holds
+        the joint at rest against up to brake_torque (creep < 1e-6 rad/s with the stiff
+        solreffriction of the MJCF) and slips above it, braking at brake_torque."""
+        torque = self.drives.cfg.brake_torque if on else 0.0
+        if (on, torque) == self._brake_on:
             return
-        m, d = self.model, self.data
-        for k, e in enumerate(self._brakes):
-            if on:   # lock the joint where it is: q - qpos0 = eq_data[0]
-                j = self.mj.arm_q[k]
-                m.eq_data[e][0] = d.qpos[j] - m.qpos0[j]
-            d.eq_active[e] = 1 if on else 0
-        self._brake_on = on
+        self.model.dof_frictionloss[self.mj.arm_v] = torque
+        self._brake_on = (on, torque)
 
     # ------------------------------------------------------------ interface
     def command(self, tau) -> bool:
@@ -257,7 +344,7 @@ class DeltaSim:
         return ok, msg
 
     def disable(self):
-        r = self.drives.disable()
+        r = self.drives.disable(self.t)
         self._engage_brakes(self.drives.brake_engaged)
         return r
 
