@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from delta_control.control.core import FAULT, HOLD, IDLE, TRACKING, ControllerConfig, ControllerCore
+from delta_control.control.supervision import SupervisionLimits
 from delta_control.sim.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.control.pid import JointPID, PidGains
@@ -387,9 +388,16 @@ def test_a_robot_that_cannot_follow_is_aborted_to_a_stop_on_its_path():
     assert end[0] - start[0] < 0.1                                           # stopped early, not at its end
     qd = np.diff(L["q"][i0:], axis=0) / sim.period
     assert np.abs(qd).max() < 12.0          # rad/s; running on to the end it reached 21 (a 7 m/s line: 35)
-    # with the constraint off (0) the same robot runs on to the end
+    # with the constraints off (0) the supervision's following-error window stops it: a controlled stop, then FAULT
     sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0), joint_trajectory_tolerance=(0.0,) * 3,
                           cartesian_trajectory_tolerance=0.0)
+    _run_line(sim, core, run, tr)
+    assert core.aborted == 0 and core.state == FAULT and "following error" in core.reason, core.reason
+    assert "stopped in" in core.reason and sim.drives.state == "disabled"
+    # and with the supervision off too, the same robot runs on to the end
+    sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0), joint_trajectory_tolerance=(0.0,) * 3,
+                          cartesian_trajectory_tolerance=0.0, supervision=SupervisionLimits(following_error=(0.0,) * 3,
+                                                                                            cartesian_following_error=0.0))
     _run_line(sim, core, run, tr)
     assert core.aborted == 0 and "trajectory finished" in core.reason
 

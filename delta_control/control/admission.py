@@ -31,11 +31,12 @@ class ControllerState(StrEnum):
     STARTING = "STARTING"     # hold torque commanded, waiting for the drives to report enabled
     HOLD = "HOLD"             # holding the reference's last point
     TRACKING = "TRACKING"     # following a trajectory or goal
-    FAULT = "FAULT"           # latched until ~/reset; drives commanded off
+    STOPPING = "STOPPING"     # a controlled stop (category 1): to rest, then the drives off; then IDLE or FAULT
+    FAULT = "FAULT"           # latched until activate resets it; drives commanded off
 
 
-IDLE, STARTING, HOLD, TRACKING, FAULT = ControllerState
-COMMANDING = (STARTING, HOLD, TRACKING)
+IDLE, STARTING, HOLD, TRACKING, STOPPING, FAULT = ControllerState
+COMMANDING = (STARTING, HOLD, TRACKING, STOPPING)
 
 
 
@@ -94,7 +95,7 @@ class Admission:
 
     def reference_state(self, snap: ReferenceSnapshot, now: float):
         """Desired Cartesian (p, v, a) at controller time `now` (m, m/s, m/s^2), from the snapshot."""
-        if snap.state == TRACKING and snap.ref is not None:
+        if snap.state in (TRACKING, STOPPING) and snap.ref is not None:
             k = min(max(int(round((now - snap.ref_t0) * self.cfg.update_rate)), 0), snap.ref.n - 1)
             if snap.ref.p is not None:
                 return snap.ref.p[k].copy(), snap.ref.pd[k].copy(), snap.ref.pdd[k].copy()

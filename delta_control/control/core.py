@@ -5,8 +5,10 @@ Modes (same PID gains in all three):
   ``pid_ff``           tau = u_pid + tau_ff(p_d, p_dot_d, p_ddot_d)  (the paper: Eqs 4-21 at 1 kHz)
   ``computed_torque``  tau = M(q) (q_ddot_d + M0^-1 u_pid) + h(q, q_dot), M and h on the measured
                        state at 1 kHz, u_pid at 5 kHz; M0 = M at home makes the gains comparable.
-States: IDLE (not commanding; drives disabled), HOLD (PID on a frozen position plus gravity
-feedforward - never a silent zero torque), TRACKING, FAULT (latched; commands stop until reset).
+States: IDLE (not commanding; drives disabled), STARTING, HOLD (PID on a frozen position plus
+gravity feedforward - never a silent zero torque), TRACKING, STOPPING (a controlled stop: to rest,
+then the drives off), FAULT (latched; commands stop until reset).  What the arm does is
+supervised in every commanding state (supervision.py).
 
 Trajectories are validated in full before anything moves (finite, increasing times, workspace
 and singularity margins, joint speed/acceleration limits, predicted torque from one batch
@@ -27,10 +29,12 @@ from ..model.kinematics import REASONS, WorkspaceError
 from ..model.robot import DeltaRobot
 from .controller_params import DEFAULTS as D
 from .controller_params import MODES, gain_defaults
-from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, Admission,  # noqa: F401
+from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, Admission,  # noqa: F401
                         ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected, TrajectoryResult)
 from .path_stop import stop_on_path
 from .pid import JointPID, PidGains
+from .supervision import (DRIVES_OFF_WAIT, REST_SPEED, STOP_DECELERATION_SHARE, STOP_SETTLE, STOP_WINDOW_FACTOR,
+                          SupervisionLimits, ramp_to_rest)
 from .trajectory import SampledTrajectory, hermite_sample, ruckig_move
 
 
@@ -67,7 +71,8 @@ class DriveReport:
         return self.state == DriveState.ENABLED and self.owned
 
     def describe(self) -> str:
-        s = f"drives {self.state.value}"
+        s = ("drives disabled, their quick stop under way" if self.state == DriveState.STOPPING
+             else f"drives {self.state.value}")
         if self.reason:
             s += f" ({self.reason})"
         if self.state == DriveState.ENABLED and not self.owned:
@@ -109,6 +114,7 @@ class ControllerConfig:
     max_joint_velocity: tuple | None = None       # rad/s
     max_joint_acceleration: tuple | None = None   # rad/s^2
     max_joint_effort: tuple | None = None         # N m
+    supervision: SupervisionLimits = SupervisionLimits()   # what the arm may do in every commanding state
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -208,6 +214,17 @@ class ControllerCore:
         self.goals_reached = 0
         self.goals_missed = 0
         self.result: TrajectoryResult | None = None     # the last trajectory's, None while one runs
+        # supervision and controlled stops
+        self.wants_drives_off = False       # the shell asks the drives for torque off + brakes while this is set
+        self._last_cmd_t = 0.0              # controller time of the newest command (its feedback's stamp)
+        self._sup_slot = -1                 # the 1 kHz slot of the last Cartesian following-error check
+        self.hold_p = None                  # m, FK of the held position (None: FK has no solution there)
+        self._stop_then: ControllerState | None = None
+        self._stop_why = ""
+        self._stop_t0 = 0.0
+        self._stop_deadline = 0.0
+        self._settle_end = None             # STOPPING at rest: the settle's end (None while the ramp runs)
+        self.stops = 0                      # controlled stops made
 
     # ------------------------------------------------------------ states
     # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
@@ -243,6 +260,8 @@ class ControllerCore:
             return False, f"{d.describe()}: another controller owns the drives"
         self._new_epoch()
         self.hold_at(q, v, now)
+        self.wants_drives_off = False
+        self._last_cmd_t = now
         self._hold_reason = ("fault reset: holding the measured position" if after_reset
                              else "enabled: holding the measured position")
         self.state, self._starting_since = STARTING, now
@@ -268,15 +287,99 @@ class ControllerCore:
         self._event(self.reason)
 
     def disable(self) -> tuple[bool, str]:
+        """IDLE now (use request_stop while the arm may move: this one does not stop it)."""
         self._new_epoch()
         self.state, self.reason = IDLE, "disabled by request"
+        self.wants_drives_off = True
         self._event(self.reason)
         return True, self.reason
 
+    # ------------------------------------------------------------ controlled stops (category 1)
+    def request_stop(self, now: float, q, v, why: str, then: ControllerState = IDLE) -> tuple[bool, str]:
+        """Bring the arm to rest under control, then the drives off, then `then` (IDLE for a
+        deactivate or an exit, FAULT for a fault): a running trajectory stops on its path, a
+        held arm ramps its measured speed to zero.  Returns (ok, message)."""
+        st = self.state
+        if st in (IDLE, FAULT):
+            return True, f"not commanding ({st})"
+        if st == STARTING:                   # nothing moves yet: the brakes are still on
+            self._new_epoch()
+            self.state, self.reason = (then, why)
+            self.wants_drives_off = True
+            self._event(f"{then}: {why}")
+            return True, self.reason
+        if st == STOPPING:
+            if then == FAULT and self._stop_then != FAULT:
+                self._stop_then, self._stop_why = FAULT, why
+            return True, f"already stopping ({self.reason})"
+        self.stops += 1
+        self._stop_then, self._stop_why, self._stop_t0 = then, why, now
+        self._settle_end = None
+        self.wants_drives_off = False
+        ref = self.ref
+        if st == TRACKING and ref is not None:
+            if not ref.stop_reason:          # on its path; an aborted one is already stopping on it
+                k = min(max(int(round((now - ref.t0) * self.cfg.update_rate)), 0), ref.n - 1)
+                self._abort(k, now, why, count=False)
+            self._goal = None
+        else:
+            self._ramp_stop(now, q, v, why)
+        self.state = STOPPING
+        ref = self.ref
+        dur = 0.0 if ref is None else (ref.n - 1) * self.cfg.dt
+        self._stop_deadline = now + dur + STOP_SETTLE + DRIVES_OFF_WAIT
+        self.reason = (f"{why}: controlled stop, at rest in {dur:.3f} s, then the drives off"
+                       + (" (FAULT)" if then == FAULT else ""))
+        self._event(f"{STOPPING}: {self.reason}")
+        return True, self.reason
+
+    def _ramp_stop(self, now: float, q, v, why: str) -> None:
+        """Every joint from its measured state to rest on a ramp (re-seeded: no jump)."""
+        a = STOP_DECELERATION_SHARE * self.admission.joint_acceleration_limits()
+        Q, QD, QDD = ramp_to_rest(q, v, a, self.cfg.update_rate)
+        self._new_epoch_keep_stop()
+        self.ref = Reference(now, Q, QD, QDD, label="controlled stop", after_tracking=True, epoch=self.epoch,
+                             stop_reason=why)
+        self._ff_k = self._ff_next_k = -10 ** 9
+
+    def _new_epoch_keep_stop(self) -> None:
+        self.epoch += 1                      # targets validated before the stop are dropped
+        self._retreat = None
+        self._goal = None
+
+    def _fault_stop(self, now: float, q, v, why: str) -> None:
+        """A supervision violation with trustworthy feedback: controlled stop, then FAULT."""
+        self.ref = None                      # the arm is off its reference: ramp from where it is
+        self.state = HOLD
+        self.request_stop(now, q, v, why, FAULT)
+        self._event(f"FAULT pending: {why}")
+
+    def _stop_at_rest(self, q_end, now: float) -> None:
+        """The stop's reference has ended: hold there until at rest, then ask for the drives off."""
+        self._hold_still(q_end)
+        self.state = STOPPING
+        self._settle_end = now + STOP_SETTLE
+
+    def _end_stop(self, now: float, what: str, cut: bool = False) -> None:
+        """The stop is over (the drives are off) or cut: IDLE or FAULT, as requested."""
+        then = self._stop_then or FAULT
+        if cut or self.drives.state == DriveState.FAULT:
+            then = FAULT
+        dur = now - self._stop_t0
+        self._new_epoch()
+        self.wants_drives_off = True
+        tail = f"torque cut after {dur:.3f} s: {what}" if cut else f"stopped in {dur:.3f} s, {what}"
+        self.state, self.reason = then, f"{self._stop_why}; {tail}"
+        self._event(f"{then}: {self.reason}")
+
     def fault(self, reason: str) -> None:
+        """Category 0: commands stop now and the drives are asked off (their quick stop acts).
+        For lost or untrusted feedback and faults of the drives; a violation whose feedback is
+        still good stops under control first (_fault_stop)."""
         if self.state != FAULT:
             self._new_epoch()
             self.state, self.reason = FAULT, reason
+            self.wants_drives_off = True
             self._event(f"FAULT: {reason}")
 
     def clear_fault(self) -> tuple[bool, str]:
@@ -300,8 +403,10 @@ class ControllerCore:
         """Freeze the reference at q (rad) with its gravity torque as feedforward."""
         self.hold_q = tuple(float(x) for x in q)
         zero = (0.0, 0.0, 0.0)
+        self.hold_p = None
         try:
-            self.hold_tau = self.fast.inverse_dynamics(self.fast.fk(*self.hold_q), zero, zero)[3]
+            self.hold_p = self.fast.fk(*self.hold_q)
+            self.hold_tau = self.fast.inverse_dynamics(self.hold_p, zero, zero)[3]
         except (WorkspaceError, ValueError, ZeroDivisionError):
             # a pose the Cartesian path cannot take (e.g. a singular one): gravity from h(q, 0)
             _, h, _ = self.fast.joint_space(self.hold_q, zero)
@@ -397,7 +502,7 @@ class ControllerCore:
     # trajectory's t = 0 will be played.
     def snapshot(self) -> ReferenceSnapshot:
         """The reference state admission needs, at this instant (call it on the loop thread)."""
-        ref = self.ref if self.state == TRACKING else None
+        ref = self.ref if self.state in (TRACKING, STOPPING) else None
         return ReferenceSnapshot(self.state, self.epoch, None if self.hold_q is None else tuple(self.hold_q),
                                  tuple(self.last_des), ref, ref.t0 if ref is not None else 0.0)
 
@@ -510,6 +615,30 @@ class ControllerCore:
                        f"(limit {1e3 * self.cfg.feedback_timeout:.1f} ms); commands stopped")
             return None
         c = self.cfg
+        if st == STOPPING:
+            if self.wants_drives_off and self.drives.state != DriveState.ENABLED:
+                self._end_stop(now, f"{self.drives.describe()}")
+                return None
+            if not self.drives.ready:
+                self._end_stop(now, f"{self.drives.describe()} during the stop", cut=True)
+                return None
+            if now > self._stop_deadline:
+                self._end_stop(now, f"the stop did not end within {self._stop_deadline - self._stop_t0:.3f} s",
+                               cut=True)
+                return None
+        why = self._supervise(now, q, v, st)
+        if why:
+            if st == STOPPING:
+                self._end_stop(now, f"{why} during the stop", cut=True)
+                return None
+            if st == STARTING:
+                self.fault(f"{why} before the drives were enabled")
+                return None
+            if not self.drives.ready:
+                self.fault(f"{self.drives.describe()} while the controller was {st}; commands stopped")
+                return None
+            self._fault_stop(now, q, v, why)
+            st = STOPPING
         if st == STARTING:
             if self.drives.ready:
                 self._confirmed(now)
@@ -520,8 +649,8 @@ class ControllerCore:
                 return None
             else:
                 self.pid.reset(v_meas=v)        # nothing moves yet: the integral stays empty
-                return self._hold_tick(q, v)
-        elif not self.drives.ready:
+                return self._hold_tick(q, v, now)
+        elif st != STOPPING and not self.drives.ready:
             self.fault(f"{self.drives.describe()} while the controller was {st}; commands stopped")
             return None
         slot = int(now * c.dynamics_rate + 1e-6)          # the 1 kHz slot, by time (sim time)
@@ -529,11 +658,14 @@ class ControllerCore:
         self.ticks += 1
         self.did_ff = False
         ref = self.ref
-        if st == TRACKING:
+        if st == TRACKING or (st == STOPPING and ref is not None):
             k = int(round((now - ref.t0) * c.update_rate))
             if k >= ref.n:
-                self._finished(ref, now)
-                return self._hold_tick(q, v)
+                if st == STOPPING:
+                    self._stop_at_rest(ref.q[-1], now)
+                else:
+                    self._finished(ref, now)
+                return self._hold_tick(q, v, now)
             k = max(k, 0)
             qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
             self.last_des = (qr, vr)
@@ -590,14 +722,60 @@ class ControllerCore:
                 tau = tuple(M[r][0] * acc[0] + M[r][1] * acc[1] + M[r][2] * acc[2] + h[r] for r in range(3))
             self.last_u = tuple(u)
         else:
+            if st == STOPPING and not self.wants_drives_off and (
+                    now >= self._settle_end or max(abs(v[0]), abs(v[1]), abs(v[2])) < REST_SPEED):
+                self.wants_drives_off = True          # at rest, holding: now the drives off
+                self.reason = f"{self._stop_why}: at rest after {now - self._stop_t0:.3f} s, drives off"
+                self._event(f"{STOPPING}: {self.reason}")
             if self._goal is not None and slot != self._check_slot:
                 self._check_slot = slot
                 self._check_goal(now, q)
-            return self._hold_tick(q, v)
+            return self._hold_tick(q, v, now)
         lim = c.torque_limit
         tau = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])), max(-lim, min(lim, tau[2])))
         self.last_tau = tau
+        self._last_cmd_t = now
         return tau
+
+    # ------------------------------------------------------------ supervision (supervision.py)
+    def _supervise(self, now: float, q, v, st) -> str:
+        """'' or what the arm did wrong: following error (joints every tick, the platform at
+        dynamics_rate), joint speed, command age."""
+        sv = self.cfg.supervision
+        ref = self.ref
+        if ref is not None and st in (TRACKING, STOPPING):
+            k = min(max(int(round((now - ref.t0) * self.cfg.update_rate)), 0), ref.n - 1)
+            qr = ref.q[k]
+            pr = None if ref.p is None else ref.p[k]
+        else:
+            qr, pr, k = self.hold_q, self.hold_p, -1
+        w = STOP_WINDOW_FACTOR if st == STOPPING else 1.0
+        fe = sv.following_error
+        e0, e1, e2 = abs(qr[0] - q[0]), abs(qr[1] - q[1]), abs(qr[2] - q[2])
+        if (fe[0] and e0 > w * fe[0]) or (fe[1] and e1 > w * fe[1]) or (fe[2] and e2 > w * fe[2]):
+            j = next(j for j, e in enumerate((e0, e1, e2)) if fe[j] and e > w * fe[j])
+            n = self.P.joint_names[j]
+            return (f"{n} following error {(e0, e1, e2)[j]:.4f} rad (supervision.{n}.following_error "
+                    f"{w * fe[j]:g} rad)")
+        vmax = w * sv.max_joint_speed
+        if vmax and (abs(v[0]) > vmax or abs(v[1]) > vmax or abs(v[2]) > vmax):
+            j = max(range(3), key=lambda i: abs(v[i]))
+            return (f"{self.P.joint_names[j]} at {v[j]:.2f} rad/s (supervision.max_joint_speed "
+                    f"{sv.max_joint_speed:g} rad/s" + (", x2 during a stop)" if w > 1 else ")"))
+        age = now - self._last_cmd_t
+        if sv.max_command_age and st != STARTING and age > sv.max_command_age + 1e-9:
+            return (f"commands starved: the newest command answered feedback {1e3 * age:.1f} ms old "
+                    f"(supervision.max_command_age {1e3 * sv.max_command_age:g} ms); the drives ran on a held torque")
+        cf = sv.cartesian_following_error
+        if cf and pr is not None:
+            slot = int(now * self.cfg.dynamics_rate + 1e-6)
+            if slot != self._sup_slot:
+                self._sup_slot = slot
+                d = self._platform_distance(q, pr)
+                if d > w * cf:
+                    return (f"platform {1e3 * d:.2f} mm from its desired point (supervision.cartesian."
+                            f"following_error {1e3 * w * cf:g} mm)")
+        return ""
 
     # ------------------------------------------------------------ constraints (JTC's names)
     def _platform_distance(self, q, p_ref) -> float:
@@ -614,7 +792,7 @@ class ControllerCore:
         self._abort(k, now, f"{names[j]} {abs(qr[j] - q[j]):.4f} rad from its reference "
                             f"(constraints.{names[j]}.trajectory {tol[j]:g} rad)")
 
-    def _abort(self, k: int, now: float, why: str) -> None:
+    def _abort(self, k: int, now: float, why: str, count: bool = True) -> None:
         """A path tolerance is violated at reference sample k: the reference stops on its path
         (path_stop.py: decelerating within the acceleration limits trajectories are held to), then HOLD.
         Planned here, on the loop thread: 0.8 ms for a stop from the 7 m/s line (600 samples),
@@ -626,7 +804,7 @@ class ControllerCore:
         self.ref = Reference(now, q, qd, qdd, p, pd, pdd, label=f"stop on the path of {r.label}",
                              peak_tau=r.peak_tau, after_tracking=True, epoch=self.epoch, stop_reason=why)
         self._ff_k = self._ff_next_k = -10 ** 9
-        self.aborted += 1
+        self.aborted += count
         self.reason = (f"aborted {r.label} at t={k * c.dt:.4f} s: {why}; stopping on the path in "
                        f"{(len(q) - 1) * c.dt:.3f} s")
         self._event(self.reason)
@@ -683,13 +861,15 @@ class ControllerCore:
         self._goal = None
         self._event(self.reason)
 
-    def _hold_tick(self, q, v):
+    def _hold_tick(self, q, v, now: float | None = None):
         u = self.pid.update(self.hold_q, (0.0, 0.0, 0.0), q, v)
         g = self.hold_tau
         self.last_u = tuple(u)
         lim = self.cfg.torque_limit
         tau = (max(-lim, min(lim, u[0] + g[0])), max(-lim, min(lim, u[1] + g[1])), max(-lim, min(lim, u[2] + g[2])))
         self.last_tau = tau
+        if now is not None:
+            self._last_cmd_t = now
         return tau
 
     def _ff_at(self, k: int):

@@ -35,7 +35,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from ..control.core import COMMANDING, FAULT, HOLD, STARTING, TRACKING, DriveReport, DriveState
+from ..control.core import COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, DriveReport, DriveState
 from ..model.params import ParameterError
 from .msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
 from .wire import BlockingTake, encode_float64_array
@@ -104,8 +104,14 @@ def settings_from(P, v: dict):
     if state_rate > update_rate or update_rate % state_rate:
         raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
     joints = P.joint_names
+    from ..control.supervision import SupervisionLimits
     try:
+        supervision = SupervisionLimits(
+            following_error=tuple(v[f"supervision.{j}.following_error"] for j in joints),
+            cartesian_following_error=v["supervision.cartesian.following_error"],
+            max_joint_speed=v["supervision.max_joint_speed"], max_command_age=v["supervision.max_command_age"])
         cfg = ControllerConfig(
+            supervision=supervision,
             mode=v["mode"], update_rate=update_rate, dynamics_rate=dynamics_rate,
             gains=tuple(gains), torque_limit=min(lim["max_effort"]), torque_margin=v["torque_margin"],
             feedback_timeout=v["feedback_timeout"], start_tolerance=v["start_tolerance"],
@@ -264,6 +270,7 @@ class ControllerNode(LoopNode):
         self.loop = None
         self._last_state = self.core.state
         self._last_reason = self.core.reason
+        self._drives_off_sent = False       # the drives asked off for the core's wants_drives_off
         self._transitions = collections.deque(maxlen=1000)   # "STATE: reason" per change (loop thread)
         self._status_open = False           # ~/status stays quiet until the name is known to be unique
         self.log.info(f"controller: mode {self.cfg.mode}, {self.shell.loop_mode} loop, PID {self.cfg.update_rate} Hz, "
@@ -329,11 +336,15 @@ class ControllerNode(LoopNode):
                 # logs) is the time of the change, however busy the executor thread is
                 self._flush_transitions()
         if st != self._last_state:
-            if st == FAULT:
-                self.fault_wall_time = time.time()        # for measured detection times (bench)
+            if st in (FAULT, STOPPING):
                 self.pending.clear()
-                self._drives_off_async()
+            if (st == FAULT and self._last_state != STOPPING) or (st == STOPPING and why.endswith("(FAULT)")):
+                self.fault_wall_time = time.time()        # for measured detection times (bench)
             self._last_state = st
+        if self.core.wants_drives_off != self._drives_off_sent:
+            self._drives_off_sent = self.core.wants_drives_off
+            if self._drives_off_sent:
+                self._drives_off_async()
 
     def _drives_off_async(self) -> None:
         """Stopping is an action: ask the drives for torque off + brakes now (fire and forget,
@@ -371,7 +382,7 @@ class ControllerNode(LoopNode):
         sec, nsec = self._sim_stamp.sec, self._sim_stamp.nanosec
         if phase == 0:
             self.js_pub.publish(self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
-        elif phase == 1 and core.last_des[0] is not None and core.state in (HOLD, TRACKING):
+        elif phase == 1 and core.last_des[0] is not None and core.state in (HOLD, TRACKING, STOPPING):
             self.ref_pub.publish(self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.ff))
         elif phase == 2:
             try:
@@ -379,7 +390,7 @@ class ControllerNode(LoopNode):
             except Exception:
                 return
             self.plat_pub.publish(self.point_layout.encode(sec, nsec, x, y, z))
-            d = core.desired_cartesian(self.now) if core.state in (HOLD, TRACKING) else None
+            d = core.desired_cartesian(self.now) if core.state in (HOLD, TRACKING, STOPPING) else None
             if d is not None:
                 px, py, pz = (float(c) for c in d[0])
                 self.pdes_pub.publish(self.point_layout.encode(sec, nsec, px, py, pz))
@@ -756,11 +767,25 @@ class ControllerNode(LoopNode):
         return ok, msg
 
     def deactivate(self) -> str:
-        """active -> inactive: IDLE (a FAULT stays latched: activate resets it), drives off."""
-        if self.core.state != FAULT:
-            self._run_op(self.core.disable)          # stop commanding first, then torque off + brakes
+        """active -> inactive: a controlled stop (on the path while tracking), the drives off, then
+        IDLE (a FAULT stays latched: activate resets it)."""
+        self._controlled_stop("deactivate requested")
         ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
-        return f"controller {self.core.state}; drives: {smsg}"
+        return f"controller {self.core.state} ({self.core.reason}); drives: {smsg}"
+
+    def _controlled_stop(self, why: str, wall_timeout: float = 10.0) -> None:
+        """Stop category 1 from any commanding state: the core brings the arm to rest, asks for
+        the drives off and ends in IDLE; wait for that (bounded: the stop's own bound in sim time,
+        and wall_timeout for a sim that runs slower than real time)."""
+        if self.core.state not in COMMANDING or self.fb is None:
+            return
+        fb = self.fb
+        self._run_op(lambda: self.core.request_stop(self.now, fb[0], fb[1], why, IDLE))
+        t_end = time.monotonic() + wall_timeout
+        while self.core.state in COMMANDING and time.monotonic() < t_end and self.alive():
+            time.sleep(0.005)
+        if self.core.state in COMMANDING:        # the loop is stuck or the servo gone: cut
+            self._run_op(self.core.disable, timeout=0.5)
 
     def _reset_sequence(self) -> tuple[bool, str]:
         """Clear the controller's and the drives' faults, then enable (re-seeded from the
@@ -774,11 +799,12 @@ class ControllerNode(LoopNode):
         return ok, (f"{msg}; faults reset (drives: {msg_d})" if ok else msg)
 
     def prepare_exit(self) -> None:
-        """Every exit path: stop commanding, then drives off (brakes on) before going quiet."""
+        """Every exit path (shutdown, SIGINT, SIGTERM): a controlled stop, then drives off (brakes
+        on) before going quiet."""
         if self.core.state not in COMMANDING and not self._drive_report.owned:
             return
         if self.alive():
-            self._run_op(self.core.disable, timeout=0.5)
+            self._controlled_stop("exit requested", wall_timeout=5.0)
         ok, msg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives", timeout=1.0)
         (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
 

@@ -52,6 +52,8 @@ class LockstepRunner:
             tau = core.tick(sim.t, fb.position, fb.velocity, fb.t)
             if tau is not None:
                 sim.command(tau)
+            if core.wants_drives_off and sim.drives.state == "enabled":
+                sim.disable()                  # what the node's drive client does
             if record:
                 log.t.append(sim.t)
                 log.q.append(fb.position)

@@ -211,7 +211,7 @@ class ServoDrives:
         if not math.isfinite(t0):
             self._qs = (now, v0, ramp)
         vel = self._vel
-        if el >= ramp and (max(abs(v) for v in vel) < REST_SPEED or el >= ramp + QUICK_STOP_SETTLE):
+        if el + 0.5 * self.period >= ramp and (max(abs(v) for v in vel) < REST_SPEED or el >= ramp + QUICK_STOP_SETTLE):
             self._qs = None
             if self.state == STOPPING:
                 self.state = DISABLED
