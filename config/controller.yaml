@@ -40,6 +40,13 @@ controller:
       joint_2: {trajectory: 0.02, goal: 0.005}
       joint_3: {trajectory: 0.02, goal: 0.005}
       cartesian: {trajectory: 0.005, goal: 0.001}   # m, platform vs path (Cartesian trajectories)
+    supervision:                 # every commanding state; beyond a limit: controlled stop, then FAULT (0 = off)
+      joint_1: {following_error: 0.05}   # rad, |q_ref - q| (the drives' following error window)
+      joint_2: {following_error: 0.05}
+      joint_3: {following_error: 0.05}
+      cartesian: {following_error: 0.01}   # m, platform vs its desired point
+      max_joint_speed: 55.0      # rad/s (the drives' own overspeed: 60)
+      max_command_age: 0.004     # s, the newest command's feedback age (the drives' own timeout: 5 ms)
     gains:                       # per joint: u = p e + i int(e) + d (v_ref - v_meas)
       joint_1: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
       joint_2: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}

@@ -369,7 +369,7 @@ def test_live_parameters_apply_between_ticks_or_are_refused_with_the_reason(rig)
     bad = _set(rig, "mujoco_servo", "drive.torque_limit", 100.0)
     assert not bad.successful and "robot.drive_torque_limit" in bad.reason, bad.reason
     assert _set(rig, "mujoco_servo", "drive.torque_limit", 40.0).successful
-    assert _set(rig, "mujoco_servo", "drive.command_timeout", 0.5).successful
+    assert _set(rig, "mujoco_servo", "drive.command_timeout", 0.01).successful
     ro = _set(rig, "mujoco_servo", "drive.encoder_counts", 4096)
     assert not ro.successful and "read-only" in ro.reason, ro.reason
     assert rig.status[-1].startswith("HOLD"), rig.status[-3:]

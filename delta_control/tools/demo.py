@@ -178,7 +178,7 @@ def main(argv=None) -> int:
                          "0,0,0 = normal scheduling, as the nodes' own defaults; a host that refuses FIFO gets a "
                          "warning and normal scheduling (default %(default)s)")
     ap.add_argument("--timeout-ms", type=float, default=None,
-                    help="override the controller's feedback_timeout and the drives' command_timeout")
+                    help="override the controller's feedback_timeout and the servo's pace_timeout (the wall-time watchdogs)")
     args = ap.parse_args(argv)
     import math
     try:
@@ -221,7 +221,7 @@ def main(argv=None) -> int:
     timeout_ms = args.timeout_ms
     spin = args.spin_margin_us
     if timeout_ms is not None:
-        overrides_s["drive.command_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
+        overrides_s["pace_timeout"] = overrides_c["feedback_timeout"] = timeout_ms / 1e3
     if spin is not None:
         overrides_s["loop.spin_margin_us"] = spin
     empty_rtf = None
