@@ -16,7 +16,8 @@
       m1: 0.426           # kg, mass of link 1
       m2: 0.069           # kg, HALF the mass of link 2 (one point mass at M_i, one at B_i)
       m_platform: 0.096   # kg, moving platform
-      payload: 0.5        # kg, payload carried by the platform (changeable at run time)
+      payload: 0.5        # kg, payload carried by the platform (changeable at run time, at most max_payload)
+      max_payload: 3.0    # kg, the rated payload (its gravity at home: 2.3 N m per drive of 60)
       l1c: 0.06184        # m, distance from the joint axis to link 1's centre of mass
       I1: 0.00398         # kg m^2, link 1's moment of inertia about the motor axis (39.8e-4)
       gear_ratio: 25.0    # -, gamma

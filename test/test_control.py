@@ -178,14 +178,24 @@ def test_preemption_continues_smoothly_or_is_refused():
     # a trajectory that does not continue the motion is refused; the running one goes on
     msg = core.submit_cartesian(t[:50], np.repeat(sim.platform_position()[None], 50, 0), now=sim.t)[1]
     assert "rejected" in msg and core.state == TRACKING
-    # a goal preempts from the current reference state (p, v, a): no jump in the command
-    tau_before = np.array(core.last_tau)
+    # a goal cannot blend from 4 m/s within goal.max_velocity 0.5: rejected with the reason, the line goes on
     ok, msg = core.submit_goal(np.array(P.home), now=sim.t)
-    assert ok and core.state == TRACKING
-    run.run(1)
-    assert np.abs(np.array(core.last_tau) - tau_before).max() < 8.0
+    assert not ok and "goal.max_velocity 0.5" in msg and core.state == TRACKING, msg
     run.run_until_idle(40000)
-    assert np.linalg.norm(sim.platform_position() - np.array(P.home)) < 0.5e-3
+    # a goal preempting a goal move blends from the current reference state (p, v, a), within its
+    # own limits and with no jump in the command
+    assert core.submit_goal(np.array(P.home) + [0.05, 0.0, 0.0], now=sim.t)[0]
+    run.run(100)
+    tau_before = np.array(core.last_tau)
+    ok, msg = core.submit_goal(np.array(P.home) + [0.0, 0.05, -0.03], now=sim.t)
+    assert ok and core.state == TRACKING, msg
+    ref = core.ref
+    run.run(1)
+    assert np.abs(np.array(core.last_tau) - tau_before).max() < 2.0
+    assert np.linalg.norm(ref.pd, axis=1).max() <= 0.5 * 1.001
+    assert np.linalg.norm(ref.pdd, axis=1).max() <= 5.0 * 1.001
+    run.run_until_idle(40000)
+    assert np.linalg.norm(sim.platform_position() - (np.array(P.home) + [0.0, 0.05, -0.03])) < 0.5e-3
 
 
 def test_stale_feedback_faults_and_reset_reseeds():
@@ -295,7 +305,8 @@ def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
     assert any("started 20.0 ms after its requested start" in e for e in core.events)
     assert np.linalg.norm(core.desired_cartesian(now)[0] - p[0]) < 1e-9       # its first point, now
     run.run(200)                                                   # 40 ms into the line
-    late = core.prepare_goal(np.array(P.home) + [0.0, 0.0, 0.02], start=sim.t)   # continues the line
+    late = core.prepare_cartesian(t[40:] - t[40], p[40:], v[40:], a[40:], start=sim.t,
+                                  label="the rest of the line")                 # continues the line
     run.run(10)
     ok, msg = core.install(late, sim.t)
     assert late.after_tracking

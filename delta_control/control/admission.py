@@ -120,12 +120,17 @@ class Admission:
         p0, v0, a0 = self.reference_state(snap, now)
         c = self.cfg
         vl, al, jl = c.approach_velocity, c.approach_acceleration, c.approach_jerk
-        if np.linalg.norm(v0) > vl or np.linalg.norm(a0) > al:
-            # preempting a fast motion: brake and redirect within the trajectory limits,
-            # not the gentle approach limits (which would overshoot the workspace)
-            vl, al = c.max_cartesian_velocity / math.sqrt(3), c.max_cartesian_acceleration / math.sqrt(3)
-            jl = 100.0 * al
+        sv, sa = float(np.linalg.norm(v0)), float(np.linalg.norm(a0))
+        if sv > vl * (1 + 1e-6) or sa > al * (1 + 1e-6):
+            raise TrajectoryRejected(
+                f"the running trajectory moves at {sv:.3g} m/s and {sa:.3g} m/s^2 at the goal's start, beyond "
+                f"goal.max_velocity {vl:g} m/s / goal.max_acceleration {al:g} m/s^2: a goal cannot blend from it "
+                "within its limits; send it when the trajectory has ended (or preempt with a trajectory)")
         mv = ruckig_move(p0, v0, a0, g, vl, al, jl, rate_hz=c.dynamics_rate)
+        pv, pa = float(np.linalg.norm(mv.v, axis=1).max()), float(np.linalg.norm(mv.a, axis=1).max())
+        if pv > vl * 1.001 or pa > al * 1.001:
+            raise TrajectoryRejected(f"the planned goal move would reach {pv:.3g} m/s / {pa:.3g} m/s^2, beyond "
+                                     f"goal.max_velocity {vl:g} / goal.max_acceleration {al:g}")
         return self.cartesian(snap, mv.t_pts, mv.p, mv.v, mv.a, now, "goal", allow_prefix=False)
 
     def _check_points(self, t_pts, arrays, names, dim_name):

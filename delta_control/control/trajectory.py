@@ -270,7 +270,8 @@ class SampledTrajectory(Trajectory):
 
 
 def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=1000.0) -> SampledTrajectory:
-    """Jerk-limited, time-optimal point-to-point move in Cartesian space from any state (ruckig),
+    """Jerk-limited point-to-point move in Cartesian space from any state (ruckig) whose speed,
+    acceleration and jerk norms stay within v_max, a_max, j_max (a start state within them),
     resampled to points at `rate_hz` (with velocities and accelerations)."""
     from ruckig import InputParameter, Result, Ruckig, Synchronization
     from ruckig import Trajectory as RTraj
@@ -281,9 +282,17 @@ def ruckig_move(start_p, start_v, start_a, goal, v_max, a_max, j_max, rate_hz=10
     inp.target_position = [float(x) for x in goal]
     inp.target_velocity = [0.0, 0.0, 0.0]
     inp.target_acceleration = [0.0, 0.0, 0.0]
-    inp.max_velocity = [v_max] * 3
-    inp.max_acceleration = [a_max] * 3
-    inp.max_jerk = [j_max] * 3
+    # the limits are Cartesian norms: from rest the move is a straight line (phase-synchronised),
+    # so each axis gets its share along the line; from a moving state each axis gets 1/sqrt(3)
+    v0, a0 = np.asarray(start_v, float), np.asarray(start_a, float)
+    d = np.asarray(goal, float) - np.asarray(start_p, float)
+    if np.abs(v0).max() < 1e-9 and np.abs(a0).max() < 1e-9 and np.linalg.norm(d) > 1e-12:
+        w = np.maximum(np.abs(d) / np.linalg.norm(d), 1e-3)
+    else:
+        w = np.full(3, 1.0 / math.sqrt(3.0))
+    inp.max_velocity = (v_max * w).tolist()
+    inp.max_acceleration = (a_max * w).tolist()
+    inp.max_jerk = (j_max * w).tolist()
     inp.synchronization = Synchronization.Phase     # straight line when starting at rest
     traj = RTraj(3)
     res = Ruckig(3).calculate(inp, traj)

@@ -88,6 +88,7 @@ class DeltaParams:
     m2: float
     m_platform: float
     payload: float
+    max_payload: float
     l1c: float
     I1: float
     gear_ratio: float
@@ -177,13 +178,16 @@ class DeltaParams:
     # ---- validation ----
     def validated(self) -> "DeltaParams":
         pos = ["a", "b", "l1", "l2", "m1", "m_platform", "l1c", "I1", "gear_ratio",
-               "drive_torque_limit", "max_velocity", "max_acceleration"]
+               "drive_torque_limit", "max_velocity", "max_acceleration", "max_payload"]
         for k in pos:
             if not getattr(self, k) > 0.0:
                 raise ParameterError(f"{PREFIX}.{k}: must be > 0, got {getattr(self, k)}")
         for k in ["m2", "payload", "motor_inertia", "gravity", "serial_margin", "parallel_margin"]:
             if getattr(self, k) < 0.0:
                 raise ParameterError(f"{PREFIX}.{k}: must be >= 0, got {getattr(self, k)}")
+        if self.payload > self.max_payload:
+            raise ParameterError(f"{PREFIX}.payload: {self.payload} kg exceeds the rated payload "
+                                 f"{PREFIX}.max_payload {self.max_payload} kg")
         if self.b >= self.a + self.l1 + self.l2:
             raise ParameterError(f"{PREFIX}.b: platform radius {self.b} cannot be reached by the legs")
         if self.l2 <= self.l1 * 0.5:

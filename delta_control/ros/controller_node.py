@@ -82,12 +82,21 @@ def settings_from(P, v: dict):
     from ..control.core import ControllerConfig
     from ..control.pid import PidGains
     from ..control.rt_loop import LoopOptions
+    from ..control.stability import inertias_of, unstable_gain
     gains = []
     for name in P.joint_names:
         try:
-            gains.append(PidGains(**{k: v[f"gains.{name}.{k}"] for k in PID_KEYS}))
+            g = PidGains(**{k: v[f"gains.{name}.{k}"] for k in PID_KEYS})
         except ValueError as e:
             raise ParameterError(f"gains.{name}: {e}") from None
+        for k in ("i_clamp", "u_clamp"):
+            if getattr(g, k) > P.drive_torque_limit:
+                raise ParameterError(f"gains.{name}.{k}: {getattr(g, k)} N m exceeds the drives' rating "
+                                     f"robot.drive_torque_limit {P.drive_torque_limit} N m")
+        why = unstable_gain(g, inertias_of(P), 1.0 / v["update_rate"])
+        if why:
+            raise ParameterError(f"gains.{name}: p {g.p:g}, i {g.i:g}, d {g.d:g}: {why}")
+        gains.append(g)
     lim = {k: [] for k in JOINT_LIMIT_KEYS}
     robot_lim = {"max_velocity": P.max_velocity, "max_acceleration": P.max_acceleration,
                  "max_effort": P.drive_torque_limit}
@@ -104,6 +113,11 @@ def settings_from(P, v: dict):
     if state_rate > update_rate or update_rate % state_rate:
         raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
     joints = P.joint_names
+    from ..model.robot import DeltaRobot
+    g_home = max(abs(x) for x in DeltaRobot(P).fast.inverse_dynamics(P.home, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))[3])
+    if g_home > v["torque_margin"] * min(lim["max_effort"]):
+        raise ParameterError(f"robot.payload: {P.payload} kg needs {g_home:.1f} N m to hold at home, more than "
+                             f"torque_margin x max_effort {v['torque_margin'] * min(lim['max_effort']):.1f} N m")
     from ..control.supervision import SupervisionLimits
     try:
         supervision = SupervisionLimits(
