@@ -97,7 +97,7 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
         rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 20, "drive fault")
     finally:
         ctrl.p.send_signal(signal.SIGCONT)
-    rig.wait(lambda: any(x.startswith("FAULT: drives fault") or x.startswith("FAULT: stale feedback")
+    rig.wait(lambda: any(x.startswith("FAULT") and ("drives fault" in x or "stale feedback" in x)
                          for x in rig.status[n0:]), 10, "the controller's FAULT naming the drives")
     rig.spin(1.0)
     assert rig.status[-1].startswith("FAULT"), rig.status[-3:]
@@ -237,7 +237,8 @@ def test_pacing_never_disables_the_drives_watchdog(rig):
     rig.procs[1].kill()
     rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 10, "drive fault while paced")
     assert "command timeout" in rig.diag[SERVO_DIAG]["fault_reason"]
-    assert rig.diag[SERVO_DIAG]["brake_engaged"] == "True"
+    # the fault reaction: a quick stop, then the brakes
+    rig.wait(lambda: rig.diag[SERVO_DIAG]["brake_engaged"] == "True", 10, "the brakes after the quick stop")
 
 
 # ------------------------------------------------------------------ 5. targets checked for what comes after them

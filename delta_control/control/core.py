@@ -369,6 +369,8 @@ class ControllerCore:
         self._new_epoch()
         self.wants_drives_off = True
         tail = f"torque cut after {dur:.3f} s: {what}" if cut else f"stopped in {dur:.3f} s, {what}"
+        if self.drives.state == DriveState.FAULT and "drives fault" not in tail:
+            tail += f"; {self.drives.describe()}"
         self.state, self.reason = then, f"{self._stop_why}; {tail}"
         self._event(f"{then}: {self.reason}")
 
@@ -763,7 +765,7 @@ class ControllerCore:
             return (f"{self.P.joint_names[j]} at {v[j]:.2f} rad/s (supervision.max_joint_speed "
                     f"{sv.max_joint_speed:g} rad/s" + (", x2 during a stop)" if w > 1 else ")"))
         age = now - self._last_cmd_t
-        if sv.max_command_age and st != STARTING and age > sv.max_command_age + 1e-9:
+        if sv.max_command_age and st != STARTING and age > w * sv.max_command_age + 1e-9:
             return (f"commands starved: the newest command answered feedback {1e3 * age:.1f} ms old "
                     f"(supervision.max_command_age {1e3 * sv.max_command_age:g} ms); the drives ran on a held torque")
         cf = sv.cartesian_following_error

@@ -371,7 +371,8 @@ class ServoNode(LoopNode):
         if key == self._drive_key:
             return
         if dr.state == "fault" and (self._drive_key is None or self._drive_key[:2] != key[:2]):
-            self.log.error(f"drives fault: {dr.fault_reason}; brake {'engaged' if dr.brake_engaged else 'released'}")
+            self.log.error(f"drives fault: {dr.fault_reason}; " + ("quick stop, then the brakes" if dr.stopping else
+                                                                   "brakes engaged" if dr.brake_engaged else "coasting"))
         self._drive_key = key
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
         st = DiagnosticStatus()
