@@ -196,6 +196,62 @@ def test_a_stray_publisher_does_not_feed_the_watchdog_of_a_dead_controller(rig):
     assert rig.diag[SERVO_DIAG]["brake_engaged"] == "True"
 
 
+def _fake_servo(rig):
+    """A stray node's feedback publisher and a drive state naming it as the servo's feedback."""
+    from diagnostic_msgs.msg import KeyValue
+    from delta_control.ros.common import HOT_PUB, LATCHED_PUB
+    from delta_control.ros.wire import publisher_gid
+    fb = rig.node.create_publisher(JointState, "/delta/servo/joint_feedback", HOT_PUB)
+    ds = rig.node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", LATCHED_PUB)
+    lie = DiagnosticStatus(values=[KeyValue(key=k, value=v) for k, v in (
+        ("state", "enabled"), ("brake_engaged", "False"), ("feedback_gid", publisher_gid(fb).hex()))])
+    return fb, ds, lie
+
+
+def test_a_stray_servo_cannot_take_the_loop_over(rig):
+    """A stray node publishes a drive state naming its own feedback publisher, then fake joint
+    feedback 0.3 rad off: the controller stays bound to the servo it activated, stops under
+    control on that servo's feedback and reports the conflict (before: the platform moved 363 mm,
+    HOLD)."""
+    bring_up(rig)
+    w = watch(rig)
+    fb, ds, lie = _fake_servo(rig)
+    rig.wait(lambda: fb.get_subscription_count() > 0, 10, "the controller's feedback reader")
+    rig.spin(0.5)
+    p0 = np.array(w["p"][-1])
+    n0 = len(rig.status)
+    ds.publish(lie)
+    fake = JointState(name=["joint_1", "joint_2", "joint_3"], position=[0.6, 0.6, 0.6], velocity=[0.0] * 3,
+                      effort=[0.0] * 3)
+    for _ in range(500):
+        fb.publish(fake)
+        rig.ex.spin_once(timeout_sec=0.002)
+    s = rig.wait_status("FAULT", 20, n0)
+    assert "source conflict" in s and "stopped in" in s, s
+    assert any(x.startswith("STOPPING: source conflict") for x in rig.status[n0:]), rig.status[n0:]
+    rig.spin(0.5)
+    moved = np.abs(np.array(w["p"]) - p0).max()
+    assert moved < 1e-3, f"the stray moved the platform {1e3 * moved:.2f} mm"
+    assert w["drive"][-1]["state"] == "disabled" and w["drive"][-1]["brake_engaged"] == "True"
+
+
+def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
+    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
+    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    assert rig.transition("controller", "configure")
+    fb, _ds, _lie = _fake_servo(rig)
+    rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
+    rig.spin(1.0)
+    n0 = len(rig.status)
+    assert not rig.transition("controller", "activate")
+    s = rig.wait_status("IDLE: activate refused", 10, n0)
+    assert "2 publishers of /delta/servo/joint_feedback" in s and "/test_client" in s, s
+    rig.node.destroy_publisher(fb)
+    rig.node.destroy_publisher(_ds)
+    rig.spin(1.0)
+    assert rig.transition("controller", "activate"), rig.status[-3:]
+
+
 def test_a_second_controller_refuses_to_start(rig):
     bring_up(rig)
     second = rig.start("controller_b", "controller_node", ["controller.yaml"], loop_mode="lockstep")

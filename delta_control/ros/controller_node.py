@@ -198,7 +198,12 @@ class ControllerNode(LoopNode):
             ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME, raw=True)
         from .wire import JointStateLayout
         self.fb_layout = JointStateLayout(self.P.joint_names)
-        self._fb_gid = b""                 # the servo's feedback publisher (from its drive state)
+        # trust: at activate the controller binds feedback and drive state to the servo that
+        # answered its enable (their publishers' GIDs); another source after that is a conflict
+        self._bound: tuple[bytes, bytes] | None = None     # (feedback GID, drive-state GID)
+        self._fb_sender = b""              # sender of the newest feedback (before binding)
+        self._ds_sender = b""              # sender of the newest drive state
+        self._conflict = ""
         self.foreign_feedback = 0
         # the command publisher belongs to the node named /controller: the servo takes commands
         # from this publisher only (by its GID), found through that name in the ROS graph
@@ -238,7 +243,11 @@ class ControllerNode(LoopNode):
         # callback waiting for the drives never blocks its delivery; the loop hands it to the core
         self._drive_report = DriveReport()
         self._drive_values: dict = {}
-        self.client_node.create_subscription(DiagnosticStatus, DRIVE_STATE_TOPIC, self._on_drive_state, ros.LATCHED)
+        # taken raw with its sender's GID by the loop thread (wire.SenderTake; rclpy's MessageInfo has no GID)
+        from .wire import SenderTake
+        self.drive_state_sub = SenderTake(self.rt_node.create_subscription(
+            DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, ros.LATCHED, raw=True))
+        self._DiagnosticStatus = DiagnosticStatus
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
         ros.steady_timer(self.node, self.shell.diagnostics_period, self._publish_diagnostics)
@@ -292,6 +301,7 @@ class ControllerNode(LoopNode):
 
     # ------------------------------------------------------------ loop-thread plumbing
     def _service_ops(self):
+        self._take_drive_state()
         r = self._drive_report            # first: an op (enable) must see the newest report
         if r is not self.core.drives:
             self.core.set_drives(r)
@@ -306,11 +316,10 @@ class ControllerNode(LoopNode):
     def _decode_feedback(self, data: bytes, gid: bytes):
         """(q, v, stamp_s) from feedback bytes: the struct path for our layout, rclpy for another
         (joint names in another order); None, with the reason noted, for anything else."""
-        if self._fb_gid and gid != self._fb_gid:
-            self.foreign_feedback += 1
-            if self.foreign_feedback == 1:
-                self._note_bad_feedback(f"joint feedback from a publisher that is not the servo (gid {gid.hex()})")
+        if self._bound is not None and gid != self._bound[0]:
+            self._source_conflict(f"joint feedback from a publisher that is not the activated servo (gid {gid.hex()})")
             return None
+        self._fb_sender = gid
         d = self.fb_layout.decode(data)
         if d is None:
             from rclpy.serialization import deserialize_message
@@ -337,6 +346,49 @@ class ControllerNode(LoopNode):
     def _note_bad_feedback(self, what):
         self.notes.append(f"ignored {what}")
 
+    # ------------------------------------------------------------ trust (loop thread)
+    def _take_drive_state(self) -> None:
+        """The drives' latched state, taken raw with its sender (loop thread, between ticks)."""
+        from rclpy.serialization import deserialize_message
+        while True:
+            m = self.drive_state_sub.take()
+            if m is None:
+                return
+            data, gid = m
+            if self._bound is not None and gid != self._bound[1]:
+                self._source_conflict(f"a drive state from a publisher that is not the activated servo (gid {gid.hex()})")
+                continue
+            try:
+                msg = deserialize_message(data, self._DiagnosticStatus)
+            except Exception as e:
+                self._note_bad_feedback(f"undecodable drive state ({type(e).__name__})")
+                continue
+            self._ds_sender = gid
+            self._on_drive_state(msg)
+
+    def _source_conflict(self, why: str) -> None:
+        """Another publisher on the bound feedback or drive state: never a switch of source; a
+        FAULT after a controlled stop on the bound servo's feedback (said once per binding)."""
+        self.foreign_feedback += 1
+        if self._conflict:
+            return
+        self._conflict = why
+        self.notes.append(f"source conflict: {why}")
+        if self.core.state in COMMANDING and self.fb is not None:
+            q, v, _ = self.fb
+            self.core.request_stop(self.now, q, v, f"source conflict: {why}", FAULT)
+            self._after_core()
+
+    def _bind(self) -> str:
+        """(loop thread, after the drives confirmed) bind to the servo whose feedback and drive
+        state arrived: '' or why not."""
+        d = self._drive_values.get("feedback_gid", "")
+        if d != self._fb_sender.hex():
+            return (f"the drive state names feedback publisher {d or '-'} but feedback comes from "
+                    f"{self._fb_sender.hex() or '-'}")
+        self._bound, self._conflict = (self._fb_sender, self._ds_sender), ""
+        return ""
+
     def _after_core(self) -> None:
         """Loop thread, after every core call: leaving motion for FAULT commands the drives off."""
         st, why = self.core.state, self.core.reason
@@ -352,6 +404,8 @@ class ControllerNode(LoopNode):
         if st != self._last_state:
             if st in (FAULT, STOPPING):
                 self.pending.clear()
+            if st in (FAULT, IDLE):
+                self._bound = None            # the next activate binds again
             if (st == FAULT and self._last_state != STOPPING) or (st == STOPPING and why.endswith("(FAULT)")):
                 self.fault_wall_time = time.time()        # for measured detection times (bench)
             self._last_state = st
@@ -695,8 +749,9 @@ class ControllerNode(LoopNode):
         report = DriveReport(state, vals.get("fault_reason", ""), vals.get("owner_gid", "") == self.cmd_gid.hex(),
                              vals.get("brake_engaged", "True") == "True")
         self._drive_values = vals
-        if vals.get("feedback_gid"):
-            self._fb_gid = bytes.fromhex(vals["feedback_gid"])
+        if self._bound is not None and vals.get("feedback_gid") != self._bound[0].hex():
+            self._source_conflict(f"the drive state names another feedback publisher ({vals.get('feedback_gid')})")
+            return
         if report != self._drive_report:
             self._drive_report = report           # the loop hands it to the core on its next tick
             self.notes.append(f"{report.describe()}"
@@ -748,6 +803,9 @@ class ControllerNode(LoopNode):
             return False, (f"{d.describe()} (owner {self._drive_values.get('owner_node') or '?'}, gid "
                            f"{self._drive_values.get('owner_gid') or '?'}): another controller owns the drives; "
                            "not enabling")
+        why = self._one_servo()
+        if why:
+            return False, why
         ok, msg = self._run_op(lambda: self.core.enable(self.now, self.fb[0], self.fb[1], after_reset))
         if not ok:
             return False, msg
@@ -759,12 +817,31 @@ class ControllerNode(LoopNode):
         self._wait_left_starting(self.cfg.drive_enable_timeout + 1.0)
         st = self.core.state
         if st in (HOLD, TRACKING):
-            return True, f"{self.core.reason}; drives: {smsg}"
+            why = self._run_op(self._bind)
+            if why:
+                self._controlled_stop(f"not bound to one servo: {why}")
+                self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+                return False, f"{why}; controller IDLE, drives off"
+            return True, f"{self.core.reason}; drives: {smsg}; bound to the servo's feedback and drive state"
         if st == STARTING:
             self._run_op(self.core.disable)
             self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
             return False, f"the drives did not confirm ({self._drive_report.describe()}); controller IDLE, drives off"
         return False, f"{st}: {self.core.reason}"
+
+    def _one_servo(self) -> str:
+        """'' if exactly one node publishes the joint feedback and the drive state, else why not
+        (a stray publisher on either topic: the controller does not choose between them)."""
+        topics = ("/delta/servo/joint_feedback", DRIVE_STATE_TOPIC)
+        infos = [self.node.get_publishers_info_by_topic(t) for t in topics]
+        for t, i in zip(topics, infos):
+            if len(i) != 1:
+                names = ", ".join(self.ros.fq_name(x) for x in i) or "none"
+                return f"{len(i)} publishers of {t} ({names}); the controller binds to one servo only: not enabling"
+        if self.ros.fq_name(infos[0][0]) != self.ros.fq_name(infos[1][0]):
+            return (f"joint feedback and drive state come from different nodes ({self.ros.fq_name(infos[0][0])}, "
+                    f"{self.ros.fq_name(infos[1][0])}): not enabling")
+        return ""
 
     # ------------------------------------------------------------ lifecycle (executor thread)
     def activate(self) -> tuple[bool, str]:
