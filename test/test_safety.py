@@ -252,6 +252,23 @@ def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
     assert rig.transition("controller", "activate"), rig.status[-3:]
 
 
+def test_only_the_commanding_process_may_enable_or_reset_the_drives(rig):
+    """rmw's request header names the client: a node in another process is refused (a stop,
+    enable false, is anyone's to ask for)."""
+    from std_srvs.srv import Trigger
+    bring_up(rig)
+    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=True))
+    assert not r.success and "does not come from the process" in r.message, r.message
+    r = rig.call(Trigger, "/delta/servo/reset", Trigger.Request())
+    assert not r.success and "does not come from the process" in r.message, r.message
+    rig.spin(0.5)
+    assert rig.status[-1].startswith("HOLD")
+    assert int(rig.diag[SERVO_DIAG]["refused_requests"]) == 2
+    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False))
+    assert r.success
+    rig.wait_status("FAULT", 10)
+
+
 def test_a_second_controller_refuses_to_start(rig):
     bring_up(rig)
     second = rig.start("controller_b", "controller_node", ["controller.yaml"], loop_mode="lockstep")

@@ -184,8 +184,13 @@ class ServoNode(LoopNode):
         self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
         self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg.publish_clock else None
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.node.create_service(SetBool, "/delta/servo/enable", self._srv_enable)
-        self.node.create_service(Trigger, "/delta/servo/reset", self._srv_reset)
+        # the drive bus's control word: served by a thread of its own that reads each request's client
+        # (rmw's request header, wire.ServiceTake), so that only the commanding process enables or resets
+        from .wire import ServiceTake
+        self._services = (
+            (ServiceTake(self.rt_node.create_service(SetBool, "/delta/servo/enable", lambda _q, r: r)), self._srv_enable),
+            (ServiceTake(self.rt_node.create_service(Trigger, "/delta/servo/reset", lambda _q, r: r)), self._srv_reset))
+        self.refused_requests = 0
         ros.steady_timer(self.node, self.cfg.diagnostics_period, self._publish_diagnostics)
         self._SetParametersResult = SetParametersResult
         self._msgs = (JointState, PointStamped, Clock, DiagnosticArray)
@@ -266,34 +271,75 @@ class ServoNode(LoopNode):
             self.owner, self.owner_name = None, ""
         return r
 
-    def _srv_enable(self, req, resp):
-        if req.data and not self.active:
-            resp.success, resp.message = False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle "
-                                                 "state inactive): activate it before enabling the drives")
-            self.log.warn(f"enable({req.data}) refused: {resp.message}")
-            return resp
-        if req.data:
+    def _serve_requests(self):
+        """The services' thread: block on both (rcl wait set, GIL released), answer each request."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        ctx = self.rt_node.context
+        ws = _rclpy.WaitSet(0, 0, 0, 0, len(self._services), 0, ctx.handle)
+        while not self._stop.is_set():
+            try:
+                with ctx.handle:
+                    ws.clear_entities()
+                    for take, _h in self._services:
+                        with take.service.handle:
+                            ws.add_service(take.service.handle)
+                    ws.wait(int(0.1 * 1e9))
+                for take, handler in self._services:
+                    r = take.take()
+                    if r is not None:
+                        value, guid, rid = r
+                        ok, msg = handler(bool(value), guid)
+                        take.respond(rid, ok, msg)
+            except Exception as e:            # the context going away at exit
+                if not self._stop.is_set() and self.rclpy.ok():
+                    self.log.error(f"drive services: {type(e).__name__}: {e}")
+                return
+
+    def _from_owner(self, guid: bytes, what: str) -> str:
+        """'' if the request comes from the process (DDS participant) of the command publisher
+        the drives take commands from (or, unowned, of a publisher on node command_owner)."""
+        from .wire import same_participant
+        infos = self.node.get_publishers_info_by_topic(CMD_TOPIC)
+        owners = [bytes(i.endpoint_gid) for i in infos if self.ros.fq_name(i) == self.cfg.command_owner]
+        if self.owner is not None and self.owner in owners:
+            owners = [self.owner]              # the owner is still there: only its process
+        if any(same_participant(guid, g) for g in owners):
+            return ""
+        self.refused_requests += 1
+        return (f"{what} refused: the request does not come from the process of {self.cfg.command_owner}'s command "
+                f"publisher (client {guid.hex()}); only the controller that commands the drives may {what} them")
+
+    def _srv_enable(self, on: bool, guid: bytes):
+        if on and not self.active:
+            ok, msg = False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
+                              "activate it before enabling the drives")
+        elif on:
             gid, name = self._find_owner() if self.sim.drives.state != "fault" else (None, None)
+            from .wire import same_participant
             if name is None:
                 ok, msg = False, f"drives faulted ({self.sim.drives.fault_reason}): reset first"
             elif gid is None:
                 ok, msg = False, name
+            elif not same_participant(guid, gid):
+                self.refused_requests += 1
+                ok, msg = False, (f"enable refused: the request does not come from the process of {name}'s command "
+                                  f"publisher (client {guid.hex()}); only the controller that commands the drives "
+                                  "may enable them")
             else:
                 ok, msg = self._run_op(lambda: self._enable_for(gid, name))
-        else:
+        else:                                  # a stop: anyone may ask for it (a quick stop, then the brakes)
             ok, msg = self._run_op(self._disable)
-        resp.success, resp.message = bool(ok), msg
         if ok:       # rclpy binds a severity to each call site: one call per severity
-            self.log.info(f"enable({req.data}): {msg}")
+            self.log.info(f"enable({on}): {msg}")
         else:
-            self.log.warn(f"enable({req.data}) refused: {msg}")
-        return resp
+            self.log.warn(f"enable({on}) refused: {msg}")
+        return ok, msg
 
-    def _srv_reset(self, req, resp):
-        ok, msg = self._run_op(self._reset)
-        resp.success, resp.message = bool(ok), msg
+    def _srv_reset(self, _value: bool, guid: bytes):
+        why = self._from_owner(guid, "reset")
+        ok, msg = (False, why) if why else self._run_op(self._reset)
         self.log.info(f"reset: {msg}")
-        return resp
+        return ok, msg
 
     def on_params(self, params):
         """Live parameters: robot.payload (the load the arm carries) and the drive settings a
@@ -547,7 +593,7 @@ class ServoNode(LoopNode):
                 "command_lag_p50_periods": float(np.percentile(self.cmd_lag, 50)) if self.cmd_lag else math.nan,
                 "command_lag_p99_periods": float(np.percentile(self.cmd_lag, 99)) if self.cmd_lag else math.nan,
                 "loop_cycles": self.periods, "wall_time_s": wall, "stale_commands_dropped": self.stale_commands,
-                "foreign_publishers": self._foreign_names()}
+                "foreign_publishers": self._foreign_names(), "refused_requests": self.refused_requests}
         if self.loop is not None:
             while self.loop.notes:             # what the loop thread could not set up (e.g. SCHED_FIFO)
                 self.log.warn(f"servo loop: {self.loop.notes.pop(0)}")
@@ -563,6 +609,8 @@ class ServoNode(LoopNode):
 
     # ------------------------------------------------------------ lifecycle
     def start(self):
+        self._service_thread = threading.Thread(target=self._serve_requests, name="drive-services", daemon=True)
+        self._service_thread.start()
         from ..control.rt_loop import DeadlineLoop
         if self.cfg.mode == "realtime":
             self.loop = DeadlineLoop(self.cfg.period, self._tick_realtime, self.opts, name="servo-loop").start()
@@ -592,6 +640,10 @@ class ServoNode(LoopNode):
 
     def side_nodes(self):
         return (self.rt_node,)
+
+    def stop(self):
+        super().stop()
+        self._service_thread.join(1.0)
 
     def shutdown_report(self):
         self.log.info(f"stopped: {self.published} feedback messages published "

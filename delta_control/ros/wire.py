@@ -41,6 +41,27 @@ class _MessageInfo(ctypes.Structure):      # rmw_message_info_t
                 ("publisher_gid", _Gid), ("from_intra_process", ctypes.c_bool)]
 
 
+class _RequestId(ctypes.Structure):        # rmw_request_id_t
+    _fields_ = [("writer_guid", ctypes.c_uint8 * GID_SIZE), ("sequence_number", ctypes.c_int64)]
+
+
+class _ServiceInfo(ctypes.Structure):      # rmw_service_info_t
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("request_id", _RequestId)]
+
+
+class _RosString(ctypes.Structure):        # rosidl_runtime_c__String
+    _fields_ = [("data", ctypes.c_char_p), ("size", ctypes.c_size_t), ("capacity", ctypes.c_size_t)]
+
+
+class _OneByteRequest(ctypes.Structure):   # std_srvs SetBool_Request {bool data} / Trigger_Request {uint8}
+    _fields_ = [("value", ctypes.c_uint8), ("_pad", ctypes.c_uint8 * 63)]
+
+
+class _SuccessMessageResponse(ctypes.Structure):   # std_srvs SetBool_Response / Trigger_Response
+    _fields_ = [("success", ctypes.c_bool), ("message", _RosString)]
+
+
 _libs = None
 
 
@@ -75,6 +96,10 @@ def _load():
         rcl.rcl_take_serialized_message.restype = ctypes.c_int
         rcl.rcl_publisher_get_rmw_handle.argtypes = [ctypes.c_void_p]
         rcl.rcl_publisher_get_rmw_handle.restype = ctypes.c_void_p
+        rcl.rcl_take_request_with_info.argtypes = [ctypes.c_void_p, ctypes.POINTER(_ServiceInfo), ctypes.c_void_p]
+        rcl.rcl_take_request_with_info.restype = ctypes.c_int
+        rcl.rcl_send_response.argtypes = [ctypes.c_void_p, ctypes.POINTER(_RequestId), ctypes.c_void_p]
+        rcl.rcl_send_response.restype = ctypes.c_int
         rmw.rmw_get_gid_for_publisher.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Gid)]
         rmw.rmw_get_gid_for_publisher.restype = ctypes.c_int
         _libs = (rcl, rcutils, rmw)
@@ -300,3 +325,45 @@ class BlockingTake:
             ws.add_subscription(self._sub.handle)
             ws.wait(int(timeout_s * 1e9))
             return bool(ws.get_ready_entities("subscription"))
+
+
+class ServiceTake:
+    """Requests of a std_srvs SetBool or Trigger service with the client's writer GUID (rmw's
+    request header, which rclpy does not hand to a service callback), and their responses.
+
+    Create the service on a node that no executor spins and call :meth:`take` / :meth:`respond`
+    from one thread.  The first 12 bytes of a GUID are its DDS participant (one per process and
+    context), so a request can be matched to the process that owns a publisher."""
+
+    def __init__(self, service):
+        self._rcl = _load()[0]
+        self._srv = service
+        self._info = _ServiceInfo()
+        self._req = _OneByteRequest()
+
+    def take(self):
+        """(value of the request's one field, client writer GUID, request id) or None."""
+        with self._srv.handle:
+            rc = self._rcl.rcl_take_request_with_info(self._srv.handle.pointer, ctypes.byref(self._info),
+                                                      ctypes.byref(self._req))
+        if rc != RCL_RET_OK:
+            return None
+        rid = _RequestId()
+        ctypes.memmove(ctypes.byref(rid), ctypes.byref(self._info.request_id), ctypes.sizeof(_RequestId))
+        return self._req.value, bytes(rid.writer_guid), rid
+
+    def respond(self, request_id, success: bool, message: str) -> bool:
+        data = message.encode()
+        resp = _SuccessMessageResponse(bool(success), _RosString(data, len(data), len(data) + 1))
+        with self._srv.handle:
+            rc = self._rcl.rcl_send_response(self._srv.handle.pointer, ctypes.byref(request_id), ctypes.byref(resp))
+        return rc == RCL_RET_OK
+
+    @property
+    def service(self):
+        return self._srv
+
+
+def same_participant(gid_a: bytes, gid_b: bytes) -> bool:
+    """Two DDS endpoint GUIDs of one participant (their 12-byte GUID prefix)."""
+    return len(gid_a) >= 12 and gid_a[:12] == gid_b[:12]
