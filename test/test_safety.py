@@ -269,6 +269,35 @@ def test_only_the_commanding_process_may_enable_or_reset_the_drives(rig):
     rig.wait_status("FAULT", 10)
 
 
+def test_a_refused_activate_leaves_the_fault_latched(rig):
+    """Activate is the reset, but only when it can enable: without a servo it is refused and the
+    FAULT stays as it was (before: 'IDLE: fault cleared', although nothing was reset)."""
+    bring_up(rig, lockstep_feedback_timeout=0.5)
+    rig.procs[0].kill()
+    s = rig.wait_status("FAULT", 20)
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
+    n0 = len(rig.status)
+    assert not rig.transition("controller", "activate")
+    r = rig.wait_status("FAULT: activate refused", 30, n0)
+    assert "the FAULT stays latched" in r, r
+    rig.spin(0.5)
+    assert not any(x.startswith("IDLE") for x in rig.status[n0:]), rig.status[n0:]
+    assert rig.status[-1].startswith("FAULT")
+
+
+def test_a_start_stamped_in_the_future_is_announced_not_silent(rig):
+    pub = bring_up(rig)
+    now = sim_time(rig)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    msg = cartesian_trajectory_msg(t, p, v, a)
+    ns = int((now + 3.0) * 1e9)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10 ** 9, ns % 10 ** 9
+    n0 = len(rig.status)
+    pub.publish(msg)
+    s = rig.wait_status("HOLD: cartesian trajectory accepted: starts at", 10, n0)
+    assert "(its header.stamp)" in s and ("in 2.9" in s or "in 3.0" in s), s
+
+
 def test_a_second_controller_refuses_to_start(rig):
     bring_up(rig)
     second = rig.start("controller_b", "controller_node", ["controller.yaml"], loop_mode="lockstep")

@@ -9,10 +9,11 @@ PID_KEYS = ("p", "i", "d", "i_clamp", "u_clamp", "d_filter")
 JOINT_LIMIT_KEYS = ("max_velocity", "max_acceleration", "max_effort")
 
 _GAIN_DEFAULTS = {"p": 3000.0, "i": 60000.0, "d": 20.0, "i_clamp": 20.0, "u_clamp": 60.0, "d_filter": 0.0}
-_GAIN_TEXT = {"p": ("N m/rad", "proportional gain"), "i": ("N m/(rad s)", "integral gain"),
-              "d": ("N m s/rad", "derivative gain on v_ref - v_meas"),
-              "i_clamp": ("N m", "limit of the integral term (anti-windup)"),
-              "u_clamp": ("N m", "limit of the PID output"),
+_STABLE = "; p, i, d together must keep the 5 kHz loop stable on this arm (control/stability.py)"
+_GAIN_TEXT = {"p": ("N m/rad", "proportional gain" + _STABLE), "i": ("N m/(rad s)", "integral gain" + _STABLE),
+              "d": ("N m s/rad", "derivative gain on v_ref - v_meas" + _STABLE),
+              "i_clamp": ("N m", "limit of the integral term (anti-windup), at most robot.drive_torque_limit"),
+              "u_clamp": ("N m", "limit of the PID output, at most robot.drive_torque_limit"),
               "d_filter": ("s", "time constant of the derivative's low-pass (0 = none)")}
 _LIMIT_ROBOT = {"max_velocity": ("max_velocity", "rad/s"), "max_acceleration": ("max_acceleration", "rad/s^2"),
                 "max_effort": ("drive_torque_limit", "N m")}
@@ -34,15 +35,15 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("marker_rate", 20.0, "~/markers (visualization_msgs/MarkerArray, the robot for RViz); 0 = off", "Hz",
           0.0, 100.0),
     Param("feedback_timeout", 0.250, "without new joint feedback while commanding -> FAULT (10 min soak: no "
-          "spurious fault)", "s", 0.0),
+          "spurious fault)", "s", 0.0, lo_open=True),
     Param("lockstep_feedback_timeout", 2.0, "wall time without feedback in lockstep -> FAULT", "s", 0.0),
-    Param("start_tolerance", 0.002, "trajectory start vs the current reference position", "m", 0.0, live=True),
-    Param("velocity_tolerance", 0.05, "trajectory start vs the current reference velocity (preemption)", "m/s", 0.0, live=True),
+    Param("start_tolerance", 0.002, "trajectory start vs the current reference position", "m", 0.0, live=True, lo_open=True),
+    Param("velocity_tolerance", 0.05, "trajectory start vs the current reference velocity (preemption)", "m/s", 0.0, live=True, lo_open=True),
     Param("auto_approach", True, "from HOLD, prepend a jerk-limited move to a far trajectory start", live=True),
     Param("torque_margin", 0.95, "predicted |tau_ff| must stay below this fraction of max_effort", "", 0.0, 1.0, live=True),
-    Param("max_cartesian_velocity", 10.0, "fastest platform speed a trajectory may ask for", "m/s", 0.0, live=True),
-    Param("max_cartesian_acceleration", 150.0, "largest platform acceleration a trajectory may ask for", "m/s^2", 0.0, live=True),
-    Param("max_duration", 60.0, "longest trajectory accepted (memory: 5 kHz samples)", "s", 0.0, live=True),
+    Param("max_cartesian_velocity", 10.0, "fastest platform speed a trajectory may ask for", "m/s", 0.0, live=True, lo_open=True),
+    Param("max_cartesian_acceleration", 150.0, "largest platform acceleration a trajectory may ask for", "m/s^2", 0.0, live=True, lo_open=True),
+    Param("max_duration", 60.0, "longest trajectory accepted (memory: 5 kHz samples)", "s", 0.0, live=True, lo_open=True),
     Param("max_points", 2000, "most points per trajectory message; larger ones are rejected unread", "", 1, 1000000,
           integer=True, live=True),
     Param("allow_nonzero_velocity_at_trajectory_end", False, "false: a trajectory whose last point is not at rest "
@@ -50,7 +51,7 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
           "(half the acceleration limits) is appended, validated with it", live=True),
     Param("constraints.stopped_velocity_tolerance", 0.01, "at rest: a trajectory's last point (m/s Cartesian, "
           "rad/s joint) and the goal check (each joint's speed over the last 1 ms, rad/s)", "rad/s | m/s", 0.0,
-          live=True),
+          live=True, lo_open=True),
     Param("constraints.goal_time", 0.5, "after a trajectory's end: time to meet its goal tolerances and come to "
           "rest, else 'goal not reached' (0 = wait indefinitely)", "s", 0.0, live=True),
     Param("constraints.{joint}.trajectory", 0.02, "largest |q_ref - q| while tracking; beyond it the trajectory is "
@@ -75,23 +76,23 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
           "most this old (a starved loop: the drives ran on a held torque); beyond it FAULT after a controlled stop "
           "(0 = not checked; the drives' own limit is drive.command_timeout, 5 ms)", "s", 0.0, 1.0, live=True),
     Param("max_start_delay", 10.0, "a header.stamp further from the controller's (sim) clock is rejected", "s", 0.0, live=True),
-    Param("drive_enable_timeout", 3.0, "for the drives to report enabled for this controller after enable", "s", 0.0, live=True),
+    Param("drive_enable_timeout", 3.0, "for the drives to report enabled for this controller after enable", "s", 0.0, live=True, lo_open=True),
     Param("ff_interpolation", True, "interpolate the 1 kHz feedforward over the 5 kHz ticks"),
     Param("start_lead", 0.05, "from receipt to the start of a preempting trajectory (header.stamp 0)", "s", 0.0, 1.0, live=True),
     Param("base_frame", "delta_base", "frame_id of the Cartesian topics"),
     Param("platform_joint", "platform", "the one joint name of ~/cartesian_trajectory"),
     Param("model_mismatch_warn", 1.0, "PID integral in HOLD that flags a payload/model mismatch (1 N m ~ 1.7 kg "
           "at home; 0 = off)", "N m", 0.0, live=True),
-    Param("goal.max_velocity", 0.5, "~/goal and approach moves (ruckig, jerk-limited)", "m/s", 0.0, live=True),
-    Param("goal.max_acceleration", 5.0, "~/goal and approach moves", "m/s^2", 0.0, live=True),
-    Param("goal.max_jerk", 200.0, "~/goal and approach moves", "m/s^3", 0.0, live=True),
-    *(Param(f"gains.{{joint}}.{k}", v, _GAIN_TEXT[k][1], _GAIN_TEXT[k][0], 0.0, live=True)
+    Param("goal.max_velocity", 0.5, "~/goal and approach moves (ruckig, jerk-limited)", "m/s", 0.0, live=True, lo_open=True),
+    Param("goal.max_acceleration", 5.0, "~/goal and approach moves", "m/s^2", 0.0, live=True, lo_open=True),
+    Param("goal.max_jerk", 200.0, "~/goal and approach moves", "m/s^3", 0.0, live=True, lo_open=True),
+    *(Param(f"gains.{{joint}}.{k}", v, _GAIN_TEXT[k][1], _GAIN_TEXT[k][0], 0.0, live=True, lo_open=k in ("p", "d"))
       for k, v in _GAIN_DEFAULTS.items()),
     *(p for k in JOINT_LIMIT_KEYS for p in (
         Param(f"joint_limits.{{joint}}.has_{k[4:]}_limits", True, f"false: the robot's {k} applies", live=True),
         Param(f"joint_limits.{{joint}}.{k}", None, "may only tighten the robot's limit (robot.* in "
               "config/delta.yaml), which is the default", _LIMIT_ROBOT[k][1], 0.0, from_robot=_LIMIT_ROBOT[k][0],
-              live=True))),
+              live=True, lo_open=True))),
     Param("loop.gc_mode", "freeze", "the loop process's garbage collector", choices=("default", "freeze", "disable")),
     Param("loop.switch_interval_us", 500.0, "GIL hand-over: validation in the I/O thread yields to the loop "
           "within this (0 = CPython's 5 ms)", "us", 0.0),

@@ -28,6 +28,7 @@ class Param:
     choices: tuple[str, ...] = ()
     integer: bool = False
     live: bool = False                 # may change at run time (else read-only once declared)
+    lo_open: bool = False              # lo itself is outside the range: (lo, hi]
     from_robot: str = ""               # default = this DeltaParams attribute
 
     def __post_init__(self):
@@ -51,7 +52,7 @@ class Param:
             return ""
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
         hi = "inf" if self.hi is None else f"{self.hi:g}"
-        return f"[{lo}, {hi}]"
+        return f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}]"
 
     def check(self, v: Any, name: str | None = None) -> Value:
         """The value, converted (int/float), or ValueError naming the parameter."""
@@ -71,7 +72,8 @@ class Param:
             raise ValueError(f"{name}: expected a finite number, got {v!r}")
         if self.integer and not float(v).is_integer():
             raise ValueError(f"{name}: expected an integer, got {v!r}")
-        if self.lo is not None and v < self.lo or self.hi is not None and v > self.hi:
+        if (self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo))
+                or self.hi is not None and v > self.hi):
             raise ValueError(f"{name}: {v} outside {self.range_text()}")
         return int(v) if self.integer else float(v)
 

@@ -52,7 +52,10 @@ def period_map(g: PidGains, J: float, dt: float, delay: int = 1, current_lag: fl
 
 
 def spectral_radius(g: PidGains, J: float, dt: float, delay: int = 1) -> float:
-    return float(np.abs(np.linalg.eigvals(period_map(g, J, dt, delay))).max())
+    A = period_map(g, J, dt, delay)
+    if g.i == 0:                 # no integral action: its state never moves and acts on nothing
+        A = A[:6, :6]
+    return float(np.abs(np.linalg.eigvals(A)).max())
 
 
 def unstable_gain(g: PidGains, inertias, dt: float, delay: int = 1) -> str:

@@ -534,7 +534,13 @@ class ControllerNode(LoopNode):
                     continue
             q, v, stamp = f
             if stamp < last_stamp - 0.5 * self.cfg.dt:
+                dropped = len(self.pending)
+                self.pending.clear()           # stamped on the old clock: they would wait, or start at once
                 self.notes.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
+                if dropped:
+                    self._queue_status(f"the servo's clock restarted ({last_stamp:.3f} s -> {stamp:.3f} s): {dropped} "
+                                       "waiting target(s) stamped on the old clock dropped (resend them)",
+                                       StatusEvent.REJECTED)
                 last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
@@ -617,8 +623,12 @@ class ControllerNode(LoopNode):
             ref.t0 = self.now       # from HOLD the robot is at rest: starting late changes nothing
         self.pending.clear()              # the newest target wins
         self.pending.append(ref)
+        delay = ref.t0 - self.now
         self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * self.cfg.dt:.3f} s, starts in "
-                      f"{1e3 * (ref.t0 - self.now):.1f} ms")
+                      f"{1e3 * delay:.1f} ms")
+        if delay > self.shell.start_lead + self.cfg.dt:     # a wait nobody would otherwise see
+            self._queue_status(f"{what} accepted: starts at t={ref.t0:.3f} s of sim time, in {delay:.3f} s "
+                               "(its header.stamp)", StatusEvent.NOTICE)
 
     def _receive(self, handler, msg):
         if self._inbox is not None:
@@ -778,32 +788,36 @@ class ControllerNode(LoopNode):
         while self.core.state == STARTING and time.monotonic() < t_end:
             time.sleep(0.005)
 
-    def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
-        """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
-        enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
+    def _ready_to_enable(self, resetting: bool = False) -> str:
+        """'' when the controller may enable now, else why not (waits, bounded, for fresh feedback
+        and the drives' report).  Nothing changes here: a refusal leaves a FAULT latched."""
         t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
         while time.monotonic() - self._last_fb_wall > 0.5 and time.monotonic() < t_end:
             time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
         if self.fb is None:
-            return False, "no joint feedback from the servo (is /mujoco_servo configured?)"
+            return "no joint feedback from the servo (is /mujoco_servo configured?)"
         if time.monotonic() - self._last_fb_wall > 0.5:
-            return False, f"no joint feedback from the servo for {time.monotonic() - self._last_fb_wall:.1f} s"
+            return f"no joint feedback from the servo for {time.monotonic() - self._last_fb_wall:.1f} s"
         while self._drive_report.state == DriveState.UNKNOWN and time.monotonic() < t_end:
             time.sleep(0.01)                  # the latched drive state comes on its own topic
-        st, d = self.core.state, self._drive_report
+        d = self._drive_report
         if d.state == DriveState.UNKNOWN:
-            return False, "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
-        if st == FAULT:
-            return False, f"in FAULT ({self.core.reason}): activate again to reset it"
-        if st in (HOLD, TRACKING):
-            return True, f"already {st}; {d.describe()}"
-        if d.state == DriveState.FAULT:
-            return False, f"{d.describe()}: activate again to reset it"
+            return "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
+        if not resetting and self.core.state == FAULT:
+            return f"in FAULT ({self.core.reason}): activate again to reset it"
+        if not resetting and d.state == DriveState.FAULT:
+            return f"{d.describe()}: activate again to reset it"
         if d.state == DriveState.ENABLED and not d.owned:
-            return False, (f"{d.describe()} (owner {self._drive_values.get('owner_node') or '?'}, gid "
-                           f"{self._drive_values.get('owner_gid') or '?'}): another controller owns the drives; "
-                           "not enabling")
-        why = self._one_servo()
+            return (f"{d.describe()} (owner {self._drive_values.get('owner_node') or '?'}, gid "
+                    f"{self._drive_values.get('owner_gid') or '?'}): another controller owns the drives; not enabling")
+        return self._one_servo()
+
+    def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
+        """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
+        enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
+        if self.core.state in (HOLD, TRACKING):
+            return True, f"already {self.core.state}; {self._drive_report.describe()}"
+        why = self._ready_to_enable()
         if why:
             return False, why
         ok, msg = self._run_op(lambda: self.core.enable(self.now, self.fb[0], self.fb[1], after_reset))
@@ -879,14 +893,24 @@ class ControllerNode(LoopNode):
             self._run_op(self.core.disable, timeout=0.5)
 
     def _reset_sequence(self) -> tuple[bool, str]:
-        """Clear the controller's and the drives' faults, then enable (re-seeded from the
-        measured state)."""
-        ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
-        t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
-        while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
-            time.sleep(0.005)
+        """Clear the drives' and the controller's faults, then enable (re-seeded from the
+        measured state).  Every check comes first: a refusal leaves the FAULT latched as it was."""
+        why = self._ready_to_enable(resetting=True)
+        if why:
+            return False, f"{why}; the FAULT stays latched"
+        msg_d = "no fault"
+        if self._drive_report.state == DriveState.FAULT:
+            ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
+            t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
+            while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
+                time.sleep(0.005)
+            if not ok_d or self._drive_report.state == DriveState.FAULT:
+                return False, f"the drives were not reset ({msg_d}); the FAULT stays latched"
+        old = self.core.reason if self.core.state == FAULT else ""
         self._run_op(self.core.clear_fault)
         ok, msg = self._enable_sequence(after_reset=True)
+        if not ok and old:                       # the enable itself failed: latched again, with both reasons
+            self._run_op(lambda: self.core.fault(f"{old} (activate refused: {msg})"))
         return ok, (f"{msg}; faults reset (drives: {msg_d})" if ok else msg)
 
     def prepare_exit(self) -> None:

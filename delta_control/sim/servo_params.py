@@ -33,7 +33,7 @@ SERVO_PARAMS: tuple[Param, ...] = (
     Param("lockstep.republish_period", 0.1, "lockstep: repeat the state while no command comes (wall time)", "s",
           0.001),
     Param("drive.torque_limit", None, "peak joint torque of each drive, at most robot.drive_torque_limit (the default)", "N m",
-          0.0, from_robot="drive_torque_limit", live=True),
+          0.0, from_robot="drive_torque_limit", live=True, lo_open=True),
     Param("drive.current_lag", 0.00025, "time constant of the first-order current loop", "s", 0.0),
     Param("drive.transport_delay", 0.0, "command-to-torque dead time (whole servo periods)", "s", 0.0),
     Param("drive.encoder_counts", 131072, "counts per motor revolution (x gear ratio on the joint; 0 = ideal)", "",
