@@ -241,13 +241,14 @@ def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
     assert rig.transition("controller", "configure")
     fb, _ds, _lie = _fake_servo(rig)
     rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
+    fake = JointState(name=["joint_1", "joint_2", "joint_3"], position=[0.6] * 3, velocity=[0.0] * 3, effort=[0.0] * 3)
+    timer = rig.node.create_timer(0.01, lambda: fb.publish(fake))     # a second source, publishing
     rig.spin(1.0)
     n0 = len(rig.status)
     assert not rig.transition("controller", "activate")
     s = rig.wait_status("IDLE: activate refused", 10, n0)
-    assert "2 publishers of /delta/servo/joint_feedback" in s and "/test_client" in s, s
-    rig.node.destroy_publisher(fb)
-    rig.node.destroy_publisher(_ds)
+    assert "joint feedback from 2 publishers" in s and "binds to one servo only" in s, s
+    rig.node.destroy_timer(timer)
     rig.spin(1.0)
     assert rig.transition("controller", "activate"), rig.status[-3:]
 

@@ -241,7 +241,12 @@ class ControllerCore:
         self._goal = None
 
     def set_drives(self, report: DriveReport) -> None:
-        """The drives' newest report (call on the tick's thread); checked on every tick."""
+        """The drives' newest report (call on the tick's thread); checked on every tick.  A drive
+        fault reported after the controller's own FAULT joins its reason (the latch says both)."""
+        if (self.state == FAULT and report.state == DriveState.FAULT and self.drives.state != DriveState.FAULT
+                and "drives fault" not in self.reason):
+            self.reason = f"{self.reason}; then {report.describe()}"
+            self._event(f"FAULT: {self.reason}")
         self.drives = report
 
     def enable(self, now: float, q, v, after_reset: bool = False) -> tuple[bool, str]:

@@ -203,6 +203,7 @@ class ControllerNode(LoopNode):
         self._bound: tuple[bytes, bytes] | None = None     # (feedback GID, drive-state GID)
         self._fb_sender = b""              # sender of the newest feedback (before binding)
         self._ds_sender = b""              # sender of the newest drive state
+        self._fb_seen: dict[bytes, float] = {}   # feedback sender -> monotonic time of its newest message
         self._conflict = ""
         self.foreign_feedback = 0
         # the command publisher belongs to the node named /controller: the servo takes commands
@@ -320,6 +321,7 @@ class ControllerNode(LoopNode):
             self._source_conflict(f"joint feedback from a publisher that is not the activated servo (gid {gid.hex()})")
             return None
         self._fb_sender = gid
+        self._fb_seen[gid] = time.monotonic()
         d = self.fb_layout.decode(data)
         if d is None:
             from rclpy.serialization import deserialize_message
@@ -844,17 +846,19 @@ class ControllerNode(LoopNode):
         return False, f"{st}: {self.core.reason}"
 
     def _one_servo(self) -> str:
-        """'' if exactly one node publishes the joint feedback and the drive state, else why not
-        (a stray publisher on either topic: the controller does not choose between them)."""
-        topics = ("/delta/servo/joint_feedback", DRIVE_STATE_TOPIC)
-        infos = [self.node.get_publishers_info_by_topic(t) for t in topics]
-        for t, i in zip(topics, infos):
-            if len(i) != 1:
-                names = ", ".join(self.ros.fq_name(x) for x in i) or "none"
-                return f"{len(i)} publishers of {t} ({names}); the controller binds to one servo only: not enabling"
-        if self.ros.fq_name(infos[0][0]) != self.ros.fq_name(infos[1][0]):
-            return (f"joint feedback and drive state come from different nodes ({self.ros.fq_name(infos[0][0])}, "
-                    f"{self.ros.fq_name(infos[1][0])}): not enabling")
+        """'' if joint feedback comes from exactly one publisher now (within 0.5 s) and the drive
+        state from the same process, else why not: a stray publisher on either topic, and the
+        controller does not choose between them.  (A crashed servo's endpoints can linger in the
+        graph for its DDS lease: what counts is who publishes.)"""
+        from .wire import same_participant
+        now = time.monotonic()
+        live = [g for g, t in list(self._fb_seen.items()) if now - t < 0.5]
+        if len(live) != 1:
+            return (f"joint feedback from {len(live)} publishers ({', '.join(g.hex() for g in live)}); the controller "
+                    "binds to one servo only: not enabling")
+        if not same_participant(self._ds_sender, live[0]):
+            return (f"the drive state ({self._ds_sender.hex() or 'none'}) and the joint feedback ({live[0].hex()}) "
+                    "come from different processes: not enabling")
         return ""
 
     # ------------------------------------------------------------ lifecycle (executor thread)
