@@ -365,6 +365,8 @@ class ControllerNode(LoopNode):
             except Exception as e:
                 self._note_bad_feedback(f"undecodable drive state ({type(e).__name__})")
                 continue
+            if gid != self._ds_sender:
+                self.notes.append(f"drive state from publisher {gid.hex()}")
             self._ds_sender = gid
             self._on_drive_state(msg)
 
@@ -853,7 +855,9 @@ class ControllerNode(LoopNode):
         from .wire import same_participant
         now = time.monotonic()
         live = [g for g, t in list(self._fb_seen.items()) if now - t < 0.5]
-        if len(live) != 1:
+        t_end = now + 2.0                     # the drive state repeats every 0.5 s: wait for this servo's
+        while len(live) == 1 and not same_participant(self._ds_sender, live[0]) and time.monotonic() < t_end:
+            time.sleep(0.02)
             return (f"joint feedback from {len(live)} publishers ({', '.join(g.hex() for g in live)}); the controller "
                     "binds to one servo only: not enabling")
         if not same_participant(self._ds_sender, live[0]):

@@ -124,6 +124,7 @@ from .common import LoopNode
 
 
 CMD_TOPIC = "/delta/servo/effort_command"
+DRIVE_STATE_REPEAT = 0.5        # s (wall) between two publications of an unchanged drive state
 
 
 class ServoNode(LoopNode):
@@ -167,6 +168,7 @@ class ServoNode(LoopNode):
         self.foreign = 0                      # commands from other publishers while owned (rejected)
         self.foreign_gids: dict = {}          # gid -> count
         self._drive_key = None                # last published (state, reason, brake, owner)
+        self._drive_pub_wall = 0.0
         self._waited_since_cmd = 0
         self._last_seen: dict = {}            # gid -> monotonic time of its newest command
         # freshness: which feedback does each command answer (by its DDS source timestamp)?
@@ -411,11 +413,16 @@ class ServoNode(LoopNode):
             last = m
 
     def _publish_drive_state(self) -> None:
-        """Latched drive state, published on every change (loop thread)."""
+        """Latched drive state, published on every change and again every DRIVE_STATE_REPEAT s
+        (loop thread): a drive bus's status word is cyclic, and a latched sample that DDS did
+        not deliver (seen: a new servo's first state to a reader that had matched a killed one)
+        must not leave a controller with an old one."""
         dr = self.sim.drives
         key = (dr.state, dr.fault_reason, dr.brake_engaged, dr.stopping, self.owner)
-        if key == self._drive_key:
+        now = time.monotonic()
+        if key == self._drive_key and now - self._drive_pub_wall < DRIVE_STATE_REPEAT:
             return
+        self._drive_pub_wall = now
         if dr.state == "fault" and (self._drive_key is None or self._drive_key[:2] != key[:2]):
             self.log.error(f"drives fault: {dr.fault_reason}; " + ("quick stop, then the brakes" if dr.stopping else
                                                                    "brakes engaged" if dr.brake_engaged else "coasting"))
