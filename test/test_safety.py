@@ -116,11 +116,11 @@ def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the controller to leave active")
     n1 = len(rig.status)
     assert not rig.transition("controller", "activate")
-    s = rig.wait_status("IDLE: activate refused", 10, n1)          # the fault acknowledged, the drives refused
+    s = rig.wait_status("FAULT: activate refused", 10, n1)         # the drives refused: the FAULT stays latched
     assert "mujoco_servo is not active" in s, s
     assert rig.lifecycle_state("controller") == "inactive"
     assert rig.transition("mujoco_servo", "activate") and rig.transition("controller", "activate")
-    rig.wait_status("HOLD: enabled", 10, n1)
+    rig.wait_status("HOLD: fault reset", 10, n1)                   # activate was the reset
 
 
 def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):

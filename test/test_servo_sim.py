@@ -297,15 +297,15 @@ def test_overspeed_faults_the_drives_into_a_quick_stop():
 
 
 def test_the_brake_holds_up_to_its_torque_and_slips_above_it():
-    hold = DeltaSim(P.with_payload(5.0), "full", DriveConfig(brake_torque=30.0))
-    slip = DeltaSim(P.with_payload(5.0), "full", DriveConfig(brake_torque=0.5))
+    hold = DeltaSim(P.with_payload(P.max_payload), "full", DriveConfig(brake_torque=30.0))
+    slip = DeltaSim(P.with_payload(P.max_payload), "full", DriveConfig(brake_torque=0.5))
     q0 = hold.joint_state_true()[0]
     for sim in (hold, slip):
         for _ in range(1000):
             sim.step()
     assert hold.drives.brake_engaged and slip.drives.brake_engaged
     assert np.abs(hold.joint_state_true()[0] - q0).max() < 1e-4
-    assert np.abs(slip.joint_state_true()[0] - q0).max() > 0.01        # gravity beats a 0.5 N m brake
+    assert np.abs(slip.joint_state_true()[0] - q0).max() > 0.01        # gravity (2.3 N m) beats a 0.5 N m brake
 
 
 def test_a_brake_engaged_at_speed_stops_the_arm_over_a_distance_not_at_once():

@@ -321,7 +321,6 @@ class ControllerNode(LoopNode):
             self._source_conflict(f"joint feedback from a publisher that is not the activated servo (gid {gid.hex()})")
             return None
         self._fb_sender = gid
-        self._fb_seen[gid] = time.monotonic()
         d = self.fb_layout.decode(data)
         if d is None:
             from rclpy.serialization import deserialize_message
@@ -512,10 +511,17 @@ class ControllerNode(LoopNode):
             t_take = time.perf_counter_ns()
             f, newest = None, self._peeked
             self._peeked = None
+            seen, bound, t_seen = self._fb_seen, self._bound, time.monotonic()
             while True:                        # drain: the newest valid feedback wins
                 m = take.take()
                 if m is None:
                     break
+                gid = m[1]
+                if bound is not None and gid != bound[0]:       # every sender is checked, not only the newest
+                    self._source_conflict(f"joint feedback from a publisher that is not the activated servo "
+                                          f"(gid {gid.hex()})")
+                    continue
+                seen[gid] = t_seen
                 newest = m
             if newest is not None:
                 f = self._decode_feedback(*newest)
@@ -858,6 +864,7 @@ class ControllerNode(LoopNode):
         t_end = now + 2.0                     # the drive state repeats every 0.5 s: wait for this servo's
         while len(live) == 1 and not same_participant(self._ds_sender, live[0]) and time.monotonic() < t_end:
             time.sleep(0.02)
+        if len(live) != 1:
             return (f"joint feedback from {len(live)} publishers ({', '.join(g.hex() for g in live)}); the controller "
                     "binds to one servo only: not enabling")
         if not same_participant(self._ds_sender, live[0]):
