@@ -89,7 +89,8 @@ def run():
                  "overwrote the rest in DDS (latest wins); every one that arrived is accounted for"))
     teardown(tmp, [ctrl, servo], c)
     rows += safety_rows()
-    table("Fault injection in realtime (shipped watchdogs: feedback_timeout 250 ms, drive.command_timeout 250 ms)",
+    table("Fault injection in realtime (shipped watchdogs: feedback_timeout 250 ms, drive.command_timeout 5 ms, "
+          "pace_timeout 250 ms)",
           ["fault", "injected by", "detection", "what the system did", "what was lost"], rows)
 
 

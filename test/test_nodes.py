@@ -417,3 +417,27 @@ def test_ctrl_c_in_every_lifecycle_state_stops_cleanly(rig, state):
         assert "exit: drives off" in log
     servo = rig.procs[0]
     assert servo.stop(sig.SIGINT, timeout=15) == 0 and "Traceback" not in servo.log()
+
+
+def test_a_flood_of_parameter_requests_is_answered_every_one(rig):
+    """1000 SetParameters at 200/s while holding: every request answered, the last value in force.
+    (A client with rclpy's default service QoS, KEEP_LAST 10, loses responses it takes too late:
+    that, not the node, was where 604 of 1000 went.)"""
+    import time
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.qos import QoSProfile
+    bring_up(rig)
+    cli = rig.node.create_client(SetParameters, "/controller/set_parameters", qos_profile=QoSProfile(depth=1000))
+    rig.wait(cli.service_is_ready, 20, "the parameter service")
+    futs, t0 = [], time.monotonic()
+    for k in range(1000):
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=3000.0 + k % 7)
+        futs.append(cli.call_async(SetParameters.Request(parameters=[Parameter(name="gains.joint_1.p", value=value)])))
+        while time.monotonic() < t0 + (k + 1) / 200:
+            rig.ex.spin_once(timeout_sec=0.001)
+    rig.wait(lambda: all(f.done() for f in futs), 60, "every answer")
+    assert all(f.result().results[0].successful for f in futs)
+    got = rig.call(GetParameters, "/controller/get_parameters", GetParameters.Request(names=["gains.joint_1.p"]))
+    assert got.values[0].double_value == 3000.0 + 999 % 7
+    assert rig.status[-1].startswith("HOLD")
