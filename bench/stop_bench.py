@@ -89,7 +89,8 @@ def read(bag: Path) -> dict:
                 plat.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.x, m.point.y, m.point.z))
             elif conn.topic == "/controller/state":
                 v = {kv.key: kv.value for kv in m.values}
-                states.append((t * 1e-9, v["state"], v["reason"]))
+                if v.get("event") == "transition":       # (a rejection or notice repeats the state it was queued in)
+                    states.append((t * 1e-9, v["state"], v["reason"]))
             else:
                 v = {kv.key: kv.value for kv in m.values}
                 drives.append((t * 1e-9, v["state"], v.get("fault_reason", ""), v.get("brake_engaged")))
@@ -105,7 +106,7 @@ def motion(d, t_inj_wall=None):
     out = {"peak_speed": float(np.abs(v).max()),
            "margin": float(min((q - P.theta_min).min(), (P.theta_max - q).min())),
            "faults": sum(1 for _, s, _ in d["states"] if s == "FAULT"),
-           "first_fault": next((r for _, s, r in d["states"] if s in ("FAULT", "STOPPING")), "")}
+           "first_fault": next((r for _, s, r in d["states"] if s == "FAULT" or r.endswith("(FAULT)")), "")}
     if t_inj_wall is None:
         return out
     i0 = int(np.searchsorted(fb[:, 0], t_inj_wall))
@@ -150,8 +151,9 @@ def workflow(domain, servo):
     return ok, motion(d)
 
 
-def inject_case(domain, label, category, inject):
+def inject_case(domain, label, category, inject, prepare=None):
     run = Run(domain)
+    ready = prepare(run) if prepare else None
     tr = paper_line("x", center=P.home)
     t, p, v, a = tr.sample_uniform(1000)
     run.move_to(p[0])
@@ -161,19 +163,26 @@ def inject_case(domain, label, category, inject):
     run.wait_status("TRACKING: tracking", n0)
     run.c.spin(0.08)
     t_inj = time.time()
-    inject(run)
+    inject(run, ready) if prepare else inject(run)
     run.c.spin(3.0)
     d = run.close()
     m = motion(d, t_inj)
     c, r = final_states(d)
+    if "SIGKILL" in label:
+        c = f"controller killed (last reported {c.split()[-1]})"
     return (label, category, f"{m['speed_at']:.1f}", f"{1e3 * m['stop_time']:.1f}", f"{1e3 * m['stop_dist']:.1f}",
-            f"{m['peak_dec']:.0f}", f"{m['margin']:.2f}", c, r)
+            f"{m['peak_dec']:.0f}", f"{m['margin']:.2f}", c, r, (m["first_fault"] or "-")[:90])
 
 
-def _disable(run):
+def _enable_client(run):
     from std_srvs.srv import SetBool
     cli = run.c.node.create_client(SetBool, "/delta/servo/enable")
-    cli.wait_for_service(5.0)
+    run.c.wait(cli.service_is_ready, 10.0)
+    return cli
+
+
+def _disable(run, cli):
+    from std_srvs.srv import SetBool
     fut = cli.call_async(SetBool.Request(data=False))
     run.c.wait(fut.done, 5.0)
 
@@ -189,7 +198,7 @@ CASES = [
      lambda run: run.c.transition("deactivate")),
     ("SIGINT to the controller (Ctrl-C)", "1: on the path, then drives off", lambda run: run.ctrl.p.send_signal(signal.SIGINT)),
     ("SIGTERM to the controller", "1: on the path, then drives off", lambda run: run.ctrl.p.send_signal(signal.SIGTERM)),
-    ("drives disabled by another node (/delta/servo/enable false)", "the drives' quick stop", _disable),
+    ("drives disabled by another node (/delta/servo/enable false)", "the drives' quick stop", _disable, _enable_client),
     ("controller SIGKILLed", "the drives' quick stop (command timeout)", lambda run: run.ctrl.kill()),
     ("controller stopped 1 s (SIGSTOP: a starved loop)", "sim paced; the drives' quick stop after pace_timeout",
      _stall),
@@ -210,7 +219,7 @@ def run():
     table("Stops in the middle of the 7 m/s line (realtime, shipped defaults, recorder on; sim time)",
           ["stop", "category / who stops the arm", "joint speed at the stop rad/s", "time to rest ms",
            "platform path to rest mm", "peak joint deceleration rad/s^2", "margin to a joint stop rad",
-           "controller", "drives"], rows)
+           "controller", "drives", "first FAULT reason"], rows)
 
 
 if __name__ == "__main__":

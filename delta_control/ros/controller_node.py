@@ -555,9 +555,10 @@ class ControllerNode(LoopNode):
             self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
             if stamp <= commanded_stamp:
-                # lockstep: the servo republishes a state while it waits for a command: our answer
-                # to it was lost (e.g. sent before its reader matched): answer it again
-                if lock and stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
+                # the servo republishes a state while it waits for a command (lockstep, or a paced
+                # realtime sim): our answer to it was lost (sent before its reader matched, or dropped
+                # by its best-effort reader): answer it again
+                if stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
                     self.cmd_pub.publish(self._last_cmd)
                     self.resent += 1
                     self.commands += 1              # every publish counts (the bag sees them all)
@@ -935,6 +936,7 @@ class ControllerNode(LoopNode):
             return
         if self.alive():
             self._controlled_stop("exit requested", wall_timeout=5.0)
+            time.sleep(0.05)              # the stop's last ~/status and ~/state leave before the writers go
         ok, msg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives", timeout=1.0)
         (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
 
