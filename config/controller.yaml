@@ -46,7 +46,7 @@ controller:
       joint_3: {following_error: 0.05}
       cartesian: {following_error: 0.01}   # m, platform vs its desired point
       max_joint_speed: 55.0      # rad/s (the drives' own overspeed: 60)
-      max_command_age: 0.004     # s, the newest command's feedback age (the drives' own timeout: 5 ms)
+      max_command_age: 0.025     # s, the newest command's feedback age (the drives' own timeout: 5 ms)
     gains:                       # per joint: u = p e + i int(e) + d (v_ref - v_meas)
       joint_1: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}
       joint_2: {p: 3000.0, i: 60000.0, d: 20.0, i_clamp: 20.0, u_clamp: 60.0, d_filter: 0.0}

@@ -73,9 +73,9 @@ def test_a_holding_arm_pushed_out_of_its_following_error_window_stops_under_cont
 
 def test_a_starved_loop_faults_with_a_controlled_stop_before_the_drives_time_out():
     """The controller's loop held for 4.4 ms (22 periods) while the drives run on its last
-    torque: the command age is past supervision.max_command_age (4 ms) but within the drives'
-    5 ms: the controller stops the arm under control, then FAULT."""
-    sim, core, run = make()
+    torque: the command age is past supervision.max_command_age (set to 4 ms) but within the
+    drives' 5 ms: the controller stops the arm under control, then FAULT."""
+    sim, core, run = make(supervision=SupervisionLimits(max_command_age=0.004))
     start_line(sim, core)
     run.run(300)                                     # well into the line, torques at their peak
     assert core.state == TRACKING

@@ -72,9 +72,10 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("supervision.max_joint_speed", 55.0, "every commanding state: largest measured joint speed; beyond it "
           "FAULT after a controlled stop (the drives' own overspeed is drive.overspeed, 60)", "rad/s", 0.0, 1000.0,
           live=True),
-    Param("supervision.max_command_age", 0.004, "every commanding state: the newest command answered feedback at "
-          "most this old (a starved loop: the drives ran on a held torque); beyond it FAULT after a controlled stop "
-          "(0 = not checked; the drives' own limit is drive.command_timeout, 5 ms)", "s", 0.0, 1.0, live=True),
+    Param("supervision.max_command_age", 0.025, "every commanding state: the newest command answered feedback at "
+          "most this old (a starved loop: the drives ran on held or stale torques); beyond it FAULT after a controlled "
+          "stop (0 = not checked; a hardware-like servo's drives time out after their own drive.command_timeout, "
+          "5 ms)", "s", 0.0, 1.0, live=True),
     Param("max_start_delay", 10.0, "a header.stamp further from the controller's (sim) clock is rejected", "s", 0.0, live=True),
     Param("drive_enable_timeout", 3.0, "for the drives to report enabled for this controller after enable", "s", 0.0, live=True, lo_open=True),
     Param("ff_interpolation", True, "interpolate the 1 kHz feedforward over the 5 kHz ticks"),

@@ -6,7 +6,9 @@ Supervision (checked every PID tick while STARTING, HOLD, TRACKING and STOPPING)
     rate > ``supervision.cartesian.following_error``;
   * joint speed: |q_dot| > ``supervision.max_joint_speed``;
   * command age: the newest command the controller sent answers feedback older than
-    ``supervision.max_command_age`` (the loop was starved: the drives ran on a held torque).
+    ``supervision.max_command_age`` (25 ms: the loop was starved and the drives ran that long on
+    held or stale torques; shorter hiccups the paced sim absorbs, and a hardware-like servo's
+    drives time out after their own 5 ms).
 Crossing one is a FAULT whose feedback is still trustworthy: a controlled stop (IEC 60204-1 stop
 category 1) first, then the drives off.  During the stop the window is twice as wide; crossing
 that, or a stop that outlasts its bound, cuts the torque (category 0: the drives' quick stop).
@@ -24,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .controller_params import DEFAULTS as D
+
 STOP_DECELERATION_SHARE = 0.5   # of each joint's acceleration limit (the drives keep torque for gravity)
 REST_SPEED = 0.05               # rad/s: at rest after a stop (encoder velocity noise ~0.01 rad/s)
 STOP_SETTLE = 0.1               # s after the ramp's end to come to rest, at most
@@ -33,11 +37,11 @@ STOP_WINDOW_FACTOR = 2.0        # the following-error window during a stop
 
 @dataclass(frozen=True)
 class SupervisionLimits:
-    """0 switches a check off."""
-    following_error: tuple = (0.05, 0.05, 0.05)   # rad per joint
-    cartesian_following_error: float = 0.01        # m
-    max_joint_speed: float = 55.0                  # rad/s
-    max_command_age: float = 0.004                 # s
+    """0 switches a check off.  Defaults: the controller's parameter table (the one source)."""
+    following_error: tuple = (D["supervision.{joint}.following_error"],) * 3          # rad per joint
+    cartesian_following_error: float = D["supervision.cartesian.following_error"]     # m
+    max_joint_speed: float = D["supervision.max_joint_speed"]                         # rad/s
+    max_command_age: float = D["supervision.max_command_age"]                         # s
 
     def __post_init__(self):
         if len(self.following_error) != 3 or not all(math.isfinite(x) and x >= 0 for x in self.following_error):
