@@ -10,7 +10,7 @@ mujoco_servo:
     clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
     publish_clock: true          # /clock (sim time): every node runs on it
-    pace_to_commands: 6          # realtime: pause the sim while the newest command answers a state more than this many periods old (0 = off: the drives hold it up to drive.command_timeout, like hardware)
+    pace_to_commands: 6          # realtime: pause the sim while the newest command is older than this many periods (0 = off: the drives hold it up to drive.command_timeout, like hardware)
     pace_timeout: 0.25           # s (wall), paced: no command for this long -> drive FAULT (the controller is gone)
     max_catchup: 1               # realtime: most periods run in one tick after a host stall (1 = never catch up)
     command_owner: /controller   # the drives take effort commands from this node's publisher only

@@ -219,7 +219,6 @@ class ServoNode(LoopNode):
         self.dropped_periods = 0          # periods dropped from sim time (stall > max_catchup)
         self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
         self.last_cmd_step = 0
-        self.answered_step = 0            # sim step of the state the newest applied command answers (pacing)
         self.waited_periods = 0           # pace_to_commands: periods the sim waited for a command
         self.log.info(f"mujoco_servo: {self.cfg.mode} at {self.cfg.rate} Hz, variant "
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
@@ -259,7 +258,6 @@ class ServoNode(LoopNode):
         if ok:
             self.owner, self.owner_name = gid, name
             self._waited_since_cmd = 0
-            self.answered_step = self.sim.steps
             msg = f"{msg}; commands taken from {name} only"
         return ok, msg
 
@@ -401,7 +399,6 @@ class ServoNode(LoopNode):
         now = self.periods if self._rt else self.sim.steps + 1
         for step, wall, sim_step in reversed(self._fb_sent):      # newest first: usually 1-3 looks
             if wall <= sent_ns:
-                self.answered_step = sim_step   # the sim step of the state this command answers
                 lag = now - step
                 self.cmd_lag.append(lag)
                 self._fresh_cmd = lag <= 1
@@ -526,7 +523,7 @@ class ServoNode(LoopNode):
         if due > 1:
             self.catchup_periods += due - 1
         pace = self.cfg.pace_to_commands
-        if pace and self.sim.drives.state == "enabled" and self.sim.steps - self.answered_step >= pace:
+        if pace and self.sim.drives.state == "enabled" and self.sim.steps - self.last_cmd_step >= pace:
             # the controller is behind (host stall): sim time waits for it instead of the robot
             # running on the held command; counted, and the same state is repeated
             self._t0_ns += self._period_ns

@@ -23,9 +23,9 @@ SERVO_PARAMS: tuple[Param, ...] = (
     Param("command_owner", "/controller", "fully qualified name of the node whose effort commands the drives take"),
     Param("command_latch_us", 60.0, "realtime: wait up to this long into the period for the answer to the last "
           "feedback before stepping", "us", 0.0, 180.0),
-    Param("pace_to_commands", 6, "realtime: pause the sim while the newest command answers a state more than "
-          "this many periods old, so that a starved controller never leaves the arm on a held torque (0 = off: the "
-          "drives hold it up to drive.command_timeout, like hardware)", "periods", 0, 1000, integer=True),
+    Param("pace_to_commands", 6, "realtime: pause the sim while the newest command is older than this many "
+          "periods, so that a starved controller never leaves the arm on a held torque (0 = off: the drives hold it "
+          "up to drive.command_timeout, like hardware)", "periods", 0, 1000, integer=True),
     Param("pace_timeout", 0.25, "realtime, paced: wall time the sim waits for a command before the drives fault "
           "(command timeout: the controller is gone)", "s", 0.001, 10.0),
     Param("max_catchup", 1, "realtime: most periods run in one tick after a host stall (1 = never catch up; a "
