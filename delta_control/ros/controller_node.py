@@ -555,10 +555,9 @@ class ControllerNode(LoopNode):
             self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
             if stamp <= commanded_stamp:
-                # the servo republishes a state while it waits for a command (lockstep, or a paced
-                # realtime sim): our answer to it was lost (sent before its reader matched, or dropped
-                # by its best-effort reader): answer it again
-                if stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
+                # lockstep: the servo republishes a state while it waits for a command: our answer
+                # to it was lost (e.g. sent before its reader matched): answer it again
+                if lock and stamp == commanded_stamp and self._last_cmd is not None and self.core.state in COMMANDING:
                     self.cmd_pub.publish(self._last_cmd)
                     self.resent += 1
                     self.commands += 1              # every publish counts (the bag sees them all)
