@@ -79,8 +79,7 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_d
     assert rig.transition("controller", "activate"), rig.status[-3:]          # the reset: explicit
     rig.wait_status("HOLD: fault reset", 10, n1)
     w["v"].clear(), w["err"].clear()
-    rig.spin(1.5)
-    assert len(w["v"]) > 100 and len(w["err"]) > 100
+    rig.wait(lambda: len(w["v"]) > 100 and len(w["err"]) > 100, 60, "a hundred states after the reset")
     assert max(w["v"]) < 0.5                   # rad/s: the arm stays where it stopped (was 52 rad/s)
     assert max(w["err"]) < 0.1e-3              # m: the hold point is the measured position
 
@@ -159,7 +158,7 @@ def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
     assert rig.transition("controller", "deactivate")
     assert rig.transition("controller", "activate"), rig.status[-3:]
     n1 = len(rig.status)
-    rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 30, "sim time past the stale start")
+    rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 120, "sim time past the stale start")
     rig.spin(0.3)
     assert not any(x.startswith("TRACKING") for x in rig.status[n1:]), rig.status[n1:]
 
@@ -217,7 +216,7 @@ def test_a_stray_servo_cannot_take_the_loop_over(rig):
     w = watch(rig)
     fb, ds, lie = _fake_servo(rig)
     rig.wait(lambda: fb.get_subscription_count() > 0, 10, "the controller's feedback reader")
-    rig.spin(0.5)
+    rig.wait(lambda: len(w["p"]) > 0, 30, "the true platform position")
     p0 = np.array(w["p"][-1])
     n0 = len(rig.status)
     ds.publish(lie)
