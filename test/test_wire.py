@@ -83,3 +83,26 @@ def test_trajectory_point_count_is_read_from_the_bytes():
             assert trajectory_point_count(serialize_message(m)) == n
     with pytest.raises(ValueError):
         trajectory_point_count(b"\x00\x01\x00\x00\x01")
+
+
+def test_joint_feedback_serialized_in_another_process_takes_the_fast_path():
+    """rclpy leaves CDR padding uninitialised, so another process's bytes differ from ours in the
+    padding: the decoder must read them all the same (each of several fresh processes)."""
+    import subprocess
+    import sys
+    code = ("import sys; from rclpy.serialization import serialize_message; from sensor_msgs.msg import JointState\n"
+            "m = JointState(name=['joint_1', 'joint_2', 'joint_3'], position=[1.5, -2.0, 3.25], velocity=[0.5, 0.0, -1.0],"
+            " effort=[10.0, -20.0, 30.0]); m.header.stamp.sec, m.header.stamp.nanosec = 12, 345000000\n"
+            "sys.stdout.write(bytes(serialize_message(m)).hex())")
+    lay = JointStateLayout(NAMES)
+    blobs = [bytes.fromhex(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                          check=True).stdout) for _ in range(4)]
+    for data in blobs:
+        d = lay.decode(data)
+        assert d is not None
+        t, q, v, e = d
+        assert (q, v, e) == ([1.5, -2.0, 3.25], [0.5, 0.0, -1.0], [10.0, -20.0, 30.0]) and t == pytest.approx(12.345)
+        # and a single changed character of a name is still another layout
+        bad = bytearray(data)
+        bad[data.index(b"joint_2") + 6] = ord("9")
+        assert lay.decode(bytes(bad)) is None

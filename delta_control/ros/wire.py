@@ -235,8 +235,9 @@ def encode_float64_array(values) -> bytes:
 class JointStateLayout:
     """A sensor_msgs/JointState with fixed joint names and 3 positions, velocities, efforts:
     rclpy serializes a template once; :meth:`encode` patches the stamp and the 9 values into
-    a copy, :meth:`decode` reads them back after checking that every other byte is the
-    template's (same names, same lengths).  A message of another layout decodes to None."""
+    a copy, :meth:`decode` reads them back after checking every byte that carries meaning (the
+    frame, the names, the lengths; not the alignment padding, which differs between processes).
+    A message of another layout decodes to None."""
 
     def __init__(self, names, frame_id: str = ""):
         from rclpy.serialization import serialize_message
@@ -245,25 +246,35 @@ class JointStateLayout:
         m.header.frame_id = frame_id
         self.template = bytearray(serialize_message(m))
         b = bytes(self.template)
-        off = _skip_string(b, 8)                                  # frame_id
+        # the bytes that carry meaning besides the stamp and the values: every length and every
+        # character (CDR alignment padding between them is left out: rclpy does not initialise
+        # it, so it differs from one process to another)
+        meaning = []
+
+        def string_at(off):                                       # -> end of the string
+            off = (off + 3) & ~3
+            (n,) = _U32.unpack_from(b, 4 + off)
+            meaning.append((4 + off, 4 + off + 4 + n))
+            return off + 4 + n
+        off = string_at(8)                                        # frame_id
         off = (off + 3) & ~3
         (n,) = _U32.unpack_from(b, 4 + off)
+        meaning.append((4 + off, 4 + off + 4))                    # names: count
         off += 4
         for _ in range(n):
-            off = _skip_string(b, off)
+            off = string_at(off)
         self.offsets = []
         for _ in range(3):                                        # position, velocity, effort
             off = (off + 3) & ~3
             (k,) = _U32.unpack_from(b, 4 + off)
             assert k == 3
+            meaning.append((4 + off, 4 + off + 4))                # the array's count
             off = (off + 4 + 7) & ~7
             self.offsets.append(4 + off)
             off += 24
         self.size = len(b)
-        p, v, e = self.offsets
-        # the fixed parts between the patched fields (names, counts, padding)
-        self._fixed = [(12, p), (p + 24, v), (v + 24, e)]
-        self._fixed_bytes = [b[a:z] for a, z in self._fixed]
+        self._fixed = meaning
+        self._fixed_bytes = [b[a:z] for a, z in meaning]
 
     def encode(self, sec: int, nanosec: int, position, velocity, effort) -> bytes:
         buf = self.template
