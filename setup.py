@@ -27,6 +27,7 @@ setup(
             "delta-control = delta_control.tools.cli:main",
             "mujoco_servo = delta_control.ros.mujoco_servo_node:main",
             "controller = delta_control.ros.controller_node:main",
+            "bringup = delta_control.ros.bringup:main",
             "trajectory_publisher = delta_control.tools.trajectory_publisher:main",
             "bag_recorder = delta_control.tools.bag_recorder:main",
         ],

@@ -5,7 +5,8 @@ controller:
     autostart: false             # true: configure + activate at start (else: ros2 lifecycle set /controller configure, activate)
     mode: pid_ff                 # pid | pid_ff (the paper) | computed_torque
     loop_mode: realtime          # realtime (answers the servo's 5 kHz feedback) | lockstep (the servo steps per command)
-    use_sim_time: true           # header stamps, /diagnostics and ~/status on the servo's /clock
+    servo_link: auto             # auto | topics (the servo in another process, DDS) | in_process (bringup: the servo in this process)
+    use_sim_time: false          # every stamp the controller sends is the sim time of the newest feedback anyway (no /clock subscription needed)
     update_rate: 5000            # Hz, PID
     dynamics_rate: 1000          # Hz, feedforward / M(q), h(q, q_dot); must divide update_rate
     state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error

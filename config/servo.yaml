@@ -28,6 +28,10 @@ mujoco_servo:
       overspeed: 60.0            # rad/s -> FAULT, quick stop
       brake_torque: 30.0         # N m joint side per brake; slips above it
       quick_stop_deceleration: 2000.0   # rad/s^2, the drives' quick-stop ramp (robot.max_acceleration)
+    in_process:                  # the servo in the controller's process (ros2 run delta_control bringup)
+      feedback_rate: 1000        # Hz, /delta/servo/joint_feedback for observers (published off the loop thread)
+      samples_rate: 1000         # Hz, /delta/servo/samples: every period, in batches of rate / samples_rate
+      max_catchup: 10            # realtime: periods run back to back after a stall, each a full closed-loop cycle
     lockstep:
       republish_period: 0.1      # s (wall): repeat the state while waiting for the first command
     loop:

@@ -26,6 +26,11 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
           choices=MODES, live=True),
     Param("loop_mode", "realtime", "realtime: answer the servo's 5 kHz feedback; lockstep: the servo steps per "
           "command (deterministic)", choices=("realtime", "lockstep")),
+    Param("servo_link", "auto", "how the controller reaches its drives: topics (joint feedback, effort commands "
+          "and drive services over DDS: the servo in another process) | in_process (the servo in this process, "
+          "`ros2 run delta_control bringup`: its 5 kHz loop runs this controller's update every period, "
+          "read -> update -> write -> step) | auto (in_process where the servo is in this process, else topics)",
+          choices=("auto", "topics", "in_process")),
     Param("update_rate", 5000, "PID rate", "Hz", 1, 20000, integer=True),
     Param("dynamics_rate", 1000, "feedforward / M(q), h(q, q_dot) rate; must divide update_rate", "Hz", 1, 20000,
           integer=True),

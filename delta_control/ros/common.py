@@ -183,7 +183,7 @@ def spin_node(name: str, make, argv=None) -> int:
     try:
         try:
             node = make()
-            for w in check_unknown_parameters(node.node, args):
+            for w in check_unknown_parameters(node.spun_nodes(), args):
                 node.log.warn(w)
         except (ParameterError, ValueError) as e:
             if node is not None:
@@ -237,35 +237,43 @@ def _flat_keys(m, prefix=""):
             yield f"{prefix}{k}"
 
 
-def check_unknown_parameters(node, args) -> list[str]:
-    """Every key that a parameter file gives this node (its own section or a wildcard section)
-    must be a parameter the node declared: a typo (``robot.paylaod``) is an error naming the
-    closest known key.  Returns warnings, e.g. a file that has no section for this node at all
-    (legal: one file may serve several nodes)."""
+def check_unknown_parameters(nodes, args) -> list[str]:
+    """Every key that a parameter file gives a node of this process (its own section, or a
+    wildcard section: then to any of them) must be a parameter that node declared: a typo
+    (``robot.paylaod``) is an error naming the closest known key.  Returns warnings, e.g. a file
+    that has no section for any node here (legal: one file may serve several processes)."""
     import difflib
 
     import yaml
-    me = node.get_fully_qualified_name()
-    mine = {me, me.lstrip("/"), f"/**{me}", f"**{me}"}
-    known = set(node.list_parameters([], 0).names)
+    names = [n.get_fully_qualified_name() for n in nodes]
+    known = [set(n.list_parameters([], 0).names) for n in nodes]
     warnings = []
+
+    def check(path, sec, keys, allowed):
+        rp = (doc[sec] or {}).get("ros__parameters") if isinstance(doc[sec], dict) else None
+        if not isinstance(rp, dict):
+            raise ParameterError(f"parameter file {path}: section {sec!r} has no 'ros__parameters' mapping")
+        for key in _flat_keys(rp):
+            if key not in allowed:
+                near = difflib.get_close_matches(key, sorted(allowed), n=1, cutoff=0.6)
+                raise ParameterError(f"{path}: unknown parameter {key!r} in section {sec!r}"
+                                     + (f"; did you mean {near[0]!r}?" if near else ""))
     for path in _params_files(args):
         with open(path) as f:
             doc = yaml.safe_load(f) or {}
-        sections = [k for k in doc if k in mine or k in _SECTION_WILDCARDS]
-        if not sections:
-            warnings.append(f"parameter file {path} has no section for {me} (it has {list(doc)}); "
-                            "nothing in it applies to this node")
-            continue
-        for sec in sections:
-            rp = (doc[sec] or {}).get("ros__parameters") if isinstance(doc[sec], dict) else None
-            if not isinstance(rp, dict):
-                raise ParameterError(f"parameter file {path}: section {sec!r} has no 'ros__parameters' mapping")
-            for key in _flat_keys(rp):
-                if key not in known:
-                    near = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.6)
-                    raise ParameterError(f"{path}: unknown parameter {key!r} in section {sec!r}"
-                                         + (f"; did you mean {near[0]!r}?" if near else ""))
+        found = False
+        for me, kn in zip(names, known):
+            mine = {me, me.lstrip("/"), f"/**{me}", f"**{me}"}
+            for sec in (k for k in doc if k in mine):
+                found = True
+                check(path, sec, None, kn)
+        for sec in (k for k in doc if k in _SECTION_WILDCARDS):
+            found = True
+            check(path, sec, None, set().union(*known))
+        if not found:
+            who = names[0] if len(names) == 1 else ", ".join(names)
+            warnings.append(f"parameter file {path} has no section for {who} (it has {list(doc)}); "
+                            "nothing in it applies to this node" + ("s" if len(names) > 1 else ""))
     return warnings
 
 

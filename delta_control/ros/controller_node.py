@@ -52,6 +52,7 @@ class StatusEvent(StrEnum):
 class NodeSettings:
     """The node's own settings (the core's are ControllerConfig); from the parameter table."""
     loop_mode: str
+    servo_link: str                        # topics | in_process
     state_decimation: int                  # update_rate / state_publish_rate
     lockstep_feedback_timeout: float       # s
     diagnostics_period: float              # s
@@ -147,7 +148,7 @@ def settings_from(P, v: dict):
     except ValueError as e:
         raise ParameterError(str(e)) from None
     shell = NodeSettings(
-        loop_mode=v["loop_mode"], state_decimation=update_rate // state_rate,
+        loop_mode=v["loop_mode"], servo_link=v["servo_link"], state_decimation=update_rate // state_rate,
         lockstep_feedback_timeout=v["lockstep_feedback_timeout"], diagnostics_period=1.0 / v["diagnostics_rate"],
         marker_rate=v["marker_rate"], base_frame=v["base_frame"], platform_joint=v["platform_joint"],
         mismatch_warn=v["model_mismatch_warn"],
@@ -167,8 +168,9 @@ DRIVE_STATE_TOPIC = "/delta/servo/drive_state"
 class ControllerNode(LoopNode):
     """The controller's worker: from the lifecycle's configure to its cleanup (ros/lifecycle.py)."""
 
-    def __init__(self, node, settings, lifecycle):
+    def __init__(self, node, settings, lifecycle, bus=None):
         import rclpy
+        from builtin_interfaces.msg import Time
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped, Vector3Stamped
         from sensor_msgs.msg import JointState
@@ -192,10 +194,20 @@ class ControllerNode(LoopNode):
         lock = self.shell.loop_mode == "lockstep"
         base = self.node.get_fully_qualified_name()            # e.g. /controller
         self.rt_node = rclpy.create_node("_controller_rt")
-        # the hot path: feedback taken raw (with its sender) by a thread that blocks on it
-        self.fb_raw_sub = self.rt_node.create_subscription(
-            JointState, "/delta/servo/joint_feedback", lambda _m: None,
-            ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME, raw=True)
+        # servo_link in_process: the servo's loop in this process runs `cycle` every period
+        self.bus = bus if self.shell.servo_link in ("in_process", "auto") else None
+        if self.shell.servo_link == "in_process" and bus is None:
+            raise ParameterError("servo_link: in_process needs the servo in this process (ros2 run delta_control "
+                                 "bringup); a controller of its own reaches its servo over topics")
+        self.in_process = self.bus is not None
+        self._sim_stamp = Time()
+        self._cycle_stamp = -1.0
+        self._published_stamp = -1.0
+        if not self.in_process:
+            # the hot path: feedback taken raw (with its sender) by a thread that blocks on it
+            self.fb_raw_sub = self.rt_node.create_subscription(
+                JointState, "/delta/servo/joint_feedback", lambda _m: None,
+                ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME, raw=True)
         from .wire import JointStateLayout
         self.fb_layout = JointStateLayout(self.P.joint_names)
         # trust: at activate the controller binds feedback and drive state to the servo that
@@ -208,8 +220,16 @@ class ControllerNode(LoopNode):
         self.foreign_feedback = 0
         # the command publisher belongs to the node named /controller: the servo takes commands
         # from this publisher only (by its GID), found through that name in the ROS graph
-        self.cmd_pub = self.node.create_publisher(Float64MultiArray, CMD_TOPIC, ros.HOT_PUB)
-        self.cmd_gid = publisher_gid(self.cmd_pub)
+        self.cmd_pub = None if self.in_process else self.node.create_publisher(Float64MultiArray, CMD_TOPIC,
+                                                                                   ros.HOT_PUB)
+        self.cmd_gid = b"" if self.in_process else publisher_gid(self.cmd_pub)
+        # in process the loop hands what it publishes to a thread of its own (ros/outbox.py)
+        if self.in_process:
+            self.outbox = self.bus.outbox
+            self._out = self.outbox.put
+        else:
+            self.outbox = None
+            self._out = lambda pub, data: pub.publish(data)
         self.js_pub = self.rt_node.create_publisher(JointState, "/joint_states", ros.STATE)
         self.ref_pub = self.rt_node.create_publisher(JointState, f"{base}/reference", ros.STATE)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, f"{base}/platform", ros.STATE)
@@ -232,21 +252,25 @@ class ControllerNode(LoopNode):
                                       lambda b: self._receive_raw(self._on_joint, JointTrajectory, "joint trajectory", b),
                                       100, raw=True)
         self.node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
-        ros.steady_timer(self.node, 0.005, self._validate_newest)
-        # servo service clients on a node of their own with its own executor thread (see _call)
-        from rclpy.executors import SingleThreadedExecutor
-        self.client_node = rclpy.create_node("_controller_clients")
-        self.servo_enable = self.client_node.create_client(SetBool, "/delta/servo/enable")
-        self.servo_reset = self.client_node.create_client(Trigger, "/delta/servo/reset")
-        self._client_ex = SingleThreadedExecutor()
-        self._client_ex.add_node(self.client_node)
+        # the timer runs only while a target waits (a timer that wakes the executor 200 times a
+        # second cost its thread ~20 % of a core here, and the loop its GIL time)
+        self._validate_timer = ros.steady_timer(self.node, 0.005, self._validate_newest)
+        self._validate_timer.cancel()
+        # the drives' enable / disable / reset: services of the servo over DDS, or calls into the
+        # servo of this process between two periods
+        if self.in_process:
+            from .in_process import InProcessDrives
+            self.drives = InProcessDrives(self.bus, self._run_op, base)
+        else:
+            from .drive_client import TopicDrives
+            self.drives = TopicDrives(rclpy)
         # the drives' state (latched, on every change) on the clients' thread, so that a service
         # callback waiting for the drives never blocks its delivery; the loop hands it to the core
         self._drive_report = DriveReport()
         self._drive_values: dict = {}
         # taken raw with its sender's GID by the loop thread (wire.SenderTake; rclpy's MessageInfo has no GID)
         from .wire import SenderTake
-        self.drive_state_sub = SenderTake(self.rt_node.create_subscription(
+        self.drive_state_sub = None if self.in_process else SenderTake(self.rt_node.create_subscription(
             DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, ros.LATCHED, raw=True))
         self._DiagnosticStatus = DiagnosticStatus
         from rcl_interfaces.msg import SetParametersResult
@@ -302,7 +326,11 @@ class ControllerNode(LoopNode):
 
     # ------------------------------------------------------------ loop-thread plumbing
     def _service_ops(self):
-        self._take_drive_state()
+        if self.in_process:
+            servo = self.bus.servo
+            self._drive_report = servo.bus_report if servo is not None else DriveReport()
+        else:
+            self._take_drive_state()
         r = self._drive_report            # first: an op (enable) must see the newest report
         if r is not self.core.drives:
             self.core.set_drives(r)
@@ -385,6 +413,8 @@ class ControllerNode(LoopNode):
     def _bind(self) -> str:
         """(loop thread, after the drives confirmed) bind to the servo whose feedback and drive
         state arrived: '' or why not."""
+        if self.in_process:
+            return ""
         d = self._drive_values.get("feedback_gid", "")
         if d != self._fb_sender.hex():
             return (f"the drive state names feedback publisher {d or '-'} but feedback comes from "
@@ -418,13 +448,9 @@ class ControllerNode(LoopNode):
                 self._drives_off_async()
 
     def _drives_off_async(self) -> None:
-        """Stopping is an action: ask the drives for torque off + brakes now (fire and forget,
-        from the loop thread); their own watchdog brakes too if this request is lost."""
-        if self.servo_enable.service_is_ready():
-            self.servo_enable.call_async(self._SetBool.Request(data=False))
-            self.notes.append("commanded the drives off (brakes on)")
-        else:
-            self.notes.append("drives' enable service not available: relying on their command watchdog")
+        """Stopping is an action: ask the drives for torque off + brakes now (from the loop
+        thread); their own watchdog brakes too if this request is lost."""
+        self.notes.append(self.drives.disable_now())
 
     def _command(self, tau):
         self._last_cmd = encode_float64_array(tau)              # bytes from rclpy's own template
@@ -451,21 +477,22 @@ class ControllerNode(LoopNode):
         # the feedback's sim time: one clock in every bag; bytes from templates (bench: about half
         # the cost of a message publish)
         sec, nsec = self._sim_stamp.sec, self._sim_stamp.nanosec
+        out = self._out
         if phase == 0:
-            self.js_pub.publish(self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
+            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
         elif phase == 1 and core.last_des[0] is not None and core.state in (HOLD, TRACKING, STOPPING):
-            self.ref_pub.publish(self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.ff))
+            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.ff))
         elif phase == 2:
             try:
                 x, y, z = self.robot.fast.fk(*fb[0])
             except Exception:
                 return
-            self.plat_pub.publish(self.point_layout.encode(sec, nsec, x, y, z))
+            out(self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z))
             d = core.desired_cartesian(self.now) if core.state in (HOLD, TRACKING, STOPPING) else None
             if d is not None:
                 px, py, pz = (float(c) for c in d[0])
-                self.pdes_pub.publish(self.point_layout.encode(sec, nsec, px, py, pz))
-                self.err_pub.publish(self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
+                out(self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz))
+                out(self.err_pub, self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
 
     def _step_core(self, now, q, v, fb_time):
         t0 = time.perf_counter_ns()
@@ -497,13 +524,11 @@ class ControllerNode(LoopNode):
           lockstep  the servo steps once per command; a command not answered within
                     lockstep_feedback_timeout (wall) -> FAULT; a republished state already
                     answered is skipped."""
-        from builtin_interfaces.msg import Time
         self._setup_thread()
         lock = self.shell.loop_mode == "lockstep"
         limit = self.shell.lockstep_feedback_timeout if lock else self.cfg.feedback_timeout
         take = BlockingTake(self.rt_node, self.fb_raw_sub)
         dec, rate = self.shell.state_decimation, self.cfg.update_rate
-        self._sim_stamp = Time()
         last_stamp = commanded_stamp = -1.0
         sent_at = None                         # wall (monotonic) of the unanswered command (lockstep)
         while not self._stop.is_set():
@@ -577,6 +602,40 @@ class ControllerNode(LoopNode):
                     self._first_cmd_wall = now_w
             self._publish_due(int(round(stamp * rate)) % dec if dec > 1 else 0)
 
+    # ------------------------------------------------------------ in process: one period of the servo's loop
+    def cycle(self, stamp: float, q, v):
+        """servo_link in_process: the servo's loop thread calls this every period with the
+        drives' report of the state sampled now (sim time `stamp`, q rad, v rad/s) and applies
+        the returned torque (or nothing: None) in the period that follows.  The operations
+        queued by the executor thread run here, between two periods."""
+        now_w = time.monotonic()
+        if stamp < self._cycle_stamp - 0.5 * self.cfg.dt:
+            dropped = len(self.pending)
+            self.pending.clear()               # stamped on the old clock: they would wait, or start at once
+            self.notes.append(f"servo clock restarted ({self._cycle_stamp:.4f} s -> {stamp:.4f} s)")
+            if dropped:
+                self._queue_status(f"the servo's clock restarted ({self._cycle_stamp:.3f} s -> {stamp:.3f} s): "
+                                   f"{dropped} waiting target(s) stamped on the old clock dropped (resend them)",
+                                   StatusEvent.REJECTED)
+            self._published_stamp = -1.0
+        self._cycle_stamp = stamp
+        self.fb, self._last_fb_wall = (q, v, stamp), now_w
+        self.fb_count += 1
+        self.now = stamp
+        ns = int(round(stamp * 1e9))
+        self._sim_stamp.sec, self._sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self._service_ops()
+        tau = self._step_core(stamp, q, v, stamp)
+        if tau is not None:
+            self.commands += 1
+            if self._first_cmd_wall is None:
+                self._first_cmd_wall = now_w
+        if stamp != self._published_stamp:     # (lockstep, nobody commanding: time stands still)
+            self._published_stamp = stamp
+            dec = self.shell.state_decimation
+            self._publish_due(int(round(stamp * self.cfg.update_rate)) % dec if dec > 1 else 0)
+        return tau
+
     def _peek(self, take) -> bool:
         """Is there a feedback to take now?  (It is taken and kept as self._peeked.)"""
         m = take.take()
@@ -646,6 +705,8 @@ class ControllerNode(LoopNode):
             self._queue_status(f"target superseded by a newer one before validation ({self.superseded} so far)",
                                StatusEvent.SUPERSEDED)
         self._inbox = (handler, msg, self.core.epoch)
+        if self._validate_timer.is_canceled():
+            self._validate_timer.reset()
 
     def _receive_raw(self, handler, msg_type, what, data: bytes):
         """Bytes of a trajectory: count its points before anything is deserialised."""
@@ -672,6 +733,7 @@ class ControllerNode(LoopNode):
         handler(msg)
 
     def _validate_newest(self):
+        self._validate_timer.cancel()
         item, self._inbox = self._inbox, None
         if item is None:
             return
@@ -778,21 +840,6 @@ class ControllerNode(LoopNode):
                                     + (f"; owner {vals.get('owner_node') or '-'}" if state == DriveState.ENABLED else ""))
 
     # ------------------------------------------------------------ services (they call the servo)
-    def _call(self, client, req, what, timeout=2.0):
-        """Call a servo service and wait (bounded).  The clients live on their own node, spun by
-        their own executor thread, so this wait never starves the main executor's work."""
-        if not client.wait_for_service(timeout_sec=timeout):
-            return False, f"{what}: service {client.srv_name} not available"
-        for attempt in (1, 2):      # a request sent just after discovery can be lost: retry once
-            done = threading.Event()
-            fut = client.call_async(req)
-            fut.add_done_callback(lambda _f: done.set())
-            if done.wait(timeout / 2):
-                r = fut.result()
-                return r.success, r.message
-            fut.cancel()
-        return False, f"{what}: no answer from {client.srv_name} within {timeout} s (2 attempts)"
-
     def _wait_left_starting(self, timeout: float) -> None:
         t_end = time.monotonic() + timeout
         while self.core.state == STARTING and time.monotonic() < t_end:
@@ -834,7 +881,7 @@ class ControllerNode(LoopNode):
         if not ok:
             return False, msg
         # the servo looks its owner up in the ROS graph (names can take a second to resolve)
-        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=True), "enable drives", timeout=12.0)
+        ok, smsg = self.drives.enable()
         if not ok:
             self._run_op(self.core.disable)
             return False, f"drives did not enable: {smsg}; controller back to IDLE"
@@ -844,12 +891,12 @@ class ControllerNode(LoopNode):
             why = self._run_op(self._bind)
             if why:
                 self._controlled_stop(f"not bound to one servo: {why}")
-                self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+                self.drives.disable()
                 return False, f"{why}; controller IDLE, drives off"
             return True, f"{self.core.reason}; drives: {smsg}; bound to the servo's feedback and drive state"
         if st == STARTING:
             self._run_op(self.core.disable)
-            self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+            self.drives.disable()
             return False, f"the drives did not confirm ({self._drive_report.describe()}); controller IDLE, drives off"
         return False, f"{st}: {self.core.reason}"
 
@@ -858,6 +905,8 @@ class ControllerNode(LoopNode):
         state from the same process, else why not: a stray publisher on either topic, and the
         controller does not choose between them.  (A crashed servo's endpoints can linger in the
         graph for its DDS lease: what counts is who publishes.)"""
+        if self.in_process:
+            return ""                         # the servo of this process, by construction
         from .wire import same_participant
         now = time.monotonic()
         live = [g for g, t in list(self._fb_seen.items()) if now - t < 0.5]
@@ -890,7 +939,7 @@ class ControllerNode(LoopNode):
         """active -> inactive: a controlled stop (on the path while tracking), the drives off, then
         IDLE (a FAULT stays latched: activate resets it)."""
         self._controlled_stop("deactivate requested")
-        ok, smsg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives")
+        ok, smsg = self.drives.disable()
         return f"controller {self.core.state} ({self.core.reason}); drives: {smsg}"
 
     def _controlled_stop(self, why: str, wall_timeout: float = 10.0) -> None:
@@ -915,7 +964,7 @@ class ControllerNode(LoopNode):
             return False, f"{why}; the FAULT stays latched"
         msg_d = "no fault"
         if self._drive_report.state == DriveState.FAULT:
-            ok_d, msg_d = self._call(self.servo_reset, self._Trigger.Request(), "reset drives")
+            ok_d, msg_d = self.drives.reset()
             t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
             while ok_d and self._drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
                 time.sleep(0.005)
@@ -936,7 +985,7 @@ class ControllerNode(LoopNode):
         if self.alive():
             self._controlled_stop("exit requested", wall_timeout=5.0)
             time.sleep(0.05)              # the stop's last ~/status and ~/state leave before the writers go
-        ok, msg = self._call(self.servo_enable, self._SetBool.Request(data=False), "disable drives", timeout=1.0)
+        ok, msg = self.drives.disable(timeout=1.0)
         (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
 
     # ------------------------------------------------------------ status and diagnostics (executor thread)
@@ -1009,9 +1058,16 @@ class ControllerNode(LoopNode):
             ref = self.core.ref
             desired = None if ref is None or ref.p is None else ref.p[:: max(1, ref.n // 300)]
             self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
-                                                  self.shell.base_frame, self.node.get_clock().now().to_msg()))
+                                                  self.shell.base_frame, self._sim_time_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
             self.notes.append(f"markers skipped: {e}")
+
+    def _sim_time_msg(self):
+        """The sim time of the newest feedback, the clock of every stamp the controller sends
+        (read here instead of a /clock subscription: at 100 Hz its callbacks cost the executor
+        thread ~13 % of a core on this host, and the loop the GIL meanwhile)."""
+        from builtin_interfaces.msg import Time
+        return Time(sec=self._sim_stamp.sec, nanosec=self._sim_stamp.nanosec)
 
     def loop_statistics(self) -> dict:
         """Rates per wall-clock second (PID: commands since the first one; feedforward: updates
@@ -1033,6 +1089,7 @@ class ControllerNode(LoopNode):
     def _publish_diagnostics(self):
         c = self.core
         vals = {"state": c.state, "reason": c.reason, "mode": self.cfg.mode, "loop_mode": self.shell.loop_mode,
+                "servo_link": "in_process" if self.in_process else "topics",
                 "commands_published": self.commands, "feedback_received": self.fb_count,
                 "commands_resent": self.resent,
                 **{f"gains_{n}": " ".join(f"{k}={v:g}" for k, v in vars(g).items())
@@ -1046,32 +1103,41 @@ class ControllerNode(LoopNode):
         vals.update(self.loop_statistics())
         level = 2 if c.state == FAULT else 0
         arr = self._DiagArray()
-        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.header.stamp = self._sim_time_msg()
         arr.status = [self.ros.diag_status("delta_control: controller", "controller", level,
                                            f"{c.state}: {c.reason}", vals)]
         self.diag_pub.publish(arr)
 
     # ------------------------------------------------------------ lifecycle
     def start(self):
-        self._client_thread = threading.Thread(target=self._spin_clients, name="servo-clients", daemon=True)
-        self._client_thread.start()
+        if self.in_process:
+            self.bus.start()
+            self.bus.controller = self             # the servo's loop runs `cycle` from now on
+            self._thread = None
+            return
+        self.drives.start()
         self._thread = threading.Thread(target=self._run, name="feedback-loop", daemon=True)
         self._thread.start()
 
-    def _spin_clients(self):
-        while not self._stop.is_set() and self.rclpy.ok():
-            try:
-                self._client_ex.spin_once(timeout_sec=0.05)
-            except Exception:       # context shut down under us at exit
-                return
+    def alive(self) -> bool:
+        if self.in_process:                        # the loop is the servo's (absent: nothing to die)
+            servo = self.bus.servo
+            return servo is None or servo.alive()
+        return super().alive()
 
     def stop(self):
+        if self.in_process:
+            self._stop.set()
+            if self.bus.controller is self:
+                self.bus.controller = None
+            time.sleep(0.002)                      # a cycle under way ends (a period is 0.2 ms)
+            self.outbox.flush()                    # before the publishers go
+            return
         super().stop()
-        self._client_thread.join(1.0)
-        self._client_ex.remove_node(self.client_node)
+        self.drives.stop()
 
     def side_nodes(self):
-        return (self.rt_node, self.client_node)
+        return (self.rt_node,) if self.in_process else (self.rt_node, self.drives.node)
 
     def shutdown_report(self):
         self._publish_status()
@@ -1080,10 +1146,19 @@ class ControllerNode(LoopNode):
                       + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in s.items()))
 
 
-def make_node():
-    """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode."""
+def make_node(bus=None):
+    """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode (`bus`: the servo
+    in this process, see ros/in_process.py; servo_link in_process needs it)."""
     from .lifecycle import ManagedNode
-    return ManagedNode("controller", declare_controller, ControllerNode, unique=True)
+
+    def declare(node):
+        d = declare_controller(node)
+        if d.values["servo_link"] == "in_process" and bus is None:
+            raise ParameterError("servo_link: in_process needs the servo in this process: run `ros2 run "
+                                 "delta_control bringup` (a controller of its own reaches its servo over topics)")
+        return d
+    make = ControllerNode if bus is None else (lambda node, settings, shell: ControllerNode(node, settings, shell, bus))
+    return ManagedNode("controller", declare, make, unique=True)
 
 
 def main(argv=None) -> int:

@@ -67,6 +67,9 @@ class ServoSettings:
     max_catchup: int            # periods
     command_latch_us: float
     command_owner: str
+    feedback_decimation: int    # in process: periods per /delta/servo/joint_feedback
+    samples_per_message: int    # in process: periods per /delta/servo/samples message
+    in_process_max_catchup: int # periods
 
 
 def declare_servo(node):
@@ -88,7 +91,10 @@ def servo_settings_from(P, v: dict):
     period = 1.0 / rate
     if abs(round(period / ts) * ts - period) > 1e-12:
         raise ParameterError(f"physics_timestep {ts} s must divide the servo period {period} s")
-    for k in ("platform_rate", "clock_rate"):
+    if rate % v["in_process.samples_rate"]:
+        raise ParameterError(f"in_process.samples_rate: {v['in_process.samples_rate']} Hz must divide the servo "
+                             f"rate {rate} Hz (every period in exactly one message)")
+    for k in ("platform_rate", "clock_rate", "in_process.feedback_rate"):
         if v[k] > rate:
             raise ParameterError(f"{k}: {v[k]} Hz is more than the servo rate {rate} Hz")
     drive = drive_config_from(P, v)
@@ -99,7 +105,9 @@ def servo_settings_from(P, v: dict):
         publish_clock=v["publish_clock"], clock_decimation=max(1, rate // v["clock_rate"]),
         diagnostics_period=1.0 / v["diagnostics_rate"], republish_period=v["lockstep.republish_period"],
         pace_to_commands=v["pace_to_commands"], pace_timeout=v["pace_timeout"], max_catchup=v["max_catchup"],
-        command_latch_us=v["command_latch_us"], command_owner=v["command_owner"])
+        command_latch_us=v["command_latch_us"], command_owner=v["command_owner"],
+        feedback_decimation=max(1, rate // v["in_process.feedback_rate"]),
+        samples_per_message=rate // v["in_process.samples_rate"], in_process_max_catchup=v["in_process.max_catchup"])
     return drive, cfg, opts
 
 
@@ -131,7 +139,7 @@ class ServoNode(LoopNode):
     """Imperative shell around :class:`servo_sim.DeltaSim`; all sim access happens on the loop
     thread.  The servo's worker: from the lifecycle's configure to its cleanup (ros/lifecycle.py)."""
 
-    def __init__(self, node, settings, lifecycle):
+    def __init__(self, node, settings, lifecycle, bus=None):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -202,6 +210,8 @@ class ServoNode(LoopNode):
         self._fb_gid_hex = publisher_gid(self.fb_pub).hex()       # the controller takes feedback from it only
         self.plat_msg = PointStamped()
         self.plat_msg.header.frame_id = "delta_base"
+        from .wire import StampedVector3Layout
+        self._plat_layout = StampedVector3Layout(PointStamped, "delta_base")
         self.clock_msg = Clock()
         self.published = 0
         self.published_commanded = 0      # feedback published after the first owner command was sent
@@ -220,8 +230,136 @@ class ServoNode(LoopNode):
         self.fault_wall_time = 0.0        # wall time the drives faulted (measured detection times)
         self.last_cmd_step = 0
         self.waited_periods = 0           # pace_to_commands: periods the sim waited for a command
+        # the controller in this process (bringup): the loop runs its update every period, and
+        # what observers see leaves through the outbox (published off the loop thread)
+        self.bus = bus
+        self.composed = None
+        self.bus_report = None
+        self._bus_key = None
+        if bus is not None:
+            from .in_process import ComposedCycle
+            self.outbox = bus.outbox
+            self.samples_pub = self.rt_node.create_publisher(Float64MultiArray, "/delta/servo/samples", ros.STATE)
+            self.composed = ComposedCycle(self)
+            self.update_bus_report()
         self.log.info(f"mujoco_servo: {self.cfg.mode} at {self.cfg.rate} Hz, variant "
-                      f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}")
+                      f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}"
+                      + ("; the controller in this process runs in its loop (in process)" if bus is not None else ""))
+
+    # ------------------------------------------------------------ the controller in this process (loop thread)
+    def update_bus_report(self) -> None:
+        """The drives' report for the controller in this process (a new object on every change)."""
+        dr = self.sim.drives
+        key = (dr.state, dr.fault_reason, dr.brake_engaged, self.owner)
+        if key != self._bus_key:
+            from .in_process import drive_report
+            self._bus_key = key
+            self.bus_report = drive_report(dr, self.owner)
+
+    def bus_enable(self, name: str):
+        """The controller in this process enables the drives for itself (loop thread)."""
+        from .in_process import IN_PROCESS_OWNER
+        if not self.active:
+            return False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
+                           "activate it before enabling the drives")
+        if self.sim.drives.state == "fault":
+            return False, f"drives faulted ({self.sim.drives.fault_reason}): reset first"
+        r = self._enable_for(IN_PROCESS_OWNER, name)
+        self.update_bus_report()
+        return r
+
+    def bus_disable(self):
+        r = self._disable()
+        self.update_bus_report()
+        return r
+
+    def bus_reset(self):
+        r = self._reset()
+        self.update_bus_report()
+        return r
+
+    def note_rejected(self) -> None:
+        now = time.monotonic()
+        if now - self._last_reject_logged > 1.0:
+            self._last_reject_logged = now
+            self.log.warn(f"rejected effort command ({self.sim.drives.rejected} so far): "
+                          f"{self.sim.drives.last_reject}; holding the last valid command")
+
+    def observe(self, fb, force: bool = False) -> None:
+        """In process: what observers see of one period, handed to the outbox (decimated)."""
+        steps, cfg, box = self.sim.steps, self.cfg, self.outbox
+        if not (force or steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0
+                or steps % cfg.clock_decimation == 0):
+            return
+        s = int(round(fb.t * 1e9))
+        sec, nsec = s // 1_000_000_000, s % 1_000_000_000
+        if force or steps % cfg.feedback_decimation == 0:
+            box.put(self.fb_pub, self.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort))
+            self.published += 1
+        if self.clock_pub is not None and steps % cfg.clock_decimation == 0:
+            c = self._msgs[2]()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            box.put(self.clock_pub, c)
+        if steps % cfg.platform_decimation == 0:
+            x, y, z = self.sim.platform_position()
+            box.put(self.plat_pub, self._plat_layout.encode(sec, nsec, float(x), float(y), float(z)))
+
+    def _drain_foreign(self) -> None:
+        """In process the drives take commands from the controller here only: effort commands
+        that arrive over DDS are never applied; while owned they are counted and named."""
+        while True:
+            m = self.cmd_sub.take()
+            if m is None:
+                return
+            gid = m[1]
+            self._last_seen[gid] = time.monotonic()
+            if self.owner is not None:
+                self.foreign += 1
+                self.foreign_gids[gid] = self.foreign_gids.get(gid, 0) + 1
+
+    def _tick_composed(self, start_ns):
+        """Realtime, the controller in this process: the missed periods of a stall (up to
+        in_process.max_catchup) run back to back, each a full closed-loop cycle."""
+        self._drain_ops()
+        self.update_bus_report()
+        if self.periods % 5 == 0:
+            self._drain_foreign()
+        if self._t0_ns is None:
+            self._t0_ns = start_ns - self.sim.steps * self._period_ns
+        due = (start_ns - self._t0_ns) // self._period_ns - self.sim.steps
+        lim = self.cfg.in_process_max_catchup
+        if due > lim:
+            drop = due - lim
+            self._t0_ns += drop * self._period_ns
+            self.dropped_periods += drop
+            due = lim
+        if due > 1:
+            self.catchup_periods += due - 1
+        cycle = self.composed.one_period
+        for _ in range(max(1, int(due))):
+            cycle()
+        self.periods += 1
+        self._publish_drive_state()
+
+    def _run_lockstep_composed(self):
+        """Lockstep, the controller in this process: one period per command, as fast as the host
+        runs; while nobody commands, time stands still (the state is shown every
+        lockstep.republish_period)."""
+        last_pub = 0.0
+        one = self.composed.one_period
+        while not self._stop.is_set():
+            self._drain_ops()
+            self.update_bus_report()
+            self._drain_foreign()
+            if one(lockstep=True):
+                self._publish_drive_state()
+                continue
+            self._publish_drive_state()
+            now = time.monotonic()
+            if now - last_pub > self.cfg.republish_period:
+                self.observe(self.sim.feedback(), force=True)
+                last_pub = now
+            time.sleep(0.001)
 
     # ------------------------------------------------------------ loop-thread operations
     def _find_owner(self, wait: float = 5.0, live: float = 0.5):
@@ -312,7 +450,11 @@ class ServoNode(LoopNode):
                 f"publisher (client {guid.hex()}); only the controller that commands the drives may {what} them")
 
     def _srv_enable(self, on: bool, guid: bytes):
-        if on and not self.active:
+        if on and self.bus is not None:
+            self.refused_requests += 1
+            ok, msg = False, ("enable refused: these drives are commanded by the controller in their own process "
+                              "(bringup); activate /controller to enable them")
+        elif on and not self.active:
             ok, msg = False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
                               "activate it before enabling the drives")
         elif on:
@@ -338,7 +480,12 @@ class ServoNode(LoopNode):
         return ok, msg
 
     def _srv_reset(self, _value: bool, guid: bytes):
-        why = self._from_owner(guid, "reset")
+        if self.bus is not None:
+            self.refused_requests += 1
+            why = ("reset refused: these drives are commanded by the controller in their own process (bringup); "
+                   "activate /controller to reset them")
+        else:
+            why = self._from_owner(guid, "reset")
         ok, msg = (False, why) if why else self._run_op(self._reset)
         self.log.info(f"reset: {msg}")
         return ok, msg
@@ -438,7 +585,10 @@ class ServoNode(LoopNode):
                 "feedback_gid": self._fb_gid_hex,
                 "sim_time_s": f"{self.sim.t:.6f}"}
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
-        self.drive_pub.publish(st)
+        if self.bus is not None:
+            self.outbox.put(self.drive_pub, st)
+        else:
+            self.drive_pub.publish(st)
 
     def _apply(self, data) -> None:
         from .wire import decode_float64_array
@@ -601,6 +751,15 @@ class ServoNode(LoopNode):
                 "command_lag_p99_periods": float(np.percentile(self.cmd_lag, 99)) if self.cmd_lag else math.nan,
                 "loop_cycles": self.periods, "wall_time_s": wall, "stale_commands_dropped": self.stale_commands,
                 "foreign_publishers": self._foreign_names(), "refused_requests": self.refused_requests}
+        c = self.composed
+        if c is not None:                      # the controller in this process
+            vals.update({"in_process": True, "fresh_periods_pct": 100.0 * c.answered / max(1, c.enabled_cycles),
+                         "answered_periods": c.answered, "enabled_periods": c.enabled_cycles,
+                         "loop_cycles": c.cycles, "samples_recorded_periods": c.samples,
+                         "samples_messages": c.samples_messages,
+                         "loop_publish_us_per_period": c.publish_ns / 1e3 / max(1, c.cycles),
+                         "outbox_published": self.outbox.published, "outbox_dropped": self.outbox.dropped,
+                         "outbox_backlog": self.outbox.backlog})
         if self.loop is not None:
             while self.loop.notes:             # what the loop thread could not set up (e.g. SCHED_FIFO)
                 self.log.warn(f"servo loop: {self.loop.notes.pop(0)}")
@@ -619,11 +778,17 @@ class ServoNode(LoopNode):
         self._service_thread = threading.Thread(target=self._serve_requests, name="drive-services", daemon=True)
         self._service_thread.start()
         from ..control.rt_loop import DeadlineLoop
+        composed = self.bus is not None
+        if composed:
+            self.bus.start()
+            self.bus.servo = self
         if self.cfg.mode == "realtime":
-            self.loop = DeadlineLoop(self.cfg.period, self._tick_realtime, self.opts, name="servo-loop").start()
+            tick = self._tick_composed if composed else self._tick_realtime
+            self.loop = DeadlineLoop(self.cfg.period, tick, self.opts, name="servo-loop").start()
             self._thread = self.loop.thread
         else:
-            self._thread = threading.Thread(target=self._run_lockstep, name="servo-lockstep", daemon=True)
+            self._thread = threading.Thread(target=self._run_lockstep_composed if composed else self._run_lockstep,
+                                            name="servo-lockstep", daemon=True)
             self._thread.start()
 
     # ------------------------------------------------------------ lifecycle (executor thread)
@@ -651,17 +816,30 @@ class ServoNode(LoopNode):
     def stop(self):
         super().stop()
         self._service_thread.join(1.0)
+        if self.bus is not None:
+            if self.bus.servo is self:
+                self.bus.servo = None
+            self.outbox.flush()                    # before the publishers go
 
     def shutdown_report(self):
+        if self.composed is not None:
+            c, box = self.composed, self.outbox
+            n = box.published_by.get(self.samples_pub, 0)
+            self.log.info(f"in process: {n} samples messages published ({n * c.batch.n} periods) of "
+                          f"{c.samples_messages} handed over; outbox dropped {box.dropped}; {c.cycles} cycles, "
+                          f"{c.answered} of {c.enabled_cycles} enabled periods answered; loop publish cost "
+                          f"{c.publish_ns / 1e3 / max(1, c.cycles):.1f} us per period")
         self.log.info(f"stopped: {self.published} feedback messages published "
                       f"({self.published_commanded} after the first command), "
                       f"{self.sim.drives.rejected} commands rejected, sim time {self.sim.t:.3f} s")
 
 
-def make_node():
-    """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode."""
+def make_node(bus=None):
+    """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode (`bus`: the controller
+    in this process, see ros/in_process.py)."""
     from .lifecycle import ManagedNode
-    return ManagedNode("mujoco_servo", declare_servo, ServoNode,
+    make = ServoNode if bus is None else (lambda node, settings, shell: ServoNode(node, settings, shell, bus))
+    return ManagedNode("mujoco_servo", declare_servo, make,
                        {"automatically_declare_parameters_from_overrides": False})
 
 

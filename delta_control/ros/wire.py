@@ -378,3 +378,37 @@ class ServiceTake:
 def same_participant(gid_a: bytes, gid_b: bytes) -> bool:
     """Two DDS endpoint GUIDs of one participant (their 12-byte GUID prefix)."""
     return len(gid_a) >= 12 and gid_a[:12] == gid_b[:12]
+
+
+# ---------------------------------------------------------------- every servo period, in batches
+SAMPLE_FIELDS = ("t", "position_1", "position_2", "position_3", "velocity_1", "velocity_2", "velocity_3",
+                 "effort_1", "effort_2", "effort_3", "command_1", "command_2", "command_3")
+
+
+class SampleBatchLayout:
+    """``/delta/servo/samples``: std_msgs/Float64MultiArray holding `n` servo periods, one row of
+    SAMPLE_FIELDS each (row-major): t = sim time (s) the feedback was sampled, position / velocity
+    / effort = what the drives reported (rad, rad/s, applied N m), command = the torque the
+    controller answered it with and the drives applied in the period that followed (N m; NaN when
+    none).  The layout is the standard MultiArrayLayout: dim[0] "samples" (size n, stride n*13),
+    dim[1] the field names joined by commas (size 13, stride 13).  rclpy serializes the template
+    once; :meth:`encode` appends the values' bytes to its head (the data is the message's tail)."""
+
+    def __init__(self, n: int):
+        from rclpy.serialization import serialize_message
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+        self.n, self.width = n, len(SAMPLE_FIELDS)
+        m = Float64MultiArray(data=[0.0] * (n * self.width))
+        m.layout.dim = [MultiArrayDimension(label="samples", size=n, stride=n * self.width),
+                        MultiArrayDimension(label=",".join(SAMPLE_FIELDS), size=self.width, stride=self.width)]
+        b = bytes(serialize_message(m))
+        self.head = b[:len(b) - 8 * n * self.width]
+        self.row = struct.Struct(f"<{self.width}d")
+        self.buffer = bytearray(8 * n * self.width)
+
+    def pack(self, k: int, *values) -> None:
+        """Row k of the batch being filled."""
+        self.row.pack_into(self.buffer, 8 * self.width * k, *values)
+
+    def encode(self) -> bytes:
+        return self.head + bytes(self.buffer)

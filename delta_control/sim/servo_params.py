@@ -30,6 +30,15 @@ SERVO_PARAMS: tuple[Param, ...] = (
           "(command timeout: the controller is gone)", "s", 0.001, 10.0),
     Param("max_catchup", 1, "realtime: most periods run in one tick after a host stall (1 = never catch up; a "
           "longer stall is dropped from sim time)", "periods", 1, 10000, integer=True),
+    Param("in_process.feedback_rate", 1000, "the servo in the controller's process (bringup): "
+          "/delta/servo/joint_feedback for observers, published off the loop thread; at most rate", "Hz", 1, 20000,
+          integer=True),
+    Param("in_process.samples_rate", 1000, "the servo in the controller's process: /delta/servo/samples messages "
+          "per second, each holding every period since the last (all of them recorded); must divide rate", "Hz",
+          1, 20000, integer=True),
+    Param("in_process.max_catchup", 10, "the servo in the controller's process, realtime: after a host stall the "
+          "missed periods run back to back, each a full cycle (feedback -> controller update -> command -> step), "
+          "up to this many; a longer stall is dropped from sim time", "periods", 1, 10000, integer=True),
     Param("lockstep.republish_period", 0.1, "lockstep: repeat the state while no command comes (wall time)", "s",
           0.001),
     Param("drive.torque_limit", None, "peak joint torque of each drive, at most robot.drive_torque_limit (the default)", "N m",

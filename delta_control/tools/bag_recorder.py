@@ -35,6 +35,7 @@ from pathlib import Path
 DEFAULT_TOPICS = {
     "/delta/servo/joint_feedback": "sensor_msgs/msg/JointState",
     "/delta/servo/effort_command": "std_msgs/msg/Float64MultiArray",
+    "/delta/servo/samples": "std_msgs/msg/Float64MultiArray",
     "/delta/servo/platform_position": "geometry_msgs/msg/PointStamped",
     "/delta/servo/drive_state": "diagnostic_msgs/msg/DiagnosticStatus",
     "/clock": "rosgraph_msgs/msg/Clock",

@@ -4,7 +4,11 @@ Starts the bag recorder, the MuJoCo servo and the controller; enables the drives
 paper's 7 m/s lines along x and y and pick-and-place cycles; stops everything cleanly (Ctrl-C
 too: the bag is always closed); writes the report into --out and prints the summary table.
 
-    delta-control demo [--mode realtime|lockstep] [--out out] [--cycles 3] [--quick]
+    delta-control demo [--mode realtime|lockstep] [--servo-link in_process|topics] [--out out] [--cycles 3] [--quick]
+
+By default the servo and the controller run in one process (``bringup``: the servo's 5 kHz loop
+runs the controller's update every period); ``--servo-link topics`` runs them as two processes
+that talk over DDS.
 """
 from __future__ import annotations
 
@@ -162,6 +166,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="delta-control demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime")
+    ap.add_argument("--servo-link", choices=["in_process", "topics"], default="in_process",
+                    help="in_process: the servo and the controller in one process (bringup); topics: two processes "
+                         "over DDS (default %(default)s)")
     ap.add_argument("--out", default="out")
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="x line + one cycle only (for tests)")
@@ -198,7 +205,7 @@ def main(argv=None) -> int:
     import os
 
     import rclpy
-    from .launch import Proc, config, ros_env, start_node
+    from .launch import Proc, bringup_cmd, config, ros_env, start_node
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
@@ -208,11 +215,14 @@ def main(argv=None) -> int:
     os.environ.update(env)
     logs = out / "logs"
     lock = args.mode == "lockstep"
-    say(f"mode {args.mode}, controller {args.controller_mode}; logs in {logs}, bag in {bag}")
+    composed = args.servo_link == "in_process"
+    say(f"mode {args.mode}, controller {args.controller_mode}, "
+        f"{'servo and controller in one process' if composed else 'servo and controller in two processes'}; "
+        f"logs in {logs}, bag in {bag}")
     overrides_s = {"mode": args.mode, "autostart": True}      # the drives' node: up and active at start
     if args.mode == "realtime" and args.pace:
         overrides_s["pace_to_commands"] = args.pace
-    overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode}
+    overrides_c = {"loop_mode": args.mode, "mode": args.controller_mode, "servo_link": args.servo_link}
     rec_prio = []
     if args.mode == "realtime":
         overrides_s["loop.thread_priority"], overrides_c["loop.thread_priority"] = prio[0], prio[1]
@@ -251,8 +261,12 @@ def main(argv=None) -> int:
         # every process starts inside try/finally: whatever fails, they are all stopped
         procs.append(Proc("bag_recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(bag),
                                            "--stats", str(out / "recorder_counts.json"), *rec_prio], env, logs))
-        procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
-        procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")], overrides_c))
+        if composed:
+            procs.append(Proc("bringup", bringup_cmd(overrides_s, overrides_c), env, logs))
+        else:
+            procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
+            procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")],
+                                    overrides_c))
         client = Client()
         say("waiting for the nodes ...")
         client.wait_ready(procs)
@@ -293,15 +307,19 @@ def main(argv=None) -> int:
             pass
     if interrupted:
         return 130
-    cl, sl = procs[2].log(), procs[1].log()
+    cl, sl = procs[-1].log(), procs[1].log()
     published_cmd = _count(r"(\d+) commands published", cl)
     published_fb = _count(r"\((\d+) after the first command\)", sl)
     counts = json.loads((out / "recorder_counts.json").read_text()) if (out / "recorder_counts.json").exists() else {}
-    extra = {"mode": args.mode, "controller_mode": args.controller_mode, "segments_completed": done_segments,
-             "trajectory_results": results,
-             "effort_command_published": published_cmd,
-             "effort_command_recorded": counts.get("/delta/servo/effort_command", 0),
-             "joint_feedback_published_after_first_command": published_fb}
+    extra = {"mode": args.mode, "controller_mode": args.controller_mode, "servo_link": args.servo_link,
+             "segments_completed": done_segments, "trajectory_results": results}
+    if composed:
+        extra["samples_messages_published"] = _count(r"(\d+) samples messages published", sl)
+        extra["samples_periods_published"] = _count(r"samples messages published \((\d+) periods\)", sl)
+    else:
+        extra.update({"effort_command_published": published_cmd,
+                      "effort_command_recorded": counts.get("/delta/servo/effort_command", 0),
+                      "joint_feedback_published_after_first_command": published_fb})
     # feedback recorded after the first command (the recorder saw the early ones too)
     (out / "demo_extra.json").write_text(json.dumps(extra))
     if not bag.exists():
@@ -313,10 +331,18 @@ def main(argv=None) -> int:
         say(f"the report could not be made (see above; the recorder's log: {logs / 'bag_recorder.log'})")
         return 1
     s = json.loads((out / "summary.json").read_text())
-    fb_rec = _feedback_after_first_command(bag)
-    s["joint_feedback_recorded_after_first_command"] = fb_rec
-    s["bag_messages_published"] = published_cmd + published_fb
-    s["bag_messages_recorded"] = s["effort_command_recorded"] + fb_rec
+    if composed:
+        # every servo period is one row of /delta/servo/samples
+        n_msgs, n_periods, gaps = _samples_in_bag(bag)
+        s["bag_messages_published"] = extra["samples_messages_published"]
+        s["bag_messages_recorded"] = n_msgs
+        s["samples_periods_recorded"], s["samples_gaps"] = n_periods, gaps
+        s["samples_periods_published"] = extra["samples_periods_published"]
+    else:
+        fb_rec = _feedback_after_first_command(bag)
+        s["joint_feedback_recorded_after_first_command"] = fb_rec
+        s["bag_messages_published"] = published_cmd + published_fb
+        s["bag_messages_recorded"] = s["effort_command_recorded"] + fb_rec
     rtf = s.get("servo", {}).get("real_time_factor")
     if empty_rtf and isinstance(rtf, (int, float)):
         s["empty_loop_real_time_factor"] = empty_rtf
@@ -324,14 +350,41 @@ def main(argv=None) -> int:
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str))
     from .report import markdown
     (out / "summary.md").write_text(markdown(s) + "\n")
-    say(f"5 kHz topics: published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']} "
-        f"(effort_command {published_cmd} / {s['effort_command_recorded']}, joint_feedback after the first "
-        f"command {published_fb} / {fb_rec})")
+    if composed:
+        say(f"every 5 kHz period: /delta/servo/samples published {s['bag_messages_published']} messages "
+            f"({s['samples_periods_published']} periods), recorded {s['bag_messages_recorded']} "
+            f"({s['samples_periods_recorded']} periods, {s['samples_gaps']} gaps)")
+    else:
+        say(f"5 kHz topics: published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']} "
+            f"(effort_command {published_cmd} / {s['effort_command_recorded']}, joint_feedback after the first "
+            f"command {published_fb} / {fb_rec})")
     if "servo_rtf_vs_empty_loop" in s:
         say(f"servo real-time factor {s['servo']['real_time_factor']:.2f} = {s['servo_rtf_vs_empty_loop']:.2f} of the "
-            f"empty loop's {empty_rtf:.2f}; {s['fresh_periods_pct']:.0f} % of the periods answer the previous feedback")
+            f"empty loop's {empty_rtf:.2f}; {s['fresh_periods_pct']:.1f} % of the periods answered "
+            + ("in the period (in process)" if composed else "the previous feedback"))
     say(f"summary: {out / 'summary.md'}, plots in {out}")
     return code or rc
+
+
+def _samples_in_bag(bag: Path) -> tuple[int, int, int]:
+    """(messages, periods, gaps) of /delta/servo/samples in a bag: each row is one servo period,
+    stamped with its sim time; a gap is a missing period between two recorded ones."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t_all = []
+    n = 0
+    with AnyReader([bag], default_typestore=ts) as r:
+        conns = [c for c in r.connections if c.topic == "/delta/servo/samples"]
+        for c, _t, raw in r.messages(connections=conns):
+            m = r.deserialize(raw, c.msgtype)
+            width = m.layout.dim[1].stride if len(m.layout.dim) > 1 else 13
+            t_all.extend(np.asarray(m.data).reshape(-1, width)[:, 0].tolist())
+            n += 1
+    if not t_all:
+        return n, 0, 0
+    steps = np.unique(np.round(np.asarray(t_all) / 2e-4).astype(np.int64))
+    return n, len(steps), int(steps[-1] - steps[0] + 1 - len(steps))
 
 
 def _feedback_after_first_command(bag: Path) -> int:

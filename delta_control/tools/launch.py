@@ -25,17 +25,30 @@ def ros_env(domain_id: int | None = None) -> dict:
 NODE_NAMES = {"mujoco_servo_node": "mujoco_servo", "controller_node": "controller"}
 
 
+def _overrides(node: str, overrides: dict) -> list[str]:
+    out = []
+    for k, v in overrides.items():
+        val = str(v).lower() if isinstance(v, bool) else str(v)
+        out += ["-p", f"{node}:{k}:={val}" if node else f"{k}:={val}"]
+    return out
+
+
 def node_cmd(module: str, params_files=(), overrides: dict | None = None) -> list[str]:
     """Command line for a node; overrides are node-prefixed (-p node:key:=value) because a
     global -p loses to a node-specific entry of a parameter file."""
     cmd = [sys.executable, "-m", f"delta_control.ros.{module}", "--ros-args"]
     for f in (default_config_path("delta.yaml"), *params_files):
         cmd += ["--params-file", str(f)]
-    node = NODE_NAMES.get(module)
-    for k, v in (overrides or {}).items():
-        val = str(v).lower() if isinstance(v, bool) else str(v)
-        cmd += ["-p", f"{node}:{k}:={val}" if node else f"{k}:={val}"]
-    return cmd
+    return cmd + _overrides(NODE_NAMES.get(module), overrides or {})
+
+
+def bringup_cmd(servo: dict | None = None, controller: dict | None = None) -> list[str]:
+    """Command line for the servo and the controller in one process (ros/bringup.py), each
+    with its own parameter file and node-prefixed overrides."""
+    cmd = [sys.executable, "-m", "delta_control.ros.bringup", "--ros-args"]
+    for f in ("delta.yaml", "servo.yaml", "controller.yaml"):
+        cmd += ["--params-file", str(default_config_path(f))]
+    return cmd + _overrides("mujoco_servo", servo or {}) + _overrides("controller", controller or {})
 
 
 class Proc:

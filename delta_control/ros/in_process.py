@@ -1,0 +1,152 @@
+"""The servo in the controller's process (``ros2 run delta_control bringup``), as a component
+container holds two nodes and as mujoco_ros2_control runs MuJoCo under ros2_control's loop.
+
+One 5 kHz deadline thread - the servo's - runs, every period, in this order::
+
+    read    the drives' report of the state sampled now (sim.feedback)
+    update  the controller's update on it (ControllerNode.cycle: its queued operations, the
+            core's tick; returns the torque command or None)
+    write   the command to the drives (sim.command)
+    step    one servo period of physics (sim.step)
+
+so every period is answered by construction and nothing crosses the middleware on the way.
+What observers see is handed to an :class:`~.outbox.Outbox` (published off the loop thread):
+``/delta/servo/samples`` (every period, in batches), ``/delta/servo/joint_feedback`` and the
+controller's state topics at 1 kHz, ``/clock``, the platform position and the drive state.
+
+Both nodes keep their parameters, lifecycle, services, diagnostics and topics.  The rules of the
+DDS path hold here in their in-process form: the drives take commands only from the controller
+they were enabled for (here: the one in this process; effort commands arriving over DDS are
+rejected and counted), the controller's drive report is read from the drives themselves every
+period, and enable / reset come only from this controller (the DDS services refuse them;
+disable stays open to anyone).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from ..control.core import DriveReport, DriveState
+
+IN_PROCESS_OWNER = b"in-process"     # the drives' owner when the controller is in their process
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class InProcessBus:
+    """Where the two nodes of one process find each other: the servo worker registers while it
+    is configured, the controller worker (servo_link in_process) while it is."""
+
+    def __init__(self):
+        from .outbox import Outbox
+        self.servo = None
+        self.controller = None
+        # one thread publishes for both nodes (each wake costs the loop a GIL hand-over)
+        self.outbox = Outbox("in-process-outbox", period=0.002)
+
+    def start(self) -> None:
+        if not self.outbox.started:
+            self.outbox.start()
+
+
+class InProcessDrives:
+    """The controller's client of drives in its own process.  enable / disable / reset run as
+    operations of the controller's update (the servo's loop thread drains them before the
+    controller ticks), so they act between two periods; ``disable_now`` is for the loop thread."""
+
+    def __init__(self, bus: InProcessBus, run_op, name: str):
+        self.bus, self._run_op, self.name = bus, run_op, name
+
+    def _servo_op(self, what: str, fn, timeout: float = 2.0) -> tuple[bool, str]:
+        if self.bus.servo is None:
+            return False, f"{what}: the servo of this process is not configured (configure /mujoco_servo)"
+        r = self._run_op(lambda: fn(self.bus.servo), timeout=timeout)
+        return r
+
+    def available(self) -> bool:
+        return self.bus.servo is not None
+
+    def enable(self, timeout: float = 2.0) -> tuple[bool, str]:
+        return self._servo_op("enable drives", lambda s: s.bus_enable(self.name), timeout)
+
+    def disable(self, timeout: float = 2.0) -> tuple[bool, str]:
+        return self._servo_op("disable drives", lambda s: s.bus_disable(), timeout)
+
+    def reset(self, timeout: float = 2.0) -> tuple[bool, str]:
+        return self._servo_op("reset drives", lambda s: s.bus_reset(), timeout)
+
+    def disable_now(self) -> str:
+        """Loop thread (inside the controller's update): torque off + brakes at once."""
+        s = self.bus.servo
+        if s is None:
+            return "no servo in this process: relying on the drives' command watchdog"
+        s.bus_disable()
+        return "commanded the drives off (brakes on)"
+
+
+def drive_report(drives, owner) -> DriveReport:
+    """What the drives report to the controller in their process."""
+    return DriveReport(DriveState(drives.state), drives.fault_reason, owner == IN_PROCESS_OWNER, drives.brake_engaged)
+
+
+class ComposedCycle:
+    """The servo's loop body with the controller in its process (read -> update -> write ->
+    step), for the realtime deadline loop and for lockstep.  `w` is the servo worker."""
+
+    def __init__(self, w):
+        from .wire import SampleBatchLayout
+        self.w = w
+        self.batch = SampleBatchLayout(w.cfg.samples_per_message)
+        self.k = 0                          # rows filled in the batch
+        self.samples = 0                    # periods recorded
+        self.samples_messages = 0
+        self.cycles = 0
+        self.enabled_cycles = 0             # periods with the drives enabled
+        self.answered = 0                   # of those: periods the controller answered (their own feedback)
+        self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
+        self._fb = w.sim.feedback()
+
+    def one_period(self, lockstep: bool = False) -> bool:
+        """read -> update -> write -> step; True if the period ran.  Lockstep: a period runs only
+        when the controller commands it (or the drives stop on their own); otherwise time stands
+        still and False is returned."""
+        w = self.w
+        sim, drives = w.sim, w.sim.drives
+        fb = self._fb
+        ctrl = w.bus.controller
+        tau = ctrl.cycle(fb.t, fb.position, fb.velocity) if ctrl is not None else None
+        w.update_bus_report()
+        stopping = drives.stopping
+        if lockstep and tau is None and not stopping:
+            return False
+        if drives.state == "enabled" and not stopping:
+            self.enabled_cycles += 1
+            if tau is not None:
+                self.answered += 1
+        if tau is not None and not stopping:
+            if not sim.command(tau):
+                w.note_rejected()
+            w.commands += 1
+            w.last_cmd_step = sim.steps
+        t0 = time.perf_counter_ns()
+        self._record(fb, tau)
+        w.observe(fb)
+        self.publish_ns += time.perf_counter_ns() - t0
+        was = drives.state
+        self._fb = sim.step()
+        if drives.state == "fault" and was != "fault":
+            w.fault_wall_time = time.time()
+        w.update_bus_report()
+        self.cycles += 1
+        return True
+
+    def _record(self, fb, tau) -> None:
+        b = self.batch
+        p, v, e = fb.position, fb.velocity, fb.effort
+        c = tau if tau is not None else _NAN3
+        b.pack(self.k, fb.t, p[0], p[1], p[2], v[0], v[1], v[2], e[0], e[1], e[2], c[0], c[1], c[2])
+        self.k += 1
+        self.samples += 1
+        if self.k == b.n:
+            self.k = 0
+            self.w.outbox.put(self.w.samples_pub, b.encode())
+            self.samples_messages += 1

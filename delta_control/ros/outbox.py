@@ -1,0 +1,75 @@
+"""Publishing off the real-time thread (the pattern of realtime_tools' RealtimePublisher).
+
+The loop thread hands a message over with :meth:`Outbox.put` - a deque append, no middleware
+call - and a thread of its own publishes what was handed over, every ``period`` seconds.  A
+loop that publishes nothing itself keeps its period free of the ~25 us a publish costs here.
+Nothing is lost silently: when the thread falls behind by ``capacity`` messages, the newest are
+dropped and counted (``dropped``), as RealtimePublisher drops what it cannot take.
+"""
+from __future__ import annotations
+
+import collections
+import threading
+import time
+
+
+class Outbox:
+    """(publisher, message or serialized bytes) pairs, published in order by one thread."""
+
+    def __init__(self, name: str, period: float = 0.001, capacity: int = 50000):
+        self.name, self.period, self.capacity = name, period, capacity
+        self._q: collections.deque = collections.deque()
+        self.put_count = 0              # handed over by the loop
+        self.published = 0              # published by the thread
+        self.dropped = 0                # refused: the thread was `capacity` messages behind
+        self.errors = 0
+        self.published_by: dict = {}    # publisher -> messages published
+        self.last_error = ""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def put(self, publisher, msg) -> None:
+        """Loop thread: hand a message over (never blocks)."""
+        if len(self._q) >= self.capacity:
+            self.dropped += 1
+            return
+        self._q.append((publisher, msg))
+        self.put_count += 1
+
+    @property
+    def started(self) -> bool:
+        return self._thread is not None
+
+    def start(self) -> "Outbox":
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        q, sleep = self._q, time.sleep
+        while not self._stop.is_set():
+            sleep(self.period)
+            self.flush()
+
+    def flush(self) -> None:
+        q = self._q
+        while q:
+            pub, msg = q.popleft()
+            try:
+                pub.publish(msg)
+                self.published += 1
+                self.published_by[pub] = self.published_by.get(pub, 0) + 1
+            except Exception as e:       # a publisher destroyed at teardown: counted, not fatal
+                self.errors += 1
+                self.last_error = f"{type(e).__name__}: {e}"
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Publish what is left, then end the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self.flush()
+
+    @property
+    def backlog(self) -> int:
+        return len(self._q)
