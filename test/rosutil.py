@@ -7,7 +7,7 @@ from pathlib import Path
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
-from delta_control.tools.launch import config, ros_env, start_node
+from delta_control.tools.launch import Proc, bringup_cmd, config, ros_env, start_node
 
 _domain = itertools.count(int(os.environ.get("DELTA_TEST_DOMAIN_BASE", "120")) + (os.getpid() % 20) * 5)
 
@@ -41,6 +41,12 @@ class RosRig:
 
     def start(self, name, module, files=(), **overrides):
         p = start_node(name, module, self.logs, self.env, [config(f) for f in files], overrides)
+        self.procs.append(p)
+        return p
+
+    def start_bringup(self, name="bringup", servo=None, controller=None):
+        """The servo and the controller in one process (ros/bringup.py), node-prefixed overrides."""
+        p = Proc(name, bringup_cmd(servo, controller), self.env, self.logs)
         self.procs.append(p)
         return p
 

@@ -15,11 +15,17 @@ from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import paper_line
 
 
-def bring_up(rig, mode="lockstep", **ctrl):
+LINKS = ["topics", "in_process"]       # two processes over DDS | one process (bringup)
+
+
+def bring_up(rig, mode="lockstep", link="topics", **ctrl):
     """Servo (autostart: configured and active) and controller, configured and activated
-    through its lifecycle: HOLD."""
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, autostart=True)
-    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+    through its lifecycle: HOLD.  link in_process: both in one process (bringup)."""
+    if link == "in_process":
+        rig.start_bringup(servo=dict(mode=mode, autostart=True), controller=dict(loop_mode=mode, **ctrl))
+    else:
+        rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, autostart=True)
+        rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
@@ -29,12 +35,13 @@ def bring_up(rig, mode="lockstep", **ctrl):
     return pub
 
 
-def test_lockstep_closed_loop_tracks_the_7ms_line(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_lockstep_closed_loop_tracks_the_7ms_line(rig, link):
     from geometry_msgs.msg import Vector3Stamped
     errs = []
     rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
                                  lambda m: errs.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
-    pub = bring_up(rig)
+    pub = bring_up(rig, link=link)
     t, p, v, a = paper_line("x").sample_uniform(1000)
     n0 = len(rig.status)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
@@ -45,12 +52,13 @@ def test_lockstep_closed_loop_tracks_the_7ms_line(rig):
     assert max(errs) < 1.0e-3                    # approach + 7 m/s line, full model, 0.5 kg
 
 
-def test_every_state_change_reaches_the_status_topic_however_brief(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_every_state_change_reaches_the_status_topic_however_brief(rig, link):
     """Goals of 1 um take 5 ms of sim time (~20 ms of lockstep), less than the 50 ms status period: each
     one still shows TRACKING, then HOLD: trajectory finished (then its goal reached), in that order."""
     from geometry_msgs.msg import PointStamped
     from delta_control.model.params import DeltaParams
-    bring_up(rig)
+    bring_up(rig, link=link)
     goal = rig.publisher(PointStamped, "/controller/goal")
     rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
     home = DeltaParams.default().home
@@ -65,7 +73,8 @@ def test_every_state_change_reaches_the_status_topic_however_brief(rig):
         assert "TRACKING" in seen and seen.index("TRACKING") < len(seen) - 1, rig.status[n0:]
 
 
-def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_counters(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_counters(rig, link):
     """~/state (DiagnosticStatus, latched): state, reason, event, sim_time_s, the trajectory's result
     (JTC's names) and counters, one per ~/status line, so that clients need not parse prefixes."""
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -76,7 +85,7 @@ def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_c
     rig.node.create_subscription(DiagnosticStatus, "/controller/state",
                                  lambda m: states.append({kv.key: kv.value for kv in m.values} | {"level": m.level}),
                                  QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    pub = bring_up(rig)
+    pub = bring_up(rig, link=link)
     goal = rig.publisher(PointStamped, "/controller/goal")
     rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
     g = PointStamped()
@@ -106,8 +115,9 @@ def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_c
     assert lines == rig.status[-len(lines):], (lines, rig.status)
 
 
-def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig):
-    pub = bring_up(rig)
+@pytest.mark.parametrize("link", LINKS)
+def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig, link):
+    pub = bring_up(rig, link=link)
     t, p, v, a = paper_line("x").sample_uniform(1000)
     bad = p.copy(); bad[3, 0] = np.nan
     cases = [(cartesian_trajectory_msg(t, bad, v, a), "NaN"),
@@ -300,7 +310,8 @@ def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig
     assert "proportional gain" in d[0].description and d[1].additional_constraints == "[0, 1]", d
 
 
-def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(rig, link):
     """The gains are live: a valid one is applied between two ticks (the controller's diagnostics
     report the gains it uses) while it holds; an invalid one is refused naming the key."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -310,7 +321,7 @@ def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(ri
         req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
         return rig.call(SetParameters, "/controller/set_parameters", req).results[0]
-    bring_up(rig, diagnostics_rate=10.0)
+    bring_up(rig, link=link, diagnostics_rate=10.0)
     r = setp("gains.joint_2.p", 2500.0)
     assert r.successful, r.reason
     rig.wait(lambda: "p=2500 " in rig.diag.get("delta_control: controller", {}).get("gains_joint_2", ""), 10,
@@ -375,10 +386,11 @@ def test_live_parameters_apply_between_ticks_or_are_refused_with_the_reason(rig)
     assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
 
 
-def test_the_lifecycle_round_trip_and_shutdown(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_the_lifecycle_round_trip_and_shutdown(rig, link):
     """deactivate: IDLE, drives off; cleanup: the controller's topics are gone; configure +
     activate: HOLD again; shutdown: the process exits 0 with the drives off."""
-    pub = bring_up(rig, diagnostics_rate=10.0)
+    pub = bring_up(rig, link=link, diagnostics_rate=10.0)
     drives = "delta_control: servo drives"
     assert rig.transition("controller", "deactivate")
     rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "disabled", 10, "drives off")
@@ -387,14 +399,18 @@ def test_the_lifecycle_round_trip_and_shutdown(rig):
     rig.wait(lambda: pub.get_subscription_count() == 0, 10, "the trajectory subscription to go")
     assert rig.lifecycle_state("controller") == "unconfigured"
     assert not rig.transition("controller", "activate")              # not from unconfigured: refused, still up
-    assert rig.procs[1].alive() and rig.lifecycle_state("controller") == "unconfigured"
+    assert rig.procs[-1].alive() and rig.lifecycle_state("controller") == "unconfigured"
     n0 = len(rig.status)
     assert rig.transition("controller", "configure") and rig.transition("controller", "activate")
     rig.wait_status("HOLD", 10, n0)
     rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "enabled", 10, "drives on again")
     assert rig.transition("controller", "shutdown")
-    rig.wait(lambda: not rig.procs[1].alive(), 10, "the controller to exit")
-    assert rig.procs[1].p.returncode == 0
+    if link == "topics":
+        rig.wait(lambda: not rig.procs[1].alive(), 10, "the controller to exit")
+        assert rig.procs[1].p.returncode == 0
+    else:                                     # one process: the servo in it runs on, its drives off
+        rig.wait(lambda: rig.lifecycle_state("controller") == "finalized", 10, "the controller finalized")
+        assert rig.procs[0].alive()
     rig.wait(lambda: rig.diag.get(drives, {}).get("state") == "disabled", 10, "drives off after shutdown")
 
 
@@ -419,7 +435,8 @@ def test_ctrl_c_in_every_lifecycle_state_stops_cleanly(rig, state):
     assert servo.stop(sig.SIGINT, timeout=15) == 0 and "Traceback" not in servo.log()
 
 
-def test_a_flood_of_parameter_requests_is_answered_every_one(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_a_flood_of_parameter_requests_is_answered_every_one(rig, link):
     """1000 SetParameters at 200/s while holding: every request answered, the last value in force.
     (A client with rclpy's default service QoS, KEEP_LAST 10, loses responses it takes too late:
     that, not the node, was where 604 of 1000 went.)"""
@@ -427,7 +444,7 @@ def test_a_flood_of_parameter_requests_is_answered_every_one(rig):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.qos import QoSProfile
-    bring_up(rig)
+    bring_up(rig, link=link)
     cli = rig.node.create_client(SetParameters, "/controller/set_parameters", qos_profile=QoSProfile(depth=1000))
     rig.wait(cli.service_is_ready, 20, "the parameter service")
     futs, t0 = [], time.monotonic()

@@ -8,6 +8,7 @@ import subprocess
 import time
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
@@ -22,10 +23,16 @@ from delta_control.control.trajectory import paper_line, pick_and_place
 SERVO_DIAG = "delta_control: servo drives"
 
 
-def bring_up(rig, mode="lockstep", servo=None, **ctrl):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, diagnostics_rate=10.0, autostart=True,
-              **(servo or {}))
-    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+LINKS = ["topics", "in_process"]       # two processes over DDS | one process (bringup)
+
+
+def bring_up(rig, mode="lockstep", servo=None, link="topics", **ctrl):
+    servo = dict(mode=mode, diagnostics_rate=10.0, autostart=True, **(servo or {}))
+    if link == "in_process":
+        rig.start_bringup(servo=servo, controller=dict(loop_mode=mode, **ctrl))
+    else:
+        rig.start("servo", "mujoco_servo_node", ["servo.yaml"], **servo)
+        rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
@@ -57,10 +64,11 @@ def sim_time(rig):
 
 
 # ------------------------------------------------------------------ 1. one truth about the drives
-def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_does_not_jump(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_does_not_jump(rig, link):
     """Lockstep; the trajectory lasts 3.7 s of sim time and the servo's service is matched before
     it starts, so that the disable lands while TRACKING however slow the host is."""
-    pub = bring_up(rig)
+    pub = bring_up(rig, link=link)
     w = watch(rig)
     rig.client(SetBool, "/delta/servo/enable")
     t, p, v, a = pick_and_place(center=(0.0, 0.0, 0.40), cycles=8).sample_uniform(500)   # <= max_points
@@ -104,10 +112,11 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
     assert rig.status[-1].startswith("FAULT")                                  # the latch stays
 
 
-def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_to_enable(rig):
+@pytest.mark.parametrize("link", LINKS)
+def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_to_enable(rig, link):
     """Deactivating the hardware's node (drives off, brakes) is a FAULT for its controller, which
     leaves active; activating the controller again is refused while the drives' node is inactive."""
-    bring_up(rig)
+    bring_up(rig, link=link)
     n0 = len(rig.status)
     assert rig.transition("mujoco_servo", "deactivate")
     s = rig.wait_status("FAULT", 10, n0)
@@ -164,8 +173,9 @@ def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
 
 
 # ------------------------------------------------------------------ 3. only the owner commands
-def test_a_stray_publisher_cannot_move_the_arm_and_is_named(rig):
-    bring_up(rig)
+@pytest.mark.parametrize("link", LINKS)
+def test_a_stray_publisher_cannot_move_the_arm_and_is_named(rig, link):
+    bring_up(rig, link=link)
     w = watch(rig)
     stray = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: stray.get_subscription_count() > 0, 10, "the servo")
@@ -423,3 +433,88 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
     inside = [t for t in js if lo <= t <= hi]
     assert len(inside) > 50 and set(inside) <= set(fb)              # stamped with the feedback's sim time
     assert clock and min(clock) >= lo - 10 ** 9                        # /clock: the same clock
+
+
+# ------------------------------------------------------------------ the servo in the controller's process
+def test_in_process_every_period_is_answered_and_recorded(rig):
+    """bringup, lockstep: /delta/servo/samples holds every servo period once, each answered by a
+    finite command while the controller holds; /joint_states carries the stamps of those periods."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    bring_up(rig, link="in_process")
+    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    rows, js = [], []
+    rig.node.create_subscription(Float64MultiArray, "/delta/servo/samples",
+                                 lambda m: rows.append(np.asarray(m.data).reshape(m.layout.dim[0].size,
+                                                                                  m.layout.dim[1].size)), rel)
+    rig.node.create_subscription(JointState, "/joint_states",
+                                 lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
+    rig.wait(lambda: len(rows) > 300, 60, "300 samples messages")
+    a = np.vstack(rows)
+    steps = np.round(a[:, 0] / 2e-4).astype(np.int64)
+    assert np.all(np.diff(steps) == 1), "a period missing or repeated"
+    assert np.isfinite(a[:, 10:13]).all() and np.abs(a[:, 10:13]).max() < 60.0      # every period answered
+    assert np.abs(a[:, 1:4] - a[0, 1:4]).max() < 1e-3                                # and the arm holds
+    ns = set((steps * 200_000).tolist())
+    inside = [t for t in js if min(ns) <= t <= max(ns)]
+    assert len(inside) > 50 and set(inside) <= ns                                    # one clock
+    d = rig.diag[SERVO_DIAG]
+    assert d["in_process"] == "True" and float(d["fresh_periods_pct"]) == 100.0, d
+
+
+def test_in_process_the_drives_take_enable_and_reset_from_their_controller_only(rig):
+    """In one process the drives' enable and reset over DDS are refused whoever asks (the
+    controller beside them uses no service); disable stays anyone's, and is a FAULT for it."""
+    from std_srvs.srv import Trigger
+    bring_up(rig, link="in_process")
+    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=True))
+    assert not r.success and "activate /controller" in r.message, r.message
+    r = rig.call(Trigger, "/delta/servo/reset", Trigger.Request())
+    assert not r.success and "activate /controller" in r.message, r.message
+    rig.spin(0.5)
+    assert rig.status[-1].startswith("HOLD")
+    assert int(rig.diag[SERVO_DIAG]["refused_requests"]) == 2
+    n0 = len(rig.status)
+    assert rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False)).success
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "drives disabled" in s, s
+
+
+def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):
+    """A stray node publishing joint feedback 0.3 rad off and a drive state naming it, and
+    effort commands of 60 N m: the controller in the servo's process reads neither, holds, and
+    the drives reject and name the commands."""
+    bring_up(rig, link="in_process")
+    w = watch(rig)
+    fb, ds, lie = _fake_servo(rig)
+    stray = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
+    rig.wait(lambda: stray.get_subscription_count() > 0, 10, "the servo's command reader")
+    rig.wait(lambda: len(w["p"]) > 0, 30, "the true platform position")
+    p0 = np.array(w["p"][-1])
+    n0 = len(rig.status)
+    ds.publish(lie)
+    fake = JointState(name=["joint_1", "joint_2", "joint_3"], position=[0.6] * 3, velocity=[0.0] * 3, effort=[0.0] * 3)
+    for _ in range(300):
+        fb.publish(fake)
+        stray.publish(Float64MultiArray(data=[-60.0, 60.0, -60.0]))
+        rig.ex.spin_once(timeout_sec=0.002)
+    rig.spin(1.2)
+    assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
+    assert rig.status[-1].startswith("HOLD")
+    moved = np.abs(np.array(w["p"][-500:]) - p0).max()
+    assert moved < 0.05e-3, f"the stray moved the platform {1e3 * moved:.2f} mm"
+    d = rig.diag[SERVO_DIAG]
+    assert int(d["foreign_commands_rejected"]) > 0 and "/test_client" in d["foreign_publishers"], d
+
+
+def test_in_process_ctrl_c_stops_under_control_and_turns_the_drives_off(rig):
+    bring_up(rig, link="in_process")
+    w = watch(rig)
+    rig.spin(0.5)
+    assert w["drive"] and w["drive"][-1]["state"] == "enabled"
+    proc = rig.procs[0]
+    assert proc.stop(signal.SIGINT, timeout=15) == 0
+    log = proc.log()
+    assert "exit: drives off" in log and "Traceback" not in log, log[-2000:]
+    assert "IDLE: exit requested" in log
+    rig.wait(lambda: w["drive"][-1]["state"] == "disabled", 10, "the drives' last state: disabled")
+    assert w["drive"][-1]["brake_engaged"] == "True", w["drive"][-1]
