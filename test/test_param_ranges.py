@@ -53,6 +53,7 @@ def test_each_end_of_a_documented_range_is_what_the_code_does(table, build, name
     if table_ok:
         # the documented end works (dependent limits aside: rates that must divide one another)
         if name in ("dynamics_rate", "state_publish_rate", "platform_rate", "clock_rate", "rate", "update_rate",
+                    "in_process.feedback_rate", "in_process.samples_rate",
                     "physics_timestep", "torque_margin") or name.startswith(("gains.", "joint_limits.")) and end == "hi":
             return
         assert accepted_by_code(table, build, name, x), f"{name} = {x}: README says {p.range_text()}, the code refuses it"
