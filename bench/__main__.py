@@ -2,7 +2,7 @@
 import importlib
 import sys
 
-ALL = ["model_bench", "sim_bench", "tracking_bench", "loop_bench", "fault_bench", "stop_bench"]
+ALL = ["model_bench", "sim_bench", "tracking_bench", "realtime_bench", "fault_bench", "stop_bench"]
 
 
 def main(argv):

@@ -280,7 +280,8 @@ class ControllerNode(LoopNode):
         # the robot for RViz / Foxglove (our FK; URDF cannot express the closed chain)
         from visualization_msgs.msg import MarkerArray
         self.marker_pub = self.node.create_publisher(MarkerArray, "~/markers", 1)
-        self._trail = collections.deque(maxlen=400)
+        self._trail = collections.deque(maxlen=100)
+        self._desired_sent = (None, 0.0)      # (reference, monotonic time) of the last desired path sent
         rate = self.shell.marker_rate
         if rate > 0:
             ros.steady_timer(self.node, 1.0 / rate, self._publish_markers)
@@ -1055,8 +1056,14 @@ class ControllerNode(LoopNode):
             return
         try:
             self._trail.append(self.robot.fast.fk(*fb[0]))
-            ref = self.core.ref
-            desired = None if ref is None or ref.p is None else ref.p[:: max(1, ref.n // 300)]
+            # building a MarkerArray costs ~0.1 ms per point here, with the GIL held: the desired
+            # path (<= 100 points) goes out when it changes and every 2 s (RViz keeps it meanwhile)
+            ref, now = self.core.ref, time.monotonic()
+            desired = None
+            if ref is not None and ref.p is not None and (ref is not self._desired_sent[0]
+                                                          or now - self._desired_sent[1] > 2.0):
+                desired = ref.p[:: max(1, ref.n // 100)]
+                self._desired_sent = (ref, now)
             self.marker_pub.publish(robot_markers(self.P, fb[0], desired, list(self._trail),
                                                   self.shell.base_frame, self._sim_time_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once

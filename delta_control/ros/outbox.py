@@ -1,7 +1,10 @@
 """Publishing off the real-time thread (the pattern of realtime_tools' RealtimePublisher).
 
 The loop thread hands a message over with :meth:`Outbox.put` - a deque append, no middleware
-call - and a thread of its own publishes what was handed over, every ``period`` seconds.  A
+call - and a thread of its own publishes what was handed over, every ``period`` seconds.
+Serialized messages (bytes) go out through ``rcl_publish_serialized_message`` by ctypes, which
+releases the GIL for the call (wire.RawPublish): rclpy's ``publish`` holds it for the ~25-30 us
+the middleware takes per sample, and the loop would wait for it.  A
 loop that publishes nothing itself keeps its period free of the ~25 us a publish costs here.
 Nothing is lost silently: when the thread falls behind by ``capacity`` messages, the newest are
 dropped and counted (``dropped``), as RealtimePublisher drops what it cannot take.
@@ -24,6 +27,7 @@ class Outbox:
         self.dropped = 0                # refused: the thread was `capacity` messages behind
         self.errors = 0
         self.published_by: dict = {}    # publisher -> messages published
+        self._raw: dict = {}            # publisher -> wire.RawPublish (bytes leave without the GIL)
         self.last_error = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -52,11 +56,18 @@ class Outbox:
             self.flush()
 
     def flush(self) -> None:
-        q = self._q
+        q, raw = self._q, self._raw
         while q:
             pub, msg = q.popleft()
             try:
-                pub.publish(msg)
+                if isinstance(msg, bytes):
+                    r = raw.get(pub)
+                    if r is None:
+                        from .wire import RawPublish
+                        r = raw[pub] = RawPublish(pub)
+                    r.publish(msg)             # the GIL is free while the middleware works
+                else:
+                    pub.publish(msg)
                 self.published += 1
                 self.published_by[pub] = self.published_by.get(pub, 0) + 1
             except Exception as e:       # a publisher destroyed at teardown: counted, not fatal

@@ -412,3 +412,34 @@ class SampleBatchLayout:
 
     def encode(self) -> bytes:
         return self.head + bytes(self.buffer)
+
+
+# ---------------------------------------------------------------- publishing without holding the GIL
+class RawPublish:
+    """Publish serialized bytes on an rclpy publisher through ``rcl_publish_serialized_message``
+    called by ctypes, which releases the GIL for the call: the ~25-30 us the middleware takes to
+    hand a sample to its readers no longer stop the other Python threads (the 5 kHz loop).
+    rclpy's own ``publish`` holds the GIL throughout.  Call from one thread only."""
+
+    def __init__(self, publisher):
+        rcl, rcutils, _ = _load()
+        if not getattr(rcl.rcl_publish_serialized_message, "_delta_typed", False):
+            rcl.rcl_publish_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_U8Array), ctypes.c_void_p]
+            rcl.rcl_publish_serialized_message.restype = ctypes.c_int
+            rcl.rcl_publish_serialized_message._delta_typed = True
+        self.publisher = publisher
+        self._fn = rcl.rcl_publish_serialized_message
+        self._arr = _U8Array()
+        self._arr.allocator = rcutils.rcutils_get_default_allocator()
+        self._ref = ctypes.byref(self._arr)
+        self._u8p = ctypes.POINTER(ctypes.c_uint8)
+
+    def publish(self, data: bytes) -> None:
+        a = self._arr
+        a.buffer = ctypes.cast(ctypes.c_char_p(data), self._u8p)     # no copy: `data` outlives the call
+        a.buffer_length = a.buffer_capacity = len(data)
+        h = self.publisher.handle
+        with h:
+            rc = self._fn(h.pointer, self._ref, None)
+        if rc != RCL_RET_OK:
+            raise RuntimeError(f"rcl_publish_serialized_message failed ({rc})")

@@ -147,13 +147,17 @@ class Client:
 
 
 def plan(cycles: int, quick: bool):
-    from ..control.trajectory import paper_line, pick_and_place
+    from ..control.trajectory import LineTrajectory, SCurve, paper_line, pick_and_place
     P_home = (0.0, 0.0, 0.32)
+    # 15 g: a jerk-limited 0.5 m line at 147 m/s^2 (8 m/s peak, 20 000 m/s^3)
+    s_curve = LineTrajectory(np.array([-0.25, 0.0, 0.32]), np.array([0.25, 0.0, 0.32]),
+                             SCurve(0.5, 8.0, 147.0, 20000.0))
     segs = [("line x, 7 m/s", paper_line("x", center=P_home)),
-            ("line y, 7 m/s", paper_line("y", center=P_home))]
+            ("line y, 7 m/s", paper_line("y", center=P_home)),
+            ("S-curve 15 g, 8 m/s", s_curve)]
     segs.append((f"pick-and-place x{cycles}", pick_and_place(center=(0.0, 0.0, 0.40), cycles=cycles)))
     if quick:
-        segs = segs[:1] + segs[2:]
+        segs = segs[:1] + segs[3:]
     return segs
 
 
