@@ -29,7 +29,7 @@ mujoco_servo:
       brake_torque: 30.0         # N m joint side per brake; slips above it
       quick_stop_deceleration: 2000.0   # rad/s^2, the drives' quick-stop ramp (robot.max_acceleration)
     in_process:                  # the servo in the controller's process (ros2 run delta_control bringup)
-      feedback_rate: 1000        # Hz, /delta/servo/joint_feedback for observers (published off the loop thread)
+      feedback_rate: 100         # Hz, /delta/servo/joint_feedback for observers (every period is in samples; /joint_states 1 kHz)
       samples_rate: 1000         # Hz, /delta/servo/samples: every period, in batches of rate / samples_rate
       max_catchup: 10            # realtime: periods run back to back after a stall, each a full closed-loop cycle
     lockstep:

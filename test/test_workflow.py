@@ -222,8 +222,8 @@ def test_demo_interrupted_stops_everything_and_still_closes_the_bag(tmp_path):
     assert p.returncode == 130, seen + rest
     assert (tmp_path / "bag" / "metadata.yaml").is_file()       # the recorder closed the bag
     assert "closed" in (tmp_path / "logs" / "bag_recorder.log").read_text()
-    for name in ("controller", "mujoco_servo"):
-        assert "stopped" in (tmp_path / "logs" / f"{name}.log").read_text()   # clean shutdowns, no kills
+    log = (tmp_path / "logs" / "bringup.log").read_text()      # both nodes in one process (the default)
+    assert "[controller]: stopped in" in log and "[mujoco_servo]: stopped:" in log    # clean shutdowns, no kills
 
 
 @pytest.mark.parametrize("value,why", [("50,40", "three integers"), ("50,x,30", "three integers"),

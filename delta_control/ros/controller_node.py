@@ -1118,6 +1118,11 @@ class ControllerNode(LoopNode):
     # ------------------------------------------------------------ lifecycle
     def start(self):
         if self.in_process:
+            from ..control.rt_loop import apply_interpreter_options
+            from dataclasses import replace
+            # the process's GIL hand-over and collector (the servo's loop thread runs this
+            # controller's update; its own thread options are the servo's)
+            apply_interpreter_options(replace(self.opts, gc_mode="default"))
             self.bus.start()
             self.bus.controller = self             # the servo's loop runs `cycle` from now on
             self._thread = None

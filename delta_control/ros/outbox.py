@@ -31,6 +31,7 @@ class Outbox:
         self.last_error = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()   # flush from the thread and from a worker's teardown
 
     def put(self, publisher, msg) -> None:
         """Loop thread: hand a message over (never blocks)."""
@@ -56,6 +57,10 @@ class Outbox:
             self.flush()
 
     def flush(self) -> None:
+        with self._lock:                # one publisher's RawPublish buffer is in use during a call
+            self._flush()
+
+    def _flush(self) -> None:
         q, raw = self._q, self._raw
         while q:
             pub, msg = q.popleft()

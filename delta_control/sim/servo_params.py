@@ -30,7 +30,7 @@ SERVO_PARAMS: tuple[Param, ...] = (
           "(command timeout: the controller is gone)", "s", 0.001, 10.0),
     Param("max_catchup", 1, "realtime: most periods run in one tick after a host stall (1 = never catch up; a "
           "longer stall is dropped from sim time)", "periods", 1, 10000, integer=True),
-    Param("in_process.feedback_rate", 1000, "the servo in the controller's process (bringup): "
+    Param("in_process.feedback_rate", 100, "the servo in the controller's process (bringup): "
           "/delta/servo/joint_feedback for observers, published off the loop thread; at most rate", "Hz", 1, 20000,
           integer=True),
     Param("in_process.samples_rate", 1000, "the servo in the controller's process: /delta/servo/samples messages "

@@ -58,6 +58,21 @@ def extract(bag: dict) -> dict:
     d["cmd"] = np.array([list(m.data)[:3] for _, m in cmd if len(m.data) >= 3]).reshape(-1, 3)
     fb = M.get("/delta/servo/joint_feedback", [])
     d["fb_t"] = np.array([t for t, _ in fb])
+    # the servo in the controller's process: every period in /delta/servo/samples batches (rows of
+    # t, position x3, velocity x3, effort x3, command x3; wire.SAMPLE_FIELDS)
+    rows, row_t, batch_t = [], [], []
+    for t, m in M.get("/delta/servo/samples", []):
+        n, w = (m.layout.dim[0].size, m.layout.dim[1].size) if len(m.layout.dim) > 1 else (len(m.data) // 13, 13)
+        a = np.asarray(m.data, dtype=float).reshape(n, w)
+        rows.append(a)
+        batch_t.append(t)
+        row_t.append(t - (a[-1, 0] - a[:, 0]))          # receive time of the batch, back by sim time
+    d["samples"] = np.vstack(rows) if rows else np.zeros((0, 13))
+    d["samples_t"] = np.concatenate(row_t) if rows else np.zeros(0)
+    d["samples_batch_t"] = np.array(batch_t)
+    if len(d["samples"]) and not len(cmd):
+        ok = np.isfinite(d["samples"][:, 10:13]).all(axis=1)
+        d["cmd_t"], d["cmd"] = d["samples_t"][ok], d["samples"][ok, 10:13]
     # the controller's structured ~/state: (time, state, event, reason); bags from before it existed
     # have ~/status lines only ("STATE: reason")
     st = [(t, {kv.key: kv.value for kv in m.values}) for t, m in M.get("/controller/state", [])]
@@ -144,7 +159,7 @@ def summarize(d, meta, extra: dict | None = None) -> dict:
     out["controller"] = c
     out["servo"] = s
     out["bag"] = meta
-    if len(d["cmd_t"]) > 2:
+    if len(d["cmd_t"]) > 2 and not len(d["samples"]):
         dt = np.diff(d["cmd_t"]) * 1e6
         out["command_period_us"] = {"p50": float(np.percentile(dt, 50)), "p99": float(np.percentile(dt, 99)),
                                     "max": float(dt.max()), "over_250us": int(np.count_nonzero(dt > 250))}
@@ -261,7 +276,27 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
         axs[0].set_title(f"joint torques (drive limit +-{limit:g} N m dotted)")
         fig.tight_layout(); fig.savefig(out / "torques.png", dpi=100); plt.close(fig)
         made.append("torques.png")
-    if len(d["cmd_t"]) > 2:
+    S = d["samples"]
+    if len(S) > 2:            # the servo in the controller's process: every period is a row
+        fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+        step = np.diff(S[:, 0]) * 1e6
+        gaps = int(np.count_nonzero(step > 300))
+        axs[0].hist(np.clip(step, 0, 1000), bins=np.arange(-5.0, 1010.0, 10.0), log=True)   # 200 us mid-bin
+        axs[0].set_title(f"/delta/servo/samples: sim time between recorded periods\n{len(S)} periods, {gaps} gaps",
+                         fontsize=10)
+        axs[0].set_xlabel("sim time step between successive rows [us] (clipped at 1000)")
+        axs[0].set_ylabel("periods (log scale)")
+        bt = d["samples_batch_t"]
+        if len(bt) > 2:
+            dt = np.diff(bt) * 1e6
+            axs[1].hist(np.clip(dt, 0, 20000), bins=np.linspace(0, 20000, 101), log=True)
+            axs[1].set_title(f"samples messages: publish period (bag log time)\np50 {np.percentile(dt, 50):.0f} us, "
+                             f"{np.count_nonzero(dt > 5000)} of {len(dt)} > 5 ms", fontsize=10)
+            axs[1].set_xlabel("period between successive messages [us] (clipped at 20 ms)")
+            axs[1].set_ylabel("messages (log scale)")
+        fig.tight_layout(); fig.savefig(out / "loop_timing.png", dpi=100); plt.close(fig)
+        made.append("loop_timing.png")
+    elif len(d["cmd_t"]) > 2:
         fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
         for ax, (t, name) in zip(axs, ((d["cmd_t"], "effort command"), (d["fb_t"], "joint feedback"))):
             if len(t) < 3:
