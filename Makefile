@@ -31,7 +31,7 @@ validate: venv
 	$(VPY) -m delta_control.tools.cli validate --out out
 
 demo: venv
-	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(VPY) -m delta_control.tools.cli demo --out out $(if $(MODE),--mode $(MODE),)
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(VPY) -m delta_control.tools.cli demo --out out $(if $(MODE),--mode $(MODE),) $(if $(LINK),--servo-link $(LINK),)
 
 clean:
 	rm -rf build install log out .pytest_cache

@@ -26,7 +26,7 @@ SETUP = ("mkdir ", "pip install ", "colcon build", "source ")   # the workspace:
 # command (as README writes it, inline) -> how it is exercised
 COVERED = {
     "make demo": "make-n", "make test": "make-n", "make bench": "make-n", "make soak": "make-n",
-    "make validate": "make-n", "make demo MODE=lockstep": "make-n",
+    "make validate": "make-n", "make demo MODE=lockstep": "make-n", "make demo LINK=topics": "make-n",
     "delta-control params controller": "run", "delta-control params mujoco_servo": "run",
     "delta-control validate": "run",
     "delta-control lifecycle /controller activate": "block",         # the translation of `ros2 lifecycle set`
@@ -118,9 +118,11 @@ def _translate(cmd: str, bag: Path) -> list[str]:
     if argv[:3] == ["ros2", "run", "delta_control"]:
         exe, rest = argv[3], argv[4:]
         module = {"mujoco_servo": "delta_control.ros.mujoco_servo_node", "controller": "delta_control.ros.controller_node",
+                  "bringup": "delta_control.ros.bringup",
                   "trajectory_publisher": "delta_control.tools.trajectory_publisher"}[exe]
         lock = {"mujoco_servo": ["-p", "mujoco_servo:mode:=lockstep"],
-                "controller": ["-p", "controller:loop_mode:=lockstep"]}.get(exe, [])
+                "controller": ["-p", "controller:loop_mode:=lockstep"],
+                "bringup": ["-p", "mujoco_servo:mode:=lockstep", "-p", "controller:loop_mode:=lockstep"]}.get(exe, [])
         return [PY, "-m", module, *rest, *lock]
     if argv[:3] == ["ros2", "lifecycle", "set"]:
         return [PY, "-m", "delta_control.tools.cli", "lifecycle", *argv[3:]]
@@ -160,7 +162,7 @@ def test_the_deploy_block_runs_in_order_against_lockstep_nodes(tmp_path):
                 except subprocess.TimeoutExpired:
                     p.kill()
             log.close()
-    assert [p.returncode for p, _l, _c in background] == [0, 0, 0], [Path(lg.name).read_text()[-1500:]
+    assert background and all(p.returncode == 0 for p, _l, _c in background), [Path(lg.name).read_text()[-1500:]
                                                                      for _p, lg, _c in background]
     assert any("trajectory_publisher line" in c for c in ran) and any("deactivate" in c for c in ran)
     # the inline `delta-control report out/run1`, on what the block recorded

@@ -187,6 +187,15 @@ def test_demo_end_to_end_in_lockstep(tmp_path):
         assert k in s
     for png in ("path_3d.png", "tracking_error.png", "torques.png", "loop_timing.png"):
         assert (tmp_path / png).stat().st_size > 10000
+    # every period in /delta/servo/samples, read by an independent reader (mcap-ros2, not rosbags)
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(next((tmp_path / "bag").glob("*.mcap")), "rb") as f:
+        rows = [np.asarray(m.data).reshape(m.layout.dim[0].size, m.layout.dim[1].size) for _s, _c, _m, m in
+                make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/delta/servo/samples"])]
+    a = np.vstack(rows)
+    assert np.all(np.diff(np.round(a[:, 0] / 2e-4)) == 1) and len(a) == s["samples_periods_recorded"] > 5000
+    assert s["samples_gaps"] == 0 and s["samples_periods_recorded"] == s["samples_periods_published"]
 
 
 def test_markers_draw_the_closed_chain_from_fk():
