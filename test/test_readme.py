@@ -34,12 +34,15 @@ COVERED = {
     "delta-control record -o out/run1": "block",                      # the translation of `ros2 bag record`
     "delta-control report out/run1": "block",                         # run on the block's bag
     "ros2 lifecycle set /controller activate": "block",
-    "bag_recorder --priority 30": "run-help",
     "trajectory_publisher --wait": "block",
     # names of a command or an option in prose, run where the test named runs them
     "bag_recorder --recover": "test_workflow.py::test_recorder_killed_with_sigkill_loses_at_most_one_second",
-    "delta-control record": "block", "ros2 param set": "block", "ros2 run": "block", "ros2 lifecycle set": "block",
+    "delta-control record": "block", "ros2 param set": "block", "ros2 lifecycle set": "block",
     "make -n": "this file",
+    "ros2 run delta_control bringup": "block",
+    "ros2 run delta_control controller": "test_nodes.py::test_lockstep_closed_loop_tracks_the_7ms_line",
+    "ros2 run delta_control mujoco_servo": "test_nodes.py::test_lockstep_closed_loop_tracks_the_7ms_line",
+    "delta-control demo": "test_workflow.py::test_demo_end_to_end_in_lockstep",
 }
 TEMPLATE = re.compile(r"\.\.\.|\b(NODE|BAG|DIR|FILE)\b|[\[{]")         # syntax descriptions, not commands
 

@@ -196,7 +196,13 @@ def spin_node(name: str, make, argv=None) -> int:
         node.start()
         try:
             while not stop.is_set():
-                ex.spin_once(timeout_sec=0.05)
+                try:
+                    ex.spin_once(timeout_sec=0.05)
+                except Exception as e:     # a callback failed: said in one line, the node runs on
+                    import traceback
+                    where = traceback.extract_tb(e.__traceback__)[-1]
+                    node.log.error(f"{name}: a callback failed: {type(e).__name__}: {e} "
+                                   f"({where.filename}:{where.lineno}); running on")
                 if not node.alive():
                     node.log.fatal(f"{name}: real-time loop died: {node.loop_error()!r}; exiting")
                     code = 1

@@ -176,6 +176,8 @@ class ServoNode(LoopNode):
         self.foreign = 0                      # commands from other publishers while owned (rejected)
         self.foreign_gids: dict = {}          # gid -> count
         self._drive_key = None                # last published (state, reason, brake, owner)
+        self.closure_mm = 1e3 * self.sim.closure_error()     # the loop thread refreshes it
+        self._closure_step = 0
         self._drive_pub_wall = 0.0
         self._waited_since_cmd = 0
         self._last_seen: dict = {}            # gid -> monotonic time of its newest command
@@ -565,6 +567,11 @@ class ServoNode(LoopNode):
         not deliver (seen: a new servo's first state to a reader that had matched a killed one)
         must not leave a controller with an old one."""
         dr = self.sim.drives
+        if self.sim.steps - self._closure_step >= 1000:
+            # read on the loop thread: the executor thread reading MuJoCo's arrays while mj_step
+            # runs (it releases the GIL) saw them mid-update
+            self._closure_step = self.sim.steps
+            self.closure_mm = 1e3 * self.sim.closure_error()
         key = (dr.state, dr.fault_reason, dr.brake_engaged, dr.stopping, self.owner)
         now = time.monotonic()
         if key == self._drive_key and now - self._drive_pub_wall < DRIVE_STATE_REPEAT:
@@ -741,7 +748,7 @@ class ServoNode(LoopNode):
                 "real_time_factor": sim.t / wall if wall > 0 else 0.0, "feedback_published": self.published,
                 "commands_received": self.commands, "commands_accepted": dr.accepted,
                 "commands_rejected": dr.rejected, "last_rejection": dr.last_reject,
-                "torque_saturations": dr.saturated, "closure_error_mm": 1e3 * sim.closure_error(),
+                "torque_saturations": dr.saturated, "closure_error_mm": self.closure_mm,
                 "catchup_periods": self.catchup_periods, "dropped_periods": self.dropped_periods,
                 "fault_wall_time": self.fault_wall_time, "waited_for_controller_periods": self.waited_periods,
                 "brake_engaged": dr.brake_engaged, "mode": self.cfg.mode,
