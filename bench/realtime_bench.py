@@ -63,10 +63,11 @@ def row(design, prio, s):
 def run():
     base = int(os.environ.get("ROS_DOMAIN_ID", "62"))
     rows, empties = [], []
+    keep = os.environ.get("DELTA_BENCH_KEEP")          # a directory: each run's out/ is kept there
     with tempfile.TemporaryDirectory() as tmp:
         for k, (design, link, prio) in enumerate(RUNS):
             print(f"[bench] {design}, priorities {prio} ...", flush=True)
-            s = demo(link, prio, Path(tmp) / f"run{k}", base + 100 + k)
+            s = demo(link, prio, Path(keep or tmp) / f"run{k}", base + 100 + k)
             rows.append(row(design, prio, s))
             if "empty_loop_real_time_factor" in s:
                 empties.append(s["empty_loop_real_time_factor"])

@@ -262,21 +262,25 @@ def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
     assert rig.transition("controller", "activate"), rig.status[-3:]
 
 
-def test_only_the_commanding_process_may_enable_or_reset_the_drives(rig):
-    """rmw's request header names the client: a node in another process is refused (a stop,
-    enable false, is anyone's to ask for)."""
+@pytest.mark.parametrize("link,why", [("topics", "does not come from the process"),
+                                      ("in_process", "activate /controller")])
+def test_only_the_commanding_controller_may_enable_or_reset_the_drives(rig, link, why):
+    """Two processes: rmw's request header names the client, and a node in another process is
+    refused.  One process: the controller beside the drives uses no service, so enable and reset
+    over DDS are refused whoever asks.  A stop (enable false) is anyone's, and a FAULT for it."""
     from std_srvs.srv import Trigger
-    bring_up(rig)
+    bring_up(rig, link=link)
     r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=True))
-    assert not r.success and "does not come from the process" in r.message, r.message
+    assert not r.success and why in r.message, r.message
     r = rig.call(Trigger, "/delta/servo/reset", Trigger.Request())
-    assert not r.success and "does not come from the process" in r.message, r.message
+    assert not r.success and why in r.message, r.message
     rig.spin(0.5)
     assert rig.status[-1].startswith("HOLD")
     assert int(rig.diag[SERVO_DIAG]["refused_requests"]) == 2
-    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False))
-    assert r.success
-    rig.wait_status("FAULT", 10)
+    n0 = len(rig.status)
+    assert rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False)).success
+    s = rig.wait_status("FAULT", 10, n0)
+    assert "drives disabled" in s, s
 
 
 def test_a_refused_activate_leaves_the_fault_latched(rig):
@@ -459,24 +463,6 @@ def test_in_process_every_period_is_answered_and_recorded(rig):
     assert len(inside) > 50 and set(inside) <= ns                                    # one clock
     d = rig.diag[SERVO_DIAG]
     assert d["in_process"] == "True" and float(d["fresh_periods_pct"]) == 100.0, d
-
-
-def test_in_process_the_drives_take_enable_and_reset_from_their_controller_only(rig):
-    """In one process the drives' enable and reset over DDS are refused whoever asks (the
-    controller beside them uses no service); disable stays anyone's, and is a FAULT for it."""
-    from std_srvs.srv import Trigger
-    bring_up(rig, link="in_process")
-    r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=True))
-    assert not r.success and "activate /controller" in r.message, r.message
-    r = rig.call(Trigger, "/delta/servo/reset", Trigger.Request())
-    assert not r.success and "activate /controller" in r.message, r.message
-    rig.spin(0.5)
-    assert rig.status[-1].startswith("HOLD")
-    assert int(rig.diag[SERVO_DIAG]["refused_requests"]) == 2
-    n0 = len(rig.status)
-    assert rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False)).success
-    s = rig.wait_status("FAULT", 10, n0)
-    assert "drives disabled" in s, s
 
 
 def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):

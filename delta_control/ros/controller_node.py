@@ -570,13 +570,7 @@ class ControllerNode(LoopNode):
                     continue
             q, v, stamp = f
             if stamp < last_stamp - 0.5 * self.cfg.dt:
-                dropped = len(self.pending)
-                self.pending.clear()           # stamped on the old clock: they would wait, or start at once
-                self.notes.append(f"servo clock restarted ({last_stamp:.4f} s -> {stamp:.4f} s)")
-                if dropped:
-                    self._queue_status(f"the servo's clock restarted ({last_stamp:.3f} s -> {stamp:.3f} s): {dropped} "
-                                       "waiting target(s) stamped on the old clock dropped (resend them)",
-                                       StatusEvent.REJECTED)
+                self._clock_restarted(last_stamp, stamp)
                 last_stamp = commanded_stamp = -1.0
             self.fb, last_stamp, self._last_fb_wall = f, max(last_stamp, stamp), now_w
             self.fb_count += 1
@@ -590,11 +584,7 @@ class ControllerNode(LoopNode):
                     sent_at = now_w
                 continue
             sent_at = None
-            self.now = stamp
-            ns = int(round(stamp * 1e9))
-            self._sim_stamp.sec, self._sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-            self._service_ops()
-            tau = self._step_core(stamp, q, v, stamp)
+            tau = self._tick_at(stamp, q, v)
             if tau is not None:
                 self._command(tau)
                 commanded_stamp, sent_at = stamp, now_w
@@ -602,6 +592,24 @@ class ControllerNode(LoopNode):
                 if self._first_cmd_wall is None:
                     self._first_cmd_wall = now_w
             self._publish_due(int(round(stamp * rate)) % dec if dec > 1 else 0)
+
+    def _clock_restarted(self, old: float, new: float) -> None:
+        """The servo's sim time went back (a new servo, or its sim rebuilt): targets waiting on
+        the old clock are dropped and said so (they would wait, or start at once)."""
+        dropped = len(self.pending)
+        self.pending.clear()
+        self.notes.append(f"servo clock restarted ({old:.4f} s -> {new:.4f} s)")
+        if dropped:
+            self._queue_status(f"the servo's clock restarted ({old:.3f} s -> {new:.3f} s): {dropped} waiting "
+                               "target(s) stamped on the old clock dropped (resend them)", StatusEvent.REJECTED)
+
+    def _tick_at(self, stamp: float, q, v):
+        """One tick at the feedback's sim time, after the queued operations: the torque or None."""
+        self.now = stamp
+        ns = int(round(stamp * 1e9))
+        self._sim_stamp.sec, self._sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self._service_ops()
+        return self._step_core(stamp, q, v, stamp)
 
     # ------------------------------------------------------------ in process: one period of the servo's loop
     def cycle(self, stamp: float, q, v):
@@ -611,22 +619,12 @@ class ControllerNode(LoopNode):
         queued by the executor thread run here, between two periods."""
         now_w = time.monotonic()
         if stamp < self._cycle_stamp - 0.5 * self.cfg.dt:
-            dropped = len(self.pending)
-            self.pending.clear()               # stamped on the old clock: they would wait, or start at once
-            self.notes.append(f"servo clock restarted ({self._cycle_stamp:.4f} s -> {stamp:.4f} s)")
-            if dropped:
-                self._queue_status(f"the servo's clock restarted ({self._cycle_stamp:.3f} s -> {stamp:.3f} s): "
-                                   f"{dropped} waiting target(s) stamped on the old clock dropped (resend them)",
-                                   StatusEvent.REJECTED)
+            self._clock_restarted(self._cycle_stamp, stamp)
             self._published_stamp = -1.0
         self._cycle_stamp = stamp
         self.fb, self._last_fb_wall = (q, v, stamp), now_w
         self.fb_count += 1
-        self.now = stamp
-        ns = int(round(stamp * 1e9))
-        self._sim_stamp.sec, self._sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        self._service_ops()
-        tau = self._step_core(stamp, q, v, stamp)
+        tau = self._tick_at(stamp, q, v)
         if tau is not None:
             self.commands += 1
             if self._first_cmd_wall is None:

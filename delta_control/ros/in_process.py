@@ -43,9 +43,9 @@ class InProcessBus:
         # one thread publishes for both nodes (each wake costs the loop a GIL hand-over)
         self.outbox = Outbox("in-process-outbox", period=0.002)
 
-    def start(self) -> None:
+    def start(self, priority: int = 0) -> None:
         if not self.outbox.started:
-            self.outbox.start()
+            self.outbox.start(priority)
 
 
 class InProcessDrives:
@@ -103,6 +103,7 @@ class ComposedCycle:
         self.enabled_cycles = 0             # periods with the drives enabled
         self.answered = 0                   # of those: periods the controller answered (their own feedback)
         self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
+        self.first_cmd_t = None             # sim time of the period the controller first commanded
         self._fb = w.sim.feedback()
 
     def one_period(self, lockstep: bool = False) -> bool:
@@ -123,6 +124,8 @@ class ComposedCycle:
             if tau is not None:
                 self.answered += 1
         if tau is not None and not stopping:
+            if self.first_cmd_t is None:
+                self.first_cmd_t = fb.t
             if not sim.command(tau):
                 w.note_rejected()
             w.commands += 1

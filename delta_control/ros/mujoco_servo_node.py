@@ -787,7 +787,9 @@ class ServoNode(LoopNode):
         from ..control.rt_loop import DeadlineLoop
         composed = self.bus is not None
         if composed:
-            self.bus.start()
+            # the publishing thread under the loop and above a recorder (when the loop is FIFO)
+            prio = self.opts.sched_fifo if self.cfg.mode == "realtime" else 0
+            self.bus.start(priority=max(1, prio - 10) if prio > 0 else 0)
             self.bus.servo = self
         if self.cfg.mode == "realtime":
             tick = self._tick_composed if composed else self._tick_realtime
@@ -832,6 +834,9 @@ class ServoNode(LoopNode):
         if self.composed is not None:
             c, box = self.composed, self.outbox
             n = box.published_by.get(self.samples_pub, 0)
+            if c.first_cmd_t is not None:           # what a recorder started with the run can have
+                after = self.sim.steps - int(round(c.first_cmd_t / self.cfg.period))
+                self.log.info(f"in process: {after} periods from the first command at {c.first_cmd_t:.4f} s")
             self.log.info(f"in process: {n} samples messages published ({n * c.batch.n} periods) of "
                           f"{c.samples_messages} handed over; outbox dropped {box.dropped}; {c.cycles} cycles, "
                           f"{c.answered} of {c.enabled_cycles} enabled periods answered; loop publish cost "

@@ -45,12 +45,21 @@ class Outbox:
     def started(self) -> bool:
         return self._thread is not None
 
-    def start(self) -> "Outbox":
+    def start(self, priority: int = 0) -> "Outbox":
+        """priority > 0: the thread runs at SCHED_FIFO `priority` (below the loop's, above a
+        recorder's), so that what the loop hands over leaves in time; refused: a note."""
+        self.priority = priority
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
         self._thread.start()
         return self
 
     def _run(self) -> None:
+        if getattr(self, "priority", 0) > 0:
+            import os
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            except OSError as e:
+                self.last_error = f"SCHED_FIFO {self.priority} not permitted ({e.strerror}): normal priority"
         q, sleep = self._q, time.sleep
         while not self._stop.is_set():
             sleep(self.period)

@@ -299,7 +299,7 @@ def main(argv=None) -> int:
     finally:
         diag = dict(client.diag) if client is not None else {}
         for p in procs[:0:-1]:                         # the publishers first (controller, servo) ...
-            p.stop(signal.SIGINT)
+            p.stop(signal.SIGINT, timeout=20.0)        # a controlled stop, then what is queued leaves
         time.sleep(0.3)
         if procs:
             procs[0].stop(signal.SIGINT, timeout=30.0)  # ... then the recorder closes the bag
@@ -319,7 +319,9 @@ def main(argv=None) -> int:
              "segments_completed": done_segments, "trajectory_results": results}
     if composed:
         extra["samples_messages_published"] = _count(r"(\d+) samples messages published", sl)
-        extra["samples_periods_published"] = _count(r"samples messages published \((\d+) periods\)", sl)
+        extra["samples_periods_published"] = _count(r"(\d+) periods from the first command", sl)
+        m = re.findall(r"periods from the first command at ([0-9.]+) s", sl)
+        extra["first_command_sim_time_s"] = float(m[-1]) if m else 0.0
     else:
         extra.update({"effort_command_published": published_cmd,
                       "effort_command_recorded": counts.get("/delta/servo/effort_command", 0),
@@ -337,8 +339,8 @@ def main(argv=None) -> int:
     s = json.loads((out / "summary.json").read_text())
     if composed:
         # every servo period is one row of /delta/servo/samples
-        n_msgs, n_periods, gaps = _samples_in_bag(bag)
-        s["bag_messages_published"] = extra["samples_messages_published"]
+        n_msgs, n_periods, gaps, per = _samples_in_bag(bag, extra["first_command_sim_time_s"])
+        s["bag_messages_published"] = -(-extra["samples_periods_published"] // per)     # from the first command
         s["bag_messages_recorded"] = n_msgs
         s["samples_periods_recorded"], s["samples_gaps"] = n_periods, gaps
         s["samples_periods_published"] = extra["samples_periods_published"]
@@ -355,9 +357,9 @@ def main(argv=None) -> int:
     from .report import markdown
     (out / "summary.md").write_text(markdown(s) + "\n")
     if composed:
-        say(f"every 5 kHz period: /delta/servo/samples published {s['bag_messages_published']} messages "
-            f"({s['samples_periods_published']} periods), recorded {s['bag_messages_recorded']} "
-            f"({s['samples_periods_recorded']} periods, {s['samples_gaps']} gaps)")
+        say(f"every 5 kHz period: /delta/servo/samples: {s['samples_periods_recorded']} of the "
+            f"{s['samples_periods_published']} periods from the first command recorded ({s['samples_gaps']} gaps); "
+            f"messages published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']}")
     else:
         say(f"5 kHz topics: published {s['bag_messages_published']}, recorded {s['bag_messages_recorded']} "
             f"(effort_command {published_cmd} / {s['effort_command_recorded']}, joint_feedback after the first "
@@ -370,25 +372,33 @@ def main(argv=None) -> int:
     return code or rc
 
 
-def _samples_in_bag(bag: Path) -> tuple[int, int, int]:
-    """(messages, periods, gaps) of /delta/servo/samples in a bag: each row is one servo period,
-    stamped with its sim time; a gap is a missing period between two recorded ones."""
+def _samples_in_bag(bag: Path, t_from: float = 0.0) -> tuple[int, int, int, int]:
+    """(messages, periods, gaps - all from sim time t_from on - and periods per message) of
+    /delta/servo/samples in a bag: each
+    row is one servo period, stamped with its sim time; a gap is a missing period between t_from
+    and the last recorded one."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
     t_all = []
-    n = 0
+    n, per = 0, 1
     with AnyReader([bag], default_typestore=ts) as r:
         conns = [c for c in r.connections if c.topic == "/delta/servo/samples"]
         for c, _t, raw in r.messages(connections=conns):
             m = r.deserialize(raw, c.msgtype)
             width = m.layout.dim[1].stride if len(m.layout.dim) > 1 else 13
-            t_all.extend(np.asarray(m.data).reshape(-1, width)[:, 0].tolist())
-            n += 1
+            t = np.asarray(m.data).reshape(-1, width)[:, 0]
+            per = len(t)
+            t_all.extend(t.tolist())
+            n += bool(t[-1] >= t_from - 1e-9)          # messages from the first command on
     if not t_all:
-        return n, 0, 0
+        return n, 0, 0, per
     steps = np.unique(np.round(np.asarray(t_all) / 2e-4).astype(np.int64))
-    return n, len(steps), int(steps[-1] - steps[0] + 1 - len(steps))
+    first = int(round(t_from / 2e-4))
+    steps = steps[steps >= first]
+    if not len(steps):
+        return n, 0, 0, per
+    return n, len(steps), int(steps[-1] - min(first, steps[0]) + 1 - len(steps)), per
 
 
 def _feedback_after_first_command(bag: Path) -> int:

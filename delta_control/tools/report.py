@@ -43,18 +43,28 @@ def extract(bag: dict) -> dict:
     M = bag["msgs"]
     d: dict = {}
 
+    # time axes are the messages' header stamps: the servo's sim time, the clock every node stamps
+    # with (receive times in a bag are when the recorder got a message: late, and in bursts)
     def pts(topic, field="point"):
-        rows = [(t, _stamp(m), getattr(m, field).x, getattr(m, field).y, getattr(m, field).z) for t, m in M.get(topic, [])]
+        rows = [(_stamp(m), t, getattr(m, field).x, getattr(m, field).y, getattr(m, field).z) for t, m in M.get(topic, [])]
         return np.array(rows) if rows else np.zeros((0, 5))
     d["platform"] = pts("/controller/platform")
     d["desired"] = pts("/controller/platform_desired")
     d["error"] = pts("/controller/tracking_error", "vector")
     d["true"] = pts("/delta/servo/platform_position")
     ref = M.get("/controller/reference", [])
-    d["ref_t"] = np.array([t for t, _ in ref])
+    d["ref_t"] = np.array([_stamp(m) for _, m in ref])
+    # receive time -> sim time, for the topics without a header (effort commands, segment marks)
+    js = M.get("/joint_states", [])
+    recv, stamp = np.array([t for t, _ in js]), np.array([_stamp(m) for _, m in js])
+
+    def to_sim(t):
+        t = np.asarray(t, dtype=float)
+        return np.interp(t, recv, stamp) if len(recv) > 1 else t
     d["ff"] = np.array([list(m.effort) for _, m in ref]).reshape(-1, 3)
     cmd = M.get("/delta/servo/effort_command", [])
-    d["cmd_t"] = np.array([t for t, _ in cmd])
+    d["cmd_recv_t"] = np.array([t for t, _ in cmd])          # when the recorder got them (loop timing)
+    d["cmd_t"] = to_sim(d["cmd_recv_t"])
     d["cmd"] = np.array([list(m.data)[:3] for _, m in cmd if len(m.data) >= 3]).reshape(-1, 3)
     fb = M.get("/delta/servo/joint_feedback", [])
     d["fb_t"] = np.array([t for t, _ in fb])
@@ -66,7 +76,7 @@ def extract(bag: dict) -> dict:
         a = np.asarray(m.data, dtype=float).reshape(n, w)
         rows.append(a)
         batch_t.append(t)
-        row_t.append(t - (a[-1, 0] - a[:, 0]))          # receive time of the batch, back by sim time
+        row_t.append(a[:, 0])                           # each period's own sim time
     d["samples"] = np.vstack(rows) if rows else np.zeros((0, 13))
     d["samples_t"] = np.concatenate(row_t) if rows else np.zeros(0)
     d["samples_batch_t"] = np.array(batch_t)
@@ -75,11 +85,12 @@ def extract(bag: dict) -> dict:
         d["cmd_t"], d["cmd"] = d["samples_t"][ok], d["samples"][ok, 10:13]
     # the controller's structured ~/state: (time, state, event, reason); bags from before it existed
     # have ~/status lines only ("STATE: reason")
+    # (sim time, state, event, reason, receive time)
     st = [(t, {kv.key: kv.value for kv in m.values}) for t, m in M.get("/controller/state", [])]
     if st:
-        d["states"] = [(t, v["state"], v["event"], v["reason"]) for t, v in st]
+        d["states"] = [(float(v.get("sim_time_s", to_sim(t))), v["state"], v["event"], v["reason"], t) for t, v in st]
     else:
-        d["states"] = [(t, m.data.split(":")[0], "transition", m.data.split(":", 1)[-1].strip())
+        d["states"] = [(float(to_sim(t)), m.data.split(":")[0], "transition", m.data.split(":", 1)[-1].strip(), t)
                        for t, m in M.get("/controller/status", [])]
     d["segments_marks"] = [(t, m.data) for t, m in M.get("/demo/segment", [])]
     diag = {}
@@ -95,11 +106,11 @@ def segments(d) -> list[dict]:
     FAULT.  The label is the latest /demo/segment mark before it (else the reason)."""
     segs, cur = [], None
     marks = d["segments_marks"]
-    for t, state, event, reason in d["states"]:
+    for t, state, event, reason, t_recv in d["states"]:
         if event != "transition":
             continue
         if state == "TRACKING" and cur is None:
-            label = [m for tm, m in marks if tm <= t]
+            label = [m for tm, m in marks if tm <= t_recv]    # marks and states: both sent at once
             cur = {"label": label[-1] if label else reason[:60], "t0": t}
         elif cur is not None and state in ("HOLD", "FAULT"):
             cur["t1"] = t
@@ -159,8 +170,8 @@ def summarize(d, meta, extra: dict | None = None) -> dict:
     out["controller"] = c
     out["servo"] = s
     out["bag"] = meta
-    if len(d["cmd_t"]) > 2 and not len(d["samples"]):
-        dt = np.diff(d["cmd_t"]) * 1e6
+    if len(d["cmd_recv_t"]) > 2:
+        dt = np.diff(d["cmd_recv_t"]) * 1e6
         out["command_period_us"] = {"p50": float(np.percentile(dt, 50)), "p99": float(np.percentile(dt, 99)),
                                     "max": float(dt.max()), "over_250us": int(np.count_nonzero(dt > 250))}
     if extra:
@@ -233,7 +244,7 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
                 ex.tick_params(axis="y", colors="tab:blue")
                 if k == 0:
                     ex.legend(loc="lower right", fontsize=8)
-        axs[0].legend(loc="upper right"); axs[-1].set_xlabel("time [s]")
+        axs[0].legend(loc="upper right"); axs[-1].set_xlabel("sim time [s] (header stamps)")
         fig.tight_layout(); fig.savefig(out / "path_axes.png", dpi=100); plt.close(fig)
         made.append("path_axes.png")
     E = d["error"]
@@ -248,7 +259,7 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
                     va="top", fontsize=8)
             st = error_stats(d, s["t0"], s["t1"])
             names.append(f"{i} {s['label']}: {st['rms_tracking_error_mm']:.3f} / {st['max_tracking_error_mm']:.3f}")
-        ax.set_xlabel("time [s]"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
+        ax.set_xlabel("sim time [s] (header stamps)"); ax.set_ylabel("|p_desired - p| [mm]"); ax.grid(alpha=0.3)
         ax.set_title("Cartesian tracking error (green: target segments, grey: approach moves)")
         lines, cur = [], "segment: RMS / max error mm"
         for n in names:                      # wrapped between entries, never inside one
@@ -272,7 +283,7 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             for s_ in (1, -1):
                 axs[j].axhline(s_ * limit, color="r", ls=":", lw=1)
             axs[j].set_ylabel(f"joint {j + 1} [N m]"); axs[j].grid(alpha=0.3)
-        axs[0].legend(loc="upper right", fontsize=8); axs[-1].set_xlabel("time [s]")
+        axs[0].legend(loc="upper right", fontsize=8); axs[-1].set_xlabel("sim time [s] (header stamps)")
         axs[0].set_title(f"joint torques (drive limit +-{limit:g} N m dotted)")
         fig.tight_layout(); fig.savefig(out / "torques.png", dpi=100); plt.close(fig)
         made.append("torques.png")
@@ -296,9 +307,9 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
             axs[1].set_ylabel("messages (log scale)")
         fig.tight_layout(); fig.savefig(out / "loop_timing.png", dpi=100); plt.close(fig)
         made.append("loop_timing.png")
-    elif len(d["cmd_t"]) > 2:
+    elif len(d["cmd_recv_t"]) > 2:
         fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
-        for ax, (t, name) in zip(axs, ((d["cmd_t"], "effort command"), (d["fb_t"], "joint feedback"))):
+        for ax, (t, name) in zip(axs, ((d["cmd_recv_t"], "effort command"), (d["fb_t"], "joint feedback"))):
             if len(t) < 3:
                 continue
             dt = np.diff(t) * 1e6
