@@ -27,6 +27,7 @@ import math
 import time
 
 from ..control.core import DriveReport, DriveState
+from .wire import SAMPLE_FIELDS
 
 IN_PROCESS_OWNER = b"in-process"     # the drives' owner when the controller is in their process
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -141,6 +142,20 @@ class ComposedCycle:
         w.update_bus_report()
         self.cycles += 1
         return True
+
+    def flush_partial(self) -> None:
+        """The rows of a batch not yet full (at the end: the last periods are recorded too)."""
+        k, b = self.k, self.batch
+        if k == 0:
+            return
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+        import struct
+        m = Float64MultiArray(data=list(struct.unpack_from(f"<{k * b.width}d", b.buffer)))
+        m.layout.dim = [MultiArrayDimension(label="samples", size=k, stride=k * b.width),
+                        MultiArrayDimension(label=",".join(SAMPLE_FIELDS), size=b.width, stride=b.width)]
+        self.k = 0
+        self.w.outbox.put(self.w.samples_pub, m)
+        self.samples_messages += 1
 
     def _record(self, fb, tau) -> None:
         b = self.batch

@@ -828,6 +828,7 @@ class ServoNode(LoopNode):
         if self.bus is not None:
             if self.bus.servo is self:
                 self.bus.servo = None
+            self.composed.flush_partial()          # the loop has stopped: the last periods too
             self.outbox.flush()                    # before the publishers go
 
     def shutdown_report(self):
