@@ -326,8 +326,7 @@ def test_a_second_controller_refuses_to_start(rig):
 def test_ctrl_c_on_the_controller_turns_the_drives_off(rig):
     bring_up(rig)
     w = watch(rig)
-    rig.spin(0.5)
-    assert w["drive"] and w["drive"][-1]["state"] == "enabled"
+    rig.wait(lambda: w["drive"] and w["drive"][-1]["state"] == "enabled", 10, "the drives' state: enabled")
     rig.procs[1].stop(signal.SIGINT, timeout=15)
     rig.wait(lambda: w["drive"][-1]["state"] == "disabled", 10, "drives off after Ctrl-C")
     assert w["drive"][-1]["brake_engaged"] == "True"
@@ -416,7 +415,7 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
     rig.node.create_subscription(JointState, "/joint_states",
                                  lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
     rig.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec), rel)
-    rig.spin(1.0)
+    rig.wait(lambda: SERVO_DIAG in rig.diag and "delta_control: controller" in rig.diag, 10, "both nodes' diagnostics")
 
     def counts():
         s, c = rig.diag[SERVO_DIAG], rig.diag["delta_control: controller"]
@@ -495,8 +494,7 @@ def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):
 def test_in_process_ctrl_c_stops_under_control_and_turns_the_drives_off(rig):
     bring_up(rig, link="in_process")
     w = watch(rig)
-    rig.spin(0.5)
-    assert w["drive"] and w["drive"][-1]["state"] == "enabled"
+    rig.wait(lambda: w["drive"] and w["drive"][-1]["state"] == "enabled", 10, "the drives' state: enabled")
     proc = rig.procs[0]
     assert proc.stop(signal.SIGINT, timeout=15) == 0
     log = proc.log()

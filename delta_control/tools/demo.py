@@ -388,7 +388,7 @@ def _samples_in_bag(bag: Path, t_from: float = 0.0) -> tuple[int, int, int, int]
             m = r.deserialize(raw, c.msgtype)
             width = m.layout.dim[1].stride if len(m.layout.dim) > 1 else 13
             t = np.asarray(m.data).reshape(-1, width)[:, 0]
-            per = len(t)
+            per = max(per, len(t))                      # (the last message may be a partial batch)
             t_all.extend(t.tolist())
             n += bool(t[-1] >= t_from - 1e-9)          # messages from the first command on
     if not t_all:
