@@ -15,7 +15,7 @@ from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import paper_line
 
 from .common import table
-from .loop_bench import Client, f
+from .common import Client, f
 
 
 def rig(domain):

@@ -19,7 +19,7 @@ from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import pick_and_place
 
 from .common import table
-from .loop_bench import Client, _finished, f, proc_cpu
+from .common import Client, _finished, f, proc_cpu
 
 
 def rss_mb(pid) -> float:

@@ -24,7 +24,7 @@ from delta_control.ros.msgs import cartesian_trajectory_msg
 from delta_control.tools.launch import Proc, config, ros_env, start_node
 
 from .common import table
-from .loop_bench import Client
+from .common import Client
 
 P = DeltaParams.default()
 REST = 0.05          # rad/s
