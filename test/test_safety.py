@@ -430,8 +430,9 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
     # answer it again: only such repeated answers may be dropped as stale (none without a stall)
     resent = res1 - res0
     assert stale1 - stale0 <= resent + 1, (stale1 - stale0, resent)
-    # the two nodes' diagnostics are sampled at different moments: 5 % covers the offset
-    assert abs((pub1 - pub0 - resent) - (steps1 - steps0)) <= 0.05 * (steps1 - steps0) + 5   # one answer per state
+    # the two nodes' diagnostics (10 Hz each) are sampled up to 0.1 s apart at each of the two
+    # reads: over the 2 s window that is up to 2 x 0.1 s / 2 s = 10 % of the steps
+    assert abs((pub1 - pub0 - resent) - (steps1 - steps0)) <= 0.1 * (steps1 - steps0) + 5   # one answer per state
     lo, hi = min(fb), max(fb)
     inside = [t for t in js if lo <= t <= hi]
     assert len(inside) > 50 and set(inside) <= set(fb)              # stamped with the feedback's sim time
