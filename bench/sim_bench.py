@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 
 from delta_control.control.core import ControllerConfig, ControllerCore
-from delta_control.sim.lockstep import LockstepRunner
+from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.model.params import DeltaParams
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig

@@ -3,7 +3,7 @@ variant (payload 0.5 kg): pid vs pid_ff vs computed_torque with the same gains."
 import numpy as np
 
 from delta_control.control.core import ControllerConfig, ControllerCore
-from delta_control.sim.lockstep import LockstepRunner
+from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.model.params import DeltaParams
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig

@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from delta_control.control.core import FAULT, HOLD, IDLE, TRACKING, ControllerConfig, ControllerCore
+from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.shared.states import FAULT, HOLD, IDLE, TRACKING
 from delta_control.control.supervision import SupervisionLimits
-from delta_control.sim.lockstep import LockstepRunner
+from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.control.pid import JointPID, PidGains
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig
@@ -239,7 +240,7 @@ def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
 
 
 def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dropped():
-    from delta_control.control.core import STARTING, DriveReport, DriveState
+    from delta_control.shared.states import STARTING, DriveReport, DriveState
     sim, core, run = make()
     t, p, v, a = paper_line("x").sample_uniform(1000)
     ref = core.prepare_goal(np.array(P.home) + [0.01, 0, 0], start=sim.t)     # validated now ...
@@ -257,7 +258,7 @@ def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dr
 
 
 def test_drives_that_never_confirm_fault_the_enable():
-    from delta_control.control.core import STARTING
+    from delta_control.shared.states import STARTING
     sim = DeltaSim(P, "full", DriveConfig())
     core = ControllerCore(ROBOT, ControllerConfig(drive_enable_timeout=0.05))
     fb = sim.feedback()

@@ -5,7 +5,12 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "delta_control"
-LAYERS = ("model", "control", "sim", "ros", "tools")        # each may import the ones before it
+LAYERS = ("shared", "model", "control", "sim", "closed_loop", "ros", "tools")
+# what each layer may import: shared vocabulary < robot model < {controller, simulator: neither
+# knows the other} < the closed loop without ROS < the ROS nodes < the tools
+MAY_IMPORT = {"shared": set(), "model": {"shared"}, "control": {"shared", "model"}, "sim": {"shared", "model"},
+              "closed_loop": {"shared", "model", "control", "sim"}, "ros": {"shared", "model", "control", "sim"},
+              "tools": {"shared", "model", "control", "sim", "closed_loop", "ros"}}
 
 
 def _module(f: Path) -> str:
@@ -63,10 +68,15 @@ def test_every_module_lives_in_a_layer():
     assert all(d in g for deps in g.values() for d in deps), "an import names a module that does not exist"
 
 
+def _layer_violations(g):
+    return [(m, d) for m, deps in g.items() for d in deps
+            if d.split(".")[0] != m.split(".")[0] and d.split(".")[0] not in MAY_IMPORT[m.split(".")[0]]]
+
+
 def test_imports_point_down_the_layers_only():
-    up = [(m, d) for m, deps in _graph().items() for d in deps
-          if LAYERS.index(d.split(".")[0]) > LAYERS.index(m.split(".")[0])]
-    assert not up, up
+    assert set(MAY_IMPORT) == set(LAYERS)
+    bad = _layer_violations(_graph())
+    assert not bad, bad
 
 
 def test_no_import_cycle():
@@ -76,5 +86,6 @@ def test_no_import_cycle():
 def test_the_checks_find_what_they_look_for():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+    assert _layer_violations({"sim.x": {"control.core"}, "control.core": {"model.robot"}}) == [("sim.x", "control.core")]
     g = _graph()
     assert "model.kinematics" in g["control.core"] and "model.params" in g["model.kinematics"] | g["model.dynamics"]

@@ -89,7 +89,7 @@ def test_payload_change_revalidates():
 from pathlib import Path  # noqa: E402
 
 from delta_control.control.controller_params import CONTROLLER_PARAMS  # noqa: E402
-from delta_control.control.param_table import Param, expand, markdown  # noqa: E402
+from delta_control.shared.param_table import Param, expand, markdown  # noqa: E402
 from delta_control.sim.servo_params import SERVO_PARAMS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

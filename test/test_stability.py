@@ -11,7 +11,7 @@ from delta_control.control.stability import (DRIVE_CURRENT_LAG, DRIVE_VELOCITY_F
 from delta_control.control.supervision import SupervisionLimits
 from delta_control.model.params import ParameterError
 from delta_control.model.robot import DeltaRobot
-from delta_control.sim.lockstep import LockstepRunner, drive_report
+from delta_control.closed_loop.lockstep import LockstepRunner, drive_report
 from delta_control.sim.servo_params import DEFAULTS as SERVO
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig
 
@@ -69,7 +69,7 @@ def test_the_shipped_gains_are_inside_the_bound_with_room():
 
 def _settings(**changes):
     from delta_control.control.controller_params import CONTROLLER_PARAMS
-    from delta_control.control.param_table import expand
+    from delta_control.shared.param_table import expand
     from delta_control.ros.controller_node import settings_from
     values = {}
     for name, p in expand(CONTROLLER_PARAMS, P.joint_names):

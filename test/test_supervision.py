@@ -3,11 +3,12 @@ following error, joint speed and command age are each a FAULT after a controlled
 request while tracking stops on the path; a starved loop cannot throw the arm."""
 import numpy as np
 
-from delta_control.control.core import FAULT, HOLD, IDLE, STOPPING, TRACKING, ControllerConfig, ControllerCore
+from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.shared.states import FAULT, HOLD, IDLE, STOPPING, TRACKING
 from delta_control.control.supervision import REST_SPEED, SupervisionLimits, ramp_to_rest
 from delta_control.control.trajectory import paper_line
 from delta_control.model.robot import DeltaRobot
-from delta_control.sim.lockstep import LockstepRunner
+from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig
 
 ROBOT = DeltaRobot()

@@ -22,30 +22,8 @@ from ..model import dynamics as dyn
 from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
+from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, ControllerState  # noqa: F401
 from .trajectory import hermite_sample, ruckig_move, ruckig_stop
-
-
-class ControllerState(StrEnum):
-    """The controller's state; ``~/status`` lines start with it ("HOLD: ...")."""
-    IDLE = "IDLE"             # not commanding, drives off
-    STARTING = "STARTING"     # hold torque commanded, waiting for the drives to report enabled
-    HOLD = "HOLD"             # holding the reference's last point
-    TRACKING = "TRACKING"     # following a trajectory or goal
-    STOPPING = "STOPPING"     # a controlled stop (category 1): to rest, then the drives off; then IDLE or FAULT
-    FAULT = "FAULT"           # latched until activate resets it; drives commanded off
-
-
-IDLE, STARTING, HOLD, TRACKING, STOPPING, FAULT = ControllerState
-COMMANDING = (STARTING, HOLD, TRACKING, STOPPING)
-
-
-
-class TrajectoryResult(StrEnum):
-    """How a trajectory ended, with joint_trajectory_controller's result names
-    (control_msgs/FollowJointTrajectory); set once the robot is at rest again."""
-    SUCCESSFUL = "SUCCESSFUL"                              # the goal tolerances met within goal_time
-    PATH_TOLERANCE_VIOLATED = "PATH_TOLERANCE_VIOLATED"    # aborted: stopped on the path, holding
-    GOAL_TOLERANCE_VIOLATED = "GOAL_TOLERANCE_VIOLATED"    # not within the goal tolerances after goal_time
 
 
 class TrajectoryRejected(ValueError):

@@ -2,7 +2,7 @@
 ships these defaults; robot geometry, masses and robot-wide limits come from config/delta.yaml."""
 from __future__ import annotations
 
-from .param_table import Param, defaults
+from ..shared.param_table import Param, defaults
 
 MODES = ("pid", "pid_ff", "computed_torque")
 PID_KEYS = ("p", "i", "d", "i_clamp", "u_clamp", "d_filter")

@@ -29,8 +29,9 @@ from ..model.kinematics import REASONS, WorkspaceError
 from ..model.robot import DeltaRobot
 from .controller_params import DEFAULTS as D
 from .controller_params import MODES, gain_defaults
-from .admission import (COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, Admission,  # noqa: F401
-                        ControllerState, Reference, ReferenceSnapshot, TrajectoryRejected, TrajectoryResult)
+from ..shared.states import (FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, ControllerState, DriveReport,
+                             DriveState, TrajectoryResult)
+from .admission import Admission, Reference, ReferenceSnapshot, TrajectoryRejected
 from .path_stop import stop_on_path
 from .pid import JointPID, PidGains
 from .supervision import (DRIVES_OFF_WAIT, REST_SPEED, STOP_DECELERATION_SHARE, STOP_SETTLE, STOP_WINDOW_FACTOR,
@@ -46,38 +47,6 @@ class ControlMode(StrEnum):
     COMPUTED_TORQUE = "computed_torque"
 
 
-
-
-class DriveState(StrEnum):
-    """What the drives report (the servo's /delta/servo/drive_state)."""
-    UNKNOWN = "unknown"
-    DISABLED = "disabled"
-    ENABLED = "enabled"
-    STOPPING = "stopping"          # a quick stop of their own, then disabled
-    FAULT = "fault"
-
-
-@dataclass(frozen=True)
-class DriveReport:
-    """The drives' latest report as the controller sees it.  ``owned``: the drives take their
-    commands from this controller's publisher (and from no other)."""
-    state: DriveState = DriveState.UNKNOWN
-    reason: str = "no report from the drives yet"
-    owned: bool = False
-    brake_engaged: bool = True
-
-    @property
-    def ready(self) -> bool:
-        return self.state == DriveState.ENABLED and self.owned
-
-    def describe(self) -> str:
-        s = ("drives disabled, their quick stop under way" if self.state == DriveState.STOPPING
-             else f"drives {self.state.value}")
-        if self.reason:
-            s += f" ({self.reason})"
-        if self.state == DriveState.ENABLED and not self.owned:
-            s += " and commanded by another publisher"
-        return s
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ def declare_table(node, table, P: DeltaParams) -> dict[str, Any]:
     """Declare every parameter of a node's table (per-joint entries for P's joints) with its
     description, unit, range and read-only flag, and return name -> validated value.  Raises
     ParameterError naming the key."""
-    from ..control.param_table import expand
+    from ..shared.param_table import expand
     out = {}
     for name, prm in expand(table, P.joint_names):
         default = getattr(P, prm.from_robot) if prm.from_robot else prm.default
@@ -74,7 +74,7 @@ class DeclaredParams:
         """(values, robot parameters) with rclpy Parameters applied, each checked against its
         table entry (robot.payload against the robot's rules); ValueError naming the first bad
         one.  Nothing is taken: the caller validates the whole, applies it, then ``take``s it."""
-        from ..control.param_table import expand
+        from ..shared.param_table import expand
         entries = dict(expand(self.table, self.P.joint_names))
         values, P = dict(self.values), self.P
         for prm in params:

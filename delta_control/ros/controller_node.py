@@ -35,7 +35,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from ..control.core import COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, DriveReport, DriveState
+from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, DriveReport, DriveState
 from ..model.params import ParameterError
 from .msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
 from .wire import BlockingTake, encode_float64_array
@@ -181,7 +181,7 @@ class ControllerNode(LoopNode):
         from diagnostic_msgs.msg import DiagnosticStatus
 
         from . import common as ros
-        from ..control.core import ControllerCore, DriveReport
+        from ..control.core import ControllerCore
         from .wire import publisher_gid
         from ..model.robot import DeltaRobot
         self.rclpy, self.ros = rclpy, ros

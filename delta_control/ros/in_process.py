@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 
-from ..control.core import DriveReport, DriveState
+from ..shared.states import DriveReport, DriveState
 from .wire import SAMPLE_FIELDS
 
 IN_PROCESS_OWNER = b"in-process"     # the drives' owner when the controller is in their process
@@ -120,7 +120,7 @@ class ComposedCycle:
         stopping = drives.stopping
         if lockstep and tau is None and not stopping:
             return False
-        if drives.state == "enabled" and not stopping:
+        if drives.state == DriveState.ENABLED and not stopping:
             self.enabled_cycles += 1
             if tau is not None:
                 self.answered += 1
@@ -137,7 +137,7 @@ class ComposedCycle:
         self.publish_ns += time.perf_counter_ns() - t0
         was = drives.state
         self._fb = sim.step()
-        if drives.state == "fault" and was != "fault":
+        if drives.state == DriveState.FAULT and was != DriveState.FAULT:
             w.fault_wall_time = time.time()
         w.update_bus_report()
         self.cycles += 1

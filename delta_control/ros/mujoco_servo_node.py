@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.params import ParameterError
+from ..shared.states import DriveState
 
 
 @dataclass(frozen=True)
@@ -264,7 +265,7 @@ class ServoNode(LoopNode):
         if not self.active:
             return False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
                            "activate it before enabling the drives")
-        if self.sim.drives.state == "fault":
+        if self.sim.drives.state == DriveState.FAULT:
             return False, f"drives faulted ({self.sim.drives.fault_reason}): reset first"
         r = self._enable_for(IN_PROCESS_OWNER, name)
         self.update_bus_report()
@@ -390,7 +391,7 @@ class ServoNode(LoopNode):
                       f"of {CMD_TOPIC}: {names or 'none'}")
 
     def _enable_for(self, gid, name):
-        if self.sim.drives.state == "enabled":
+        if self.sim.drives.state == DriveState.ENABLED:
             if gid != self.owner:
                 return False, f"already enabled for another publisher ({self.owner_name})"
             return True, "already enabled"
@@ -403,13 +404,13 @@ class ServoNode(LoopNode):
 
     def _disable(self):
         r = self.sim.disable()
-        if self.sim.drives.state != "fault":
+        if self.sim.drives.state != DriveState.FAULT:
             self.owner, self.owner_name = None, ""
         return r
 
     def _reset(self):
         r = self.sim.reset()
-        if self.sim.drives.state == "disabled":
+        if self.sim.drives.state == DriveState.DISABLED:
             self.owner, self.owner_name = None, ""
         return r
 
@@ -460,7 +461,7 @@ class ServoNode(LoopNode):
             ok, msg = False, (f"{self.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
                               "activate it before enabling the drives")
         elif on:
-            gid, name = self._find_owner() if self.sim.drives.state != "fault" else (None, None)
+            gid, name = self._find_owner() if self.sim.drives.state != DriveState.FAULT else (None, None)
             from .wire import same_participant
             if name is None:
                 ok, msg = False, f"drives faulted ({self.sim.drives.fault_reason}): reset first"
@@ -577,13 +578,13 @@ class ServoNode(LoopNode):
         if key == self._drive_key and now - self._drive_pub_wall < DRIVE_STATE_REPEAT:
             return
         self._drive_pub_wall = now
-        if dr.state == "fault" and (self._drive_key is None or self._drive_key[:2] != key[:2]):
+        if dr.state == DriveState.FAULT and (self._drive_key is None or self._drive_key[:2] != key[:2]):
             self.log.error(f"drives fault: {dr.fault_reason}; " + ("quick stop, then the brakes" if dr.stopping else
                                                                    "brakes engaged" if dr.brake_engaged else "coasting"))
         self._drive_key = key
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
         st = DiagnosticStatus()
-        st.level = DiagnosticStatus.ERROR if dr.state == "fault" else DiagnosticStatus.OK
+        st.level = DiagnosticStatus.ERROR if dr.state == DriveState.FAULT else DiagnosticStatus.OK
         st.name, st.hardware_id = "delta_control: servo drives", "mujoco_servo"
         st.message = f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else "")
         vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
@@ -680,7 +681,7 @@ class ServoNode(LoopNode):
         if due > 1:
             self.catchup_periods += due - 1
         pace = self.cfg.pace_to_commands
-        if pace and self.sim.drives.state == "enabled" and self.sim.steps - self.last_cmd_step >= pace:
+        if pace and self.sim.drives.state == DriveState.ENABLED and self.sim.steps - self.last_cmd_step >= pace:
             # the controller is behind (host stall): sim time waits for it instead of the robot
             # running on the held command; counted, and the same state is repeated
             self._t0_ns += self._period_ns
@@ -697,7 +698,7 @@ class ServoNode(LoopNode):
             return
         was = self.sim.drives.state
         fb = self.sim.step(max(1, int(due)))
-        if fb.state == "fault" and was != "fault":
+        if fb.state == DriveState.FAULT and was != DriveState.FAULT:
             self.fault_wall_time = time.time()
         self._publish_drive_state()
 
@@ -772,7 +773,7 @@ class ServoNode(LoopNode):
                 self.log.warn(f"servo loop: {self.loop.notes.pop(0)}")
             st = self.loop.stats.summary()
             vals.update({f"loop_{k}": v for k, v in st.items()})
-        level = 2 if dr.state == "fault" else (1 if dr.rejected or self.foreign else 0)
+        level = 2 if dr.state == DriveState.FAULT else (1 if dr.rejected or self.foreign else 0)
         arr = DiagnosticArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [self.ros.diag_status("delta_control: servo drives", "mujoco_servo", level,

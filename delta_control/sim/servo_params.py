@@ -1,8 +1,8 @@
-"""The mujoco_servo node's parameters, the one table (see :mod:`..control.param_table`).
+"""The mujoco_servo node's parameters, the one table (see :mod:`..shared.param_table`).
 config/servo.yaml ships these defaults; robot geometry and masses come from config/delta.yaml."""
 from __future__ import annotations
 
-from ..control.param_table import Param, defaults
+from ..shared.param_table import Param, defaults
 
 SERVO_PARAMS: tuple[Param, ...] = (
     Param("autostart", False, "configure and activate at start; false: wait (unconfigured) for `ros2 lifecycle "

@@ -31,8 +31,9 @@ import numpy as np
 from .mjcf import MjDelta, SimSettings
 from ..model.params import DeltaParams
 from .servo_params import DEFAULTS as D
+from ..shared.states import DriveState
 
-DISABLED, ENABLED, STOPPING, FAULT = "disabled", "enabled", "stopping", "fault"
+DISABLED, ENABLED, STOPPING, FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.STOPPING, DriveState.FAULT
 
 # the drives' own velocity loop during a quick stop (joint side): 10 N m per rad/s is ~450 rad/s of
 # bandwidth on the lightest joint inertia (0.022 kg m^2), well inside the 5 kHz period and the

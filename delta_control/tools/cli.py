@@ -37,7 +37,7 @@ def node_params(node: str):
 
 
 def _params(args) -> int:
-    from ..control.param_table import markdown
+    from ..shared.param_table import markdown
     print(markdown(node_params(args.node)))
     return 0
 

@@ -6,8 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control.core import TRACKING, ControllerCore, DriveReport, DriveState
-from .servo_sim import DeltaSim
+from ..control.core import ControllerCore
+from ..shared.states import TRACKING, DriveReport, DriveState
+from ..sim.servo_sim import DeltaSim
 
 
 def drive_report(sim: DeltaSim) -> DriveReport:
