@@ -89,3 +89,82 @@ def test_the_checks_find_what_they_look_for():
     assert _layer_violations({"sim.x": {"control.core"}, "control.core": {"model.robot"}}) == [("sim.x", "control.core")]
     g = _graph()
     assert "model.kinematics" in g["control.core"] and "model.params" in g["model.kinematics"] | g["model.dynamics"]
+
+
+# ------------------------------------------------------------ one job per class
+MAX_CLASS_LINES = 350
+
+
+def _classes():
+    for f in PKG.rglob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.ClassDef):
+                yield f"{_module(f)}.{n.name}", n
+
+
+def _too_long(classes, limit=MAX_CLASS_LINES):
+    return sorted((n.end_lineno - n.lineno + 1, name) for name, n in classes if n.end_lineno - n.lineno + 1 > limit)
+
+
+def test_no_class_is_longer_than_350_lines():
+    assert not _too_long(_classes()), _too_long(_classes())
+
+
+# ------------------------------------------------------------ rclpy through its public API only
+def _rclpy_private_names() -> set[str]:
+    """The private attributes rclpy's own classes keep (self._x = ...), read from its sources."""
+    import re
+
+    import rclpy
+    names = set()
+    for f in Path(rclpy.__file__).parent.rglob("*.py"):
+        names |= set(re.findall(r"self\.(_[a-zA-Z]\w*)\s*[:=]", f.read_text()))
+    return names
+
+
+def _private_uses(tree: ast.AST, rclpy_private: set[str], own: set[str]) -> list[str]:
+    """Where code reaches past rclpy's public API: an import of a private rclpy module or name,
+    a private attribute of another object that this package does not define itself, or (in a
+    class derived from an rclpy node) one of rclpy's own private attributes through self."""
+    bad = []
+    rclpy_bases = {"Node", "LifecycleNode", "LifecycleNodeMixin"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("rclpy"):
+            if any(p.startswith("_") for p in node.module.split(".")) or any(a.name.startswith("_") for a in node.names):
+                bad.append(ast.unparse(node))
+        if isinstance(node, ast.ClassDef) and {ast.unparse(b).split(".")[-1] for b in node.bases} & rclpy_bases:
+            bad += [f"{node.name}: {ast.unparse(a)}" for a in ast.walk(node)
+                    if isinstance(a, ast.Attribute) and a.attr in rclpy_private]
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))
+                and node.attr not in own):
+            bad.append(ast.unparse(node))
+    return bad
+
+
+def _own_names() -> set[str]:
+    own = set()
+    for f in PKG.rglob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store):
+                own.add(n.attr)
+            elif isinstance(n, (ast.FunctionDef, ast.ClassDef)):
+                own.add(n.name)
+    return own
+
+
+def test_no_private_attribute_of_rclpy_is_used():
+    priv, own = _rclpy_private_names(), _own_names()
+    assert "_state_machine" in priv and "_service_change_state" in priv
+    bad = {_module(f): _private_uses(ast.parse(f.read_text()), priv, own) for f in PKG.rglob("*.py")}
+    bad = {m: b for m, b in bad.items() if b}
+    assert not bad, bad
+
+
+def test_the_class_and_api_checks_find_what_they_look_for():
+    tree = ast.parse("class A:\n" + "    x = 1\n" * 400)
+    assert _too_long([("m.A", tree.body[0])]) == [(401, "m.A")]
+    patched = ast.parse("srv = node._service_change_state\nfrom rclpy.impl import _rclpy\n"
+                        "class N(LifecycleNode):\n    def s(self):\n        return self._state_machine\n")
+    found = _private_uses(patched, {"_state_machine", "_service_change_state"}, set())
+    assert len(found) == 3, found

@@ -18,82 +18,190 @@ says why in the log and on the worker's status (ChangeState's answer is only a b
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+
 ENTITY_KINDS = ("publishers", "subscriptions", "services", "clients", "timers")
+_R = TransitionCallbackReturn
 
 
-class ManagedNode:
-    """spin_node's node object: the lifecycle shell around a worker made at configure."""
+@dataclass(frozen=True)
+class Transition:
+    """One of the standard transitions (lifecycle_msgs/Transition ids and labels)."""
+    id: int
+    label: str
+    start: str            # the primary state it leaves
+    via: str              # the transition state while its callback runs
+    goal: str             # the primary state on success (failure: back to start)
+
+
+# the lifecycle's transitions (design.ros2.org/articles/node_lifecycle.html); ids: lifecycle_msgs/Transition
+TRANSITIONS_TABLE = (
+    Transition(1, "configure", "unconfigured", "configuring", "inactive"),
+    Transition(2, "cleanup", "inactive", "cleaningup", "unconfigured"),
+    Transition(3, "activate", "inactive", "activating", "active"),
+    Transition(4, "deactivate", "active", "deactivating", "inactive"),
+    Transition(5, "shutdown", "unconfigured", "shuttingdown", "finalized"),
+    Transition(6, "shutdown", "inactive", "shuttingdown", "finalized"),
+    Transition(7, "shutdown", "active", "shuttingdown", "finalized"),
+)
+# lifecycle_msgs/State ids
+STATE_IDS = {"unknown": 0, "unconfigured": 1, "inactive": 2, "active": 3, "finalized": 4, "configuring": 10,
+             "cleaningup": 11, "shuttingdown": 12, "activating": 13, "deactivating": 14, "errorprocessing": 15}
+
+
+class ManagedNode(LifecycleNode):
+    """spin_node's node object: an rclpy LifecycleNode whose worker is made at configure.
+
+    It serves the lifecycle services itself (``enable_communication_interface=False``, then the
+    standard ~/change_state, ~/get_state, ~/get_available_states, ~/get_available_transitions,
+    ~/get_transition_graph and ~/transition_event on rclpy's public API): a transition that is not
+    possible from the current state (activate while unconfigured) is answered ``success: false``
+    with a log line saying why, and the node runs on."""
 
     def __init__(self, name: str, declare: Callable, make_worker: Callable, node_kwargs: dict | None = None,
                  unique: bool = False):
         """declare(node) -> DeclaredParams (raises ParameterError); make_worker(node, settings,
         shell) -> worker, at every configure, with the values in force (a worker updates
         ``worker.settings`` with the live changes it takes)."""
-        from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-        self._R = TransitionCallbackReturn
-        outer = self
-
-        class _Node(LifecycleNode):
-            def on_configure(self, state):
-                return outer._guard("configure", outer._configure)
-
-            def on_activate(self, state):
-                return outer._guard("activate", outer._activate)
-
-            def on_deactivate(self, state):
-                return outer._guard("deactivate", outer._deactivate)
-
-            def on_cleanup(self, state):
-                return outer._guard("cleanup", outer._cleanup)
-
-            def on_shutdown(self, state):
-                return outer._guard("shutdown", outer._shutdown)
-
-            def on_error(self, state):
-                return outer._guard("error processing", outer._error)
-
-        self.name = name
-        self.node = _Node(name, **(node_kwargs or {}))
-        self.log = self.node.get_logger()
+        super().__init__(name, enable_communication_interface=False, **(node_kwargs or {}))
+        self.lc_name = name
+        self.log = self.get_logger()
         self.worker = None
         self._exit_code = None
         self._make = make_worker
+        self._lc_state = "unconfigured"
+        self._error_goal = "unconfigured"          # where error processing ended
         try:
-            self.settings = declare(self.node)
+            self.settings = declare(self)
         except Exception:
-            self.node.destroy_node()
+            self.destroy_node()
             raise
-        # an impossible transition (activate while unconfigured) must be a refusal, not an
-        # exception out of the executor that ends the process
-        srv = self.node._service_change_state
-        inner = srv.callback
-
-        def change_state(req, resp):
-            try:
-                return inner(req, resp)
-            except Exception as e:
-                what = req.transition.label or f"id {req.transition.id}"
-                self.log.error(f"lifecycle transition {what!r} refused in state {self.state!r}: "
-                               f"{str(e).splitlines()[0]}")
-                resp.success = False
-                return resp
-        srv.callback = change_state
-        self.node.add_on_set_parameters_callback(self._on_params)
+        self._serve_lifecycle()
+        self.add_on_set_parameters_callback(self._on_params)
         import time
         self._started = time.monotonic()
         self.name_unique = not unique            # known to be the only node of its name
         self._unique_timer = None
         if unique:                               # (no other timer: each executor wake costs the loop GIL time)
             from .common import steady_timer
-            self._unique_timer = steady_timer(self.node, 0.5, self._check_unique)
+            self._unique_timer = steady_timer(self, 0.5, self._check_unique)
+
+    @property
+    def node(self):
+        """The rclpy node (this one): what spin_node spins."""
+        return self
+
+    # ------------------------------------------------------------ the lifecycle services
+    def _serve_lifecycle(self) -> None:
+        from lifecycle_msgs.msg import TransitionEvent
+        from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
+        from rclpy.qos import QoSProfile
+        self.create_service(ChangeState, "~/change_state", self._srv_change_state)
+        self.create_service(GetState, "~/get_state", self._srv_get_state)
+        self.create_service(GetAvailableStates, "~/get_available_states", self._srv_available_states)
+        self.create_service(GetAvailableTransitions, "~/get_available_transitions", self._srv_available_transitions)
+        self.create_service(GetAvailableTransitions, "~/get_transition_graph", self._srv_transition_graph)
+        self._event_pub = self.create_publisher(TransitionEvent, "~/transition_event", QoSProfile(depth=10))
+
+    def _srv_change_state(self, req, resp):
+        t = self._find_transition(req.transition.id, req.transition.label)
+        if t is None:
+            what = req.transition.label or f"id {req.transition.id}"
+            self.log.error(f"lifecycle transition {what!r} refused in state {self.state!r}: not a transition "
+                           f"from {self.state} (possible: {', '.join(x.label for x in self._available()) or 'none'})")
+            resp.success = False
+            return resp
+        resp.success = self._run_transition(t) == _R.SUCCESS
+        return resp
+
+    def _srv_get_state(self, req, resp):
+        resp.current_state.id, resp.current_state.label = STATE_IDS.get(self.state, 0), self.state
+        return resp
+
+    def _srv_available_states(self, req, resp):
+        from lifecycle_msgs.msg import State
+        resp.available_states = [State(id=i, label=lbl) for lbl, i in STATE_IDS.items() if lbl != "unknown"]
+        return resp
+
+    def _srv_available_transitions(self, req, resp):
+        resp.available_transitions = [self._description(t) for t in self._available()]
+        return resp
+
+    def _srv_transition_graph(self, req, resp):
+        resp.available_transitions = [self._description(t) for t in TRANSITIONS_TABLE]
+        return resp
+
+    @staticmethod
+    def _description(t: Transition):
+        from lifecycle_msgs.msg import State, TransitionDescription
+        from lifecycle_msgs.msg import Transition as TransitionMsg
+        return TransitionDescription(transition=TransitionMsg(id=t.id, label=t.label),
+                                     start_state=State(id=STATE_IDS[t.start], label=t.start),
+                                     goal_state=State(id=STATE_IDS[t.goal], label=t.goal))
+
+    def _available(self):
+        return [t for t in TRANSITIONS_TABLE if t.start == self._lc_state]
+
+    def _find_transition(self, tid: int, label: str) -> Transition | None:
+        return next((t for t in self._available() if (t.label == label if label else t.id == tid)), None)
+
+    def _run_transition(self, t: Transition):
+        """Run transition t through rclpy's public trigger_* (its callbacks are the on_* below)
+        and keep the state it ends in."""
+        from lifecycle_msgs.msg import State, TransitionEvent
+        from lifecycle_msgs.msg import Transition as TransitionMsg
+        start = self._lc_state
+        self._lc_state = t.via
+        trigger = {"configure": self.trigger_configure, "cleanup": self.trigger_cleanup,
+                   "activate": self.trigger_activate, "deactivate": self.trigger_deactivate,
+                   "shutdown": self.trigger_shutdown}[t.label]
+        try:
+            ret = trigger()
+        except Exception as e:               # rclpy's state machine refused: nothing ran
+            self.log.error(f"lifecycle transition {t.label!r} refused in state {start!r}: {str(e).splitlines()[0]}")
+            self._lc_state = start
+            return _R.FAILURE
+        self._lc_state = (t.goal if ret == _R.SUCCESS else start if ret == _R.FAILURE else self._error_goal)
+        if self._lc_state != start:
+            self._event_pub.publish(TransitionEvent(
+                transition=TransitionMsg(id=t.id, label=t.label),
+                start_state=State(id=STATE_IDS[start], label=start),
+                goal_state=State(id=STATE_IDS[self._lc_state], label=self._lc_state)))
+        return ret
+
+    # ------------------------------------------------------------ rclpy's transition callbacks
+    def on_configure(self, state):
+        return self._guarded("configure", self._configure)
+
+    def on_activate(self, state):
+        ret = self._guarded("activate", self._activate)
+        if ret == _R.SUCCESS:
+            super().on_activate(state)          # lifecycle publishers publish from now on
+        return ret
+
+    def on_deactivate(self, state):
+        super().on_deactivate(state)             # lifecycle publishers go quiet first
+        return self._guarded("deactivate", self._deactivate)
+
+    def on_cleanup(self, state):
+        return self._guarded("cleanup", self._cleanup)
+
+    def on_shutdown(self, state):
+        return self._guarded("shutdown", self._shutdown)
+
+    def on_error(self, state):
+        ret = self._guarded("error processing", self._error)
+        self._error_goal = "unconfigured" if ret == _R.SUCCESS else "finalized"
+        return ret
 
     # ------------------------------------------------------------ what spin_node calls
     @property
     def state(self) -> str:
         """The lifecycle state's label: unconfigured, inactive, active, finalized (or a transition)."""
-        return self.node._state_machine.current_state[1]
+        return self._lc_state
 
     @property
     def exit_code(self):
@@ -103,11 +211,17 @@ class ManagedNode:
     def start(self) -> None:
         """autostart (a read-only parameter of both nodes): configure and activate now."""
         if self.settings.values.get("autostart"):
-            ok = self.node.trigger_configure() == self._R.SUCCESS
-            if ok and self.node.trigger_activate() != self._R.SUCCESS:
+            ok = self.transition("configure") == _R.SUCCESS
+            if ok and self.transition("activate") != _R.SUCCESS:
                 self.log.error("autostart: activate failed (see above); the node stays inactive")
             elif not ok:
                 self.log.error("autostart: configure failed (see above); the node stays unconfigured")
+
+    def transition(self, label: str):
+        """Run a transition by its label from the current state (executor thread); FAILURE when
+        it is not one from here."""
+        t = self._find_transition(0, label)
+        return _R.FAILURE if t is None else self._run_transition(t)
 
     def alive(self) -> bool:
         return self.worker is None or self.worker.alive()
@@ -129,27 +243,26 @@ class ManagedNode:
         self.log.info(f"lifecycle state at exit: {self.state}")
 
     def spun_nodes(self):
-        return [self.node]
+        return [self]
 
     def all_nodes(self):
-        return [self.node, *(self.worker.side_nodes() if self.worker is not None else ())]
+        return [self, *(self.worker.side_nodes() if self.worker is not None else ())]
 
     # ------------------------------------------------------------ transitions (executor thread)
     def _configure(self):
-        node = self.node
-        before = {k: set(getattr(node, k)) for k in ENTITY_KINDS}
+        before = {k: set(getattr(self, k)) for k in ENTITY_KINDS}
         try:
-            w = self._make(node, self.settings, self)
+            w = self._make(self, self.settings, self)
             w.start()
         except Exception as e:             # a bad combination of live-changed values, say
             self.log.error(f"configure failed: {type(e).__name__}: {e}")
             self._destroy_new(before)
-            return self._R.FAILURE
+            return _R.FAILURE
         self._before, self.worker = before, w
         self.log.info("configured (inactive)")
-        return self._R.SUCCESS
+        return _R.SUCCESS
 
-    def _guard(self, what: str, fn):
+    def _guarded(self, what: str, fn):
         """A transition callback that raises would end in rclpy's error processing without a
         word: say what went wrong (the transition then fails: ERROR -> on_error -> unconfigured)."""
         try:
@@ -158,7 +271,7 @@ class ManagedNode:
             import traceback
             where = traceback.extract_tb(e.__traceback__)[-1]
             self.log.error(f"{what} failed: {type(e).__name__}: {e} ({where.filename}:{where.lineno})")
-            return self._R.ERROR
+            return _R.ERROR
 
     def _activate(self):
         ok, msg = self.worker.activate()
@@ -166,27 +279,27 @@ class ManagedNode:
             self.log.info(f"activate done: {msg}")
         else:
             self.log.error(f"activate refused: {msg}")
-        return self._R.SUCCESS if ok else self._R.FAILURE
+        return _R.SUCCESS if ok else _R.FAILURE
 
     def _deactivate(self):
         msg = self.worker.deactivate()
         self.log.info(f"deactivated: {msg}")
-        return self._R.SUCCESS
+        return _R.SUCCESS
 
     def _cleanup(self):
         self._tear_down()
         self.log.info("cleaned up (unconfigured)")
-        return self._R.SUCCESS
+        return _R.SUCCESS
 
     def _shutdown(self):
         self._tear_down()
         self._exit_code = 0
         self.log.info("shut down (finalized): exiting")
-        return self._R.SUCCESS
+        return _R.SUCCESS
 
     def _error(self):
         self._tear_down()
-        return self._R.SUCCESS             # -> unconfigured
+        return _R.SUCCESS             # -> unconfigured
 
     def _tear_down(self) -> None:
         w, self.worker = self.worker, None
@@ -202,10 +315,9 @@ class ManagedNode:
             self._destroy_new(self._before)
 
     def _destroy_new(self, before) -> None:
-        node = self.node
         for kind in ENTITY_KINDS:
-            for e in set(getattr(node, kind)) - before[kind]:
-                getattr(node, f"destroy_{kind[:-1]}")(e)
+            for e in set(getattr(self, kind)) - before[kind]:
+                getattr(self, f"destroy_{kind[:-1]}")(e)
 
     def _check_unique(self) -> None:
         """One node per name: a newcomer (up for less than 10 s, not active) that finds another
@@ -217,11 +329,11 @@ class ManagedNode:
             self.name_unique = True
             self._unique_timer.cancel()          # done: no more wakes of the executor
             return
-        me = self.node.get_fully_qualified_name()
-        n = sum(1 for name, ns in self.node.get_node_names_and_namespaces() if f"{ns.rstrip('/')}/{name}" == me)
+        me = self.get_fully_qualified_name()
+        n = sum(1 for name, ns in self.get_node_names_and_namespaces() if f"{ns.rstrip('/')}/{name}" == me)
         if n > 1:
             self.log.fatal(f"another node named {me} is running on ROS_DOMAIN_ID "
-                           f"{self.node.context.get_domain_id()}; not starting a second one")
+                           f"{self.context.get_domain_id()}; not starting a second one")
             self._exit_code = 1
         elif up > 3.0:
             self.name_unique = True              # discovery has had its time
@@ -233,7 +345,7 @@ class ManagedNode:
         its status timer when it is in FAULT)."""
         if self.state == "active":
             self.log.warn("leaving active (see the status): deactivating")
-            self.node.trigger_deactivate()
+            self.transition("deactivate")
 
     # ------------------------------------------------------------ parameters
     def _on_params(self, params):
