@@ -5,7 +5,9 @@ import time
 import mujoco
 import numpy as np
 
-from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.closed_loop.lockstep import submit_cartesian
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
 from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.model.params import DeltaParams
@@ -40,7 +42,7 @@ def run():
         run_ = LockstepRunner(sim, core)
         run_.enable()
         run_.run(50)
-        core.submit_cartesian(t, p, v, a, now=sim.t)
+        submit_cartesian(core, t, p, v, a, now=sim.t)
         worst = 0.0
         t0 = time.perf_counter()
         n = 0

@@ -2,7 +2,9 @@
 variant (payload 0.5 kg): pid vs pid_ff vs computed_torque with the same gains."""
 import numpy as np
 
-from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.closed_loop.lockstep import submit_cartesian
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
 from delta_control.closed_loop.lockstep import LockstepRunner
 from delta_control.model.robot import DeltaRobot
 from delta_control.model.params import DeltaParams
@@ -20,7 +22,7 @@ def track(R, mode, traj):
     run = LockstepRunner(sim, core)
     run.enable()
     run.run(100)
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert ok, msg
     i0 = len(run.log.t)
     run.run_until_idle(200000)

@@ -4,7 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.closed_loop.lockstep import prepare_cartesian, prepare_goal, reset, submit_cartesian, submit_goal, submit_joint
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
 from delta_control.shared.states import FAULT, HOLD, IDLE, TRACKING
 from delta_control.control.supervision import SupervisionLimits
 from delta_control.closed_loop.lockstep import LockstepRunner
@@ -30,7 +32,7 @@ def track(mode, axis="x"):
     tr = paper_line(axis, center=P.home)
     t, p, v, a = tr.sample_uniform(1000)
     sim, core, run = make(mode, home=p[0])
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert ok, msg
     i0 = len(run.log.t)
     run.run_until_idle(5000)
@@ -92,7 +94,7 @@ def test_computed_torque_tracks_the_line():
 def test_step_response_of_a_goal_move_settles():
     sim, core, run = make()
     goal = np.array(P.home) + np.array([0.03, -0.02, 0.02])
-    ok, msg = core.submit_goal(goal, now=sim.t)
+    ok, msg = submit_goal(core, goal, now=sim.t)
     assert ok, msg
     run.run_until_idle(20000)
     run.run(500)
@@ -119,7 +121,7 @@ def line_points():
 
 def rejected(core, sim, *args, **kw):
     before = core.state
-    ok, msg = core.submit_cartesian(*args, now=sim.t, **kw)
+    ok, msg = submit_cartesian(core, *args, now=sim.t, **kw)
     assert not ok and msg.startswith("rejected")
     assert core.state == before
     return msg
@@ -158,14 +160,14 @@ def test_predicted_torque_beyond_the_drive_limit_is_rejected():
 
 def test_singularity_margin_is_enforced():
     sim, core, run = make()
-    ok, msg = core.submit_goal([0.0, 0.0, 0.566], now=sim.t)     # arm and rod nearly aligned
+    ok, msg = submit_goal(core, [0.0, 0.0, 0.566], now=sim.t)     # arm and rod nearly aligned
     assert not ok and ("serial_singularity" in msg or "unreachable" in msg)
 
 
 def test_far_start_from_hold_gets_an_approach_move():
     t, p, v, a = line_points()
     sim, core, run = make()                                     # at home, 0.26 m from the line start
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert ok and "approach" in msg
     run.run_until_idle(40000)
     assert np.linalg.norm(sim.platform_position() - p[-1]) < 0.5e-3
@@ -174,21 +176,21 @@ def test_far_start_from_hold_gets_an_approach_move():
 def test_preemption_continues_smoothly_or_is_refused():
     t, p, v, a = line_points()
     sim, core, run = make(home=p[0])
-    assert core.submit_cartesian(t, p, v, a, now=sim.t)[0]
+    assert submit_cartesian(core, t, p, v, a, now=sim.t)[0]
     run.run(200)                                                # 40 ms in, moving at ~4 m/s
     # a trajectory that does not continue the motion is refused; the running one goes on
-    msg = core.submit_cartesian(t[:50], np.repeat(sim.platform_position()[None], 50, 0), now=sim.t)[1]
+    msg = submit_cartesian(core, t[:50], np.repeat(sim.platform_position()[None], 50, 0), now=sim.t)[1]
     assert "rejected" in msg and core.state == TRACKING
     # a goal cannot blend from 4 m/s within goal.max_velocity 0.5: rejected with the reason, the line goes on
-    ok, msg = core.submit_goal(np.array(P.home), now=sim.t)
+    ok, msg = submit_goal(core, np.array(P.home), now=sim.t)
     assert not ok and "goal.max_velocity 0.5" in msg and core.state == TRACKING, msg
     run.run_until_idle(40000)
     # a goal preempting a goal move blends from the current reference state (p, v, a), within its
     # own limits and with no jump in the command
-    assert core.submit_goal(np.array(P.home) + [0.05, 0.0, 0.0], now=sim.t)[0]
+    assert submit_goal(core, np.array(P.home) + [0.05, 0.0, 0.0], now=sim.t)[0]
     run.run(100)
     tau_before = np.array(core.last_tau)
-    ok, msg = core.submit_goal(np.array(P.home) + [0.0, 0.05, -0.03], now=sim.t)
+    ok, msg = submit_goal(core, np.array(P.home) + [0.0, 0.05, -0.03], now=sim.t)
     assert ok and core.state == TRACKING, msg
     ref = core.ref
     run.run(1)
@@ -206,9 +208,9 @@ def test_stale_feedback_faults_and_reset_reseeds():
     assert core.tick(sim.t + 0.011, fb.position, fb.velocity, fb.t) is None
     assert core.state == FAULT and "stale feedback" in core.reason
     assert core.tick(sim.t + 0.012, fb.position, fb.velocity, sim.t + 0.012) is None   # latched
-    ok, _ = core.submit_goal(np.array(P.home), now=sim.t)
+    ok, _ = submit_goal(core, np.array(P.home), now=sim.t)
     assert not ok
-    ok, msg = core.reset(sim.t, fb.position, fb.velocity)
+    ok, msg = reset(core, sim.t, fb.position, fb.velocity)
     assert ok and core.state == HOLD and core.hold_q == tuple(fb.position)
 
 
@@ -230,11 +232,11 @@ def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
     t = np.array([0.0, 0.1, 0.2])
     p = np.array(P.home) + np.array([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]])
     v = np.array([[0, 0, 0], [0.2, 0, 0], [0.2, 0, 0]])            # still moving at its end
-    ok, msg = core.submit_cartesian(t, p, v, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, now=sim.t)
     assert not ok and "not at rest" in msg and "constraints.stopped_velocity_tolerance" in msg
     assert "allow_nonzero_velocity_at_trajectory_end is false" in msg
     q = np.array(core.hold_q)
-    ok, msg = core.submit_joint(t, np.vstack([q, q + 0.01, q + 0.02]), np.array([[0, 0, 0], [0.1] * 3, [0.1] * 3]), now=sim.t)
+    ok, msg = submit_joint(core, t, np.vstack([q, q + 0.01, q + 0.02]), np.array([[0, 0, 0], [0.1] * 3, [0.1] * 3]), now=sim.t)
     assert not ok and "not at rest" in msg
     assert core.state == HOLD
 
@@ -243,13 +245,13 @@ def test_drives_that_leave_enabled_fault_the_controller_and_a_stale_target_is_dr
     from delta_control.shared.states import STARTING, DriveReport, DriveState
     sim, core, run = make()
     t, p, v, a = paper_line("x").sample_uniform(1000)
-    ref = core.prepare_goal(np.array(P.home) + [0.01, 0, 0], start=sim.t)     # validated now ...
+    ref = prepare_goal(core, np.array(P.home) + [0.01, 0, 0], start=sim.t)     # validated now ...
     sim.disable()                                                             # ... drives off behind its back
     run.run(1)
     assert core.state == FAULT and "drives disabled" in core.reason
     fb = sim.feedback()
     core.set_drives(DriveReport(DriveState.DISABLED, "", True))
-    assert core.reset(sim.t, fb.position, fb.velocity)[0] and core.state == STARTING   # not HOLD yet
+    assert reset(core, sim.t, fb.position, fb.velocity)[0] and core.state == STARTING   # not HOLD yet
     sim.enable()
     run.run(2)
     assert core.state == HOLD
@@ -289,7 +291,7 @@ def test_enable_outside_the_usable_workspace_retreats_into_it_without_a_jump():
     assert np.nanmax(np.abs(L["tau"])) < 10.0                   # N m: no slam (the attack saw 60)
     qd = np.diff(L["q"], axis=0) / sim.period
     assert np.abs(qd).max() < 10.0                              # rad/s (the attack saw 52)
-    ok, msg = core.submit_goal(np.array(P.home), now=sim.t)     # and goals work again from there
+    ok, msg = submit_goal(core, np.array(P.home), now=sim.t)     # and goals work again from there
     assert ok, msg
 
 
@@ -298,7 +300,7 @@ def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
     from its first point (no jump into its middle); a late preemption is rejected."""
     t, p, v, a = paper_line("x", center=P.home).sample_uniform(1000)
     sim, core, run = make(home=p[0])
-    ref = core.prepare_cartesian(t, p, v, a, start=sim.t, label="line")
+    ref = prepare_cartesian(core, t, p, v, a, start=sim.t, label="line")
     run.run(100)                                                   # 20 ms go by before the hand-over
     now = sim.t
     ok, msg = core.install(ref, now)
@@ -306,7 +308,7 @@ def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
     assert any("started 20.0 ms after its requested start" in e for e in core.events)
     assert np.linalg.norm(core.desired_cartesian(now)[0] - p[0]) < 1e-9       # its first point, now
     run.run(200)                                                   # 40 ms into the line
-    late = core.prepare_cartesian(t[40:] - t[40], p[40:], v[40:], a[40:], start=sim.t,
+    late = prepare_cartesian(core, t[40:] - t[40], p[40:], v[40:], a[40:], start=sim.t,
                                   label="the rest of the line")                 # continues the line
     run.run(10)
     ok, msg = core.install(late, sim.t)
@@ -324,7 +326,7 @@ def test_admission_reads_only_its_snapshot_and_the_tick_refuses_a_stale_one():
     assert isinstance(snap, ReferenceSnapshot) and snap.state == HOLD and snap.ref is None
     adm = Admission(ROBOT, core.cfg)
     first = adm.cartesian(snap, t, p, v, a, sim.t, "line")
-    assert core.submit_cartesian(t, p, v, a, now=sim.t, label="running")[0] and core.state == TRACKING
+    assert submit_cartesian(core, t, p, v, a, now=sim.t, label="running")[0] and core.state == TRACKING
     run.run(50)
     again = adm.cartesian(snap, t, p, v, a, sim.t, "line")        # the live state is TRACKING now
     assert not again.after_tracking and again.epoch == snap.epoch
@@ -355,7 +357,7 @@ def test_new_gains_between_ticks_are_bumpless_beyond_what_the_gain_itself_means(
 # ------------------------------------------------------------------ execution constraints (JTC's names)
 def _run_line(sim, core, run, tr, ticks=60000):
     t, p, v, a = tr.sample_uniform(1000)
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert ok, msg
     i0 = len(run.log.t)
     run.run_until_idle(ticks)
@@ -373,7 +375,7 @@ def test_the_demo_trajectories_pass_the_default_constraints_with_a_margin(name):
     sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0])
     c = core.cfg
     L, i0 = _run_line(sim, core, run, tr)
-    assert core.aborted == 0 and core.goals_reached == 1 and core.goals_missed == 0, core.reason
+    assert core.constraints.aborted == 0 and core.constraints.goals_reached == 1 and core.constraints.goals_missed == 0, core.reason
     assert core.state == HOLD and "goal reached" in core.reason
     late = float(core.reason.split("goal reached ")[1].split(" ms")[0]) * 1e-3
     assert late < c.goal_time / 5
@@ -392,9 +394,9 @@ def test_a_robot_that_cannot_follow_is_aborted_to_a_stop_on_its_path():
     start = tr.sample(np.array([0.0]))[0][0]
     sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0))
     L, i0 = _run_line(sim, core, run, tr)
-    assert core.aborted == 1 and core.state == HOLD, core.reason
+    assert core.constraints.aborted == 1 and core.state == HOLD, core.reason
     assert "stopped on the path after an abort" in core.reason and "constraints.joint_" in core.reason
-    assert core.goals_reached == core.goals_missed == 0          # an aborted trajectory has no goal
+    assert core.constraints.goals_reached == core.constraints.goals_missed == 0          # an aborted trajectory has no goal
     end = sim.platform_position()
     assert np.hypot(end[1] - start[1], end[2] - start[2]) < 1e-5              # m: on the line
     assert end[0] - start[0] < 0.1                                           # stopped early, not at its end
@@ -404,14 +406,14 @@ def test_a_robot_that_cannot_follow_is_aborted_to_a_stop_on_its_path():
     sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0), joint_trajectory_tolerance=(0.0,) * 3,
                           cartesian_trajectory_tolerance=0.0)
     _run_line(sim, core, run, tr)
-    assert core.aborted == 0 and core.state == FAULT and "following error" in core.reason, core.reason
+    assert core.constraints.aborted == 0 and core.state == FAULT and "following error" in core.reason, core.reason
     assert "stopped in" in core.reason and sim.drives.state == "disabled"
     # and with the supervision off too, the same robot runs on to the end
     sim, core, run = make(home=start, drive=DriveConfig(torque_limit=12.0), joint_trajectory_tolerance=(0.0,) * 3,
                           cartesian_trajectory_tolerance=0.0, supervision=SupervisionLimits(following_error=(0.0,) * 3,
                                                                                             cartesian_following_error=0.0))
     _run_line(sim, core, run, tr)
-    assert core.aborted == 0 and "trajectory finished" in core.reason
+    assert core.constraints.aborted == 0 and "trajectory finished" in core.reason
 
 
 def test_the_cartesian_path_tolerance_aborts_to_a_smooth_stop():
@@ -420,7 +422,7 @@ def test_the_cartesian_path_tolerance_aborts_to_a_smooth_stop():
     tr = paper_line("x", center=P.home)
     sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0], cartesian_trajectory_tolerance=0.0002)
     L, i0 = _run_line(sim, core, run, tr)
-    assert core.aborted == 1 and "constraints.cartesian.trajectory 0.2 mm" in core.reason, core.reason
+    assert core.constraints.aborted == 1 and "constraints.cartesian.trajectory 0.2 mm" in core.reason, core.reason
     pdes = L["p_des"][i0:]
     vdes = np.diff(pdes, axis=0) / sim.period
     assert np.linalg.norm(vdes, axis=1).max() < 7.0 * 1.01                    # never faster than the line
@@ -433,7 +435,7 @@ def test_a_goal_not_reached_within_goal_time_is_reported_and_the_robot_holds():
     tr = paper_line("x", center=P.home)
     sim, core, run = make(home=tr.sample(np.array([0.0]))[0][0], joint_goal_tolerance=(1e-9,) * 3, goal_time=0.05)
     _run_line(sim, core, run, tr)
-    assert core.goals_missed == 1 and core.state == HOLD
+    assert core.constraints.goals_missed == 1 and core.state == HOLD
     assert "goal not reached within constraints.goal_time 0.05 s" in core.reason
     assert "constraints.joint_" in core.reason and ".goal 1e-09 rad" in core.reason, core.reason
 
@@ -445,7 +447,7 @@ def test_a_trajectory_ending_in_motion_gets_a_validated_stop_when_allowed():
     p = np.array([P.home, np.array(P.home) + [0.05, 0.0, 0.0]])
     v = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
     sim, core, run = make(home=P.home, allow_nonzero_velocity_at_trajectory_end=True)
-    ok, msg = core.submit_cartesian(t, p, v, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, now=sim.t)
     assert ok and "stop from 0.5 m/s at its end" in msg, msg
     i0 = len(run.log.t)
     run.run_until_idle(5000)
@@ -453,11 +455,11 @@ def test_a_trajectory_ending_in_motion_gets_a_validated_stop_when_allowed():
     pdes = run.log.arrays()["p_des"][i0:]
     vdes = np.diff(pdes, axis=0) / sim.period
     assert np.abs(np.diff(vdes, axis=0)).max() < 0.02                         # m/s per tick: no step
-    assert pdes[-1][0] > p[-1][0] and core.goals_reached == 1                 # it ran on, then stopped
+    assert pdes[-1][0] > p[-1][0] and core.constraints.goals_reached == 1                 # it ran on, then stopped
     # the stop is validated like the rest: one that would leave the workspace is rejected
     sim, core, run = make(home=P.home, allow_nonzero_velocity_at_trajectory_end=True)
     down = np.array([P.home, np.array(P.home) + [0.0, 0.0, 0.1]])
-    ok, msg = core.submit_cartesian(np.array([0.0, 0.1]), down, np.array([[0, 0, 0], [0, 0, 3.0]]), now=sim.t)
+    ok, msg = submit_cartesian(core, np.array([0.0, 0.1]), down, np.array([[0, 0, 0], [0, 0, 3.0]]), now=sim.t)
     assert not ok and "not usable" in msg, msg                 # 3 m/s down at z = 0.42 m: the stop overruns
-    ok, msg = core.submit_cartesian(np.array([0.0, 0.1]), down, now=sim.t)
+    ok, msg = submit_cartesian(core, np.array([0.0, 0.1]), down, now=sim.t)
     assert ok, msg                                             # the same points, ending at rest

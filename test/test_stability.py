@@ -4,7 +4,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
 from delta_control.control.pid import PidGains
 from delta_control.control.stability import (DRIVE_CURRENT_LAG, DRIVE_VELOCITY_FILTER, inertias_of, largest_stable,
                                              spectral_radius, unstable_gain)
@@ -70,7 +71,7 @@ def test_the_shipped_gains_are_inside_the_bound_with_room():
 def _settings(**changes):
     from delta_control.control.controller_params import CONTROLLER_PARAMS
     from delta_control.shared.param_table import expand
-    from delta_control.ros.controller_node import settings_from
+    from delta_control.control.controller_settings import settings_from
     values = {}
     for name, p in expand(CONTROLLER_PARAMS, P.joint_names):
         values[name] = getattr(P, p.from_robot) if p.from_robot else p.default

@@ -3,7 +3,9 @@ following error, joint speed and command age are each a FAULT after a controlled
 request while tracking stops on the path; a starved loop cannot throw the arm."""
 import numpy as np
 
-from delta_control.control.core import ControllerConfig, ControllerCore
+from delta_control.closed_loop.lockstep import submit_cartesian
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
 from delta_control.shared.states import FAULT, HOLD, IDLE, STOPPING, TRACKING
 from delta_control.control.supervision import REST_SPEED, SupervisionLimits, ramp_to_rest
 from delta_control.control.trajectory import paper_line
@@ -29,7 +31,7 @@ def make(home=START, drive=DriveConfig(), **cfg):
 
 def start_line(sim, core):
     t, p, v, a = LINE.sample_uniform(1000)
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert ok, msg
 
 
@@ -147,7 +149,7 @@ def test_a_stop_request_in_hold_turns_the_drives_off_at_once_and_targets_are_ref
     fb = sim.feedback()
     core.request_stop(sim.t, fb.position, fb.velocity, "exit requested")
     t, p, v, a = LINE.sample_uniform(1000)
-    ok, msg = core.submit_cartesian(t, p, v, a, now=sim.t)
+    ok, msg = submit_cartesian(core, t, p, v, a, now=sim.t)
     assert not ok and "STOPPING" in msg
     run_until(run, lambda: core.state != STOPPING, 2000)
     assert core.state == IDLE and sim.drives.state == "disabled"

@@ -6,9 +6,56 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.admission import TrajectoryRejected
 from ..control.core import ControllerCore
-from ..shared.states import TRACKING, DriveReport, DriveState
+from ..shared.states import FAULT, TRACKING, DriveReport, DriveState
 from ..sim.servo_sim import DeltaSim
+
+
+# ------------------------------------------------------------ single-threaded entry points (tests, benchmarks)
+def prepare_cartesian(core: ControllerCore, t_pts, p, v=None, a=None, start: float = 0.0, label: str = "cartesian"):
+    """Validate a platform trajectory (times from start, s; m, m/s, m/s^2); raises TrajectoryRejected."""
+    return core.admit(core.admission.cartesian, None, t_pts, p, v, a, start, label)
+
+
+def prepare_joint(core: ControllerCore, t_pts, q, qd=None, qdd=None, start: float = 0.0, label: str = "joint"):
+    """Validate a joint-space trajectory (rad, rad/s, rad/s^2); raises TrajectoryRejected."""
+    return core.admit(core.admission.joint, None, t_pts, q, qd, qdd, start, label)
+
+
+def prepare_goal(core: ControllerCore, goal, start: float = 0.0):
+    """Plan a jerk-limited move (ruckig) from the reference state at `start` to `goal` (m)."""
+    return core.admit(core.admission.goal, None, goal, start)
+
+
+def _submit(core, prep, now):
+    try:
+        ref = prep()
+    except TrajectoryRejected as e:
+        return False, f"rejected: {e}"
+    return core.install(ref, now)
+
+
+def submit_cartesian(core, t_pts, p, v=None, a=None, now: float = 0.0, label: str = "cartesian"):
+    """prepare + start at `now`: (ok, message)."""
+    return _submit(core, lambda: prepare_cartesian(core, t_pts, p, v, a, now, label), now)
+
+
+def submit_joint(core, t_pts, q, qd=None, qdd=None, now: float = 0.0, label: str = "joint"):
+    return _submit(core, lambda: prepare_joint(core, t_pts, q, qd, qdd, now, label), now)
+
+
+def submit_goal(core, goal, now: float = 0.0):
+    return _submit(core, lambda: prepare_goal(core, goal, now), now)
+
+
+def reset(core, now: float, q, v):
+    """FAULT -> HOLD (through STARTING while the drives have not confirmed), re-seeded from the
+    measured state: what the node's activate does after a fault, in one call."""
+    if core.state != FAULT:
+        return True, f"no fault to reset (state {core.state})"
+    core.clear_fault()
+    return core.enable(now, q, v, after_reset=True)
 
 
 def drive_report(sim: DeltaSim) -> DriveReport:

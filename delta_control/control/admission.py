@@ -296,6 +296,27 @@ class Admission:
         return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=snap.state == TRACKING,
                          epoch=epoch)
 
+    def retreat(self, snap: ReferenceSnapshot, p0: np.ndarray, now: float) -> Reference:
+        """A jerk-limited move (goal limits) from the measured point p0 (m), at rest, along the line
+        to home to the first usable point plus retreat_margin; validated like any target except
+        that its first samples may lie outside the usable workspace."""
+        home = np.array(self.P.home)
+        d = float(np.linalg.norm(home - p0))
+        s = np.linspace(0.0, 1.0, max(2, int(d / 5e-4) + 1))
+        pts = p0 + s[:, None] * (home - p0)
+        code, *_ = kin.workspace_check(self.P, pts)
+        good = np.flatnonzero(code == 0)
+        if not len(good):
+            raise TrajectoryRejected("no usable point on the line to home")
+        c = self.cfg
+        target = pts[min(len(pts) - 1, good[0] + int(math.ceil(c.retreat_margin / max(d, 1e-9) * (len(pts) - 1))))]
+        mv = ruckig_move(p0, np.zeros(3), np.zeros(3), target, c.approach_velocity, c.approach_acceleration,
+                         c.approach_jerk, rate_hz=c.dynamics_rate)
+        ref = self.cartesian(snap, mv.t_pts, mv.p, mv.v, mv.a, now, "retreat into the usable workspace",
+                             allow_prefix=False, unusable_start_ok=True)
+        ref.retreat_distance = float(np.linalg.norm(target - p0))
+        return ref
+
     def joint_acceleration_limits(self) -> np.ndarray:
         """rad/s^2 per joint: joint_limits.*.max_acceleration, at most the robot's."""
         return self._limits(self.cfg.max_joint_acceleration, self.P.max_acceleration)

@@ -75,3 +75,13 @@ def stop_on_path(q, qd, qdd, p, pd, pdd, k: int, rate: float, joint_decel, cart_
         return Q, QD, QDD, None, None, None
     Pp, PD, PDD = scaled(p, pd, pdd)
     return Q, QD, QDD, Pp, PD, PDD
+
+
+def stop_reference(ref, k: int, now: float, cfg, joint_decel, epoch: int, why: str):
+    """The Reference that stops `ref` on its path from sample k, starting at `now` (planned on
+    the loop thread: 0.8 ms for a stop from the 7 m/s line, 600 samples, once per abort)."""
+    from .admission import Reference
+    q, qd, qdd, p, pd, pdd = stop_on_path(ref.q, ref.qd, ref.qdd, ref.p, ref.pd, ref.pdd, k, cfg.update_rate,
+                                          joint_decel, cfg.max_cartesian_acceleration / math.sqrt(3))
+    return Reference(now, q, qd, qdd, p, pd, pdd, label=f"stop on the path of {ref.label}", peak_tau=ref.peak_tau,
+                     after_tracking=True, epoch=epoch, stop_reason=why)

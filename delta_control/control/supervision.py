@@ -65,3 +65,48 @@ def ramp_to_rest(q0, v0, decel, rate: int):
     qdd = np.where(t < t_stop[None, :], -s * a, 0.0)
     qd[-1] = 0.0
     return q, qd, qdd
+
+
+class Supervisor:
+    """The checks above, on one tick: '' or what the arm did wrong.  `ref`/`k`: the reference and
+    its sample now (None in HOLD and STARTING: then `hold_q` and `hold_p`, the held point)."""
+
+    def __init__(self, joint_names):
+        self.names = joint_names
+        self._slot = -1                  # the 1 kHz slot of the last Cartesian check
+
+    def check(self, sv: SupervisionLimits, update_rate: int, slot: int, now: float, q, v, ref, held,
+              stopping: bool, command_age, distance) -> str:
+        """ref: the reference being played (TRACKING, STOPPING) or None; held: (q rad, p m or
+        None) of the held point otherwise; command_age (s): how old the feedback the newest
+        command answered is (None: not checked, STARTING); distance(q, p): m from the measured
+        platform to p."""
+        if ref is not None:
+            k = min(max(int(round((now - ref.t0) * update_rate)), 0), ref.n - 1)
+            qr, pr = ref.q[k], (None if ref.p is None else ref.p[k])
+        else:
+            qr, pr = held
+        w = STOP_WINDOW_FACTOR if stopping else 1.0
+        fe = sv.following_error
+        e0, e1, e2 = abs(qr[0] - q[0]), abs(qr[1] - q[1]), abs(qr[2] - q[2])
+        if (fe[0] and e0 > w * fe[0]) or (fe[1] and e1 > w * fe[1]) or (fe[2] and e2 > w * fe[2]):
+            j = next(j for j, e in enumerate((e0, e1, e2)) if fe[j] and e > w * fe[j])
+            n = self.names[j]
+            return (f"{n} following error {(e0, e1, e2)[j]:.4f} rad (supervision.{n}.following_error "
+                    f"{w * fe[j]:g} rad)")
+        vmax = w * sv.max_joint_speed
+        if vmax and (abs(v[0]) > vmax or abs(v[1]) > vmax or abs(v[2]) > vmax):
+            j = max(range(3), key=lambda i: abs(v[i]))
+            return (f"{self.names[j]} at {v[j]:.2f} rad/s (supervision.max_joint_speed "
+                    f"{sv.max_joint_speed:g} rad/s" + (", x2 during a stop)" if w > 1 else ")"))
+        if sv.max_command_age and command_age is not None and command_age > w * sv.max_command_age + 1e-9:
+            return (f"commands starved: the newest command answered feedback {1e3 * command_age:.1f} ms old "
+                    f"(supervision.max_command_age {1e3 * sv.max_command_age:g} ms); the drives ran on a held torque")
+        cf = sv.cartesian_following_error
+        if cf and pr is not None and slot != self._slot:
+            self._slot = slot
+            d = distance(q, pr)
+            if d > w * cf:
+                return (f"platform {1e3 * d:.2f} mm from its desired point (supervision.cartesian."
+                        f"following_error {1e3 * w * cf:g} mm)")
+        return ""

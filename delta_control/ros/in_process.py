@@ -4,7 +4,7 @@ container holds two nodes and as mujoco_ros2_control runs MuJoCo under ros2_cont
 One 5 kHz deadline thread - the servo's - runs, every period, in this order::
 
     read    the drives' report of the state sampled now (sim.feedback)
-    update  the controller's update on it (ControllerNode.cycle: its queued operations, the
+    update  the controller's update on it (ControllerLoop.cycle: its queued operations, the
             core's tick; returns the torque command or None)
     write   the command to the drives (sim.command)
     step    one servo period of physics (sim.step)
@@ -60,8 +60,11 @@ class InProcessDrives:
     def _servo_op(self, what: str, fn, timeout: float = 2.0) -> tuple[bool, str]:
         if self.bus.servo is None:
             return False, f"{what}: the servo of this process is not configured (configure /mujoco_servo)"
-        r = self._run_op(lambda: fn(self.bus.servo), timeout=timeout)
-        return r
+        from .controller_loop import LoopTimeout
+        try:
+            return self._run_op(lambda: fn(self.bus.servo), timeout=timeout)
+        except LoopTimeout as e:
+            return False, f"{what}: {e}"
 
     def available(self) -> bool:
         return self.bus.servo is not None
@@ -82,6 +85,48 @@ class InProcessDrives:
             return "no servo in this process: relying on the drives' command watchdog"
         s.bus_disable()
         return "commanded the drives off (brakes on)"
+
+
+class InProcessLink:
+    """servo_link in_process, the controller's side: the servo's loop runs the controller's
+    update (ControllerLoop.cycle) every period; the drive report is read from the drives
+    themselves; one servo by construction (nothing to bind)."""
+    name = "in_process"
+    foreign_feedback = 0
+
+    def __init__(self, loop, bus: InProcessBus):
+        self.loop, self.bus = loop, bus
+
+    def refresh(self) -> None:
+        servo = self.bus.servo
+        self.loop.drive_report = servo.bus_report if servo is not None else DriveReport()
+
+    def bind(self) -> str:
+        return ""
+
+    def unbind(self) -> None:
+        pass
+
+    def one_servo(self) -> str:
+        return ""
+
+    def owner(self) -> str:
+        return "owner: not the controller of this process"
+
+    def start(self) -> None:
+        self.bus.start()
+        self.bus.controller = self.loop          # the servo's loop runs `cycle` from now on
+
+    def stop(self) -> None:
+        self.loop.stopped.set()
+        if self.bus.controller is self.loop:
+            self.bus.controller = None
+        time.sleep(0.002)                        # a cycle under way ends (a period is 0.2 ms)
+        self.bus.outbox.flush()                  # before the publishers go
+
+    def alive(self) -> bool:                     # the loop is the servo's (absent: nothing to die)
+        servo = self.bus.servo
+        return servo is None or servo.alive()
 
 
 def drive_report(drives, owner) -> DriveReport:

@@ -183,8 +183,9 @@ class ManagedNode(LifecycleNode):
         return ret
 
     def on_deactivate(self, state):
-        super().on_deactivate(state)             # lifecycle publishers go quiet first
-        return self._guarded("deactivate", self._deactivate)
+        ret = self._guarded("deactivate", self._deactivate)     # (a controlled stop: still published)
+        super().on_deactivate(state)             # lifecycle publishers go quiet
+        return ret
 
     def on_cleanup(self, state):
         return self._guarded("cleanup", self._cleanup)

@@ -50,3 +50,42 @@ def robot_markers(P: DeltaParams, theta, desired_path=None, actual_path=None, fr
     if actual_path is not None and len(actual_path) > 1:
         arr.markers.append(mk(5, Marker.LINE_STRIP, (0.9, 0.1, 0.1, 0.8), (0.003, 0, 0), pts=actual_path))
     return arr
+
+
+class MarkerPublisher:
+    """~/markers at marker_rate while the node is active and someone listens: the arms, the
+    measured trail (last 100 points) and the desired path."""
+
+    def __init__(self, node, loop, rate: float):
+        import collections
+        import time
+
+        from visualization_msgs.msg import MarkerArray
+
+        from .common import steady_timer
+        self.loop, self._time = loop, time
+        self.pub = node.create_lifecycle_publisher(MarkerArray, "~/markers", 1)
+        self._trail = collections.deque(maxlen=100)
+        self._desired_sent = (None, 0.0)      # (reference, monotonic time) of the last desired path sent
+        if rate > 0:
+            steady_timer(node, 1.0 / rate, self.publish)
+
+    def publish(self):
+        loop = self.loop
+        fb = loop.fb
+        if fb is None or not loop.active or self.pub.get_subscription_count() == 0:
+            return
+        try:
+            self._trail.append(loop.robot.fast.fk(*fb[0]))
+            # building a MarkerArray costs ~0.1 ms per point here, with the GIL held: the desired
+            # path (<= 100 points) goes out when it changes and every 2 s (RViz keeps it meanwhile)
+            ref, now = loop.core.ref, self._time.monotonic()
+            desired = None
+            if ref is not None and ref.p is not None and (ref is not self._desired_sent[0]
+                                                          or now - self._desired_sent[1] > 2.0):
+                desired = ref.p[:: max(1, ref.n // 100)]
+                self._desired_sent = (ref, now)
+            self.pub.publish(robot_markers(loop.P, fb[0], desired, list(self._trail),
+                                           loop.shell.base_frame, loop.sim_time_msg()))
+        except Exception as e:       # a pose FK cannot close: skip the frame, say why once
+            loop.status.note(f"markers skipped: {e}")

@@ -57,7 +57,8 @@ def _line_ends(args):
 
 def validate_offline(robot, cfg, t, p, v, a):
     """Validate like the controller would from HOLD at the trajectory's start.  Returns the Reference."""
-    from ..control.core import ControllerCore, TrajectoryRejected
+    from ..control.admission import TrajectoryRejected
+    from ..control.core import ControllerCore
     if not np.isfinite(p[0]).all():
         raise TrajectoryRejected(f"start point {p[0]} is not finite")
     code, reason = robot.workspace_check(p[0])
@@ -65,7 +66,7 @@ def validate_offline(robot, cfg, t, p, v, a):
         raise TrajectoryRejected(f"start {np.round(p[0], 4).tolist()} m is not usable ({reason})")
     core = ControllerCore(robot, cfg)
     core.hold_at(robot.inverse_kinematics(p[0]), np.zeros(3), 0.0)
-    return core.prepare_cartesian(t, p, v, a, start=0.0, label="offline")
+    return core.admit(core.admission.cartesian, None, t, p, v, a, 0.0, "offline")
 
 
 def summary(t, p, v, a, ref, cfg, P) -> str:
@@ -173,7 +174,8 @@ def main(argv=None) -> int:
     bad = check_numbers(args)
     if bad:
         ap.error(bad)                      # usage + the reason, exit code 2
-    from ..control.core import ControllerConfig, TrajectoryRejected
+    from ..control.admission import TrajectoryRejected
+    from ..control.controller_config import ControllerConfig
     from ..model.robot import DeltaRobot
     from ..model.params import DeltaParams, ParameterError
     try:

@@ -1,0 +1,156 @@
+"""The controller's ways into and out of motion, run by the lifecycle transitions on the executor
+thread: the enable sequence (activate), the fault reset (activate from a FAULT), the controlled
+stop (deactivate, exit).  Every way in re-seeds from the measured state; every check comes
+before anything changes, so a refusal leaves a FAULT latched as it was."""
+from __future__ import annotations
+
+import time
+
+from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, DriveState
+from .controller_loop import LoopTimeout
+from .controller_status import StatusEvent
+
+
+class DriveSequences:
+    def __init__(self, loop, drives, log):
+        """loop: the ControllerLoop; drives: TopicDrives or InProcessDrives."""
+        self.loop, self.drives, self.log = loop, drives, log
+
+    @property
+    def core(self):
+        return self.loop.core
+
+    def activate(self) -> tuple[bool, str]:
+        """inactive -> active: the drives enabled for this controller and HOLD at the measured
+        position.  From a FAULT (the controller leaves active on one) activating is the reset:
+        the drives' and the controller's faults are cleared first, then it enables re-seeded
+        from the measured state."""
+        try:
+            if self.core.state == FAULT or self.loop.drive_report.state == DriveState.FAULT:
+                ok, msg = self._reset_sequence()
+            else:
+                ok, msg = self._enable_sequence()
+        except LoopTimeout as e:
+            ok, msg = False, f"{e}; nothing was enabled"
+        if not ok:
+            self.loop.status.queue(f"activate refused: {msg}", StatusEvent.REJECTED)
+        return ok, msg
+
+    def deactivate(self) -> str:
+        """active -> inactive: a controlled stop (on the path while tracking), the drives off, then
+        IDLE (a FAULT stays latched: activate resets it)."""
+        self.controlled_stop("deactivate requested")
+        ok, smsg = self.drives.disable()
+        return f"controller {self.core.state} ({self.core.reason}); drives: {smsg}"
+
+    def prepare_exit(self, alive: bool) -> None:
+        """Every exit path (shutdown, SIGINT, SIGTERM): a controlled stop, then drives off (brakes
+        on) before going quiet."""
+        if self.core.state not in COMMANDING and not self.loop.drive_report.owned:
+            return
+        if alive:
+            self.controlled_stop("exit requested", wall_timeout=5.0)
+            time.sleep(0.05)              # the stop's last ~/status and ~/state leave before the writers go
+        ok, msg = self.drives.disable(timeout=1.0)
+        (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
+
+    def controlled_stop(self, why: str, wall_timeout: float = 10.0) -> None:
+        """Stop category 1 from any commanding state: the core brings the arm to rest, asks for
+        the drives off and ends in IDLE; wait for that (bounded: the stop's own bound in sim time,
+        and wall_timeout for a sim that runs slower than real time)."""
+        loop = self.loop
+        if self.core.state not in COMMANDING or loop.fb is None:
+            return
+        fb = loop.fb
+        try:
+            loop.run_op(lambda: self.core.request_stop(loop.now, fb[0], fb[1], why, IDLE))
+        except LoopTimeout:
+            pass                                 # cut below
+        t_end = time.monotonic() + wall_timeout
+        while self.core.state in COMMANDING and time.monotonic() < t_end and loop.link.alive():
+            time.sleep(0.005)
+        if self.core.state in COMMANDING:        # the loop is stuck or the servo gone: cut
+            try:
+                loop.run_op(self.core.disable, timeout=0.5)
+            except LoopTimeout as e:
+                self.log.error(f"controlled stop: {e}; the drives' command watchdog brakes")
+
+    def _reset_sequence(self) -> tuple[bool, str]:
+        """Clear the drives' and the controller's faults, then enable (re-seeded from the
+        measured state)."""
+        loop = self.loop
+        why = self._ready_to_enable(resetting=True)
+        if why:
+            return False, f"{why}; the FAULT stays latched"
+        msg_d = "no fault"
+        if loop.drive_report.state == DriveState.FAULT:
+            ok_d, msg_d = self.drives.reset()
+            t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
+            while ok_d and loop.drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
+                time.sleep(0.005)
+            if not ok_d or loop.drive_report.state == DriveState.FAULT:
+                return False, f"the drives were not reset ({msg_d}); the FAULT stays latched"
+        old = self.core.reason if self.core.state == FAULT else ""
+        loop.run_op(self.core.clear_fault)
+        ok, msg = self._enable_sequence(after_reset=True)
+        if not ok and old:                       # the enable itself failed: latched again, with both reasons
+            loop.run_op(lambda: self.core.fault(f"{old} (activate refused: {msg})"))
+        return ok, (f"{msg}; faults reset (drives: {msg_d})" if ok else msg)
+
+    def _ready_to_enable(self, resetting: bool = False) -> str:
+        """'' when the controller may enable now, else why not (waits, bounded, for fresh feedback
+        and the drives' report).  Nothing changes here."""
+        loop = self.loop
+        t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
+        while time.monotonic() - loop.last_fb_wall > 0.5 and time.monotonic() < t_end:
+            time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
+        if loop.fb is None:
+            return "no joint feedback from the servo (is /mujoco_servo configured?)"
+        if time.monotonic() - loop.last_fb_wall > 0.5:
+            return f"no joint feedback from the servo for {time.monotonic() - loop.last_fb_wall:.1f} s"
+        while loop.drive_report.state == DriveState.UNKNOWN and time.monotonic() < t_end:
+            time.sleep(0.01)                  # the latched drive state comes on its own topic
+        d = loop.drive_report
+        if d.state == DriveState.UNKNOWN:
+            return "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
+        if not resetting and self.core.state == FAULT:
+            return f"in FAULT ({self.core.reason}): activate again to reset it"
+        if not resetting and d.state == DriveState.FAULT:
+            return f"{d.describe()}: activate again to reset it"
+        if d.state == DriveState.ENABLED and not d.owned:
+            return f"{d.describe()} ({loop.link.owner()}): another controller owns the drives; not enabling"
+        return loop.link.one_servo()
+
+    def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
+        """IDLE -> STARTING (re-seeded from the measured state, hold torque commanded) -> drives
+        enabled for this controller's publisher -> HOLD once the drives' report confirms it."""
+        loop = self.loop
+        if self.core.state in (HOLD, TRACKING):
+            return True, f"already {self.core.state}; {loop.drive_report.describe()}"
+        why = self._ready_to_enable()
+        if why:
+            return False, why
+        ok, msg = loop.run_op(lambda: self.core.enable(loop.now, loop.fb[0], loop.fb[1], after_reset))
+        if not ok:
+            return False, msg
+        # the servo looks its owner up in the ROS graph (names can take a second to resolve)
+        ok, smsg = self.drives.enable()
+        if not ok:
+            loop.run_op(self.core.disable)
+            return False, f"drives did not enable: {smsg}; controller back to IDLE"
+        t_end = time.monotonic() + self.core.cfg.drive_enable_timeout + 1.0
+        while self.core.state == STARTING and time.monotonic() < t_end:
+            time.sleep(0.005)
+        st = self.core.state
+        if st in (HOLD, TRACKING):
+            why = loop.run_op(loop.link.bind)
+            if why:
+                self.controlled_stop(f"not bound to one servo: {why}")
+                self.drives.disable()
+                return False, f"{why}; controller IDLE, drives off"
+            return True, f"{self.core.reason}; drives: {smsg}; bound to the servo's feedback and drive state"
+        if st == STARTING:
+            loop.run_op(self.core.disable)
+            self.drives.disable()
+            return False, f"the drives did not confirm ({loop.drive_report.describe()}); controller IDLE, drives off"
+        return False, f"{st}: {self.core.reason}"

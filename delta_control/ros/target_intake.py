@@ -1,0 +1,178 @@
+"""How targets reach the controller: ``~/cartesian_trajectory``, ``~/joint_trajectory`` and
+``~/goal``, validated on the executor thread and handed to the loop through one slot.
+
+    subscription (bytes) -> point count within max_points? -> the newest waits (coalesced)
+      -> 5 ms timer: deserialise, check frame / joint names / header.stamp -> a snapshot of the
+      reference state taken on the loop thread -> admission (control/admission.py)
+      -> ControllerLoop.hand_over (the newest wins) -> the tick starts it (ControllerCore.install:
+      the late-start rule)
+
+A burst of messages must not hold the GIL away from the 5 kHz loop one validation after another:
+callbacks keep only the newest target, and the timer runs only while one waits.
+"""
+from __future__ import annotations
+
+from ..control.admission import TrajectoryRejected
+from .controller_loop import LoopTimeout
+from .controller_status import StatusEvent
+from .msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
+
+
+class TargetIntake:
+    def __init__(self, node, loop):
+        from geometry_msgs.msg import PointStamped
+        from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+        from . import common as ros
+        self.loop, self.log = loop, node.get_logger()
+        self._inbox = None
+        # trajectories arrive as bytes: the point count is read first, and only a message within
+        # max_points is deserialised (rclpy's deserialisation costs ~30 ms per 1000 points)
+        node.create_subscription(MultiDOFJointTrajectory, "~/cartesian_trajectory",
+                                 lambda b: self._receive_raw(self._on_cartesian, MultiDOFJointTrajectory,
+                                                             "cartesian trajectory", b), 100, raw=True)
+        node.create_subscription(JointTrajectory, "~/joint_trajectory",
+                                 lambda b: self._receive_raw(self._on_joint, JointTrajectory, "joint trajectory", b),
+                                 100, raw=True)
+        node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
+        # the timer runs only while a target waits (a timer that wakes the executor 200 times a
+        # second cost its thread ~20 % of a core here, and the loop its GIL time)
+        self._timer = ros.steady_timer(node, 0.005, self._validate_newest)
+        self._timer.cancel()
+
+    @property
+    def shell(self):
+        return self.loop.shell
+
+    # ------------------------------------------------------------ arrival (executor thread)
+    def _receive(self, handler, msg):
+        status = self.loop.status
+        if self._inbox is not None:
+            status.superseded += 1
+            status.queue(f"target superseded by a newer one before validation ({status.superseded} so far)",
+                         StatusEvent.SUPERSEDED)
+        self._inbox = (handler, msg, self.loop.core.epoch)
+        if self._timer.is_canceled():
+            self._timer.reset()
+
+    def _receive_raw(self, handler, msg_type, what, data: bytes):
+        """Bytes of a trajectory: count its points before anything is deserialised."""
+        from .wire import trajectory_point_count
+        try:
+            n = trajectory_point_count(data)
+        except ValueError as e:
+            self._reject(what, f"malformed message: {e}")
+            return
+        lim = self.shell.max_points
+        if n > lim:
+            self._reject(what, f"{n} points exceed max_points {lim} (not read: deserialising it would stall "
+                               f"the node); sample the trajectory more sparsely - points are interpolated")
+            return
+        self._receive(lambda b: self._deserialize_then(handler, msg_type, what, b), data)
+
+    def _deserialize_then(self, handler, msg_type, what, data):
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(data, msg_type)
+        except Exception as e:
+            self._reject(what, f"cannot deserialise: {type(e).__name__}: {e}")
+            return
+        handler(msg)
+
+    def _validate_newest(self):
+        self._timer.cancel()
+        item, self._inbox = self._inbox, None
+        if item is None:
+            return
+        handler, msg, epoch = item
+        if epoch != self.loop.core.epoch:
+            self.loop.status.queue("a target received before the controller was last enabled, reset, disabled or "
+                                   "faulted was dropped (resend it)", StatusEvent.REJECTED)
+            return
+        handler(msg)
+
+    # ------------------------------------------------------------ validation (executor thread)
+    def _reject(self, what, msg):
+        self.log.error(f"{what} rejected: {msg}; robot keeps {self.loop.core.state}")
+        self.loop.status.queue(f"{what} rejected: {msg}", StatusEvent.REJECTED)
+
+    def _start_time(self, header) -> float:
+        """Controller (sim) time at which the trajectory starts: now + start_lead, or the
+        header.stamp if that is later (stamps are on the controller's clock: the servo's sim
+        time).  A stamp further than max_start_delay from that clock is rejected: it is on
+        another clock (wall time?) or a mistake, and the robot would wait for it silently."""
+        now = self.loop.now
+        t = now + self.shell.start_lead
+        st = header.stamp.sec + header.stamp.nanosec * 1e-9
+        if st == 0:
+            return t
+        lim = self.shell.max_start_delay
+        if abs(st - now) > lim:
+            raise TrajectoryRejected(
+                f"header.stamp {st:.3f} s is {st - now:+.3f} s from the controller's clock ({now:.3f} s, "
+                f"the servo's sim time); more than max_start_delay {lim:g} s apart - a stamp on another clock? "
+                "Send 0 to start now")
+        return max(t, st)
+
+    def _check_frame(self, header) -> None:
+        if header.frame_id not in ("", self.shell.base_frame):
+            raise TrajectoryRejected(f"header.frame_id {header.frame_id!r} is not the base frame "
+                                     f"{self.shell.base_frame!r}")
+
+    def _snapshot(self):
+        """The core's reference state, taken on the loop thread between two ticks: admission
+        validates against it here, and the tick starts the result only if the controller is
+        still in that state and epoch."""
+        try:
+            return self.loop.run_op(self.loop.core.snapshot)
+        except LoopTimeout as e:
+            raise TrajectoryRejected(f"not validated: {e}") from None
+
+    def _prepare(self, what, fn):
+        try:
+            ref = fn()
+        except TrajectoryRejected as e:
+            self._reject(what, str(e))
+            return
+        except Exception as e:            # a malformed message must not kill the node
+            self._reject(what, f"{type(e).__name__}: {e}")
+            return
+        self.loop.hand_over(ref)
+        now, dt = self.loop.now, self.loop.cfg.dt
+        delay = max(0.0, ref.t0 - now)
+        self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * dt:.3f} s, starts in {1e3 * delay:.1f} ms")
+        if delay > self.shell.start_lead + dt:     # a wait nobody would otherwise see
+            self.loop.status.queue(f"{what} accepted: starts at t={ref.t0:.3f} s of sim time, in {delay:.3f} s "
+                                   "(its header.stamp)", StatusEvent.NOTICE)
+
+    def _on_cartesian(self, msg):
+        def fn():
+            if self.shell.loop_mode == "lockstep" and self.loop.fb is None:
+                raise TrajectoryRejected("no feedback yet")
+            self._check_frame(msg.header)
+            if list(msg.joint_names) != [self.shell.platform_joint]:
+                raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
+                                         f"platform_joint), got {list(msg.joint_names)}")
+            start = self._start_time(msg.header)
+            t, p, v, a = cartesian_trajectory_arrays(msg)
+            core = self.loop.core
+            return core.admit(core.admission.cartesian, self._snapshot(), t, p, v, a, start,
+                              f"cartesian trajectory ({len(t)} points)")
+        self._prepare("cartesian trajectory", fn)
+
+    def _on_joint(self, msg):
+        def fn():
+            t, q, qd, qdd = joint_trajectory_arrays(msg, self.loop.P.joint_names)     # names checked first
+            start = self._start_time(msg.header)
+            core = self.loop.core
+            return core.admit(core.admission.joint, self._snapshot(), t, q, qd, qdd, start,
+                              f"joint trajectory ({len(t)} points)")
+        self._prepare("joint trajectory", fn)
+
+    def _on_goal(self, msg):
+        def fn():
+            self._check_frame(msg.header)
+            core = self.loop.core
+            return core.admit(core.admission.goal, self._snapshot(), [msg.point.x, msg.point.y, msg.point.z],
+                              self.loop.now + self.shell.start_lead)
+        self._prepare("goal", fn)
