@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
@@ -22,7 +21,7 @@ from ..model import dynamics as dyn
 from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
-from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, ControllerState  # noqa: F401
+from ..shared.states import HOLD, STOPPING, TRACKING, ControllerState
 from .trajectory import hermite_sample, ruckig_move, ruckig_stop
 
 

@@ -13,7 +13,7 @@ Paths: straight lines, and arc-length parametrised polylines with circular corne
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

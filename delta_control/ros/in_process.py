@@ -135,12 +135,18 @@ def drive_report(drives, owner) -> DriveReport:
 
 
 class ComposedCycle:
-    """The servo's loop body with the controller in its process (read -> update -> write ->
-    step), for the realtime deadline loop and for lockstep.  `w` is the servo worker."""
+    """The servo's side of the in-process link (``w``: the servo worker): its loop body with the
+    controller in its process (read -> update -> write -> step) for the realtime deadline loop
+    (:meth:`tick`) and for lockstep (:meth:`run_lockstep`); the drives' report and their
+    enable / disable / reset for that controller (loop thread); every period's sample recorded."""
 
     def __init__(self, w):
+        from std_msgs.msg import Float64MultiArray
+
+        from . import common as ros
         from .wire import SampleBatchLayout
         self.w = w
+        self.samples_pub = w.rt_node.create_publisher(Float64MultiArray, "/delta/servo/samples", ros.STATE)
         self.batch = SampleBatchLayout(w.cfg.samples_per_message)
         self.k = 0                          # rows filled in the batch
         self.samples = 0                    # periods recorded
@@ -150,7 +156,114 @@ class ComposedCycle:
         self.answered = 0                   # of those: periods the controller answered (their own feedback)
         self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
         self.first_cmd_t = None             # sim time of the period the controller first commanded
+        self.bus_report = None
+        self._bus_key = None
         self._fb = w.sim.feedback()
+        self.update_bus_report()
+
+    # ------------------------------------------------------------ for the controller of this process
+    def alive(self) -> bool:
+        return self.w.alive()
+
+    def update_bus_report(self) -> None:
+        """The drives' report for the controller in this process (a new object on every change)."""
+        w = self.w
+        dr = w.sim.drives
+        key = (dr.state, dr.fault_reason, dr.brake_engaged, w.own.owner)
+        if key != self._bus_key:
+            self._bus_key = key
+            self.bus_report = drive_report(dr, w.own.owner)
+
+    def bus_enable(self, name: str):
+        """The controller in this process enables the drives for itself (loop thread)."""
+        w = self.w
+        if not w.active:
+            return False, (f"{w.node.get_fully_qualified_name()} is not active (lifecycle state inactive): "
+                           "activate it before enabling the drives")
+        if w.sim.drives.state == DriveState.FAULT:
+            return False, f"drives faulted ({w.sim.drives.fault_reason}): reset first"
+        r = w.enable_for(IN_PROCESS_OWNER, name)
+        self.update_bus_report()
+        return r
+
+    def bus_disable(self):
+        r = self.w.disable()
+        self.update_bus_report()
+        return r
+
+    def bus_reset(self):
+        r = self.w.reset()
+        self.update_bus_report()
+        return r
+
+    # ------------------------------------------------------------ the loop bodies
+    def observe(self, fb, force: bool = False) -> None:
+        """What observers see of one period, handed to the outbox (decimated)."""
+        w = self.w
+        steps, cfg, box = w.sim.steps, w.cfg, w.bus.outbox
+        if not (force or steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0
+                or steps % cfg.clock_decimation == 0):
+            return
+        s = int(round(fb.t * 1e9))
+        sec, nsec = s // 1_000_000_000, s % 1_000_000_000
+        if force or steps % cfg.feedback_decimation == 0:
+            box.put(w.fb_pub, w.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort))
+            w.published += 1
+        if w.clock_pub is not None and steps % cfg.clock_decimation == 0:
+            from rosgraph_msgs.msg import Clock
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            box.put(w.clock_pub, c)
+        if steps % cfg.platform_decimation == 0:
+            x, y, z = w.sim.platform_position()
+            box.put(w.plat_pub, w.plat_layout.encode(sec, nsec, float(x), float(y), float(z)))
+
+    def _drain_foreign(self) -> None:
+        """The drives take commands from the controller here only: effort commands that arrive
+        over DDS are never applied; while owned they are counted and named."""
+        w = self.w
+        sub = w.topics.cmd_sub
+        while True:
+            m = sub.take()
+            if m is None:
+                return
+            if w.own.owner is not None:
+                w.own.arrived(m[1])      # never the owner's: counted as foreign
+            else:
+                w.own.last_seen[m[1]] = time.monotonic()
+
+    def tick(self, start_ns):
+        """Realtime: the missed periods of a stall (up to in_process.max_catchup) run back to
+        back, each a full closed-loop cycle."""
+        w = self.w
+        w._drain_ops()
+        self.update_bus_report()
+        if w.periods % 5 == 0:
+            self._drain_foreign()
+        due = w.periods_due(start_ns, w.cfg.in_process_max_catchup)
+        for _ in range(max(1, int(due))):
+            self.one_period()
+        w.periods += 1
+        w.reporter.publish_drive_state()
+
+    def run_lockstep(self):
+        """Lockstep: one period per command, as fast as the host runs; while nobody commands,
+        time stands still (the state is shown every lockstep.republish_period)."""
+        w = self.w
+        last_pub = 0.0
+        while not w.stopped.is_set():
+            w._drain_ops()
+            self.update_bus_report()
+            self._drain_foreign()
+            if self.one_period(lockstep=True):
+                w.reporter.publish_drive_state()
+                continue
+            w.reporter.publish_drive_state()
+            now = time.monotonic()
+            if now - last_pub > w.cfg.republish_period:
+                self.observe(w.sim.feedback(), force=True)
+                last_pub = now
+            time.sleep(0.001)
 
     def one_period(self, lockstep: bool = False) -> bool:
         """read -> update -> write -> step; True if the period ran.  Lockstep: a period runs only
@@ -161,7 +274,7 @@ class ComposedCycle:
         fb = self._fb
         ctrl = w.bus.controller
         tau = ctrl.cycle(fb.t, fb.position, fb.velocity) if ctrl is not None else None
-        w.update_bus_report()
+        self.update_bus_report()
         stopping = drives.stopping
         if lockstep and tau is None and not stopping:
             return False
@@ -178,13 +291,13 @@ class ComposedCycle:
             w.last_cmd_step = sim.steps
         t0 = time.perf_counter_ns()
         self._record(fb, tau)
-        w.observe(fb)
+        self.observe(fb)
         self.publish_ns += time.perf_counter_ns() - t0
         was = drives.state
         self._fb = sim.step()
         if drives.state == DriveState.FAULT and was != DriveState.FAULT:
             w.fault_wall_time = time.time()
-        w.update_bus_report()
+        self.update_bus_report()
         self.cycles += 1
         return True
 
@@ -199,7 +312,7 @@ class ComposedCycle:
         m.layout.dim = [MultiArrayDimension(label="samples", size=k, stride=k * b.width),
                         MultiArrayDimension(label=",".join(SAMPLE_FIELDS), size=b.width, stride=b.width)]
         self.k = 0
-        self.w.outbox.put(self.w.samples_pub, m)
+        self.w.bus.outbox.put(self.samples_pub, m)
         self.samples_messages += 1
 
     def _record(self, fb, tau) -> None:
@@ -211,5 +324,5 @@ class ComposedCycle:
         self.samples += 1
         if self.k == b.n:
             self.k = 0
-            self.w.outbox.put(self.w.samples_pub, b.encode())
+            self.w.bus.outbox.put(self.samples_pub, b.encode())
             self.samples_messages += 1

@@ -60,7 +60,7 @@ class Outbox:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
             except OSError as e:
                 self.last_error = f"SCHED_FIFO {self.priority} not permitted ({e.strerror}): normal priority"
-        q, sleep = self._q, time.sleep
+        sleep = time.sleep
         while not self._stop.is_set():
             sleep(self.period)
             self.flush()

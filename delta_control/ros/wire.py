@@ -338,6 +338,24 @@ class BlockingTake:
             return bool(ws.get_ready_entities("subscription"))
 
 
+class ServiceWait:
+    """Block (GIL released) until one of some services has a request (rcl wait set)."""
+
+    def __init__(self, node, services):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self._services, self._ctx = list(services), node.context
+        self._ws = _rclpy.WaitSet(0, 0, 0, 0, len(self._services), 0, self._ctx.handle)
+
+    def wait(self, timeout_s: float) -> None:
+        with self._ctx.handle:
+            ws = self._ws
+            ws.clear_entities()
+            for srv in self._services:
+                with srv.handle:
+                    ws.add_service(srv.handle)
+            ws.wait(int(timeout_s * 1e9))
+
+
 class ServiceTake:
     """Requests of a std_srvs SetBool or Trigger service with the client's writer GUID (rmw's
     request header, which rclpy does not hand to a service callback), and their responses.

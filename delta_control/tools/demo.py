@@ -297,7 +297,6 @@ def main(argv=None) -> int:
         code = 1
         say(f"FAILED: {e}")
     finally:
-        diag = dict(client.diag) if client is not None else {}
         for p in procs[:0:-1]:                         # the publishers first (controller, servo) ...
             p.stop(signal.SIGINT, timeout=20.0)        # a controlled stop, then what is queued leaves
         time.sleep(0.3)
