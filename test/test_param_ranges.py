@@ -1,4 +1,4 @@
-"""README's parameter ranges are the code's: at each end of a documented range the table and
+"""The documented parameter ranges (docs/interfaces.md) are the code's: at each end of a documented range the table and
 the start-up code (settings_from / servo_settings_from) agree."""
 import pytest
 
@@ -56,4 +56,4 @@ def test_each_end_of_a_documented_range_is_what_the_code_does(table, build, name
                     "in_process.feedback_rate", "in_process.samples_rate",
                     "physics_timestep", "torque_margin") or name.startswith(("gains.", "joint_limits.")) and end == "hi":
             return
-        assert accepted_by_code(table, build, name, x), f"{name} = {x}: README says {p.range_text()}, the code refuses it"
+        assert accepted_by_code(table, build, name, x), f"{name} = {x}: docs/interfaces.md says {p.range_text()}, the code refuses it"

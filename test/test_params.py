@@ -120,11 +120,11 @@ def test_the_shipped_yaml_is_the_table_every_key_and_value(node):
 
 
 @pytest.mark.parametrize("node", TABLES)
-def test_readme_shows_the_table(node):
-    s = (ROOT / "README.md").read_text()
+def test_the_docs_show_the_table(node):
+    s = (ROOT / "docs" / "interfaces.md").read_text()
     start = s.index(f"<!-- params: {node} -->\n") + len(f"<!-- params: {node} -->\n")
     assert s[start:s.index("\n<!-- /params -->", start)] == markdown(TABLES[node][1]), \
-        f"README's {node} table is stale: paste `delta-control params {node}`"
+        f"docs/interfaces.md's {node} table is stale: paste `delta-control params {node}`"
 
 
 def test_a_table_entry_checks_type_and_range_naming_the_key():

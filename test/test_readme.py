@@ -43,6 +43,9 @@ COVERED = {
     "ros2 run delta_control controller": "test_nodes.py::test_lockstep_closed_loop_tracks_the_7ms_line",
     "ros2 run delta_control mujoco_servo": "test_nodes.py::test_lockstep_closed_loop_tracks_the_7ms_line",
     "delta-control demo": "test_workflow.py::test_demo_end_to_end_in_lockstep",
+    "delta-control lifecycle": "block", "ros2 bag record": "block",
+    "delta-control mjcf": "test_workflow.py::test_colcon_build_installs_the_executables",
+    "delta-control params": "test_params.py::test_the_docs_show_the_table",
 }
 TEMPLATE = re.compile(r"\.\.\.|\b(NODE|BAG|DIR|FILE)\b|[\[{]")         # syntax descriptions, not commands
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from .controller_params import DEFAULTS as D
-from .controller_params import MODES, gain_defaults
+from .controller_params import CONTROLLER_PARAMS, gain_defaults
 from .pid import PidGains
 from .supervision import SupervisionLimits
 
@@ -60,34 +60,25 @@ class ControllerConfig:
     supervision: SupervisionLimits = SupervisionLimits()   # what the arm may do in every commanding state
 
     def __post_init__(self):
-        if self.mode not in MODES:
-            raise ValueError(f"mode: one of {MODES}, got {self.mode!r}")
+        """Each field against its parameter's entry in the table (the one place a range is
+        written); what spans fields: the rates."""
+        by_name = {p.name: p for p in CONTROLLER_PARAMS}
+        for field_name, key in _TABLE_KEYS.items():
+            v = getattr(self, field_name)
+            if isinstance(v, tuple):
+                if len(v) != 3:
+                    raise ValueError(f"{field_name}: one value per joint (3), got {v}")
+                for x in v:
+                    by_name[key].check(x, field_name)
+            else:
+                by_name[key].check(v, field_name)
         object.__setattr__(self, "mode", ControlMode(self.mode))     # a str from a parameter file
-        if not (isinstance(self.update_rate, int) and isinstance(self.dynamics_rate, int)
-                and self.update_rate > 0 and self.dynamics_rate > 0):
-            raise ValueError(f"update_rate/dynamics_rate: positive integers (Hz), got "
-                             f"{self.update_rate!r}/{self.dynamics_rate!r}")
         if self.update_rate % self.dynamics_rate:
             raise ValueError(f"dynamics_rate {self.dynamics_rate} Hz must divide update_rate {self.update_rate} Hz")
         if self.torque_limit is not None and not (math.isfinite(self.torque_limit) and self.torque_limit > 0):
             raise ValueError(f"torque_limit: must be finite and > 0, got {self.torque_limit}")
-        for k in ("feedback_timeout", "start_tolerance", "velocity_tolerance",
-                  "max_cartesian_velocity", "max_cartesian_acceleration", "approach_velocity",
-                  "approach_acceleration", "approach_jerk", "max_duration", "stopped_velocity_tolerance",
-                  "drive_enable_timeout", "retreat_margin"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{k}: must be finite and > 0, got {v}")
-        for k in ("goal_time", "cartesian_trajectory_tolerance", "cartesian_goal_tolerance"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{k}: must be finite and >= 0, got {v}")
-        for k in ("joint_trajectory_tolerance", "joint_goal_tolerance"):
-            v = getattr(self, k)
-            if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
-                raise ValueError(f"{k}: 3 finite values >= 0 (rad), got {v}")
-        if not 0 < self.torque_margin <= 1:
-            raise ValueError(f"torque_margin: in (0, 1], got {self.torque_margin}")
+        if not (math.isfinite(self.retreat_margin) and self.retreat_margin > 0):
+            raise ValueError(f"retreat_margin: must be finite and > 0, got {self.retreat_margin}")
         if len(self.gains) != 3:
             raise ValueError("gains: need one set per joint (3)")
 
@@ -98,3 +89,20 @@ class ControllerConfig:
     @property
     def decimation(self) -> int:
         return self.update_rate // self.dynamics_rate
+
+
+# ControllerConfig's fields that are parameters -> their names in the table
+_TABLE_KEYS = {
+    "mode": "mode", "update_rate": "update_rate", "dynamics_rate": "dynamics_rate",
+    "torque_margin": "torque_margin", "feedback_timeout": "feedback_timeout", "start_tolerance": "start_tolerance",
+    "velocity_tolerance": "velocity_tolerance", "auto_approach": "auto_approach",
+    "max_cartesian_velocity": "max_cartesian_velocity", "max_cartesian_acceleration": "max_cartesian_acceleration",
+    "approach_velocity": "goal.max_velocity", "approach_acceleration": "goal.max_acceleration",
+    "approach_jerk": "goal.max_jerk", "max_duration": "max_duration",
+    "stopped_velocity_tolerance": "constraints.stopped_velocity_tolerance", "goal_time": "constraints.goal_time",
+    "joint_trajectory_tolerance": "constraints.{joint}.trajectory", "joint_goal_tolerance": "constraints.{joint}.goal",
+    "cartesian_trajectory_tolerance": "constraints.cartesian.trajectory",
+    "cartesian_goal_tolerance": "constraints.cartesian.goal",
+    "allow_nonzero_velocity_at_trajectory_end": "allow_nonzero_velocity_at_trajectory_end",
+    "drive_enable_timeout": "drive_enable_timeout", "ff_interpolation": "ff_interpolation",
+}

@@ -60,8 +60,6 @@ def settings_from(P, v: dict):
                                      "(robot.* in config/delta.yaml); joint limits may only tighten it")
             lim[k].append(x if v[f"joint_limits.{name}.has_{k[4:]}_limits"] else robot_lim[k])
     update_rate, dynamics_rate, state_rate = v["update_rate"], v["dynamics_rate"], v["state_publish_rate"]
-    if update_rate % dynamics_rate:
-        raise ParameterError(f"dynamics_rate: {dynamics_rate} Hz must divide update_rate {update_rate} Hz")
     if state_rate > update_rate or update_rate % state_rate:
         raise ParameterError(f"state_publish_rate: {state_rate} Hz must divide update_rate {update_rate} Hz")
     joints = P.joint_names

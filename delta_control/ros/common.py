@@ -1,7 +1,7 @@
 """Thin rclpy helpers shared by the nodes: parameters (and their files), QoS, steady-clock timers,
 graph names, diagnostics, and the spin/exit wrapper.
 
-QoS (documented in README):
+QoS (documented in docs/interfaces.md):
   * hot topics (effort command, joint feedback, 5 kHz): publishers RELIABLE, KEEP_LAST 1000
     (200 ms), so a reliable reader (lockstep, a recorder) can subscribe and have a sample it missed
     in a stall sent again.  Not deeper: with 5000 (1 s) a lagging recorder's repair traffic

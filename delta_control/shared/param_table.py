@@ -3,7 +3,7 @@ range, unit, description and whether it may change at run time.
 
 The nodes declare their ROS parameters from their table (``ros/common.py: declare_table``), the
 config objects take their defaults from it (``defaults``), and ``test/test_params.py`` holds the
-shipped YAML files and README's parameter lists to it.  A name containing ``{joint}`` stands for
+shipped YAML files and the parameter lists of docs/interfaces.md to it.  A name containing ``{joint}`` stands for
 one parameter per joint (``gains.{joint}.p`` -> ``gains.joint_1.p`` ...).  ``from_robot`` names a
 ``DeltaParams`` attribute whose value (from config/delta.yaml) is the default, so that shared
 robot values have one source.
@@ -102,7 +102,7 @@ def entry(table: Iterable[Param], name: str) -> Param:
 
 
 def markdown(table: Iterable[Param]) -> str:
-    """README's parameter table for a node (test_params.py holds README to it)."""
+    """A node's parameter table as markdown (docs/interfaces.md; test_params.py holds it to this)."""
     rows = ["| parameter | default | range | unit | at run time | description |", "|---|---|---|---|---|---|"]
     for p in table:
         name = p.name.replace("{joint}", "<joint>")

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--timestep", type=float, default=2e-4)
     m.add_argument("--params-file", default=None)
     m.set_defaults(fn=_mjcf)
-    pr = sub.add_parser("params", help="a node's parameter table as markdown (README's tables come from it)")
+    pr = sub.add_parser("params", help="a node's parameter table as markdown (docs/interfaces.md's tables come from it)")
     pr.add_argument("node", choices=["controller", "mujoco_servo"])
     pr.set_defaults(fn=_params)
     for name in forwarded:
