@@ -9,11 +9,12 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: venv test bench demo validate soak clean
 
-$(VENV)/.stamp: requirements.txt
+$(VENV)/.stamp: requirements.txt interfaces/requirements.txt $(wildcard interfaces/*/*.msg interfaces/*/*/*.msg interfaces/*/*/*.action interfaces/*/CMakeLists.txt)
 	$(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -r requirements.txt
 	$(VPY) -m pip install -q -e . --no-deps
+	$(VPY) interfaces/build.py    # control_msgs (subset) and tf2_msgs where they do not import
 	touch $@
 
 venv: $(VENV)/.stamp

@@ -66,7 +66,7 @@ def run():
     keep = os.environ.get("DELTA_BENCH_KEEP")          # a directory: each run's out/ is kept there
     with tempfile.TemporaryDirectory() as tmp:
         for k, (design, link, prio) in enumerate(RUNS):
-            print(f"[bench] {design}, priorities {prio} ...", flush=True)
+            print(f"[bench] {design}, priorities {prio} ...", file=sys.stderr, flush=True)
             s = demo(link, prio, Path(keep or tmp) / f"run{k}", base + 100 + k)
             rows.append(row(design, prio, s))
             if "empty_loop_real_time_factor" in s:

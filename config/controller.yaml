@@ -11,6 +11,8 @@ controller:
     dynamics_rate: 1000          # Hz, feedforward / M(q), h(q, q_dot); must divide update_rate
     state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
     diagnostics_rate: 1.0        # Hz, /diagnostics
+    action_monitor_rate: 20.0    # Hz, ~/follow_joint_trajectory feedback
+    controller_state_rate: 50.0  # Hz, ~/controller_state and /tf; 0 = off
     marker_rate: 10.0            # Hz, ~/markers (the robot for RViz); 0 = off
     feedback_timeout: 0.250      # s without new joint feedback while commanding -> FAULT (10 min soak: no spurious fault)
     lockstep_feedback_timeout: 2.0   # s (wall) without feedback in lockstep -> FAULT

@@ -110,7 +110,7 @@ class LockstepRunner:
                 d = core.desired_cartesian(sim.t)
                 log.p_des.append(d[0] if d is not None else np.full(3, np.nan))
                 log.tau.append(tau if tau is not None else (np.nan,) * 3)
-                log.ff.append(core.ff)
+                log.ff.append(core.feedforward.ff)
                 log.state.append(core.state)
             sim.step()
         return self.log

@@ -46,6 +46,13 @@ class Reference:
     epoch: int = 0                    # the controller's epoch it was validated in (see ControllerCore.epoch)
     retreat_distance: float = 0.0     # m, for a retreat move into the usable workspace
     stop_reason: str = ""             # set: this is the stop on the path after an abort (why it was aborted)
+    stop_result: str = "PATH_TOLERANCE_VIOLATED"   # the TrajectoryResult once that stop is over
+    # a FollowJointTrajectory goal's own tolerances (None: the parameters'): rad per joint
+    # (0 = not checked), and s after the end
+    path_tolerance: tuple | None = None
+    goal_tolerance: tuple | None = None
+    goal_time: float | None = None
+    tag: object = None                # who sent it (an action goal's id), kept by its stop
 
     @property
     def n(self) -> int:

@@ -37,6 +37,10 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("state_publish_rate", 1000, "/joint_states, ~/reference, ~/platform, ~/tracking_error; must divide "
           "update_rate", "Hz", 1, 20000, integer=True),
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
+    Param("action_monitor_rate", 20.0, "~/follow_joint_trajectory feedback and its goal's checks (JTC's name)", "Hz",
+          1.0, 200.0),
+    Param("controller_state_rate", 50.0, "~/controller_state (control_msgs/JointTrajectoryControllerState) and /tf "
+          "(base_frame -> platform); 0 = off", "Hz", 0.0, 1000.0),
     Param("marker_rate", 10.0, "~/markers (visualization_msgs/MarkerArray, the robot for RViz); 0 = off", "Hz",
           0.0, 100.0),
     Param("feedback_timeout", 0.250, "without new joint feedback while commanding -> FAULT (10 min soak: no "

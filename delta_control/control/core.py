@@ -51,22 +51,16 @@ class ControllerCore:
         self.ref = self._retreat = None         # the reference played; a retreat move waiting for the drives
         self.hold_q = self.hold_p = None        # rad, the held position; m, its FK (None: no solution)
         self.hold_tau = self.last_tau = self.last_u = (0.0, 0.0, 0.0)
-        self.ticks, self.did_ff = 0, False
+        self.ticks, self.did_ff, self.rejected, self.accepted = 0, False, 0, 0
         self.last_des = (None, None)
         self.events: list[str] = []        # human-readable log lines for the shell to print
-        self.rejected = self.accepted = 0
         self.epoch = 0                     # +1 at every enable, reset, disable and fault
         self.drives = DriveReport()
-        self.result: TrajectoryResult | None = None     # the last trajectory's, None while one runs
+        self.result, self.result_tag = None, None   # the last trajectory's TrajectoryResult (None while it runs), its tag
         self.wants_drives_off = False       # the shell asks the drives for torque off + brakes while this is set
         self.stopper = ControlledStops()
         self._hold_unusable, self._hold_reason = "", "enabled: holding the measured position"
         self._starting_since = self._last_cmd_t = 0.0   # s; the newest command's time (its feedback's stamp)
-
-    @property
-    def ff(self):
-        """N m, the feedforward now (HOLD: the gravity torque)."""
-        return self.feedforward.ff
 
     # ------------------------------------------------------------ states
     # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
@@ -232,12 +226,6 @@ class ControllerCore:
         self.cfg = cfg
         self.admission = Admission(self.robot, cfg)
 
-    @property
-    def integral_peak(self) -> float:
-        """N m, the largest PID integral term of the three joints (a sustained one means the
-        model's gravity or inertia is off, e.g. the payload)."""
-        return max(abs(x) for x in self.pid.integ)
-
     # ------------------------------------------------------------ trajectories
     # Admission (admission.py) validates against a snapshot of the reference state and the tick
     # starts the result (install); a node takes the snapshot on its loop thread, validates in its
@@ -260,6 +248,16 @@ class ControllerCore:
     def install(self, ref: Reference, now: float):
         """Start a prepared reference (loop thread): (ok, message); handover.py has the rules."""
         return handover.install(self, ref, now)
+
+    def cancel(self, now: float, why: str) -> tuple[bool, str]:
+        """The running trajectory stops on its path, then HOLD (CANCELED); the drives stay on."""
+        ref = self.ref
+        if self.state != TRACKING or ref is None:
+            return False, f"nothing to cancel ({self.state})"
+        if not ref.stop_reason:
+            k = min(max(int(round((now - ref.t0) * self.cfg.update_rate)), 0), ref.n - 1)
+            self.abort(k, now, why, count=False, result=TrajectoryResult.CANCELED)
+        return True, self.reason
 
     def desired_cartesian(self, now: float):
         """(p, v) desired now (m, m/s), or None."""
@@ -362,11 +360,12 @@ class ControllerCore:
             self.result, self.reason = done
             self.event(self.reason)
 
-    def abort(self, k: int, now: float, why: str, count: bool = True) -> None:
-        """A path tolerance is violated at reference sample k: the reference stops on its path
-        (path_stop.py, within the acceleration limits trajectories are held to), then HOLD."""
+    def abort(self, k: int, now: float, why: str, count: bool = True,
+              result: TrajectoryResult = TrajectoryResult.PATH_TOLERANCE_VIOLATED) -> None:
+        """Stop the reference on its path from sample k (path_stop.py), then HOLD with `result`."""
         r = self.ref
         self.ref = stop_reference(r, k, now, self.cfg, self.admission.joint_acceleration_limits(), self.epoch, why)
+        self.ref.stop_result = result
         self.feedforward.restart()
         self.constraints.aborted += count
         self.reason = (f"aborted {r.label} at t={k * self.cfg.dt:.4f} s: {why}; stopping on the path in "
@@ -377,8 +376,9 @@ class ControllerCore:
         self._hold_still(ref.q[-1])         # the PID keeps its state: bumpless
         if ref.stop_reason:
             self.reason = f"stopped on the path after an abort ({ref.stop_reason}): holding"
-            self.result = TrajectoryResult.PATH_TOLERANCE_VIOLATED
+            self.result = TrajectoryResult(ref.stop_result)
         else:
             self.reason = "trajectory finished: holding its last point"
-            self.constraints.goal = GoalCheck(now, ref.label, None if ref.p is None else tuple(ref.p[-1].tolist()))
+            self.constraints.goal = GoalCheck(now, ref.label, None if ref.p is None else tuple(ref.p[-1].tolist()),
+                                              joint_tolerance=ref.goal_tolerance, goal_time=ref.goal_time)
         self.event(self.reason)

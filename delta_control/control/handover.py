@@ -45,7 +45,7 @@ def start(core, ref: Reference, now: float):
                             f"the controller is now {core.state}; resend")
     preempt = core.state == TRACKING
     core.constraints.goal = None        # a new target ends the previous one's goal check
-    core.result = None
+    core.result, core.result_tag = None, ref.tag     # its result, once it is over
     ref.t0, core.ref, core.state = now, ref, TRACKING
     core.feedforward.restart()
     core.accepted += 1

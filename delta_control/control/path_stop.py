@@ -84,4 +84,4 @@ def stop_reference(ref, k: int, now: float, cfg, joint_decel, epoch: int, why: s
     q, qd, qdd, p, pd, pdd = stop_on_path(ref.q, ref.qd, ref.qdd, ref.p, ref.pd, ref.pdd, k, cfg.update_rate,
                                           joint_decel, cfg.max_cartesian_acceleration / math.sqrt(3))
     return Reference(now, q, qd, qdd, p, pd, pdd, label=f"stop on the path of {ref.label}", peak_tau=ref.peak_tau,
-                     after_tracking=True, epoch=epoch, stop_reason=why)
+                     after_tracking=True, epoch=epoch, stop_reason=why, tag=ref.tag)

@@ -59,6 +59,12 @@ class JointPID:
         self.alpha = tuple((1.0 - math.exp(-self.dt / g.d_filter)) if g.d_filter > 0 else 1.0 for g in gains)
         self.integ = [max(-g.i_clamp, min(g.i_clamp, x)) for g, x in zip(self.g, self.integ)]
 
+    @property
+    def integral_peak(self) -> float:
+        """N m, the largest integral term of the three joints (a sustained one means the model's
+        gravity or inertia is off, e.g. the payload)."""
+        return max(abs(x) for x in self.integ)
+
     def reset(self, v_meas=(0.0, 0.0, 0.0), integral=(0.0, 0.0, 0.0)) -> None:
         """Bumpless (re)start: filter state = measured rate, integral = given torque (clamped)."""
         self.vf = [float(v) for v in v_meas]

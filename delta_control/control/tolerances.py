@@ -43,6 +43,8 @@ class GoalCheck:
     t_end: float                        # s, controller time of the trajectory's end
     label: str
     p_goal: tuple | None = None         # m, a Cartesian trajectory's last point
+    joint_tolerance: tuple | None = None   # rad per joint (None: constraints.<joint>.goal)
+    goal_time: float | None = None      # s (None: constraints.goal_time)
     q_prev: tuple | None = None         # the measured position at the previous check (speed over 1 ms)
     t_prev: float = 0.0
 
@@ -59,9 +61,10 @@ class Constraints:
     def path_violation(self, cfg, ref, k: int, q, qr, slot: int, distance) -> str:
         """'' or why the trajectory must abort: constraints.<joint>.trajectory every tick (unrolled:
         ~1 us), constraints.cartesian.trajectory at dynamics_rate."""
-        t0, t1, t2 = cfg.joint_trajectory_tolerance
+        tol = ref.path_tolerance or cfg.joint_trajectory_tolerance
+        t0, t1, t2 = tol
         if (t0 and abs(qr[0] - q[0]) > t0) or (t1 and abs(qr[1] - q[1]) > t1) or (t2 and abs(qr[2] - q[2]) > t2):
-            tol, names = cfg.joint_trajectory_tolerance, self.names
+            names = self.names
             j = next(j for j in (0, 1, 2) if tol[j] and abs(qr[j] - q[j]) > tol[j])
             return (f"{names[j]} {abs(qr[j] - q[j]):.4f} rad from its reference "
                     f"(constraints.{names[j]}.trajectory {tol[j]:g} rad)")
@@ -89,7 +92,8 @@ class Constraints:
         dt = now - g.t_prev
         speed = max(abs(a - b) for a, b in zip(q, g.q_prev)) / dt if dt > 0 else math.inf
         g.q_prev, g.t_prev = q, now
-        names, jg = self.names, cfg.joint_goal_tolerance
+        names, jg = self.names, g.joint_tolerance or cfg.joint_goal_tolerance
+        goal_time = cfg.goal_time if g.goal_time is None else g.goal_time
         misses = [f"{names[j]} {abs(q_goal[j] - q[j]):.4f} rad from its goal (constraints.{names[j]}.goal "
                   f"{jg[j]:g} rad)" for j in (0, 1, 2) if jg[j] and abs(q_goal[j] - q[j]) > jg[j]]
         d = None
@@ -108,10 +112,10 @@ class Constraints:
             out = (TrajectoryResult.SUCCESSFUL,
                    f"trajectory finished: goal reached {1e3 * late:.1f} ms after its end (joint error "
                    f"{err:.2g} rad" + ("" if d is None else f", platform {1e3 * d:.3f} mm") + "); holding")
-        elif cfg.goal_time and late > cfg.goal_time:
+        elif goal_time and late > goal_time:
             self.goals_missed += 1
             out = (TrajectoryResult.GOAL_TOLERANCE_VIOLATED,
-                   f"trajectory finished, goal not reached within constraints.goal_time {cfg.goal_time:g} s: "
+                   f"trajectory finished, goal not reached within constraints.goal_time {goal_time:g} s: "
                    + "; ".join(misses) + "; holding its last point")
         else:
             return None

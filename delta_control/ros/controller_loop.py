@@ -58,6 +58,7 @@ class ControllerLoop:
         self.ops: queue.Queue = queue.Queue()
         self.stopped = threading.Event()
         self.pending = None                # the one hand-off slot: a validated Reference waiting for its start
+        self.last_refused = None           # (Reference, why) the tick refused to start last
         self.fb = None                     # (q, v, stamp_s)
         self.now = 0.0                     # controller time = the newest feedback's stamp (sim time)
         self.sim_stamp = Time()
@@ -122,6 +123,7 @@ class ControllerLoop:
             self.pending = None
             ok, msg = self.core.install(ref, self.now)
             if not ok:
+                self.last_refused = (ref, msg)
                 self.status.queue(msg, StatusEvent.REJECTED)
 
     def after_core(self) -> None:
@@ -237,7 +239,7 @@ class ControllerLoop:
         if phase == 2:
             out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
         elif phase == 1 and core.last_des[0] is not None and moving:
-            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.ff))
+            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.feedforward.ff))
         elif phase == 0:            # the first period of the 1 kHz slot: FK shared with the core's check
             p = core.platform.point(fb[0])
             if p is None:

@@ -86,6 +86,18 @@ class ControllerNode:
         self.sequences = DriveSequences(loop, loop.drives, self.log)
         self.intake = TargetIntake(node, loop)
         self.markers = MarkerPublisher(node, loop, shell.marker_rate)
+        # the interfaces of ros2_control's tools (control_msgs, tf2_msgs: built by make venv)
+        self.action = None
+        try:
+            from .controller_state import ControllerStatePublisher
+            from .follow_joint_trajectory import FollowJointTrajectoryServer
+        except ImportError as e:
+            self.log.warn(f"no ~/follow_joint_trajectory, ~/controller_state or /tf: {e} (make venv builds "
+                          "control_msgs and tf2_msgs; a ROS install has them)")
+        else:
+            self.action = FollowJointTrajectoryServer(node, loop, self.intake, shell.action_monitor_rate)
+            self.controller_state = ControllerStatePublisher(node, loop, shell.controller_state_rate,
+                                                             shell.platform_joint)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
         self.log.info(f"controller: mode {cfg.mode}, {shell.loop_mode} loop, PID {cfg.update_rate} Hz, "
@@ -124,6 +136,9 @@ class ControllerNode:
         return None
 
     def stop(self):
+        if self.action is not None:
+            self.action.destroy()           # (not one of the entities the lifecycle shell removes)
+            self.action = None
         self.loop.link.stop()
         if self.bus is None:
             self.loop.drives.stop()

@@ -89,7 +89,7 @@ class StatusReporter:
         """A sustained integral means the model's gravity/inertia is off: most often a payload
         that differs from robot.payload.  Said once per episode, cleared when it goes away."""
         core, warn = self.loop.core, self.loop.shell.mismatch_warn
-        integ = core.integral_peak if core.state == HOLD else 0.0
+        integ = core.pid.integral_peak if core.state == HOLD else 0.0
         if warn > 0 and integ > warn and not self.mismatch:
             self.mismatch = True
             self.queue(f"model mismatch: the PID integral carries {integ:.1f} N m (> {warn:g}); is the "
@@ -133,7 +133,7 @@ class StatusReporter:
                 "goals_missed": c.constraints.goals_missed,
                 "last_result": c.result or "",
                 "fault_wall_time": loop.fault_wall_time, "targets_superseded": self.superseded,
-                "pid_integral_max_Nm": c.integral_peak, "model_mismatch": self.mismatch,
+                "pid_integral_max_Nm": c.pid.integral_peak, "model_mismatch": self.mismatch,
                 "drives": loop.drive_report.describe(), "drives_owned": loop.drive_report.owned}
         vals.update(loop.statistics())
         arr = self._DiagArray()

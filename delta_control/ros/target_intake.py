@@ -96,7 +96,7 @@ class TargetIntake:
         self.log.error(f"{what} rejected: {msg}; robot keeps {self.loop.core.state}")
         self.loop.status.queue(f"{what} rejected: {msg}", StatusEvent.REJECTED)
 
-    def _start_time(self, header) -> float:
+    def start_time(self, header) -> float:
         """Controller (sim) time at which the trajectory starts: now + start_lead, or the
         header.stamp if that is later (stamps are on the controller's clock: the servo's sim
         time).  A stamp further than max_start_delay from that clock is rejected: it is on
@@ -119,7 +119,7 @@ class TargetIntake:
             raise TrajectoryRejected(f"header.frame_id {header.frame_id!r} is not the base frame "
                                      f"{self.shell.base_frame!r}")
 
-    def _snapshot(self):
+    def snapshot(self):
         """The core's reference state, taken on the loop thread between two ticks: admission
         validates against it here, and the tick starts the result only if the controller is
         still in that state and epoch."""
@@ -153,19 +153,19 @@ class TargetIntake:
             if list(msg.joint_names) != [self.shell.platform_joint]:
                 raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
                                          f"platform_joint), got {list(msg.joint_names)}")
-            start = self._start_time(msg.header)
+            start = self.start_time(msg.header)
             t, p, v, a = cartesian_trajectory_arrays(msg)
             core = self.loop.core
-            return core.admit(core.admission.cartesian, self._snapshot(), t, p, v, a, start,
+            return core.admit(core.admission.cartesian, self.snapshot(), t, p, v, a, start,
                               f"cartesian trajectory ({len(t)} points)")
         self._prepare("cartesian trajectory", fn)
 
     def _on_joint(self, msg):
         def fn():
             t, q, qd, qdd = joint_trajectory_arrays(msg, self.loop.P.joint_names)     # names checked first
-            start = self._start_time(msg.header)
+            start = self.start_time(msg.header)
             core = self.loop.core
-            return core.admit(core.admission.joint, self._snapshot(), t, q, qd, qdd, start,
+            return core.admit(core.admission.joint, self.snapshot(), t, q, qd, qdd, start,
                               f"joint trajectory ({len(t)} points)")
         self._prepare("joint trajectory", fn)
 
@@ -173,6 +173,6 @@ class TargetIntake:
         def fn():
             self._check_frame(msg.header)
             core = self.loop.core
-            return core.admit(core.admission.goal, self._snapshot(), [msg.point.x, msg.point.y, msg.point.z],
+            return core.admit(core.admission.goal, self.snapshot(), [msg.point.x, msg.point.y, msg.point.z],
                               self.loop.now + self.shell.start_lead)
         self._prepare("goal", fn)

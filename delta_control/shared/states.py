@@ -30,6 +30,7 @@ class TrajectoryResult(StrEnum):
     SUCCESSFUL = "SUCCESSFUL"                              # the goal tolerances met within goal_time
     PATH_TOLERANCE_VIOLATED = "PATH_TOLERANCE_VIOLATED"    # aborted: stopped on the path, holding
     GOAL_TOLERANCE_VIOLATED = "GOAL_TOLERANCE_VIOLATED"    # not within the goal tolerances after goal_time
+    CANCELED = "CANCELED"                                  # canceled by its sender: stopped on the path, holding
 
 
 class DriveState(StrEnum):

@@ -1,0 +1,75 @@
+"""Build the message packages delta_control needs that PyPI does not have, into this venv.
+
+    python interfaces/build.py        (make venv runs it)
+
+control_msgs (the subset in interfaces/control_msgs: FollowJointTrajectory, JointTolerance,
+JointComponentTolerance, JointTrajectoryControllerState, the jazzy-branch layout) and tf2_msgs
+(TFMessage) are generated with the rosidl wheels from PyPI (pinned in
+interfaces/requirements.txt) and installed into the venv's prefix, where the ROS wheels'
+bootstrapper finds them.  A package that already imports (a full ROS install, or built before)
+is used as it is and nothing is built.  A missing toolchain piece is one line and exit code 3.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PACKAGES = {"control_msgs": "control_msgs.action", "tf2_msgs": "tf2_msgs.msg"}
+
+
+def _imports(module: str) -> bool:
+    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True)
+    return r.returncode == 0
+
+
+def _say(msg: str) -> None:
+    print(f"[interfaces] {msg}", flush=True)
+
+
+def main() -> int:
+    todo = [p for p, mod in PACKAGES.items() if not _imports(mod)]
+    for p in PACKAGES:
+        if p not in todo:
+            _say(f"{p}: imports already; using it (nothing built)")
+    if not todo:
+        return 0
+    missing = [t for t in ("cmake", "make", "cc", "c++") if shutil.which(t) is None]
+    if missing:
+        _say(f"cannot build {', '.join(todo)}: {', '.join(missing)} not found (install cmake and a C/C++ "
+             "compiler, e.g. apt install cmake build-essential)")
+        return 3
+    prefix = Path(sys.prefix)
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-r", str(HERE / "requirements.txt")])
+    if r.returncode:
+        _say("cannot build: installing the rosidl build wheels (interfaces/requirements.txt) failed")
+        return 3
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), MAKEFLAGS="-j1")
+    env["PATH"] = f"{prefix / 'bin'}:{env.get('PATH', '')}"
+    build_root = prefix / "build-interfaces"
+    for pkg in todo:
+        _say(f"{pkg}: generating and building into {prefix} ...")
+        b = build_root / pkg
+        steps = [["cmake", "-S", str(HERE / pkg), "-B", str(b), f"-DCMAKE_INSTALL_PREFIX={prefix}",
+                  f"-DCMAKE_PREFIX_PATH={prefix}", f"-DPython3_EXECUTABLE={sys.executable}",
+                  "-DBUILD_TESTING=OFF", "-DCMAKE_BUILD_TYPE=Release"],
+                 ["cmake", "--build", str(b)], ["cmake", "--install", str(b)]]
+        for cmd in steps:
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            if r.returncode:
+                tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-15:])
+                _say(f"{pkg}: `{' '.join(cmd[:2])}` failed:\n{tail}")
+                return 3
+        if not _imports(PACKAGES[pkg]):
+            _say(f"{pkg}: built and installed, but `import {PACKAGES[pkg]}` still fails")
+            return 3
+        _say(f"{pkg}: built")
+    shutil.rmtree(build_root, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""~/follow_joint_trajectory as MoveIt uses it: an rclpy ActionClient sends control_msgs
+FollowJointTrajectory goals to the controller (lockstep, both nodes in one process) and gets
+joint_trajectory_controller's result codes; ~/controller_state and /tf are published."""
+import numpy as np
+import pytest
+
+pytest.importorskip("control_msgs.action", reason="make venv builds control_msgs (interfaces/build.py)")
+
+from builtin_interfaces.msg import Duration  # noqa: E402
+from control_msgs.action import FollowJointTrajectory  # noqa: E402
+from control_msgs.msg import JointTolerance, JointTrajectoryControllerState  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
+from delta_control.model.robot import DeltaRobot  # noqa: E402
+
+from test_nodes import bring_up  # noqa: E402
+
+R = FollowJointTrajectory.Result
+ROBOT = DeltaRobot()
+NAMES = list(ROBOT.params.joint_names)
+
+
+def _goal(qs, dt=0.25, names=NAMES, path_tolerance=(), goal_tolerance=()):
+    """A joint trajectory through the joint positions qs (rad), at rest at each end."""
+    g = FollowJointTrajectory.Goal()
+    g.trajectory = JointTrajectory(joint_names=list(names))
+    for k, q in enumerate(qs):
+        t = k * dt
+        g.trajectory.points.append(JointTrajectoryPoint(positions=[float(x) for x in q], velocities=[0.0] * 3,
+                                                        time_from_start=Duration(sec=int(t), nanosec=int(t % 1 * 1e9))))
+    g.path_tolerance, g.goal_tolerance = list(path_tolerance), list(goal_tolerance)
+    return g
+
+
+def _send(rig, client, goal, timeout=30.0, feedback=None):
+    fut = client.send_goal_async(goal, feedback_callback=feedback)
+    rig.wait(lambda: fut.done(), 10, "the goal's answer")
+    handle = fut.result()
+    assert handle.accepted
+    res = handle.get_result_async()
+    rig.wait(lambda: res.done(), timeout, "the goal's result")
+    return handle, res.result()
+
+
+@pytest.fixture
+def moveit(rig):
+    bring_up(rig, link="in_process")
+    client = ActionClient(rig.node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
+    assert client.wait_for_server(timeout_sec=20)
+    rig.spin(0.5)
+    return client
+
+
+def _home_q():
+    return np.array(ROBOT.inverse_kinematics(np.array(ROBOT.params.home)))
+
+
+def test_a_good_goal_moves_the_arm_and_succeeds_with_feedback(rig, moveit):
+    got = []
+    rig.node.create_subscription(JointTrajectoryControllerState, "/controller/controller_state", got.append, 10)
+    q0 = _home_q()
+    q1 = q0 + np.array([0.05, -0.03, 0.02])
+    feedback = []
+    _handle, r = _send(rig, moveit, _goal([q0, q1]), feedback=lambda m: feedback.append(m.feedback))
+    assert r.status == 4 and r.result.error_code == R.SUCCESSFUL, (r.status, r.result.error_string, rig.status[-4:])
+    assert "goal reached" in r.result.error_string
+    assert feedback and list(feedback[-1].joint_names) == NAMES
+    rig.spin(0.3)
+    st = got[-1]
+    assert list(st.joint_names) == NAMES and st.speed_scaling_factor == 1.0
+    assert np.abs(np.array(st.feedback.positions) - q1).max() < 0.005          # it went there
+    assert st.header.stamp.sec + st.header.stamp.nanosec * 1e-9 > 0           # sim time
+
+
+def test_a_goal_naming_a_wrong_joint_is_aborted_with_invalid_joints(rig, moveit):
+    q0 = _home_q()
+    _h, r = _send(rig, moveit, _goal([q0, q0 + 0.01], names=["joint_1", "joint_2", "elbow"]))
+    assert r.status == 6 and r.result.error_code == R.INVALID_JOINTS, r.result.error_string
+    assert "elbow" in r.result.error_string
+    tol = [JointTolerance(name="wrist", position=0.1)]
+    _h, r = _send(rig, moveit, _goal([q0, q0 + 0.01], path_tolerance=tol))
+    assert r.result.error_code == R.INVALID_JOINTS and "wrist" in r.result.error_string
+
+
+def test_a_goal_outside_the_joint_limits_is_aborted_with_invalid_goal_and_the_arm_holds(rig, moveit):
+    q0 = _home_q()
+    far = q0 + np.array([2.5, 0.0, 0.0])                 # past the joint stop, and 10 rad/s in 0.25 s
+    _h, r = _send(rig, moveit, _goal([q0, far]))
+    assert r.status == 6 and r.result.error_code == R.INVALID_GOAL, r.result.error_string
+    assert r.result.error_string                          # says what and where
+    rig.spin(0.3)
+    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+
+
+def test_the_goals_own_path_tolerance_aborts_it_on_its_path(rig, moveit):
+    q0 = _home_q()
+    tight = [JointTolerance(name=n, position=1e-6) for n in NAMES]     # no real arm follows this closely
+    _h, r = _send(rig, moveit, _goal([q0, q0 + np.array([0.2, -0.1, 0.1])], dt=0.3, path_tolerance=tight))
+    assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, r.result.error_string
+    rig.spin(0.3)
+    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+
+
+def test_cancel_stops_on_the_path_and_holds(rig, moveit):
+    q0 = _home_q()
+    fut = moveit.send_goal_async(_goal([q0, q0 + np.array([0.3, -0.2, 0.2])], dt=2.0))
+    rig.wait(lambda: fut.done(), 10, "the goal's answer")
+    handle = fut.result()
+    rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
+    rig.spin(0.3)
+    c = handle.cancel_goal_async()
+    rig.wait(lambda: c.done(), 10, "the cancel's answer")
+    res = handle.get_result_async()
+    rig.wait(lambda: res.done(), 20, "the result")
+    assert res.result().status == 5, (res.result().status, res.result().result.error_string)     # CANCELED
+    rig.spin(0.3)
+    assert rig.status[-1].startswith("HOLD: stopped on the path"), rig.status[-3:]
+    assert any("stopping on the path" in s for s in rig.status), rig.status[-5:]
+
+
+def test_a_new_goal_preempts_the_running_one_and_an_invalid_one_does_not(rig, moveit):
+    q0 = _home_q()
+    f1 = moveit.send_goal_async(_goal([q0, q0], dt=3.0))          # holds q0 for 3 s: any goal from q0 continues it
+    rig.wait(lambda: f1.done(), 10, "the first goal's answer")
+    r1 = f1.result().get_result_async()
+    rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
+    _h, bad = _send(rig, moveit, _goal([q0 + 0.2, q0 + 0.2]))     # starts away from the running reference
+    assert bad.result.error_code == R.INVALID_GOAL and not r1.done(), bad.result.error_string   # the first runs on
+    _h2, r2 = _send(rig, moveit, _goal([q0, q0 + np.array([0.02, 0.0, 0.0])]))
+    rig.wait(lambda: r1.done(), 10, "the first goal's result")
+    assert r2.result.error_code == R.SUCCESSFUL, r2.result.error_string
+    first = r1.result()                                            # ended with JTC's code and words
+    assert first.status == 6 and first.result.error_code == R.INVALID_GOAL
+    assert first.result.error_string == "Current goal cancelled due to new incoming action."
+
+
+def test_the_platform_frame_is_on_tf(rig, moveit):
+    from tf2_msgs.msg import TFMessage
+    got = []
+    rig.node.create_subscription(TFMessage, "/tf", got.append, 10)
+    rig.wait(lambda: got, 10, "/tf")
+    t = got[-1].transforms[0]
+    assert (t.header.frame_id, t.child_frame_id) == ("delta_base", "platform")
+    p = np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z])
+    assert np.linalg.norm(p - np.array(ROBOT.params.home)) < 0.002
