@@ -1,5 +1,6 @@
 """ament_python package: `colcon build` installs the executables into lib/delta_control so that
-`ros2 run delta_control <exe>` finds them, and the config files into share/delta_control/config."""
+`ros2 run delta_control <exe>` finds them, and the config, launch and RViz files into
+share/delta_control/."""
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -14,6 +15,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        ("share/" + package_name + "/rviz", glob("rviz/*.rviz")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -218,6 +218,29 @@ def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
     assert "invalid parameters" in r.stderr and key in r.stderr, r.stderr
 
 
+@pytest.mark.parametrize("module,node,files", [("mujoco_servo_node", "mujoco_servo", ["servo.yaml"]),
+                                               ("bringup", "controller", ["servo.yaml", "controller.yaml"])])
+def test_a_plain_override_the_parameter_file_would_shadow_exits_2_naming_the_prefixed_form(module, node, files):
+    """rcl gives a node's own section of a parameter file precedence over a global -p: the plain
+    `-p autostart:=true` would be ignored without a word."""
+    cmd = [sys.executable, "-m", f"delta_control.ros.{module}", "--ros-args"]
+    for f in ["delta.yaml", *files]:
+        cmd += ["--params-file", str(config(f))]
+    r = subprocess.run(cmd + ["-p", "autostart:=true"], env=ros_env(198), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "-p autostart:=..." in r.stderr and ":autostart:=..." in r.stderr, r.stderr
+
+
+def test_an_unknown_parameter_is_refused_naming_the_closest_one(rig):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    bring_up(rig)
+    req = SetParameters.Request(parameters=[Parameter(name="gains.joint_1.pp", value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=5.0))])
+    r = rig.call(SetParameters, "/controller/set_parameters", req).results[0]
+    assert not r.successful and "no parameter 'gains.joint_1.pp'" in r.reason and "'gains.joint_1.p'" in r.reason, r
+
+
 def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
     pub = bring_up(rig, mode="lockstep")
     t, p, v, a = paper_line("x").sample_uniform(100)

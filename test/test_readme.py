@@ -117,6 +117,13 @@ def test_a_readme_command_runs(cmd, tmp_path):
         assert all(o in r.stdout for o in shlex.split(cmd)[1:] if o.startswith("--")), r.stdout
 
 
+def _count(bag: Path, topic: str) -> int:
+    """Messages on `topic` in the bag (rosbags' reader: independent of the recorder)."""
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as r:
+        return sum(c.msgcount for c in r.connections if c.topic == topic)
+
+
 def _translate(cmd: str, bag: Path) -> list[str]:
     """A README `ros2 ...` line as the package's own tools run it here (nodes in lockstep)."""
     cfg = str(REPO / "config")
@@ -172,8 +179,12 @@ def test_the_deploy_block_runs_in_order_against_lockstep_nodes(tmp_path):
                                                                      for _p, lg, _c in background]
     assert any("trajectory_publisher line" in c for c in ran) and any("deactivate" in c for c in ran)
     # the inline `delta-control report out/run1`, on what the block recorded
-    r = subprocess.run([PY, "-m", "delta_control.tools.cli", "report", str(bag), "--out", str(tmp_path / "report")],
-                       capture_output=True, text=True, timeout=180)
+    before = set(tmp_path.iterdir())
+    r = subprocess.run([PY, "-m", "delta_control.tools.cli", "report", str(bag)], capture_output=True, text=True,
+                       timeout=180)
     assert r.returncode == 0, r.stderr[-2000:]
-    summary = (tmp_path / "report" / "summary.md").read_text()
-    assert "tracking cartesian trajectory" in summary or "| " in summary, summary[:500]
+    assert set(tmp_path.iterdir()) - before == {tmp_path / "run1_report"}      # beside the bag, nothing else
+    summary = (tmp_path / "run1_report" / "summary.md").read_text()
+    assert "| SUCCESSFUL |" in summary, summary[:800]                         # the line's result, from ~/state
+    assert (tmp_path / "run1_report" / "joint_error.png").exists()
+    assert _count(bag, "/controller/cartesian_trajectory") == 1                 # the trajectory sent is in the bag

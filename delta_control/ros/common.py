@@ -170,6 +170,7 @@ def spin_node(name: str, make, argv=None) -> int:
                                                  "(see --help)"))
     try:
         check_params_files(args)
+        check_shadowed_overrides(NODE_NAMES.get(name, (name,)), args)
     except ParameterError as e:
         return fail_startup(name, e)
     try:
@@ -226,6 +227,7 @@ def spin_node(name: str, make, argv=None) -> int:
 
 
 _SECTION_WILDCARDS = ("/**", "**", "/*", "*")
+NODE_NAMES = {"bringup": ("mujoco_servo", "controller")}     # the nodes of a process, where not its name
 
 
 def _params_files(args) -> list[str]:
@@ -281,6 +283,31 @@ def check_unknown_parameters(nodes, args) -> list[str]:
             warnings.append(f"parameter file {path} has no section for {who} (it has {list(doc)}); "
                             "nothing in it applies to this node" + ("s" if len(names) > 1 else ""))
     return warnings
+
+
+def check_shadowed_overrides(node_names, args) -> None:
+    """A global ``-p key:=value`` loses to a parameter file's entry for the node itself (rcl's
+    precedence: a node's own section wins over a global override), so it would be ignored
+    without a word: ParameterError naming the file and the node-prefixed form that applies."""
+    import yaml
+    if "--ros-args" not in args:
+        return
+    rest = args[args.index("--ros-args") + 1:]
+    plain = [rest[i + 1].split(":=")[0] for i, a in enumerate(rest)
+             if a in ("-p", "--param") and i + 1 < len(rest) and ":=" in rest[i + 1]
+             and ":" not in rest[i + 1].split(":=")[0]]
+    for path in _params_files(args):
+        with open(path) as f:
+            doc = yaml.safe_load(f) or {}
+        for name in node_names:
+            sec = next((k for k in doc if k in (f"/{name}", name, f"/**/{name}", f"**/{name}")), None)
+            rp = (doc.get(sec) or {}).get("ros__parameters") if sec else None
+            keys = set(_flat_keys(rp)) if isinstance(rp, dict) else set()
+            for key in plain:
+                if key in keys:
+                    raise ParameterError(f"-p {key}:=... would be overridden by {path}'s {sec!r} section (rcl gives a "
+                                         f"node's own section precedence over a global -p); write "
+                                         f"-p {name}:{key}:=... instead")
 
 
 def check_params_files(args) -> None:

@@ -66,7 +66,10 @@ class ManagedNode(LifecycleNode):
         """declare(node) -> DeclaredParams (raises ParameterError); make_worker(node, settings,
         shell) -> worker, at every configure, with the values in force (a worker updates
         ``worker.settings`` with the live changes it takes)."""
-        super().__init__(name, enable_communication_interface=False, **(node_kwargs or {}))
+        # undeclared names reach _on_params, which refuses them naming the closest parameter
+        # (rclpy's own answer is "Invalid access to undeclared parameter(s): []")
+        super().__init__(name, enable_communication_interface=False,
+                         **{"allow_undeclared_parameters": True, **(node_kwargs or {})})
         self.lc_name = name
         self.log = self.get_logger()
         self.worker = None
@@ -352,7 +355,16 @@ class ManagedNode(LifecycleNode):
     def _on_params(self, params):
         """Configured: the worker decides (live ones applied between two ticks).  Unconfigured:
         each value is checked against its table entry now and the whole at the next configure."""
+        import difflib
+
         from rcl_interfaces.msg import SetParametersResult
+        names = self.list_parameters([], 0).names
+        for p in params:
+            if p.name not in names:
+                near = difflib.get_close_matches(p.name, sorted(names), n=1, cutoff=0.6)
+                return SetParametersResult(successful=False, reason=(
+                    f"{self.get_fully_qualified_name()} has no parameter {p.name!r}"
+                    + (f"; did you mean {near[0]!r}?" if near else "") + " (nothing changed)"))
         if self.worker is not None:
             return self.worker.on_params(params)
         why = self.settings.change(params)

@@ -1,7 +1,7 @@
 """``mujoco_servo``: the MuJoCo Delta robot behind simulated AC servo drives, as a ROS 2 node.
 
     ros2 run delta_control mujoco_servo --ros-args --params-file config/delta.yaml \\
-        --params-file config/servo.yaml [-p mode:=lockstep]
+        --params-file config/servo.yaml [-p mujoco_servo:mode:=lockstep]
 
 Topics
   sub  /delta/servo/effort_command    std_msgs/Float64MultiArray  3 joint torques, N m

@@ -111,7 +111,8 @@ class ServoReporter:
             vals.update({f"loop_{k}": v for k, v in w.loop.stats.summary().items()})
         level = 2 if dr.state == DriveState.FAULT else (1 if dr.rejected or w.own.foreign else 0)
         arr = self._DiagArray()
-        arr.header.stamp = w.node.get_clock().now().to_msg()
+        ns = int(round(sim.t * 1e9))            # sim time: the one clock of every stamp in a bag
+        arr.header.stamp.sec, arr.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         arr.status = [self.ros.diag_status("delta_control: servo drives", "mujoco_servo", level,
                                            f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else ""),
                                            vals)]

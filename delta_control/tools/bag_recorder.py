@@ -52,7 +52,32 @@ DEFAULT_TOPICS = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/demo/segment": "std_msgs/msg/String",
     "/controller/markers": "visualization_msgs/msg/MarkerArray",
+    "/controller/controller_state": "control_msgs/msg/JointTrajectoryControllerState",
+    "/tf": "tf2_msgs/msg/TFMessage",
 }
+
+
+def _known_qos() -> dict:
+    """The QoS the package's own publishers offer, for a topic whose publisher is not yet
+    discovered when recording starts (the bag then still says what a replay must offer:
+    the latched topics replay latched)."""
+    from ..ros import common as ros
+    latched = ("/controller/status", "/controller/state", "/delta/servo/drive_state")
+    hot = ("/delta/servo/joint_feedback", "/delta/servo/effort_command")
+    out = {t: ros.LATCHED_PUB for t in latched}
+    out.update({t: ros.HOT_PUB for t in hot})
+    out.update({t: ros.STATE for t in ("/delta/servo/samples", "/delta/servo/platform_position", "/clock",
+                                       "/joint_states", "/controller/reference", "/controller/platform",
+                                       "/controller/platform_desired", "/controller/tracking_error")})
+    return out
+
+
+def _importable(typename: str) -> bool:
+    try:
+        _import_msg(typename)
+        return True
+    except (ImportError, AttributeError):
+        return False
 
 
 def _qos_rosbags(profile):
@@ -114,9 +139,10 @@ class Recorder:
         if self.error:
             raise self.error
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        known = _known_qos()
         for topic, typename in self.topics.items():
             pubs = self.node.get_publishers_info_by_topic(topic)
-            offered = [p.qos_profile for p in pubs]
+            offered = [p.qos_profile for p in pubs] or ([known[topic]] if topic in known else [])
             durable = any(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
             best_effort_only = offered and all(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
@@ -366,7 +392,9 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    topics = {t: DEFAULT_TOPICS.get(t) for t in (args.topics or DEFAULT_TOPICS)}
+    # every topic the package defines (the ones whose message packages import here)
+    topics = {t: DEFAULT_TOPICS.get(t) for t in (args.topics or [t for t, ty in DEFAULT_TOPICS.items()
+                                                                  if _importable(ty)])}
     try:
         unknown = [t for t, ty in topics.items() if ty is None]
         if unknown:                       # discover the types of topics we do not know

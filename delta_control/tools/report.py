@@ -1,12 +1,14 @@
 """``delta-control report BAG [--out DIR]``: plots and a summary of a recorded run.
 
-Writes into DIR (default: next to the bag):
+Writes into DIR (default: BAG_report beside the bag; never over another run's report):
   path_3d.png, path_axes.png   desired vs actual platform path (3-D and per axis)
   tracking_error.png           Cartesian tracking error over time, segments shaded
+  joint_error.png              per-joint error q_ref - q in mrad (the tolerances are per joint, rad)
   torques.png                  per-joint command split into PID and feedforward, drive limits
   loop_timing.png              command/feedback period histograms, late ticks
   robot.png                    MuJoCo render of the robot at the peak-speed pose (if offscreen GL works)
-  summary.json, summary.md     per-segment and overall error, loop statistics, message counts
+  summary.json, summary.md     per-segment error and result (JTC's names), loop statistics, counts
+Time axes are the messages' header stamps: the servo's sim time.
 """
 from __future__ import annotations
 
@@ -88,10 +90,17 @@ def extract(bag: dict) -> dict:
     # (sim time, state, event, reason, receive time)
     st = [(t, {kv.key: kv.value for kv in m.values}) for t, m in M.get("/controller/state", [])]
     if st:
-        d["states"] = [(float(v.get("sim_time_s", to_sim(t))), v["state"], v["event"], v["reason"], t) for t, v in st]
+        d["states"] = [(float(v.get("sim_time_s", to_sim(t))), v["state"], v["event"], v["reason"], t)
+                       for t, v in st]
+        d["results"] = [(float(v.get("sim_time_s", to_sim(t))), v.get("result", "")) for t, v in st]
     else:
         d["states"] = [(float(to_sim(t)), m.data.split(":")[0], "transition", m.data.split(":", 1)[-1].strip(), t)
                        for t, m in M.get("/controller/status", [])]
+        d["results"] = []
+    # per joint: measured (/joint_states) against desired (/controller/reference), on their stamps
+    d["js_t"] = stamp
+    d["q"] = np.array([list(m.position)[:3] for _, m in js]).reshape(-1, 3)
+    d["q_ref"] = np.array([list(m.position)[:3] for _, m in ref]).reshape(-1, 3)
     d["segments_marks"] = [(t, m.data) for t, m in M.get("/demo/segment", [])]
     diag = {}
     for t, m in M.get("/diagnostics", []):
@@ -117,6 +126,10 @@ def segments(d) -> list[dict]:
             cur["ended"] = state
             segs.append(cur)
             cur = None
+    # each one's result (JTC's names): the first the controller reports after it ended
+    starts = [s["t0"] for s in segs[1:]] + [math.inf]
+    for s, t_next in zip(segs, starts):
+        s["result"] = next((r for t, r in d.get("results", []) if s["t1"] <= t < t_next and r), "")
     return segs
 
 
@@ -142,7 +155,8 @@ def summarize(d, meta, extra: dict | None = None) -> dict:
     out = {"segments": []}
     for s in segs:
         st = error_stats(d, s["t0"], s["t1"])
-        out["segments"].append({"label": s["label"], "duration_s": s["t1"] - s["t0"], "ended": s["ended"], **st})
+        out["segments"].append({"label": s["label"], "duration_s": s["t1"] - s["t0"], "ended": s["ended"],
+                                "result": s.get("result", ""), **st})
     # overall = the target segments; approach moves (slow, near-zero error) would dilute it
     main_segs = [s for s in segs if not s["label"].startswith("approach")] or segs
     tracked = [s for s in out["segments"] if s["samples"]]
@@ -184,7 +198,7 @@ def markdown(s: dict) -> str:
     results = s.get("trajectory_results", {})
     for g in s["segments"]:
         L.append(f"| {g['label']} | {g['duration_s']:.3f} | {g['rms_tracking_error_mm']:.3f} | "
-                 f"{g['max_tracking_error_mm']:.3f} | {g['ended']} | {results.get(g['label'], '')} |")
+                 f"{g['max_tracking_error_mm']:.3f} | {g['ended']} | {g.get('result') or results.get(g['label'], '')} |")
     L.append(f"| **all target segments** (approach moves excluded) | | **{s['rms_tracking_error_mm']:.3f}** | "
              f"**{s['max_tracking_error_mm']:.3f}** | | |")
     L += ["", "| loop statistic | value |", "|---|---|"]
@@ -273,6 +287,20 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
         fig.tight_layout(rect=(0, 0.04 + 0.03 * caption.count("\n"), 1, 1))
         fig.savefig(out / "tracking_error.png", dpi=100); plt.close(fig)
         made.append("tracking_error.png")
+    if len(d["q"]) > 1 and len(d["q_ref"]) > 1:
+        fig, axs = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
+        t = d["js_t"]
+        tol = 1e3 * 0.02                                         # constraints.<joint>.trajectory's default
+        for j in range(3):
+            e = 1e3 * (np.interp(t, d["ref_t"], d["q_ref"][:, j]) - d["q"][:, j])
+            axs[j].plot(t, e, lw=0.7)
+            for s_ in segs:
+                axs[j].axvspan(s_["t0"], s_["t1"], color="tab:green", alpha=0.12)
+            axs[j].set_ylabel(f"joint {j + 1} [mrad]"); axs[j].grid(alpha=0.3)
+        axs[-1].set_xlabel("sim time [s] (header stamps)")
+        axs[0].set_title(f"joint error q_ref - q per joint (green: trajectories; path tolerance default +-{tol:g} mrad)")
+        fig.tight_layout(); fig.savefig(out / "joint_error.png", dpi=100); plt.close(fig)
+        made.append("joint_error.png")
     if len(d["cmd"]) and len(d["ff"]):
         fig, axs = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
         for j in range(3):
@@ -366,12 +394,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="delta-control report", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag")
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="where the plots and summaries go (default: BAG_report beside the bag)")
     ap.add_argument("--extra", default=None, help="JSON file whose keys are merged into the summary")
     args = ap.parse_args(argv)
     from ..model.params import DeltaParams
     bag_path = Path(args.bag)
-    out = Path(args.out) if args.out else bag_path.parent
+    # beside the bag, never over another run's report (out/run1 -> out/run1_report)
+    out = Path(args.out) if args.out else bag_path.parent / f"{bag_path.name.rstrip('/')}_report"
     out.mkdir(parents=True, exist_ok=True)
     print(f"[report] reading {bag_path} ...", flush=True)
     try:

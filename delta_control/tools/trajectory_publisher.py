@@ -69,13 +69,28 @@ def validate_offline(robot, cfg, t, p, v, a):
     return core.admit(core.admission.cartesian, None, t, p, v, a, 0.0, "offline")
 
 
+def _accel_line(t, a, ref) -> str:
+    """The planned peak acceleration, and what the controller's quintic interpolation between the
+    published points makes of it (it overshoots next to an acceleration step: the trapezoid's)."""
+    sampled = np.linalg.norm(ref.pdd, axis=1).max()
+    if a is None:
+        return f"  peak accel      {sampled:.2f} m/s^2 (as the controller samples it)"
+    planned = np.linalg.norm(np.asarray(a), axis=1).max()
+    line = f"  peak accel      {planned:.2f} m/s^2 planned"
+    if sampled > 1.01 * planned:
+        rate = (len(t) - 1) / t[-1] if t[-1] > 0 else 0.0
+        line += (f"; {sampled:.2f} m/s^2 between the {rate:.0f} Hz points as the controller interpolates them "
+                 "(quintic Hermite at the acceleration steps; --rate 5000 publishes at the PID rate)")
+    return line
+
+
 def summary(t, p, v, a, ref, cfg, P) -> str:
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
     lim = cfg.torque_margin * min(cfg.torque_limit or P.drive_torque_limit, P.drive_torque_limit)
     lines = [f"  duration        {t[-1]:.3f} s, {len(t)} points",
              f"  path length     {seg:.4f} m",
              f"  peak speed      {np.linalg.norm(ref.pd, axis=1).max():.3f} m/s (as the controller samples it)",
-             f"  peak accel      {np.linalg.norm(ref.pdd, axis=1).max():.2f} m/s^2",
+             _accel_line(t, a, ref),
              f"  peak joint rate {np.abs(ref.qd).max():.2f} rad/s (limit {P.max_velocity:g})"]
     for j in range(3):
         lines.append(f"  joint {j + 1} torque  {ref.peak_tau[j]:6.2f} N m predicted peak / {lim:.1f} N m allowed "
@@ -243,6 +258,13 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
                 print(f"[trajectory] nobody subscribes to {topic} (is the controller running?)", file=sys.stderr)
                 return 4
             rclpy.spin_once(node, timeout_sec=0.05)
+        # every subscriber, not only the first: a recorder matched a moment later would miss the
+        # one message (wait until the count has not changed for 0.5 s, at most 2 s)
+        n_subs, t_same, t_end = pub.get_subscription_count(), time.monotonic(), time.monotonic() + 2.0
+        while time.monotonic() - t_same < 0.5 and time.monotonic() < t_end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if pub.get_subscription_count() != n_subs:
+                n_subs, t_same = pub.get_subscription_count(), time.monotonic()
         t_quiet = time.monotonic() + 0.3          # the latched history arrives first: it is not about this target
         while time.monotonic() < t_quiet:
             n = len(status)
