@@ -18,12 +18,9 @@ from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-# what the package publishes (README "Using it with a full ROS 2 Jazzy install")
-RECORDED = ["/delta/servo/samples", "/delta/servo/joint_feedback", "/delta/servo/effort_command",
-            "/delta/servo/drive_state", "/delta/servo/platform_position", "/joint_states", "/controller/reference",
-            "/controller/platform", "/controller/platform_desired", "/controller/tracking_error",
-            "/controller/status", "/controller/state", "/controller/controller_state", "/controller/cartesian_trajectory",
-            "/controller/joint_trajectory", "/controller/goal", "/tf", "/diagnostics"]
+from delta_control.tools.bag_recorder import DEFAULT_TOPICS     # every topic the package defines
+
+RECORDED = sorted(DEFAULT_TOPICS)
 
 
 def generate_launch_description():
@@ -37,7 +34,8 @@ def generate_launch_description():
         DeclareLaunchArgument("record", default_value="false", description="record the package's topics"),
         DeclareLaunchArgument("bag", default_value="delta_run", description="the bag's directory"),
         DeclareLaunchArgument("rviz", default_value="false", description="start RViz"),
-        Node(package="delta_control", executable="bringup", name="bringup", output="screen",
+        # (no name: a process-wide __node remap would rename both of its nodes)
+        Node(package="delta_control", executable="bringup", output="screen",
              parameters=[cfg["delta"], cfg["servo"], cfg["controller"], auto], condition=IfCondition(composed)),
         Node(package="delta_control", executable="mujoco_servo", name="mujoco_servo", output="screen",
              parameters=[cfg["delta"], cfg["servo"], auto], condition=UnlessCondition(composed)),

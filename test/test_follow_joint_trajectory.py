@@ -144,3 +144,16 @@ def test_the_platform_frame_is_on_tf(rig, moveit):
     assert (t.header.frame_id, t.child_frame_id) == ("delta_base", "platform")
     p = np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z])
     assert np.linalg.norm(p - np.array(ROBOT.params.home)) < 0.002
+
+
+def test_trajectory_publisher_wait_sends_a_joint_trajectory_as_an_action_goal(rig, moveit, tmp_path):
+    import subprocess
+    import sys
+    home = np.array(ROBOT.params.home)
+    pts = tmp_path / "two.csv"                      # from where the arm holds: a joint goal has no approach move
+    pts.write_text("\n".join(",".join(f"{c:.6f}" for c in p) for p in (home, home + [0.03, 0.0, 0.0])) + "\n")
+    r = subprocess.run([sys.executable, "-m", "delta_control.tools.trajectory_publisher", "waypoints", str(pts),
+                        "--joint-space", "--wait", "--timeout", "60"], env=rig.env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, (r.stdout[-1500:], r.stderr[-1500:])
+    assert "goal accepted on /controller/follow_joint_trajectory" in r.stdout and "error_code 0" in r.stdout

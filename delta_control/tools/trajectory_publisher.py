@@ -14,7 +14,8 @@ Validation is the controller's own (the same code, offline): workspace and singu
 speed/acceleration limits, and the feedforward torque predicted by one batch inverse-dynamics
 call, against the drive limit.  A trajectory that fails is not published (exit code 3).
 
-With --wait it waits for the trajectory's result, as a FollowJointTrajectory client would:
+With --wait it waits for the trajectory's result (a --joint-space one is sent as a
+FollowJointTrajectory goal to /controller/follow_joint_trajectory, as MoveIt sends it):
 exit 0 SUCCESSFUL (goal tolerances met within constraints.goal_time), 3 rejected by the
 controller, 4 no controller, 5 FAULT, 6 timed out, 7 PATH_TOLERANCE_VIOLATED (aborted, stopped
 on the path), 8 GOAL_TOLERANCE_VIOLATED.  Bad options exit 2.
@@ -227,6 +228,43 @@ def main(argv=None) -> int:
     return publish(args, t, p, v, a, ref, P, ros_args)
 
 
+def _has_action() -> bool:
+    try:
+        import control_msgs.action  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def _follow(node, msg, timeout: float) -> int:
+    """Send the joint trajectory as a FollowJointTrajectory goal and wait for its result."""
+    import rclpy
+    from control_msgs.action import FollowJointTrajectory
+    from rclpy.action import ActionClient
+    R = FollowJointTrajectory.Result
+    client = ActionClient(node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
+    if not client.wait_for_server(timeout_sec=5.0):
+        print("[trajectory] no /controller/follow_joint_trajectory server (is the controller running?)", file=sys.stderr)
+        return 4
+    goal = FollowJointTrajectory.Goal(trajectory=msg)
+    fut = client.send_goal_async(goal, feedback_callback=lambda _f: None)
+    rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+    if not fut.done() or not fut.result().accepted:
+        print("[trajectory] goal rejected (is the controller active?)", file=sys.stderr)
+        return 3
+    print("[trajectory] goal accepted on /controller/follow_joint_trajectory", flush=True)
+    res = fut.result().get_result_async()
+    rclpy.spin_until_future_complete(node, res, timeout_sec=timeout)
+    if not res.done():
+        print("[trajectory] timed out waiting for the controller", file=sys.stderr)
+        return 6
+    r = res.result().result
+    print(f"[trajectory] result: error_code {r.error_code}: {r.error_string}", flush=True)
+    if r.error_string.startswith("controller FAULT"):
+        return 5
+    return {R.SUCCESSFUL: 0, R.PATH_TOLERANCE_VIOLATED: 7, R.GOAL_TOLERANCE_VIOLATED: 8}.get(r.error_code, 3)
+
+
 def publish(args, t, p, v, a, ref, P, ros_args) -> int:
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -238,9 +276,11 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
         if args.joint_space:
             from trajectory_msgs.msg import JointTrajectory
             topic = args.topic or "/controller/joint_trajectory"
-            pub = node.create_publisher(JointTrajectory, topic, 10)
             k = np.minimum(np.round(t * _controller_setting("update_rate")).astype(int), ref.n - 1)  # validated samples
             msg = joint_trajectory_msg(t, ref.q[k], ref.qd[k], ref.qdd[k], P.joint_names)
+            if args.wait and not args.topic and _has_action():
+                return _follow(node, msg, args.timeout)     # as MoveIt sends it: FollowJointTrajectory
+            pub = node.create_publisher(JointTrajectory, topic, 10)
         else:
             from trajectory_msgs.msg import MultiDOFJointTrajectory
             topic = args.topic or "/controller/cartesian_trajectory"
