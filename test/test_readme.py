@@ -25,7 +25,7 @@ SETUP = ("mkdir ", "pip install ", "colcon build", "source ")   # the workspace:
 
 # command (as README writes it, inline) -> how it is exercised
 COVERED = {
-    "make demo": "make-n", "make test": "make-n", "make bench": "make-n", "make soak": "make-n",
+    "make demo": "make-n", "make test": "make-n", "make venv": "make-n", "make bench": "make-n", "make soak": "make-n",
     "make validate": "make-n", "make demo MODE=lockstep": "make-n", "make demo LINK=topics": "make-n",
     "delta-control params controller": "run", "delta-control params mujoco_servo": "run",
     "delta-control validate": "run",
@@ -46,6 +46,7 @@ COVERED = {
     "delta-control lifecycle": "block", "ros2 bag record": "block",
     "delta-control mjcf": "test_workflow.py::test_colcon_build_installs_the_executables",
     "delta-control params": "test_params.py::test_the_docs_show_the_table",
+    "ros2 launch delta_control delta_control.launch.py": "test_launch.py::test_the_launch_file_starts_executables_the_package_installs",
 }
 TEMPLATE = re.compile(r"\.\.\.|\b(NODE|BAG|DIR|FILE)\b|[\[{]")         # syntax descriptions, not commands
 
