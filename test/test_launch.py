@@ -43,3 +43,15 @@ def test_the_rviz_config_shows_what_the_controller_publishes():
     topics = [d["Topic"]["Value"] for d in vm["Displays"] if "Topic" in d]
     assert topics == ["/controller/markers"]
     assert any(d["Class"] == "rviz_default_plugins/TF" for d in vm["Displays"])
+
+
+def test_the_full_install_steps_install_only_what_a_ros_install_lacks():
+    """README's full-install block pip-installs requirements-base.txt: nothing ROS ships (no
+    ros-jazzy-* wheels beside /opt/ros), and together with requirements-ros.txt it is the venv's
+    whole requirements.txt."""
+    readme = (REPO / "README.md").read_text()
+    assert "pip install -r src/delta_control/requirements-base.txt" in readme
+    base = [l for l in (REPO / "requirements-base.txt").read_text().splitlines() if l and not l.startswith("#")]
+    assert base and not any(l.startswith(("ros-", "numpy", "PyYAML", "colcon")) for l in base), base
+    req = (REPO / "requirements.txt").read_text()
+    assert "-r requirements-ros.txt" in req and "-r requirements-base.txt" in req

@@ -303,6 +303,18 @@ def test_payload_beyond_the_model_is_reported_in_the_status(rig):
     assert not any(x.startswith("FAULT") for x in rig.status[n0:])
 
 
+def test_the_right_payload_is_not_reported_as_a_mismatch_after_the_7ms_line(rig):
+    """The fast line leaves ~1.5 N m in the integral; with the model's payload right it unwinds in
+    HOLD, and no 'model mismatch' is said."""
+    pub = bring_up(rig, mode="lockstep")
+    n0 = len(rig.status)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("HOLD: trajectory finished: goal reached", 60, n0)
+    rig.spin(4.0)
+    assert not any("model mismatch" in x for x in rig.status[n0:]), rig.status[n0:]
+
+
 def test_state_topics_all_publish_at_the_full_update_rate(rig):
     """state_publish_rate == update_rate: every group goes out each tick (it once sent /joint_states only)."""
     from geometry_msgs.msg import PointStamped

@@ -11,6 +11,9 @@ from enum import StrEnum
 from ..shared.states import COMMANDING, FAULT, HOLD
 
 
+MISMATCH_HOLD = 2.0       # s of HOLD with the integral above model_mismatch_warn before it is said
+
+
 class StatusEvent(StrEnum):
     """What a ~/state message reports."""
     TRANSITION = "transition"     # the controller entered `state` (or its reason changed)
@@ -40,6 +43,7 @@ class StatusReporter:
         self._last = None                          # (state, reason) last published
         self._open = False                         # quiet until the node's name is known to be unique
         self.mismatch = False
+        self._over_since = None                    # monotonic time the integral went above the threshold
         self.superseded = 0
         ros.steady_timer(node, loop.shell.diagnostics_period, self.publish_diagnostics)
         ros.steady_timer(node, 0.05, self.publish_status)
@@ -87,10 +91,19 @@ class StatusReporter:
 
     def _check_mismatch(self) -> None:
         """A sustained integral means the model's gravity/inertia is off: most often a payload
-        that differs from robot.payload.  Said once per episode, cleared when it goes away."""
+        that differs from robot.payload.  Said once per episode (after MISMATCH_HOLD s of HOLD
+        above the threshold: a fast trajectory leaves an integral that a right model unwinds in
+        HOLD), cleared when it goes away."""
+        import time
         core, warn = self.loop.core, self.loop.shell.mismatch_warn
         integ = core.pid.integral_peak if core.state == HOLD else 0.0
-        if warn > 0 and integ > warn and not self.mismatch:
+        now = time.monotonic()
+        if not (warn > 0 and integ > warn):
+            self._over_since = None
+        elif self._over_since is None:
+            self._over_since = now
+        sustained = self._over_since is not None and now - self._over_since >= MISMATCH_HOLD
+        if sustained and not self.mismatch:
             self.mismatch = True
             self.queue(f"model mismatch: the PID integral carries {integ:.1f} N m (> {warn:g}); is the "
                        f"payload {self.loop.P.payload} kg of robot.payload right?", StatusEvent.NOTICE)
