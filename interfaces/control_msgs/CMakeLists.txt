@@ -14,22 +14,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
 )
 
-# The PyPI message wheels export include directories of the host they were built on
-# (/opt/python/...): drop the ones that do not exist here from every imported target, or CMake
-# refuses to generate.  (On a ROS install every path exists and this changes nothing.)
-get_property(_imported DIRECTORY PROPERTY IMPORTED_TARGETS)
-foreach(_t IN LISTS _imported)
-  get_target_property(_dirs ${_t} INTERFACE_INCLUDE_DIRECTORIES)
-  if(_dirs)
-    set(_keep "")
-    foreach(_d IN LISTS _dirs)
-      if(_d MATCHES "^\\$<" OR EXISTS "${_d}")
-        list(APPEND _keep "${_d}")
-      endif()
-    endforeach()
-    set_target_properties(${_t} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_keep}")
-  endif()
-endforeach()
+# the PyPI wheels' include directories of their build host (drop_missing_includes.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/../drop_missing_includes.cmake)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

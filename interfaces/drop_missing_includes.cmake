@@ -1,0 +1,16 @@
+# The PyPI message wheels export include directories of the host they were built on
+# (/opt/python/...): drop the ones that do not exist here from every imported target, or CMake
+# refuses to generate.  (On a ROS install every path exists and this changes nothing.)
+get_property(_imported DIRECTORY PROPERTY IMPORTED_TARGETS)
+foreach(_t IN LISTS _imported)
+  get_target_property(_dirs ${_t} INTERFACE_INCLUDE_DIRECTORIES)
+  if(_dirs)
+    set(_keep "")
+    foreach(_d IN LISTS _dirs)
+      if(_d MATCHES "^\\$<" OR EXISTS "${_d}")
+        list(APPEND _keep "${_d}")
+      endif()
+    endforeach()
+    set_target_properties(${_t} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_keep}")
+  endif()
+endforeach()
