@@ -135,7 +135,7 @@ def safety_rows():
     rows.append(("drives disabled behind the controller's back mid-trajectory, then activate",
                  "/delta/servo/enable false", f"{1e3 * (tf - t_inj):.1f} ms" if tf > t_inj - 1 else "not detected",
                  f"{st[:80]}; activate {'ok' if ok else 'refused'}: joint speed "
-                 f"after it <= {max(w['v'] or [float('nan')]):.2f} rad/s (was 52 rad/s into the stop)", "the trajectory"))
+                 f"after it <= {max(w['v'] or [float('nan')]):.2f} rad/s", "the trajectory"))
     teardown(tmp, [ctrl, servo], c)
     # 5. a stray publisher commanding (-60, 60, -60) N m at ~1 kHz while the controller holds
     tmp, env, servo, ctrl, c = rig(164)
@@ -153,7 +153,7 @@ def safety_rows():
     d = c.diag.get("delta_control: servo drives", {})
     rows.append(("a stray node publishes (-60, 60, -60) N m for 1 s while holding", "second publisher",
                  "each message (sender GID)", f"{d.get('foreign_commands_rejected')} rejected, named "
-                 f"'{d.get('foreign_publishers', '')[:40]}'; platform moved {moved:.2f} mm (hold jitter; was 389 mm)",
+                 f"'{d.get('foreign_publishers', '')[:40]}'; platform moved {moved:.2f} mm (hold jitter)",
                  "-"))
     # 6. ... and then the controller dies: the stray does not feed the watchdog
     t_kill = time.time()
