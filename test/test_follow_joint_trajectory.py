@@ -157,3 +157,12 @@ def test_trajectory_publisher_wait_sends_a_joint_trajectory_as_an_action_goal(ri
                        timeout=120)
     assert r.returncode == 0, (r.stdout[-1500:], r.stderr[-1500:])
     assert "goal accepted on /controller/follow_joint_trajectory" in r.stdout and "error_code 0" in r.stdout
+
+
+def test_a_goal_that_ends_before_now_is_aborted_with_old_header_timestamp(rig, moveit):
+    q0 = _home_q()
+    g = _goal([q0, q0 + 0.01])
+    rig.wait(lambda: float(rig.diag.get("delta_control: servo drives", {}).get("sim_time_s", 0)) > 1.0, 20, "sim time")
+    g.trajectory.header.stamp.nanosec = 1000              # 1 us of sim time: it ended long ago
+    _h, r = _send(rig, moveit, g)
+    assert r.status == 6 and r.result.error_code == R.OLD_HEADER_TIMESTAMP, r.result.error_string

@@ -276,3 +276,16 @@ def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(argv, bad,
     r = subprocess.run([PY, "-m", *argv, "--params-file", str(path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert str(path) in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_trajectory_publisher_prints_the_planned_peak_acceleration_and_what_interpolation_makes_of_it():
+    """`line --axis x` (amax 100 m/s^2) at 1000 points per second once printed 'peak accel 136.00'."""
+    r = subprocess.run([sys.executable, "-m", "delta_control.tools.trajectory_publisher", "line", "--axis", "x",
+                        "--dry-run"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    line = next(x for x in r.stdout.splitlines() if "peak accel" in x)
+    assert "100.00 m/s^2 planned" in line and "1000 Hz points" in line, line
+    r = subprocess.run([sys.executable, "-m", "delta_control.tools.trajectory_publisher", "line", "--axis", "x",
+                        "--dry-run", "--rate", "5000"], capture_output=True, text=True, timeout=60)
+    line = next(x for x in r.stdout.splitlines() if "peak accel" in x)
+    assert line.strip() == "peak accel      100.00 m/s^2 planned", line
