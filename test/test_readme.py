@@ -96,7 +96,8 @@ def test_a_readme_command_runs(cmd, tmp_path):
     how = COVERED[cmd]
     argv = shlex.split(cmd)
     if how == "make-n":
-        r = subprocess.run(["make", "-n", *argv[1:]], cwd=REPO, capture_output=True, text=True, timeout=60)
+        # -B: what the target runs even where it is up to date (make venv in a built tree)
+        r = subprocess.run(["make", "-n", "-B", *argv[1:]], cwd=REPO, capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         mods = re.findall(r"-m (\S+)", r.stdout)
         assert mods, r.stdout                                   # it runs a Python module ...
@@ -189,3 +190,8 @@ def test_the_deploy_block_runs_in_order_against_lockstep_nodes(tmp_path):
     assert "| SUCCESSFUL |" in summary, summary[:800]                         # the line's result, from ~/state
     assert (tmp_path / "run1_report" / "joint_error.png").exists()
     assert _count(bag, "/controller/cartesian_trajectory") == 1                 # the trajectory sent is in the bag
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as rd:                                                     # latched topics replay latched
+        qos = {c.topic: c.ext.offered_qos_profiles for c in rd.connections}
+    for t in ("/controller/status", "/controller/state", "/delta/servo/drive_state"):
+        assert qos[t] and all(q.durability.value == 1 for q in qos[t]), (t, qos[t])     # TRANSIENT_LOCAL

@@ -72,6 +72,22 @@ def _known_qos() -> dict:
     return out
 
 
+def ensure_type(typestore, typename: str) -> None:
+    """Teach rosbags' typestore a message type it does not ship (control_msgs), from the .msg file
+    installed with the package (share/<pkg>/msg/<Name>.msg, in this prefix or an AMENT_PREFIX_PATH one)."""
+    import os
+    if typename in typestore.fielddefs:
+        return
+    from rosbags.typesys import get_types_from_msg
+    pkg, kind, name = typename.split("/")
+    for root in [sys.prefix, *os.environ.get("AMENT_PREFIX_PATH", "").split(":")]:
+        f = Path(root) / "share" / pkg / kind / f"{name}.msg"
+        if root and f.is_file():
+            typestore.register(get_types_from_msg(f.read_text(), typename))
+            return
+    raise ValueError(f"no definition of {typename} (share/{pkg}/{kind}/{name}.msg) in {sys.prefix} or AMENT_PREFIX_PATH")
+
+
 def _importable(typename: str) -> bool:
     try:
         _import_msg(typename)
@@ -148,6 +164,7 @@ class Recorder:
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                              reliability=ReliabilityPolicy.BEST_EFFORT if best_effort_only else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+            ensure_type(self.typestore, typename)
             conn = self._call_writer(lambda: self.writer.add_connection(
                 topic, typename, typestore=self.typestore,
                 offered_qos_profiles=[_qos_rosbags(q) for q in offered] or [_qos_rosbags(qos)]))
@@ -337,6 +354,11 @@ def recover(broken: Path, out: Path) -> dict:
                             ch = channels[rec.channel_id]
                             if ch.topic not in conns:
                                 qos = ch.metadata.get("offered_qos_profiles", "")
+                                if schemas[ch.schema_id].name not in typestore.fielddefs:   # from the bag itself
+                                    from rosbags.typesys import get_types_from_msg
+                                    typestore.register(get_types_from_msg(
+                                        schemas[ch.schema_id].data.decode().split("\n=====")[0],
+                                        schemas[ch.schema_id].name))
                                 conns[ch.topic] = writer.add_connection(
                                     ch.topic, schemas[ch.schema_id].name, typestore=typestore,
                                     offered_qos_profiles=parse_qos(qos) if qos else [])
