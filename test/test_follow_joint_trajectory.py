@@ -4,8 +4,7 @@ joint_trajectory_controller's result codes; ~/controller_state and /tf are publi
 import numpy as np
 import pytest
 
-pytest.importorskip("control_msgs.action", reason="make venv builds control_msgs (interfaces/build.py)")
-
+# (control_msgs is built by make venv, interfaces/build.py: a missing one fails here, it is not skipped)
 from builtin_interfaces.msg import Duration  # noqa: E402
 from control_msgs.action import FollowJointTrajectory  # noqa: E402
 from control_msgs.msg import JointTolerance, JointTrajectoryControllerState  # noqa: E402
