@@ -289,16 +289,17 @@ def plot_all(d, segs, out: Path, limit: float) -> list[str]:
         made.append("tracking_error.png")
     if len(d["q"]) > 1 and len(d["q_ref"]) > 1:
         fig, axs = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
-        t = d["js_t"]
+        inside = (d["js_t"] >= d["ref_t"][0]) & (d["js_t"] <= d["ref_t"][-1])   # where a reference was sent
+        t, q = d["js_t"][inside], d["q"][inside]
         tol = 1e3 * 0.02                                         # constraints.<joint>.trajectory's default
         for j in range(3):
-            e = 1e3 * (np.interp(t, d["ref_t"], d["q_ref"][:, j]) - d["q"][:, j])
+            e = 1e3 * (np.interp(t, d["ref_t"], d["q_ref"][:, j]) - q[:, j])
             axs[j].plot(t, e, lw=0.7)
             for s_ in segs:
                 axs[j].axvspan(s_["t0"], s_["t1"], color="tab:green", alpha=0.12)
             axs[j].set_ylabel(f"joint {j + 1} [mrad]"); axs[j].grid(alpha=0.3)
         axs[-1].set_xlabel("sim time [s] (header stamps)")
-        axs[0].set_title(f"joint error q_ref - q per joint (green: trajectories; path tolerance default +-{tol:g} mrad)")
+        axs[0].set_title(f"joint error q_ref - q per joint (green: trajectories; path tolerance default ±{tol:g} mrad)")
         fig.tight_layout(); fig.savefig(out / "joint_error.png", dpi=100); plt.close(fig)
         made.append("joint_error.png")
     if len(d["cmd"]) and len(d["ff"]):
