@@ -209,10 +209,13 @@ def markdown(s: dict) -> str:
             ("command_lag_p50_periods", "command lag p50, periods"), ("command_lag_p99_periods", "command lag p99, periods"),
             ("answer_p50_us", "controller answer latency p50, us"), ("answer_p99_us", "controller answer latency p99, us"),
             ("waited_for_controller_periods", "periods the sim waited for the controller (pacing)")]
+    sv0 = s.get("servo", {})
+    why_na = ("n/a (in process: the update runs inside the servo's period)" if sv0.get("in_process") in (True, "True")
+              else "n/a (lockstep: the servo steps once per command)")
     for k, name in keys:
         v = s.get(k)
         if isinstance(v, float) and math.isnan(v):
-            v = "n/a (lockstep: the servo steps once per command)"
+            v = why_na
         L.append(f"| {name} | {v:.1f} |" if isinstance(v, float) else f"| {name} | {v} |")
     c = s.get("controller", {})
     for k in ("core_tick_p50_us", "core_tick_p99_us", "ff_tick_p99_us"):
