@@ -345,7 +345,7 @@ class LoopNode:
     def prepare_exit(self) -> None:
         """Make the hardware safe before the node goes quiet (override)."""
 
-    def _run_op(self, fn, timeout: float = 2.0):
+    def run_op(self, fn, timeout: float = 2.0):
         """Run fn on the loop thread between two ticks and return its result."""
         import threading
         done, box = threading.Event(), {}
@@ -358,7 +358,7 @@ class LoopNode:
             return False, f"{self.node.get_name()} loop did not answer within {timeout} s"
         return box["r"]
 
-    def _drain_ops(self) -> None:
+    def drain_ops(self) -> None:
         # empty() first: no exception raised and caught on every 5 kHz tick
         while not self.ops.empty():
             self.ops.get_nowait()()

@@ -236,7 +236,7 @@ class ComposedCycle:
         """Realtime: the missed periods of a stall (up to in_process.max_catchup) run back to
         back, each a full closed-loop cycle."""
         w = self.w
-        w._drain_ops()
+        w.drain_ops()
         self.update_bus_report()
         if w.periods % 5 == 0:
             self._drain_foreign()
@@ -252,7 +252,7 @@ class ComposedCycle:
         w = self.w
         last_pub = 0.0
         while not w.stopped.is_set():
-            w._drain_ops()
+            w.drain_ops()
             self.update_bus_report()
             self._drain_foreign()
             if self.one_period(lockstep=True):

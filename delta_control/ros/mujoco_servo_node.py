@@ -256,7 +256,7 @@ class ServoNode(LoopNode):
             if payload is not None:
                 self.sim.set_payload(payload)
             return True, ""
-        ok, why = self._run_op(apply)
+        ok, why = self.run_op(apply)
         if not ok:
             return self._SetParametersResult(successful=False, reason=why)
         self.settings.take(values, P)
@@ -288,14 +288,14 @@ class ServoNode(LoopNode):
 
     def deactivate(self) -> str:
         self.active = False
-        r = self._run_op(self.disable)
+        r = self.run_op(self.disable)
         return f"drives disabled, brakes on ({r[1]})"
 
     def prepare_exit(self) -> None:
         """Every exit path: the drives off, brakes on - after their quick stop (bounded)."""
         self.active = False
         if self.alive():
-            self._run_op(self.disable, timeout=0.5)
+            self.run_op(self.disable, timeout=0.5)
             t_end = time.monotonic() + 1.0
             while self.sim.drives.stopping and self.alive() and time.monotonic() < t_end:
                 time.sleep(0.002)

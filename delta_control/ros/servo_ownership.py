@@ -166,9 +166,9 @@ class DriveServices:
                                   f"publisher (client {guid.hex()}); only the controller that commands the drives "
                                   "may enable them")
             else:
-                ok, msg = w._run_op(lambda: w.enable_for(gid, name))
+                ok, msg = w.run_op(lambda: w.enable_for(gid, name))
         else:                                  # a stop: anyone may ask for it (a quick stop, then the brakes)
-            ok, msg = w._run_op(w.disable)
+            ok, msg = w.run_op(w.disable)
         if ok:       # rclpy binds a severity to each call site: one call per severity
             w.log.info(f"enable({on}): {msg}")
         else:
@@ -183,6 +183,6 @@ class DriveServices:
                    "activate /controller to reset them")
         else:
             why = self._from_owner(guid, "reset")
-        ok, msg = (False, why) if why else w._run_op(w.reset)
+        ok, msg = (False, why) if why else w.run_op(w.reset)
         w.log.info(f"reset: {msg}")
         return ok, msg

@@ -127,7 +127,7 @@ class ServoTopicLoop:
         missed periods (up to max_catchup, holding the newest command as drives do); a longer
         stall is dropped from sim time and counted."""
         w = self.w
-        w._drain_ops()
+        w.drain_ops()
         self._publish(w.sim.feedback())
         self._fresh_cmd = False
         msg = self._take_latest_command()
@@ -178,7 +178,7 @@ class ServoTopicLoop:
         report()
         last_pub = time.monotonic()
         while not w.stopped.is_set():
-            w._drain_ops()
+            w.drain_ops()
             report()
             msg = self._take_command()
             if msg is not None and self._fb_sent and self.cmd_sub.source_timestamp_ns < self._fb_sent[-1][1]:
