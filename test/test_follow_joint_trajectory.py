@@ -103,7 +103,7 @@ def test_the_goals_own_path_tolerance_aborts_it_on_its_path(rig, moveit):
 
 def test_cancel_stops_on_the_path_and_holds(rig, moveit):
     q0 = _home_q()
-    fut = moveit.send_goal_async(_goal([q0, q0 + np.array([0.3, -0.2, 0.2])], dt=2.0))
+    fut = moveit.send_goal_async(_goal([q0, q0 + np.array([0.3, -0.2, 0.2])], dt=10.0))   # long: lockstep runs faster than real time
     rig.wait(lambda: fut.done(), 10, "the goal's answer")
     handle = fut.result()
     rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
@@ -120,7 +120,7 @@ def test_cancel_stops_on_the_path_and_holds(rig, moveit):
 
 def test_a_new_goal_preempts_the_running_one_and_an_invalid_one_does_not(rig, moveit):
     q0 = _home_q()
-    f1 = moveit.send_goal_async(_goal([q0, q0], dt=3.0))          # holds q0 for 3 s: any goal from q0 continues it
+    f1 = moveit.send_goal_async(_goal([q0, q0], dt=10.0))         # holds q0 for 10 s: a goal from q0 continues it
     rig.wait(lambda: f1.done(), 10, "the first goal's answer")
     r1 = f1.result().get_result_async()
     rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
@@ -165,3 +165,12 @@ def test_a_goal_that_ends_before_now_is_aborted_with_old_header_timestamp(rig, m
     g.trajectory.header.stamp.nanosec = 1000              # 1 us of sim time: it ended long ago
     _h, r = _send(rig, moveit, g)
     assert r.status == 6 and r.result.error_code == R.OLD_HEADER_TIMESTAMP, r.result.error_string
+
+
+def test_a_goal_is_rejected_while_the_controller_is_not_active(rig, moveit):
+    assert rig.transition("controller", "deactivate")
+    q0 = _home_q()
+    fut = moveit.send_goal_async(_goal([q0, q0 + 0.01]))
+    rig.wait(lambda: fut.done(), 10, "the goal's answer")
+    assert not fut.result().accepted                     # as JTC: no goal while the controller is not running
+    assert rig.lifecycle_state("controller") == "inactive"
