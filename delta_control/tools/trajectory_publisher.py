@@ -299,9 +299,11 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
                 return 4
             rclpy.spin_once(node, timeout_sec=0.05)
         # every subscriber, not only the first: a recorder matched a moment later would miss the
-        # one message (wait until the count has not changed for 0.5 s, at most 2 s)
-        n_subs, t_same, t_end = pub.get_subscription_count(), time.monotonic(), time.monotonic() + 2.0
-        while time.monotonic() - t_same < 0.5 and time.monotonic() < t_end:
+        # one message.  Wait (at most 3 s) until this publisher has matched every subscription the
+        # ROS graph shows and the count has not changed for 1 s.
+        n_subs, t_same, t_end = pub.get_subscription_count(), time.monotonic(), time.monotonic() + 3.0
+        while time.monotonic() < t_end and (time.monotonic() - t_same < 1.0
+                                            or pub.get_subscription_count() < node.count_subscribers(topic)):
             rclpy.spin_once(node, timeout_sec=0.05)
             if pub.get_subscription_count() != n_subs:
                 n_subs, t_same = pub.get_subscription_count(), time.monotonic()
