@@ -174,3 +174,17 @@ def test_a_goal_is_rejected_while_the_controller_is_not_active(rig, moveit):
     rig.wait(lambda: fut.done(), 10, "the goal's answer")
     assert not fut.result().accepted                     # as JTC: no goal while the controller is not running
     assert rig.lifecycle_state("controller") == "inactive"
+
+
+def test_deactivating_the_controller_under_a_running_goal_aborts_it_with_the_reason(rig, moveit):
+    """A careless operator: `ros2 lifecycle set /controller deactivate` while MoveIt's goal runs."""
+    q0 = _home_q()
+    fut = moveit.send_goal_async(_goal([q0, q0 + np.array([0.3, -0.2, 0.2])], dt=10.0))
+    rig.wait(lambda: fut.done(), 10, "the goal's answer")
+    res = fut.result().get_result_async()
+    rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
+    assert rig.transition("controller", "deactivate")
+    rig.wait(lambda: res.done(), 20, "the goal's result")
+    r = res.result()
+    assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, (r.status, r.result.error_string)
+    assert r.result.error_string.startswith("controller "), r.result.error_string
