@@ -28,9 +28,9 @@ setup(
     entry_points={
         "console_scripts": [
             "delta-control = delta_control.tools.cli:main",
-            "mujoco_servo = delta_control.ros.mujoco_servo_node:main",
-            "controller = delta_control.ros.controller_node:main",
-            "bringup = delta_control.ros.bringup:main",
+            "mujoco_servo = delta_control.ros.entry:mujoco_servo",
+            "controller = delta_control.ros.entry:controller",
+            "bringup = delta_control.ros.entry:bringup",
             "trajectory_publisher = delta_control.tools.trajectory_publisher:main",
             "bag_recorder = delta_control.tools.bag_recorder:main",
         ],

@@ -101,7 +101,7 @@ def _watch(c):
 
     from delta_control.ros.common import LATCHED
     w = {"v": [], "p": [], "drive": []}
-    c.node.create_subscription(JointState, "/joint_states", lambda m: w["v"].append(np.abs(m.velocity).max()), 1000)
+    c.node.create_subscription(JointState, "/joint_states", lambda m: len(m.name) == 3 and w["v"].append(np.abs(m.velocity).max()), 1000)
     c.node.create_subscription(PointStamped, "/delta/servo/platform_position",
                                lambda m: w["p"].append((m.point.x, m.point.y, m.point.z)), 1000)
     c.node.create_subscription(DiagnosticStatus, "/delta/servo/drive_state",

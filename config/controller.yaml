@@ -1,8 +1,10 @@
 # Controller parameters (ros2_control-style names).  Robot geometry, masses and the robot-wide
 # limits come from config/delta.yaml (pass both files).  SI units, radians.
-controller:
+# The section /**/controller applies to a node named controller in any namespace (/robot1/controller).
+# autostart and frame_prefix are not in this file: a node's own section would win over what a launch file
+# gives every node (-p controller:autostart:=true, or the launch argument autostart:=true, sets it).
+/**/controller:
   ros__parameters:
-    autostart: false             # true: configure + activate at start (else: ros2 lifecycle set /controller configure, activate)
     mode: pid_ff                 # pid | pid_ff (the paper) | computed_torque
     loop_mode: realtime          # realtime (answers the servo's 5 kHz feedback) | lockstep (the servo steps per command)
     servo_link: auto             # auto | topics (the servo in another process, DDS) | in_process (bringup: the servo in this process)
@@ -12,7 +14,7 @@ controller:
     state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
     diagnostics_rate: 1.0        # Hz, /diagnostics
     action_monitor_rate: 20.0    # Hz, ~/follow_joint_trajectory feedback
-    controller_state_rate: 50.0  # Hz, ~/controller_state and /tf; 0 = off
+    controller_state_rate: 50.0  # Hz, ~/controller_state, /tf and joint_states with the passive joints; 0 = off
     marker_rate: 10.0            # Hz, ~/markers (the robot for RViz); 0 = off
     feedback_timeout: 0.250      # s without new joint feedback while commanding -> FAULT (10 min soak: no spurious fault)
     lockstep_feedback_timeout: 2.0   # s (wall) without feedback in lockstep -> FAULT
@@ -30,7 +32,8 @@ controller:
     ff_interpolation: true       # interpolate the 1 kHz feedforward over the 5 kHz ticks
     start_lead: 0.05             # s from receipt to the start of a preempting trajectory (header.stamp 0)
     model_mismatch_warn: 1.0     # N m of PID integral in HOLD that flags a payload/model mismatch (0 = off)
-    base_frame: delta_base
+    base_frame: delta_base       # frames on /tf and frame_id carry frame_prefix (auto: the namespace, robot1/delta_base)
+    publish_tf: true             # false when robot_state_publisher draws the robot from joint_states + robot_description
     platform_joint: platform     # the one joint name of ~/cartesian_trajectory
     goal:                        # ~/goal moves and approach moves (ruckig, jerk-limited)
       max_velocity: 0.5

@@ -1,7 +1,8 @@
 # MuJoCo servo hardware parameters.  Robot geometry/masses come from config/delta.yaml.
-mujoco_servo:
+# The section /**/mujoco_servo applies in any namespace; autostart and frame_prefix are not in this file
+# (see controller.yaml).
+/**/mujoco_servo:
   ros__parameters:
-    autostart: false             # true: configure + activate at start (the drives can then be enabled)
     mode: realtime               # realtime | lockstep
     rate: 5000                   # Hz, servo period = feedback rate
     variant: full                # full (distributed rod mass) | simplified (the paper's point masses)
@@ -13,7 +14,7 @@ mujoco_servo:
     pace_to_commands: 6          # realtime: pause the sim while the newest command is older than this many periods (0 = off: the drives hold it up to drive.command_timeout, like hardware)
     pace_timeout: 0.25           # s (wall), paced: no command for this long -> drive FAULT (the controller is gone)
     max_catchup: 1               # realtime: most periods run in one tick after a host stall (1 = never catch up)
-    command_owner: /controller   # the drives take effort commands from this node's publisher only
+    command_owner: controller    # the drives take effort commands from this node's publisher only (relative: this namespace)
     command_latch_us: 60.0       # realtime: wait up to this long into the period for the answer to the last feedback (bench: fresh 13 -> 22 %, same RTF)
     drive:
       torque_limit: 60.0         # N m joint side

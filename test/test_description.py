@@ -9,9 +9,16 @@ import pytest
 
 from delta_control.model import description as d
 from delta_control.model import kinematics as kin
+from delta_control.model.fastpath import FastDelta
 from delta_control.model.params import DeltaParams
 
 P = DeltaParams.default()
+FAST = FastDelta(P)
+
+
+def _angles(theta):
+    ang, _ = d.passive_joints(FAST, theta)
+    return dict(zip(P.joint_names, theta), **dict(zip(d.PASSIVE, ang)))
 UP = np.diag([1.0, -1.0, -1.0])          # delta_base (z down) in base_link (z up): pi about x
 
 
@@ -51,7 +58,7 @@ def test_every_forearm_ends_on_its_platform_attachment_at_100_workspace_points()
     worst = 0.0
     for p in _workspace_points(100):
         theta = kin.inverse_kinematics_legs(P, p[None]).theta1[0]
-        angles = dict(zip(P.joint_names, theta), **d.passive_angles(P, theta))
+        angles = _angles(theta)
         for name, q in angles.items():
             data.qpos[adr[name]] = q
         mujoco.mj_kinematics(m, data)
@@ -74,7 +81,7 @@ def test_our_link_transforms_are_mujocos_body_poses():
     adr = {m.joint(i).name: m.jnt_qposadr[i] for i in range(m.njnt)}
     for p in _workspace_points(10, seed=8):
         theta = kin.inverse_kinematics_legs(P, p[None]).theta1[0]
-        angles = dict(zip(P.joint_names, theta), **d.passive_angles(P, theta))
+        angles = _angles(theta)
         for name, q in angles.items():
             data.qpos[adr[name]] = q
         mujoco.mj_kinematics(m, data)
@@ -89,16 +96,23 @@ def test_our_link_transforms_are_mujocos_body_poses():
         assert np.allclose(Rb.T @ (tp - tb), p, atol=1e-12) and np.allclose(Rb.T @ Rp, np.eye(3), atol=1e-12)
 
 
-def test_passive_rates_are_the_time_derivative_of_the_passive_angles():
+def test_passive_joints_are_the_batch_kinematics_and_their_rates_its_time_derivative():
+    assert d.robot_tree(P).passive == d.PASSIVE
     rng = np.random.default_rng(5)
     for p in _workspace_points(20, seed=11):
-        theta = kin.inverse_kinematics_legs(P, p[None]).theta1[0]
+        legs = kin.inverse_kinematics_legs(P, p[None])
+        theta = legs.theta1[0]
+        ang = dict(zip(d.PASSIVE, d.passive_joints(FAST, theta)[0]))
+        for i in range(3):                              # Eq 4 of the batch code (numpy), another path
+            assert ang[f"elbow_{i + 1}_hinge"] == pytest.approx(legs.theta2[0, i], abs=1e-12)
+            assert ang[f"elbow_{i + 1}_tilt"] == pytest.approx(math.pi / 2 - legs.theta3[0, i], abs=1e-12)
         w = rng.normal(size=3)
         h = 1e-7
-        a, b = d.passive_angles(P, theta - h * w), d.passive_angles(P, theta + h * w)
-        rates = d.passive_rates(P, theta, w)
-        for k in rates:
-            assert rates[k] == pytest.approx((b[k] - a[k]) / (2 * h), abs=1e-5), k
+        a = d.passive_joints(FAST, theta - h * w)[0]
+        b = d.passive_joints(FAST, theta + h * w)[0]
+        rates = d.passive_joints(FAST, theta, w)[1]
+        for k in range(len(d.PASSIVE)):
+            assert rates[k] == pytest.approx((b[k] - a[k]) / (2 * h), abs=1e-5), d.PASSIVE[k]
 
 
 def test_quaternion_round_trip():
@@ -106,8 +120,18 @@ def test_quaternion_round_trip():
     for _ in range(50):
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
-        R = d._rot_axis(axis, rng.uniform(-math.pi, math.pi))
+        R = d.axis_rotation(axis, rng.uniform(-math.pi, math.pi))
         x, y, z, w = d.quaternion(R)
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, R.ravel())                # MuJoCo: (w, x, y, z)
         assert np.allclose([w, x, y, z], q, atol=1e-12) or np.allclose([w, x, y, z], -q, atol=1e-12)
+
+
+def test_the_tf_rotations_are_the_joint_transforms():
+    tree = d.robot_tree(P)
+    rng = np.random.default_rng(2)
+    for j, q0, axis in d.moving_joint_rotations(tree):
+        a = rng.uniform(-3, 3)
+        R, _ = d.joint_transform(j, a)
+        assert np.allclose(d.rotated(q0, axis, a), d.quaternion(R), atol=1e-12) or \
+            np.allclose(d.rotated(q0, axis, a), -np.array(d.quaternion(R)), atol=1e-12)

@@ -111,9 +111,10 @@ def test_the_shipped_yaml_is_the_table_every_key_and_value(node):
     robot's values where the table takes them from config/delta.yaml): one source, no drift."""
     fname, table = TABLES[node]
     P = DeltaParams.default()
-    doc = yaml.safe_load((ROOT / "config" / fname).read_text())[node]["ros__parameters"]
+    doc = yaml.safe_load((ROOT / "config" / fname).read_text())[f"/**/{node}"]["ros__parameters"]
     shipped = {k: v for k, v in _flat(doc) if k not in ROS_OWNED}
-    want = {name: (getattr(P, p.from_robot) if p.from_robot else p.default) for name, p in expand(table, P.joint_names)}
+    want = {name: (getattr(P, p.from_robot) if p.from_robot else p.default) for name, p in expand(table, P.joint_names)
+            if p.in_file}
     assert sorted(shipped) == sorted(want), sorted(set(shipped) ^ set(want))
     wrong = {k: (shipped[k], want[k]) for k in want if shipped[k] != want[k]}
     assert not wrong, wrong

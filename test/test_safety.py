@@ -45,7 +45,7 @@ def bring_up(rig, mode="lockstep", servo=None, link="topics", **ctrl):
 def watch(rig):
     """Joint speeds, tracking errors, true platform points and drive states as they arrive."""
     w = {"v": [], "err": [], "p": [], "drive": []}
-    rig.node.create_subscription(JointState, "/joint_states", lambda m: w["v"].append(np.abs(m.velocity).max()), 1000)
+    rig.node.create_subscription(JointState, "/joint_states", lambda m: len(m.name) == 3 and w["v"].append(np.abs(m.velocity).max()), 1000)
     rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
                                  lambda m: w["err"].append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
     rig.node.create_subscription(PointStamped, "/delta/servo/platform_position",
@@ -412,8 +412,9 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
     fb, js, clock = [], [], []
     rig.node.create_subscription(JointState, "/delta/servo/joint_feedback",
                                  lambda m: fb.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
-    rig.node.create_subscription(JointState, "/joint_states",
-                                 lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
+    rig.node.create_subscription(JointState, "/joint_states",   # (the actuated joints' messages)
+                                 lambda m: len(m.name) == 3 and js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec),
+                                 rel)
     rig.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec), rel)
     rig.wait(lambda: SERVO_DIAG in rig.diag and "delta_control: controller" in rig.diag, 10, "both nodes' diagnostics")
 
@@ -450,8 +451,9 @@ def test_in_process_every_period_is_answered_and_recorded(rig):
     rig.node.create_subscription(Float64MultiArray, "/delta/servo/samples",
                                  lambda m: rows.append(np.asarray(m.data).reshape(m.layout.dim[0].size,
                                                                                   m.layout.dim[1].size)), rel)
-    rig.node.create_subscription(JointState, "/joint_states",
-                                 lambda m: js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec), rel)
+    rig.node.create_subscription(JointState, "/joint_states",   # (the actuated joints' messages)
+                                 lambda m: len(m.name) == 3 and js.append(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec),
+                                 rel)
     rig.wait(lambda: len(rows) > 300, 60, "300 samples messages")
     a = np.vstack(rows)
     steps = np.round(a[:, 0] / 2e-4).astype(np.int64)

@@ -20,7 +20,7 @@ _LIMIT_ROBOT = {"max_velocity": ("max_velocity", "rad/s"), "max_acceleration": (
 
 CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("autostart", False, "configure and activate at start; false: wait (unconfigured) for `ros2 lifecycle "
-          "set NODE configure` / `activate` (or delta-control lifecycle)"),
+          "set NODE configure` / `activate` (or delta-control lifecycle)", in_file=False),
     Param("mode", "pid_ff", "pid | pid_ff (the paper: PID + 1 kHz dynamics feedforward) | computed_torque; "
           "changes at run time except while TRACKING",
           choices=MODES, live=True),
@@ -34,13 +34,16 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("update_rate", 5000, "PID rate", "Hz", 1, 20000, integer=True),
     Param("dynamics_rate", 1000, "feedforward / M(q), h(q, q_dot) rate; must divide update_rate", "Hz", 1, 20000,
           integer=True),
-    Param("state_publish_rate", 1000, "/joint_states, ~/reference, ~/platform, ~/tracking_error; must divide "
+    Param("state_publish_rate", 1000, "joint_states (the actuated joints), ~/reference, ~/platform, ~/tracking_error; must divide "
           "update_rate", "Hz", 1, 20000, integer=True),
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
     Param("action_monitor_rate", 20.0, "~/follow_joint_trajectory feedback and its goal's checks (JTC's name)", "Hz",
           1.0, 200.0),
-    Param("controller_state_rate", 50.0, "~/controller_state (control_msgs/JointTrajectoryControllerState) and /tf "
-          "(base_frame -> platform); 0 = off", "Hz", 0.0, 1000.0),
+    Param("controller_state_rate", 50.0, "~/controller_state (control_msgs/JointTrajectoryControllerState), /tf "
+          "(every moving joint of the URDF) and joint_states with every joint (actuated and passive); 0 = off",
+          "Hz", 0.0, 1000.0),
+    Param("publish_tf", True, "publish /tf (the robot's moving joints) and /tf_static; false when "
+          "robot_state_publisher draws the robot from joint_states and robot_description"),
     Param("marker_rate", 10.0, "~/markers (visualization_msgs/MarkerArray, the robot for RViz); 0 = off", "Hz",
           0.0, 100.0),
     Param("feedback_timeout", 0.250, "without new joint feedback while commanding -> FAULT (10 min soak: no "
@@ -89,7 +92,11 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("drive_enable_timeout", 3.0, "for the drives to report enabled for this controller after enable", "s", 0.0, live=True, lo_open=True),
     Param("ff_interpolation", True, "interpolate the 1 kHz feedforward over the 5 kHz ticks"),
     Param("start_lead", 0.05, "from receipt to the start of a preempting trajectory (header.stamp 0)", "s", 0.0, 1.0, live=True),
-    Param("base_frame", "delta_base", "frame_id of the Cartesian topics"),
+    Param("base_frame", "delta_base", "the paper's base frame (z down): frame_id of the Cartesian topics, a link "
+          "of the URDF (robot_description), the parent of the robot's frames on /tf"),
+    Param("frame_prefix", "auto", "prefix of every frame this node sends (TF, frame_id): auto = the namespace "
+          "('robot1/' under /robot1, '' at the root), else the text itself (robot_state_publisher's frame_prefix)",
+          in_file=False),
     Param("platform_joint", "platform", "the one joint name of ~/cartesian_trajectory"),
     Param("model_mismatch_warn", 1.0, "PID integral in HOLD that flags a payload/model mismatch (1 N m ~ 1.7 kg "
           "at home; 0 = off)", "N m", 0.0, live=True),

@@ -21,7 +21,9 @@ class NodeSettings:
     marker_rate: float                     # Hz, 0 = off
     action_monitor_rate: float             # Hz
     controller_state_rate: float           # Hz, 0 = off
+    publish_tf: bool
     base_frame: str
+    frame_prefix: str                      # 'auto': the namespace's (ros/names.py)
     platform_joint: str
     mismatch_warn: float                   # N m
     start_lead: float                      # s
@@ -102,7 +104,8 @@ def settings_from(P, v: dict):
         loop_mode=v["loop_mode"], servo_link=v["servo_link"], state_decimation=update_rate // state_rate,
         lockstep_feedback_timeout=v["lockstep_feedback_timeout"], diagnostics_period=1.0 / v["diagnostics_rate"],
         marker_rate=v["marker_rate"], action_monitor_rate=v["action_monitor_rate"],
-        controller_state_rate=v["controller_state_rate"], base_frame=v["base_frame"], platform_joint=v["platform_joint"],
+        controller_state_rate=v["controller_state_rate"], publish_tf=v["publish_tf"], base_frame=v["base_frame"], platform_joint=v["platform_joint"],
+        frame_prefix=v["frame_prefix"],
         mismatch_warn=v["model_mismatch_warn"],
         start_lead=v["start_lead"], max_start_delay=v["max_start_delay"], max_points=v["max_points"])
     opts = LoopOptions(spin_margin_us=0.0,           # no clock of its own: the servo's feedback drives it

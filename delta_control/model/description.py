@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kinematics as kin
+from .kinematics import WorkspaceError
 from .params import DeltaParams
 
 TOKEN_MASS = 1e-3           # kg, the massless crosses of the universal joints
@@ -111,46 +111,23 @@ def robot_tree(P: DeltaParams, base_frame: str = "delta_base", platform_frame: s
     return RobotTree(tuple(j), inertial, visual, base_frame, platform_frame)
 
 
-def passive_angles(P: DeltaParams, theta) -> dict[str, float] | None:
-    """The passive joints' angles (rad) for arm angles theta (3,): from the platform point (FK)
-    and the IK's elbow angles (Eq 4); None where the pose has no solution."""
-    th = np.asarray(theta, dtype=float).reshape(1, 3)
-    p, ok = kin.forward_kinematics(P, th)
-    if not ok[0]:
-        return None
-    legs = kin.inverse_kinematics_legs(P, p)
-    if not legs.valid[0]:
-        return None
-    t2, t3 = legs.theta2[0], legs.theta3[0]
-    out = {}
-    for i in range(3):
-        out[f"elbow_{i + 1}_hinge"] = float(t2[i])
-        out[f"elbow_{i + 1}_tilt"] = float(0.5 * math.pi - t3[i])
-    out["wrist_1_tilt"] = -out["elbow_1_tilt"]
-    out["wrist_1_hinge"] = -float(th[0, 0] + t2[0])
-    return out
+PASSIVE = ("elbow_1_hinge", "elbow_1_tilt", "elbow_2_hinge", "elbow_2_tilt", "elbow_3_hinge", "elbow_3_tilt",
+           "wrist_1_tilt", "wrist_1_hinge")
 
 
-def passive_rates(P: DeltaParams, theta, theta_dot) -> dict[str, float] | None:
-    """d/dt of passive_angles (rad/s) for arm rates theta_dot (3,) (Eqs 8-9)."""
-    th = np.asarray(theta, dtype=float).reshape(1, 3)
-    p, ok = kin.forward_kinematics(P, th)
-    if not ok[0]:
-        return None
-    legs = kin.inverse_kinematics_legs(P, p)
-    J = kin.jacobian(P, p)[0]
+def passive_joints(fast, theta, theta_dot=(0.0, 0.0, 0.0)):
+    """The passive joints' angles (rad) and rates (rad/s) for measured arm angles and rates,
+    each a tuple in PASSIVE's order, from the kinematics (FK, then Eqs 4 and 9: ``fast`` is the
+    model's FastDelta); None where the pose has no solution.  hinge = theta2, tilt = pi/2 -
+    theta3; the wrist's undo leg 1's elbow (the platform only translates)."""
     try:
-        p_dot = np.linalg.solve(J, np.asarray(theta_dot, dtype=float))
-    except np.linalg.LinAlgError:
+        t2, t3, t2d, t3d = fast.passive(theta, theta_dot)
+    except WorkspaceError:
         return None
-    t3d, t2d = kin.passive_rates(P, legs, np.asarray(theta_dot, dtype=float).reshape(1, 3), p_dot[None])
-    out = {}
-    for i in range(3):
-        out[f"elbow_{i + 1}_hinge"] = float(t2d[0, i])
-        out[f"elbow_{i + 1}_tilt"] = -float(t3d[0, i])
-    out["wrist_1_tilt"] = -out["elbow_1_tilt"]
-    out["wrist_1_hinge"] = -float(theta_dot[0] + t2d[0, 0])
-    return out
+    half = 0.5 * math.pi
+    ang = (t2[0], half - t3[0], t2[1], half - t3[1], t2[2], half - t3[2], t3[0] - half, -(theta[0] + t2[0]))
+    rate = (t2d[0], -t3d[0], t2d[1], -t3d[1], t2d[2], -t3d[2], t3d[0], -(theta_dot[0] + t2d[0]))
+    return ang, rate
 
 
 # ---------------------------------------------------------------- rigid transforms
@@ -162,7 +139,7 @@ def _rot_rpy(r: float, p: float, y: float) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
-def _rot_axis(axis, angle: float) -> np.ndarray:
+def axis_rotation(axis, angle: float) -> np.ndarray:
     x, y, z = axis
     c, s, C = math.cos(angle), math.sin(angle), 1.0 - math.cos(angle)
     return np.array([[c + x * x * C, x * y * C - z * s, x * z * C + y * s],
@@ -191,8 +168,24 @@ def joint_transform(jt: Joint, angle: float = 0.0) -> tuple[np.ndarray, np.ndarr
     """(R, t) of the child frame in the parent frame at this joint angle."""
     R = _rot_rpy(*jt.rpy)
     if jt.kind != "fixed":
-        R = R @ _rot_axis(jt.axis, angle)
+        R = R @ axis_rotation(jt.axis, angle)
     return R, np.array(jt.xyz, dtype=float)
+
+
+def moving_joint_rotations(tree: RobotTree):
+    """For /tf: (joint, origin quaternion (x, y, z, w), axis) of every moving joint, so that the
+    child's rotation at angle a is the origin's times a rotation by a about the axis."""
+    return [(j, quaternion(_rot_rpy(*j.rpy)), j.axis) for j in tree.joints if j.kind != "fixed"]
+
+
+def rotated(q0, axis, angle: float) -> tuple[float, float, float, float]:
+    """q0 * (rotation by angle about the unit axis), quaternions as (x, y, z, w)."""
+    h = 0.5 * angle
+    s, w2 = math.sin(h), math.cos(h)
+    x2, y2, z2 = axis[0] * s, axis[1] * s, axis[2] * s
+    x1, y1, z1, w1 = q0
+    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
 
 
 def link_poses(tree: RobotTree, angles: dict[str, float]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

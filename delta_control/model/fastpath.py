@@ -166,13 +166,11 @@ class FastDelta:
                 z1 + xx * ex[2] + yy * ey[2] + zz * ez[2])
 
     # ------------------------------------------------------------ joint-space form
-    def joint_space(self, theta, theta_dot):
-        """(M, h, p): M as a 3x3 tuple of tuples (kg m^2), h (N m), p = FK(theta) (m), so that
-        M theta_ddot + h = tau (the model of :func:`dynamics.joint_space_terms`)."""
+    def _measured_legs(self, theta, theta_dot):
+        """FK of the measured arm angles and each leg's state there: (p, K = J_x^-1 J_q (3x3),
+        Kinv = J_x^-1, the platform velocity K theta_dot, and per leg the trig terms plus
+        Eq 9's rates (theta2_dot, theta3_dot) and the leg-frame velocity (v1, v2))."""
         p = self.fk(*theta)
-        # tau = Ia th_dd - G c th + K^T mp (p_dd - g e_z) with p_dd = K th_dd + a0.  Columns of K
-        # (K = J_x^-1 J_q) follow from the pipeline with unit joint accelerations; cheaper here:
-        # build J_x, J_q, passive rates directly.
         l1, l2, bma = self.l1, self.l2, self.bma
         x, y, z = p
         rows, jqs, data = [], [], []
@@ -195,11 +193,34 @@ class FastDelta:
         vx = K[0][0] * td[0] + K[0][1] * td[1] + K[0][2] * td[2]
         vy = K[1][0] * td[0] + K[1][1] * td[1] + K[1][2] * td[2]
         vz = K[2][0] * td[0] + K[2][1] * td[1] + K[2][2] * td[2]
-        rhs = []
-        for i, (c, s, c1, s1, c2, s2, c3, s3, cp, sp, ux, uz) in enumerate(data):
+        legs = []
+        for i, d in enumerate(data):
+            c, s, c1, s1, c2, s2, c3, s3 = d[:8]
             v1, v2 = c * vx + s * vy, -s * vx + c * vy
-            t3d = -v2 / (l2 * s3)
+            t3d = -v2 / (l2 * s3)                                                  # Eq 9
             t2d = (-v1 * c1 - vz * s1 + l2 * c2 * c3 * t3d) / (l2 * s2 * s3) - td[i]
+            legs.append((d, v1, v2, t2d, t3d))
+        return p, K, Kinv, (vx, vy, vz), legs
+
+    def passive(self, theta, theta_dot):
+        """The passive angles of the measured arm angles and their rates: (theta2, theta3,
+        theta2_dot, theta3_dot), each a 3-tuple (rad, rad/s; Eqs 4 and 9)."""
+        _, _, _, _, legs = self._measured_legs(theta, theta_dot)
+        t2 = tuple(_atan2(d[5], d[4]) for d, *_ in legs)
+        t3 = tuple(_atan2(d[7], d[6]) for d, *_ in legs)
+        return t2, t3, tuple(x[3] for x in legs), tuple(x[4] for x in legs)
+
+    # ------------------------------------------------------------ joint-space form
+    def joint_space(self, theta, theta_dot):
+        """(M, h, p): M as a 3x3 tuple of tuples (kg m^2), h (N m), p = FK(theta) (m), so that
+        M theta_ddot + h = tau (the model of :func:`dynamics.joint_space_terms`)."""
+        # tau = Ia th_dd - G c th + K^T mp (p_dd - g e_z) with p_dd = K th_dd + a0.  Columns of K
+        # (K = J_x^-1 J_q) follow from the pipeline with unit joint accelerations; cheaper here:
+        # build J_x, J_q, passive rates directly.
+        p, K, Kinv, (vx, vy, vz), legs = self._measured_legs(theta, theta_dot)
+        l1, td = self.l1, theta_dot
+        rhs = []
+        for i, ((c, s, c1, s1, c2, s2, c3, s3, cp, sp, ux, uz), v1, v2, t2d, t3d) in enumerate(legs):
             psid = td[i] + t2d
             dux = t3d * c3 * cp - psid * s3 * sp
             duy = -t3d * s3

@@ -51,6 +51,12 @@ class Composed:
             return next(c for c in codes if c not in (None, 0))
         return 0 if codes and all(c == 0 for c in codes) else None
 
+    def interrupt(self) -> None:
+        for m in self.managed:
+            m.stopping.set()
+        for m in self.managed:
+            m.interrupt()
+
     def prepare_exit(self) -> None:
         for m in reversed(self.managed):
             m.prepare_exit()
@@ -66,13 +72,14 @@ class Composed:
             m.shutdown_report()
 
 
-def make_node():
+def make_node(overrides=None):
+    """overrides: node name -> rclpy Parameters (the command line's -p NODE:key:=value)."""
     from . import controller_node, mujoco_servo_node
     from .in_process import InProcessBus
     bus = InProcessBus()
-    servo = mujoco_servo_node.make_node(bus)
+    servo = mujoco_servo_node.make_node(bus, overrides)
     try:
-        ctrl = controller_node.make_node(bus)
+        ctrl = controller_node.make_node(bus, overrides)
     except Exception:
         servo.node.destroy_node()
         raise

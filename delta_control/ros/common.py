@@ -113,11 +113,12 @@ def declare_robot(node) -> DeltaParams:
     return DeltaParams.from_mapping(flat, source=f"node {node.get_name()} parameters")
 
 
-def steady_timer(node, period_s: float, callback):
+def steady_timer(node, period_s: float, callback, callback_group=None):
     """A timer on the steady (wall) clock: with use_sim_time a node's own timers follow /clock
     and would stop with the servo - exactly when status and diagnostics matter most."""
     from rclpy.clock import Clock, ClockType
-    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return node.create_timer(period_s, callback, callback_group=callback_group,
+                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def fq_name(endpoint_info) -> str:
@@ -145,17 +146,23 @@ def fail_startup(node_name: str, err: Exception) -> int:
     return 2
 
 
+EXECUTOR_THREADS = 4      # a waiting transition holds one; parameters, services, the action, timers share the rest
+
+
 def spin_node(name: str, make, argv=None) -> int:
     """Run a node with a real-time thread: our own SIGINT/SIGTERM handling stops the loop
     thread BEFORE the rclpy context goes away (rclpy's handler would pull it from under a
-    publishing loop), an executor spins the I/O node, and a dead loop thread ends the process.
-    Every way out (signal, dead loop, error) first lets the node make its hardware safe
-    (``prepare_exit``: the controller commands the drives off)."""
+    publishing loop), a MultiThreadedExecutor spins the nodes (a transition that waits for the
+    drives holds one of its threads, in the lifecycle callback group), and a dead loop thread
+    ends the process.  A signal is obeyed in any state, start-up included: waits inside a
+    transition end at once (ManagedNode.interrupt).  Every way out (signal, dead loop, error)
+    first lets the node make its hardware safe (``prepare_exit``: the controller's controlled
+    stop, then the drives off)."""
     import signal
     import threading
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import MultiThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     args = list(sys.argv if argv is None else argv)
     own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
@@ -171,19 +178,23 @@ def spin_node(name: str, make, argv=None) -> int:
     try:
         check_params_files(args)
         check_shadowed_overrides(NODE_NAMES.get(name, (name,)), args)
+        overrides = node_prefixed_overrides(NODE_NAMES.get(name, (name,)), args)
     except ParameterError as e:
         return fail_startup(name, e)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as e:                 # rcl's argument parser: one line, not a traceback
         return fail_startup(name, ParameterError(f"bad --ros-args: {str(e).splitlines()[0]}"))
-    stop = threading.Event()
-    prev = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    from .entry import STOP as stop, install_handlers
+    prev = install_handlers()           # (already in since the entry point started: a signal then counts too)
     code = 0
     node = None
     try:
+        if stop.is_set():
+            sys.stderr.write(f"[{name}] stopped during start-up (nothing was running)\n")
+            return 0
         try:
-            node = make()
+            node = make(overrides=overrides)
             for w in check_unknown_parameters(node.spun_nodes(), args):
                 node.log.warn(w)
         except (ParameterError, ValueError) as e:
@@ -191,7 +202,7 @@ def spin_node(name: str, make, argv=None) -> int:
                 for n in node.all_nodes():
                     n.destroy_node()
             return fail_startup(name, e)
-        ex = SingleThreadedExecutor()
+        ex = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
         for n in node.spun_nodes():
             ex.add_node(n)
         node.start()
@@ -212,6 +223,7 @@ def spin_node(name: str, make, argv=None) -> int:
                     code = node.exit_code
                     break
         finally:
+            node.interrupt()                   # a transition under way (autostart, activate) ends first
             node.prepare_exit()
             node.stop()
         node.shutdown_report()
@@ -256,6 +268,8 @@ def check_unknown_parameters(nodes, args) -> list[str]:
     names = [n.get_fully_qualified_name() for n in nodes]
     known = [set(n.list_parameters([], 0).names) for n in nodes]
     warnings = []
+    if not nodes:
+        return warnings
 
     def check(path, sec, keys, allowed):
         rp = (doc[sec] or {}).get("ros__parameters") if isinstance(doc[sec], dict) else None
@@ -270,19 +284,55 @@ def check_unknown_parameters(nodes, args) -> list[str]:
         with open(path) as f:
             doc = yaml.safe_load(f) or {}
         found = False
-        for me, kn in zip(names, known):
-            mine = {me, me.lstrip("/"), f"/**{me}", f"**{me}"}
-            for sec in (k for k in doc if k in mine):
-                found = True
-                check(path, sec, None, kn)
-        for sec in (k for k in doc if k in _SECTION_WILDCARDS):
-            found = True
-            check(path, sec, None, set().union(*known))
+        for sec in doc:
+            mine = [kn for me, kn in zip(names, known) if section_matches(sec, me)]
+            if mine:
+                found = True                 # a wildcard section may serve any of them
+                check(path, sec, None, set().union(*mine) if sec in _SECTION_WILDCARDS else set.intersection(*mine))
         if not found:
             who = names[0] if len(names) == 1 else ", ".join(names)
             warnings.append(f"parameter file {path} has no section for {who} (it has {list(doc)}); "
                             "nothing in it applies to this node" + ("s" if len(names) > 1 else ""))
     return warnings
+
+
+def section_matches(section: str, fqn: str) -> bool:
+    """Does a parameter file's section name apply to the node `fqn` (rclpy's rule: '/**' any
+    number of namespace levels, '/*' one; a name without a leading slash is absolute)?"""
+    import re
+    s = section if section.startswith("/") else "/" + section
+    parts = re.split(r"(/\*\*|/\*)", s)
+    rx = "".join({"/**": r"(/[^/]+)*", "/*": r"/[^/]+"}.get(p, re.escape(p)) for p in parts)
+    return re.fullmatch(rx, fqn) is not None
+
+
+def node_prefixed_overrides(node_names, args) -> dict:
+    """The ``-p NODE:key:=value`` overrides for the nodes of this process, as rclpy Parameters
+    per node name.  rcl applies this form only to a node at the root namespace (``controller``
+    means ``/controller``); passed to the node as its parameter_overrides they apply in any
+    namespace (``-r __ns:=/robot1``), after every parameter file, as at the root."""
+    import yaml
+    from rclpy.parameter import Parameter
+    if "--ros-args" not in args:
+        return {}
+    rest = args[args.index("--ros-args") + 1:]
+    out: dict = {}
+    for i, a in enumerate(rest):
+        if a not in ("-p", "--param") or i + 1 >= len(rest) or ":=" not in rest[i + 1]:
+            continue
+        lhs, value = rest[i + 1].split(":=", 1)
+        node, _, key = lhs.rpartition(":")
+        if node not in node_names:
+            continue
+        try:
+            v = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError as e:
+            raise ParameterError(f"-p {lhs}:={value}: not a YAML value ({yaml_error_text(e)})") from None
+        try:
+            out.setdefault(node, []).append(Parameter(key, value=v))
+        except TypeError as e:
+            raise ParameterError(f"-p {lhs}:={value}: {e}") from None
+    return out
 
 
 def check_shadowed_overrides(node_names, args) -> None:
@@ -300,7 +350,7 @@ def check_shadowed_overrides(node_names, args) -> None:
         with open(path) as f:
             doc = yaml.safe_load(f) or {}
         for name in node_names:
-            sec = next((k for k in doc if k in (f"/{name}", name, f"/**/{name}", f"**/{name}")), None)
+            sec = next((k for k in doc if k not in _SECTION_WILDCARDS and section_matches(k, f"/{name}")), None)
             rp = (doc.get(sec) or {}).get("ros__parameters") if sec else None
             keys = set(_flat_keys(rp)) if isinstance(rp, dict) else set()
             for key in plain:

@@ -36,6 +36,7 @@ class ControllerLoop:
 
         from ..control.core import ControllerCore
         from . import common as ros
+        from . import names
         from .wire import JointStateLayout, StampedVector3Layout
         cfg, self.shell, self.opts = settings
         self.robot, self.P = robot, robot.params
@@ -44,17 +45,18 @@ class ControllerLoop:
         self.status = None                 # the StatusReporter (set by the node)
         self.link = None                   # TopicLink or InProcessLink (set by the node)
         self.drives = None                 # the drives' client (set by the node)
-        base = node.get_fully_qualified_name()            # e.g. /controller
         # lifecycle publishers: the state topics go out while the node is active only
-        self.js_pub = node.create_lifecycle_publisher(JointState, "/joint_states", ros.STATE)
-        self.ref_pub = node.create_lifecycle_publisher(JointState, f"{base}/reference", ros.STATE)
-        self.plat_pub = node.create_lifecycle_publisher(PointStamped, f"{base}/platform", ros.STATE)
-        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, f"{base}/platform_desired", ros.STATE)
-        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, f"{base}/tracking_error", ros.STATE)
+        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
+        self.ref_pub = node.create_lifecycle_publisher(JointState, "~/reference", ros.STATE)
+        self.plat_pub = node.create_lifecycle_publisher(PointStamped, "~/platform", ros.STATE)
+        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, "~/platform_desired", ros.STATE)
+        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, "~/tracking_error", ros.STATE)
+        self.frame_prefix = names.frame_prefix(node, self.shell.frame_prefix)      # e.g. 'robot1/'
+        self.base_frame_id = self.frame_prefix + self.shell.base_frame
         self.active = False                # set while the lifecycle node is active (the outbox's bytes too)
         self.js_layout = JointStateLayout(self.P.joint_names)
-        self.point_layout = StampedVector3Layout(PointStamped, self.shell.base_frame)
-        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.shell.base_frame)
+        self.point_layout = StampedVector3Layout(PointStamped, self.base_frame_id)
+        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.base_frame_id)
         self.ops: queue.Queue = queue.Queue()
         self.stopped = threading.Event()
         self.pending = None                # the one hand-off slot: a validated Reference waiting for its start

@@ -45,6 +45,19 @@ def declare_controller(node):
     return ros.DeclaredParams(P, v, CONTROLLER_PARAMS)
 
 
+MISSING_OFF = {"control_msgs": "~/follow_joint_trajectory and ~/controller_state", "tf2_msgs": "/tf and /tf_static"}
+
+
+def optional_interface(module: str) -> bool:
+    """Does an interface package that a minimal ROS install may lack import here?"""
+    import importlib
+    try:
+        importlib.import_module(module)
+        return True
+    except ImportError:
+        return False
+
+
 class ControllerNode:
     """The controller's worker, from the lifecycle's configure to its cleanup (ros/lifecycle.py):
     it builds the parts and answers the lifecycle and parameter requests."""
@@ -83,21 +96,25 @@ class ControllerNode:
             from .topic_link import TopicLink
             loop.link = TopicLink(node, self.rt_node, loop)
             loop.drives = TopicDrives(rclpy)
-        self.sequences = DriveSequences(loop, loop.drives, self.log)
+        self.sequences = DriveSequences(loop, loop.drives, self.log, lifecycle.stopping)
         self.intake = TargetIntake(node, loop)
         self.markers = MarkerPublisher(node, loop, shell.marker_rate)
-        # the interfaces of ros2_control's tools (control_msgs, tf2_msgs: built by make venv)
+        # the interfaces of ros2_control's tools: control_msgs and tf2_msgs, where they import
         self.action = None
-        try:
+        have = {pkg: optional_interface(mod) for pkg, mod in (("control_msgs", "control_msgs.action"),
+                                                              ("tf2_msgs", "tf2_msgs.msg"))}
+        missing = [f"{MISSING_OFF[p]} ({p} does not import: install ros-jazzy-{p.replace('_', '-')}; a pip-only "
+                   "venv: make venv builds it)" for p, ok in have.items() if not ok]
+        if missing:
+            self.log.warn("running without " + "; without ".join(missing))
+        if have["control_msgs"]:
             from .controller_state import ControllerStatePublisher
             from .follow_joint_trajectory import FollowJointTrajectoryServer
-        except ImportError as e:
-            self.log.warn(f"no ~/follow_joint_trajectory, ~/controller_state or /tf: {e} (make venv builds "
-                          "control_msgs and tf2_msgs; a ROS install has them)")
-        else:
             self.action = FollowJointTrajectoryServer(node, loop, self.intake, shell.action_monitor_rate)
-            self.controller_state = ControllerStatePublisher(node, loop, shell.controller_state_rate,
-                                                             shell.platform_joint)
+            self.controller_state = ControllerStatePublisher(node, loop, shell.controller_state_rate)
+        from .robot_model import RobotModelPublisher
+        self.robot_model = RobotModelPublisher(node, loop, shell.controller_state_rate,
+                                               tf=have["tf2_msgs"] and shell.publish_tf)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
         self.log.info(f"controller: mode {cfg.mode}, {shell.loop_mode} loop, PID {cfg.update_rate} Hz, "
@@ -193,7 +210,7 @@ class ControllerNode:
         return self._SetParametersResult(successful=True)
 
 
-def make_node(bus=None):
+def make_node(bus=None, overrides=None):
     """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode (`bus`: the servo
     in this process, see ros/in_process.py; servo_link in_process needs it)."""
     from .lifecycle import ManagedNode
@@ -205,7 +222,8 @@ def make_node(bus=None):
                                  "delta_control bringup` (a controller of its own reaches its servo over topics)")
         return d
     make = ControllerNode if bus is None else (lambda node, settings, shell: ControllerNode(node, settings, shell, bus))
-    return ManagedNode("controller", declare, make, unique=True)
+    return ManagedNode("controller", declare, make, {"parameter_overrides": (overrides or {}).get("controller")},
+                       unique=True)
 
 
 def main(argv=None) -> int:

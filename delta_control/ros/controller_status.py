@@ -28,13 +28,16 @@ class StatusReporter:
         from std_msgs.msg import String
 
         from . import common as ros
+        from . import names
         self.ros, self.loop, self.lifecycle = ros, loop, lifecycle
         self.log = node.get_logger()
         self._String, self._DiagArray = String, DiagnosticArray
         # always published (also while inactive: a latched FAULT must stay visible)
         self.status_pub = node.create_publisher(String, "~/status", ros.LATCHED_PUB)
         self.state_pub = node.create_publisher(DiagnosticStatus, "~/state", ros.LATCHED_PUB)
-        self.diag_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_pub = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.diag_name = names.diagnostic_name(node, "controller")
+        self.hardware_id = node.get_fully_qualified_name()
         self.counts = {e: 0 for e in StatusEvent}
         self.notes = collections.deque()           # the node's own log lines (the core has its events)
         self._lock = threading.Lock()              # ~/status is published from two threads
@@ -129,7 +132,7 @@ class StatusReporter:
         self.status_pub.publish(self._String(data=f"{state}: {reason}"))
         level = 2 if state == FAULT else (1 if event == StatusEvent.REJECTED else 0)
         self.state_pub.publish(self.ros.diag_status(
-            "delta_control: controller state", "controller", level, reason,
+            "delta_control: controller state", self.hardware_id, level, reason,
             {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}", "result": result or "",
              **{f"{e}_count": n for e, n in self.counts.items()}}))
 
@@ -151,6 +154,6 @@ class StatusReporter:
         vals.update(loop.statistics())
         arr = self._DiagArray()
         arr.header.stamp = loop.sim_time_msg()
-        arr.status = [self.ros.diag_status("delta_control: controller", "controller", 2 if c.state == FAULT else 0,
+        arr.status = [self.ros.diag_status(self.diag_name, self.hardware_id, 2 if c.state == FAULT else 0,
                                            f"{c.state}: {c.reason}", vals)]
         self.diag_pub.publish(arr)

@@ -14,11 +14,13 @@ class TopicDrives:
     def __init__(self, rclpy):
         from rclpy.executors import SingleThreadedExecutor
         from std_srvs.srv import SetBool, Trigger
+
+        from . import names
         self.rclpy = rclpy
         self._SetBool, self._Trigger = SetBool, Trigger
         self.node = rclpy.create_node("_controller_clients")
-        self._enable = self.node.create_client(SetBool, "/delta/servo/enable")
-        self._reset = self.node.create_client(Trigger, "/delta/servo/reset")
+        self._enable = self.node.create_client(SetBool, names.ENABLE)
+        self._reset = self.node.create_client(Trigger, names.RESET)
         self._ex = SingleThreadedExecutor()
         self._ex.add_node(self.node)
         self._stop = threading.Event()

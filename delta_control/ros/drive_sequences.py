@@ -12,19 +12,35 @@ from .controller_status import StatusEvent
 
 
 class DriveSequences:
-    def __init__(self, loop, drives, log):
-        """loop: the ControllerLoop; drives: TopicDrives or InProcessDrives."""
-        self.loop, self.drives, self.log = loop, drives, log
+    def __init__(self, loop, drives, log, stopping):
+        """loop: the ControllerLoop; drives: TopicDrives or InProcessDrives; stopping: set when
+        the process is going (every wait here ends at once)."""
+        self.loop, self.drives, self.log, self.stopping = loop, drives, log, stopping
+        self._deadline = None
 
     @property
     def core(self):
         return self.loop.core
+
+    def _left(self) -> float:
+        """Seconds left of this activate's budget (drive_enable_timeout), 0 once stopping."""
+        if self.stopping.is_set():
+            return 0.0
+        return max(0.0, self._deadline - time.monotonic()) if self._deadline is not None else 10.0
+
+    def _wait(self, cond, limit: float | None = None) -> bool:
+        """Wait (polling) until cond() or the budget (or `limit` s) is spent; cond()'s last value."""
+        t_end = time.monotonic() + (self._left() if limit is None else min(limit, self._left()))
+        while not cond() and time.monotonic() < t_end and not self.stopping.is_set():
+            time.sleep(0.005)
+        return bool(cond())
 
     def activate(self) -> tuple[bool, str]:
         """inactive -> active: the drives enabled for this controller and HOLD at the measured
         position.  From a FAULT (the controller leaves active on one) activating is the reset:
         the drives' and the controller's faults are cleared first, then it enables re-seeded
         from the measured state."""
+        self._deadline = time.monotonic() + self.core.cfg.drive_enable_timeout
         try:
             if self.core.state == FAULT or self.loop.drive_report.state == DriveState.FAULT:
                 ok, msg = self._reset_sequence()
@@ -32,6 +48,10 @@ class DriveSequences:
                 ok, msg = self._enable_sequence()
         except LoopTimeout as e:
             ok, msg = False, f"{e}; nothing was enabled"
+        finally:
+            self._deadline = None
+        if not ok and self.stopping.is_set():
+            msg = f"{msg} (the process is shutting down)"
         if not ok:
             self.loop.status.queue(f"activate refused: {msg}", StatusEvent.REJECTED)
         return ok, msg
@@ -66,7 +86,7 @@ class DriveSequences:
             loop.run_op(lambda: self.core.request_stop(loop.now, fb[0], fb[1], why, IDLE))
         except LoopTimeout:
             pass                                 # cut below
-        t_end = time.monotonic() + wall_timeout
+        t_end = time.monotonic() + wall_timeout      # (not cut short by `stopping`: this is the exit's stop)
         while self.core.state in COMMANDING and time.monotonic() < t_end and loop.link.alive():
             time.sleep(0.005)
         if self.core.state in COMMANDING:        # the loop is stuck or the servo gone: cut
@@ -84,10 +104,9 @@ class DriveSequences:
             return False, f"{why}; the FAULT stays latched"
         msg_d = "no fault"
         if loop.drive_report.state == DriveState.FAULT:
-            ok_d, msg_d = self.drives.reset()
-            t_end = time.monotonic() + 1.0       # the drives' new state arrives on its own topic
-            while ok_d and loop.drive_report.state == DriveState.FAULT and time.monotonic() < t_end:
-                time.sleep(0.005)
+            ok_d, msg_d = self.drives.reset(timeout=max(0.1, self._left()))
+            if ok_d:                             # the drives' new state arrives on its own topic
+                self._wait(lambda: loop.drive_report.state != DriveState.FAULT, 1.0)
             if not ok_d or loop.drive_report.state == DriveState.FAULT:
                 return False, f"the drives were not reset ({msg_d}); the FAULT stays latched"
         old = self.core.reason if self.core.state == FAULT else ""
@@ -101,15 +120,14 @@ class DriveSequences:
         """'' when the controller may enable now, else why not (waits, bounded, for fresh feedback
         and the drives' report).  Nothing changes here."""
         loop = self.loop
-        t_end = time.monotonic() + 8.0        # fresh feedback from the servo that is there now
-        while time.monotonic() - loop.last_fb_wall > 0.5 and time.monotonic() < t_end:
-            time.sleep(0.01)                  # (a restarted servo can take seconds to be discovered)
+        # fresh feedback from the servo that is there now (a restarted one can take a moment to be
+        # discovered), within this activate's budget
+        self._wait(lambda: time.monotonic() - loop.last_fb_wall <= 0.5)
         if loop.fb is None:
             return "no joint feedback from the servo (is /mujoco_servo configured?)"
         if time.monotonic() - loop.last_fb_wall > 0.5:
             return f"no joint feedback from the servo for {time.monotonic() - loop.last_fb_wall:.1f} s"
-        while loop.drive_report.state == DriveState.UNKNOWN and time.monotonic() < t_end:
-            time.sleep(0.01)                  # the latched drive state comes on its own topic
+        self._wait(lambda: loop.drive_report.state != DriveState.UNKNOWN)   # the latched drive state: its own topic
         d = loop.drive_report
         if d.state == DriveState.UNKNOWN:
             return "the drives have not reported their state (/delta/servo/drive_state) yet; not enabling"
@@ -134,13 +152,11 @@ class DriveSequences:
         if not ok:
             return False, msg
         # the servo looks its owner up in the ROS graph (names can take a second to resolve)
-        ok, smsg = self.drives.enable()
+        ok, smsg = self.drives.enable(timeout=max(0.1, self._left()))
         if not ok:
             loop.run_op(self.core.disable)
             return False, f"drives did not enable: {smsg}; controller back to IDLE"
-        t_end = time.monotonic() + self.core.cfg.drive_enable_timeout + 1.0
-        while self.core.state == STARTING and time.monotonic() < t_end:
-            time.sleep(0.005)
+        self._wait(lambda: self.core.state != STARTING)
         st = self.core.state
         if st in (HOLD, TRACKING):
             why = loop.run_op(loop.link.bind)

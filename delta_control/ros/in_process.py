@@ -144,9 +144,10 @@ class ComposedCycle:
         from std_msgs.msg import Float64MultiArray
 
         from . import common as ros
+        from . import names
         from .wire import SampleBatchLayout
         self.w = w
-        self.samples_pub = w.rt_node.create_publisher(Float64MultiArray, "/delta/servo/samples", ros.STATE)
+        self.samples_pub = w.rt_node.create_publisher(Float64MultiArray, names.SAMPLES, ros.STATE)
         self.batch = SampleBatchLayout(w.cfg.samples_per_message)
         self.k = 0                          # rows filled in the batch
         self.samples = 0                    # periods recorded

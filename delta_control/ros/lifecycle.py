@@ -1,65 +1,46 @@
-"""Both nodes as ROS 2 lifecycle (managed) nodes.
+"""Both nodes as ROS 2 lifecycle (managed) nodes, on rclpy's own lifecycle.
 
-A :class:`ManagedNode` is what ``spin_node`` runs: an ``rclpy.lifecycle.LifecycleNode`` that owns
-the node's parameters (declared and validated at start: bad ones exit 2 before anything exists)
-and the lifecycle services (``~/change_state``, ``~/get_state``, ...; ``ros2 lifecycle set`` or
-``delta-control lifecycle``).  Its *worker* - the node's topics, services, timers, side nodes and
-real-time loop - exists from ``configure`` to ``cleanup``::
+A :class:`ManagedNode` is what ``spin_node`` runs: rclpy's lifecycle node (its state machine, its
+services ``~/change_state``, ``~/get_state``, ``~/get_available_states``,
+``~/get_available_transitions``, ``~/get_transition_graph`` and its ``~/transition_event``;
+``ros2 lifecycle set`` or ``delta-control lifecycle``) that overrides the ``on_*`` transition
+callbacks, as ros2/demos' lifecycle talker does.  It owns the node's parameters (declared and
+validated at start: bad ones exit 2 before anything exists).  Its *worker* - the node's topics,
+services, timers, side nodes and real-time loop - exists from ``configure`` to ``cleanup``::
 
     unconfigured --configure--> inactive --activate--> active
          ^                        |  ^                   |
          +--------cleanup---------+  +----deactivate-----+        shutdown: from any of them
 
+The lifecycle services have a callback group of their own, and spin_node spins a
+MultiThreadedExecutor: a transition that waits for the drives (activate) holds one executor
+thread while parameters, services, the action and the status keep being answered.  (That is
+the one thing rclpy.lifecycle.LifecycleNode does not pass through: this class is its two bases,
+LifecycleNodeMixin and Node, with the group given; docs/lifecycle.md.)  Work a node starts on
+its own - autostart, leaving active on a FAULT - is posted to that group too, so that two
+transitions never run at once.
+
 What activate / deactivate mean is the worker's (``activate() -> (ok, message)``,
 ``deactivate()``): the controller's activate enables the drives and holds at the measured
-position, the servo's lets its drives be enabled.  A worker that must leave ``active`` on its own
-(the controller's FAULT) calls ``leave_active`` and the node deactivates itself.  Every refusal
-says why in the log and on the worker's status (ChangeState's answer is only a bool).
+position, the servo's lets its drives be enabled.  Every refusal says why in the log and on the
+worker's status (ChangeState's answer is only a bool).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import collections
+import threading
 from typing import Callable
 
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
+from rclpy.node import Node
 
 ENTITY_KINDS = ("publishers", "subscriptions", "services", "clients", "timers")
 _R = TransitionCallbackReturn
 
 
-@dataclass(frozen=True)
-class Transition:
-    """One of the standard transitions (lifecycle_msgs/Transition ids and labels)."""
-    id: int
-    label: str
-    start: str            # the primary state it leaves
-    via: str              # the transition state while its callback runs
-    goal: str             # the primary state on success (failure: back to start)
-
-
-# the lifecycle's transitions (design.ros2.org/articles/node_lifecycle.html); ids: lifecycle_msgs/Transition
-TRANSITIONS_TABLE = (
-    Transition(1, "configure", "unconfigured", "configuring", "inactive"),
-    Transition(2, "cleanup", "inactive", "cleaningup", "unconfigured"),
-    Transition(3, "activate", "inactive", "activating", "active"),
-    Transition(4, "deactivate", "active", "deactivating", "inactive"),
-    Transition(5, "shutdown", "unconfigured", "shuttingdown", "finalized"),
-    Transition(6, "shutdown", "inactive", "shuttingdown", "finalized"),
-    Transition(7, "shutdown", "active", "shuttingdown", "finalized"),
-)
-# lifecycle_msgs/State ids
-STATE_IDS = {"unknown": 0, "unconfigured": 1, "inactive": 2, "active": 3, "finalized": 4, "configuring": 10,
-             "cleaningup": 11, "shuttingdown": 12, "activating": 13, "deactivating": 14, "errorprocessing": 15}
-
-
-class ManagedNode(LifecycleNode):
-    """spin_node's node object: an rclpy LifecycleNode whose worker is made at configure.
-
-    It serves the lifecycle services itself (``enable_communication_interface=False``, then the
-    standard ~/change_state, ~/get_state, ~/get_available_states, ~/get_available_transitions,
-    ~/get_transition_graph and ~/transition_event on rclpy's public API): a transition that is not
-    possible from the current state (activate while unconfigured) is answered ``success: false``
-    with a log line saying why, and the node runs on."""
+class ManagedNode(LifecycleNodeMixin, Node):
+    """spin_node's node object: rclpy's lifecycle node whose worker is made at configure."""
 
     def __init__(self, name: str, declare: Callable, make_worker: Callable, node_kwargs: dict | None = None,
                  unique: bool = False):
@@ -68,28 +49,34 @@ class ManagedNode(LifecycleNode):
         ``worker.settings`` with the live changes it takes)."""
         # undeclared names reach _on_params, which refuses them naming the closest parameter
         # (rclpy's own answer is "Invalid access to undeclared parameter(s): []")
-        super().__init__(name, enable_communication_interface=False,
-                         **{"allow_undeclared_parameters": True, **(node_kwargs or {})})
+        Node.__init__(self, name, **{"allow_undeclared_parameters": True, **(node_kwargs or {})})
+        self.lifecycle_group = MutuallyExclusiveCallbackGroup()
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True, callback_group=self.lifecycle_group)
         self.lc_name = name
         self.log = self.get_logger()
         self.worker = None
+        self.active = False                      # between a successful activate and deactivate
+        self.finalized = False
+        self.stopping = threading.Event()       # the process is going: waits in transitions end now
         self._exit_code = None
         self._make = make_worker
-        self._lc_state = "unconfigured"
-        self._error_goal = "unconfigured"          # where error processing ended
+        self._idle = threading.Event()           # no transition callback running
+        self._idle.set()
+        self._posted: collections.deque = collections.deque()
         try:
             self.settings = declare(self)
         except Exception:
             self.destroy_node()
             raise
-        self._serve_lifecycle()
         self.add_on_set_parameters_callback(self._on_params)
+        from .common import steady_timer
+        self._post_timer = steady_timer(self, 0.001, self._run_posted, callback_group=self.lifecycle_group)
+        self._post_timer.cancel()
         import time
         self._started = time.monotonic()
         self.name_unique = not unique            # known to be the only node of its name
         self._unique_timer = None
         if unique:                               # (no other timer: each executor wake costs the loop GIL time)
-            from .common import steady_timer
             self._unique_timer = steady_timer(self, 0.5, self._check_unique)
 
     @property
@@ -97,83 +84,16 @@ class ManagedNode(LifecycleNode):
         """The rclpy node (this one): what spin_node spins."""
         return self
 
-    # ------------------------------------------------------------ the lifecycle services
-    def _serve_lifecycle(self) -> None:
-        from lifecycle_msgs.msg import TransitionEvent
-        from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
-        from rclpy.qos import QoSProfile
-        self.create_service(ChangeState, "~/change_state", self._srv_change_state)
-        self.create_service(GetState, "~/get_state", self._srv_get_state)
-        self.create_service(GetAvailableStates, "~/get_available_states", self._srv_available_states)
-        self.create_service(GetAvailableTransitions, "~/get_available_transitions", self._srv_available_transitions)
-        self.create_service(GetAvailableTransitions, "~/get_transition_graph", self._srv_transition_graph)
-        self._event_pub = self.create_publisher(TransitionEvent, "~/transition_event", QoSProfile(depth=10))
+    # ------------------------------------------------------------ work in the lifecycle group
+    def post(self, fn) -> None:
+        """Run fn in the lifecycle callback group (never beside a transition), soon."""
+        self._posted.append(fn)
+        self._post_timer.reset()
 
-    def _srv_change_state(self, req, resp):
-        t = self._find_transition(req.transition.id, req.transition.label)
-        if t is None:
-            what = req.transition.label or f"id {req.transition.id}"
-            self.log.error(f"lifecycle transition {what!r} refused in state {self.state!r}: not a transition "
-                           f"from {self.state} (possible: {', '.join(x.label for x in self._available()) or 'none'})")
-            resp.success = False
-            return resp
-        resp.success = self._run_transition(t) == _R.SUCCESS
-        return resp
-
-    def _srv_get_state(self, req, resp):
-        resp.current_state.id, resp.current_state.label = STATE_IDS.get(self.state, 0), self.state
-        return resp
-
-    def _srv_available_states(self, req, resp):
-        from lifecycle_msgs.msg import State
-        resp.available_states = [State(id=i, label=lbl) for lbl, i in STATE_IDS.items() if lbl != "unknown"]
-        return resp
-
-    def _srv_available_transitions(self, req, resp):
-        resp.available_transitions = [self._description(t) for t in self._available()]
-        return resp
-
-    def _srv_transition_graph(self, req, resp):
-        resp.available_transitions = [self._description(t) for t in TRANSITIONS_TABLE]
-        return resp
-
-    @staticmethod
-    def _description(t: Transition):
-        from lifecycle_msgs.msg import State, TransitionDescription
-        from lifecycle_msgs.msg import Transition as TransitionMsg
-        return TransitionDescription(transition=TransitionMsg(id=t.id, label=t.label),
-                                     start_state=State(id=STATE_IDS[t.start], label=t.start),
-                                     goal_state=State(id=STATE_IDS[t.goal], label=t.goal))
-
-    def _available(self):
-        return [t for t in TRANSITIONS_TABLE if t.start == self._lc_state]
-
-    def _find_transition(self, tid: int, label: str) -> Transition | None:
-        return next((t for t in self._available() if (t.label == label if label else t.id == tid)), None)
-
-    def _run_transition(self, t: Transition):
-        """Run transition t through rclpy's public trigger_* (its callbacks are the on_* below)
-        and keep the state it ends in."""
-        from lifecycle_msgs.msg import State, TransitionEvent
-        from lifecycle_msgs.msg import Transition as TransitionMsg
-        start = self._lc_state
-        self._lc_state = t.via
-        trigger = {"configure": self.trigger_configure, "cleanup": self.trigger_cleanup,
-                   "activate": self.trigger_activate, "deactivate": self.trigger_deactivate,
-                   "shutdown": self.trigger_shutdown}[t.label]
-        try:
-            ret = trigger()
-        except Exception as e:               # rclpy's state machine refused: nothing ran
-            self.log.error(f"lifecycle transition {t.label!r} refused in state {start!r}: {str(e).splitlines()[0]}")
-            self._lc_state = start
-            return _R.FAILURE
-        self._lc_state = (t.goal if ret == _R.SUCCESS else start if ret == _R.FAILURE else self._error_goal)
-        if self._lc_state != start:
-            self._event_pub.publish(TransitionEvent(
-                transition=TransitionMsg(id=t.id, label=t.label),
-                start_state=State(id=STATE_IDS[start], label=start),
-                goal_state=State(id=STATE_IDS[self._lc_state], label=self._lc_state)))
-        return ret
+    def _run_posted(self) -> None:
+        self._post_timer.cancel()
+        while self._posted and not self.stopping.is_set():
+            self._posted.popleft()()
 
     # ------------------------------------------------------------ rclpy's transition callbacks
     def on_configure(self, state):
@@ -182,11 +102,13 @@ class ManagedNode(LifecycleNode):
     def on_activate(self, state):
         ret = self._guarded("activate", self._activate)
         if ret == _R.SUCCESS:
+            self.active = True
             super().on_activate(state)          # lifecycle publishers publish from now on
         return ret
 
     def on_deactivate(self, state):
         ret = self._guarded("deactivate", self._deactivate)     # (a controlled stop: still published)
+        self.active = False
         super().on_deactivate(state)             # lifecycle publishers go quiet
         return ret
 
@@ -197,15 +119,18 @@ class ManagedNode(LifecycleNode):
         return self._guarded("shutdown", self._shutdown)
 
     def on_error(self, state):
-        ret = self._guarded("error processing", self._error)
-        self._error_goal = "unconfigured" if ret == _R.SUCCESS else "finalized"
-        return ret
+        return self._guarded("error processing", self._error)
 
     # ------------------------------------------------------------ what spin_node calls
     @property
     def state(self) -> str:
-        """The lifecycle state's label: unconfigured, inactive, active, finalized (or a transition)."""
-        return self._lc_state
+        """Where the node is, as this node knows it (rclpy's state machine holds the state; this
+        is what its transition callbacks last did): for the log."""
+        if self.finalized:
+            return "finalized"
+        if self.worker is None:
+            return "unconfigured"
+        return "active" if self.active else "inactive"
 
     @property
     def exit_code(self):
@@ -213,19 +138,22 @@ class ManagedNode(LifecycleNode):
         return self._exit_code
 
     def start(self) -> None:
-        """autostart (a read-only parameter of both nodes): configure and activate now."""
+        """autostart (a read-only parameter of both nodes): configure and activate, posted to the
+        lifecycle group (the executor runs it; Ctrl-C meanwhile is obeyed)."""
         if self.settings.values.get("autostart"):
-            ok = self.transition("configure") == _R.SUCCESS
-            if ok and self.transition("activate") != _R.SUCCESS:
-                self.log.error("autostart: activate failed (see above); the node stays inactive")
-            elif not ok:
-                self.log.error("autostart: configure failed (see above); the node stays unconfigured")
+            self.post(self._autostart)
 
-    def transition(self, label: str):
-        """Run a transition by its label from the current state (executor thread); FAILURE when
-        it is not one from here."""
-        t = self._find_transition(0, label)
-        return _R.FAILURE if t is None else self._run_transition(t)
+    def _autostart(self) -> None:
+        if self.trigger_configure() != _R.SUCCESS:
+            self.log.error("autostart: configure failed (see above); the node stays unconfigured")
+        elif not self.stopping.is_set() and self.trigger_activate() != _R.SUCCESS:
+            self.log.error("autostart: activate failed (see above); the node stays inactive")
+
+    def interrupt(self, wait: float = 1.5) -> None:
+        """The process is going (Ctrl-C, SIGTERM): every wait inside a transition ends, posted work
+        is dropped; returns once no transition runs (bounded by `wait`)."""
+        self.stopping.set()
+        self._idle.wait(wait)
 
     def alive(self) -> bool:
         return self.worker is None or self.worker.alive()
@@ -252,7 +180,7 @@ class ManagedNode(LifecycleNode):
     def all_nodes(self):
         return [self, *(self.worker.side_nodes() if self.worker is not None else ())]
 
-    # ------------------------------------------------------------ transitions (executor thread)
+    # ------------------------------------------------------------ transitions (the lifecycle group)
     def _configure(self):
         before = {k: set(getattr(self, k)) for k in ENTITY_KINDS}
         try:
@@ -269,6 +197,7 @@ class ManagedNode(LifecycleNode):
     def _guarded(self, what: str, fn):
         """A transition callback that raises would end in rclpy's error processing without a
         word: say what went wrong (the transition then fails: ERROR -> on_error -> unconfigured)."""
+        self._idle.clear()
         try:
             return fn()
         except Exception as e:
@@ -276,8 +205,13 @@ class ManagedNode(LifecycleNode):
             where = traceback.extract_tb(e.__traceback__)[-1]
             self.log.error(f"{what} failed: {type(e).__name__}: {e} ({where.filename}:{where.lineno})")
             return _R.ERROR
+        finally:
+            self._idle.set()
 
     def _activate(self):
+        if self.stopping.is_set():
+            self.log.error("activate refused: the process is shutting down")
+            return _R.FAILURE
         ok, msg = self.worker.activate()
         if ok:                              # rclpy: one severity per logging call site
             self.log.info(f"activate done: {msg}")
@@ -297,6 +231,7 @@ class ManagedNode(LifecycleNode):
 
     def _shutdown(self):
         self._tear_down()
+        self.finalized = True
         self._exit_code = 0
         self.log.info("shut down (finalized): exiting")
         return _R.SUCCESS
@@ -307,6 +242,7 @@ class ManagedNode(LifecycleNode):
 
     def _tear_down(self) -> None:
         w, self.worker = self.worker, None
+        self.active = False
         if w is None:
             return
         try:
@@ -329,7 +265,7 @@ class ManagedNode(LifecycleNode):
         would answer the same lifecycle requests and publish contradicting latched states.)"""
         import time
         up = time.monotonic() - self._started
-        if self.name_unique or self.state == "active" or up > 10.0:
+        if self.name_unique or self.active or up > 10.0:
             self.name_unique = True
             self._unique_timer.cancel()          # done: no more wakes of the executor
             return
@@ -345,11 +281,14 @@ class ManagedNode(LifecycleNode):
 
     # ------------------------------------------------------------ the worker leaves active by itself
     def leave_active(self) -> None:
-        """Deactivate now if active (call it on the executor thread: the controller does from
-        its status timer when it is in FAULT)."""
-        if self.state == "active":
-            self.log.warn("leaving active (see the status): deactivating")
-            self.transition("deactivate")
+        """Deactivate if active (any thread: the controller calls it from its status timer in
+        FAULT): posted to the lifecycle group."""
+        def go():
+            if self.active:
+                self.log.warn("leaving active (see the status): deactivating")
+                self.trigger_deactivate()
+        if self.active:
+            self.post(go)
 
     # ------------------------------------------------------------ parameters
     def _on_params(self, params):

@@ -86,6 +86,6 @@ class MarkerPublisher:
                 desired = ref.p[:: max(1, ref.n // 100)]
                 self._desired_sent = (ref, now)
             self.pub.publish(robot_markers(loop.P, fb[0], desired, list(self._trail),
-                                           loop.shell.base_frame, loop.sim_time_msg()))
+                                           loop.base_frame_id, loop.sim_time_msg()))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
             loop.status.note(f"markers skipped: {e}")

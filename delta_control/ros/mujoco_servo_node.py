@@ -142,6 +142,7 @@ class ServoNode(LoopNode):
         from sensor_msgs.msg import JointState
 
         from . import common as ros
+        from . import names
         from ..sim.mjcf import SimSettings
         from ..sim.servo_sim import DeltaSim
         from .servo_ownership import DriveServices, Ownership
@@ -152,17 +153,19 @@ class ServoNode(LoopNode):
         self.node, self.settings = node, settings
         self.log = node.get_logger()
         self.P, v = settings.P, settings.values
-        drive, self.cfg, self.opts = servo_settings_from(self.P, v)
+        drive, cfg, self.opts = servo_settings_from(self.P, v)
+        from dataclasses import replace
+        self.cfg = replace(cfg, command_owner=names.node_name(node, cfg.command_owner))   # relative: this namespace
         self.sim = DeltaSim(self.P, v["variant"], drive, period=self.cfg.period,
                             settings=SimSettings(timestep=v["physics_timestep"]))
         self.active = False                   # lifecycle active: the drives may be enabled
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy.create_node("_mujoco_servo_rt")
-        self.fb_pub = self.rt_node.create_publisher(JointState, "/delta/servo/joint_feedback", ros.HOT_PUB)
-        self.plat_pub = self.rt_node.create_publisher(PointStamped, "/delta/servo/platform_position", ros.STATE)
-        self.clock_pub = self.rt_node.create_publisher(Clock, "/clock", ros.STATE) if self.cfg.publish_clock else None
+        self.fb_pub = self.rt_node.create_publisher(JointState, names.FEEDBACK, ros.HOT_PUB)
+        self.plat_pub = self.rt_node.create_publisher(PointStamped, names.PLATFORM_POSITION, ros.STATE)
+        self.clock_pub = self.rt_node.create_publisher(Clock, names.CLOCK, ros.STATE) if self.cfg.publish_clock else None
         self.fb_layout = JointStateLayout(self.P.joint_names)     # feedback goes out as bytes
-        self.plat_layout = StampedVector3Layout(PointStamped, "delta_base")
+        self.plat_layout = StampedVector3Layout(PointStamped, names.frame_prefix(node, v["frame_prefix"]) + "delta_base")
         self.clock_msg = Clock()
         self._SetParametersResult = SetParametersResult
         self.ops: queue.Queue = queue.Queue()
@@ -316,13 +319,14 @@ class ServoNode(LoopNode):
         self.reporter.shutdown_report()
 
 
-def make_node(bus=None):
+def make_node(bus=None, overrides=None):
     """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode (`bus`: the controller
-    in this process, see ros/in_process.py)."""
+    in this process, see ros/in_process.py; overrides: the command line's node-prefixed -p)."""
     from .lifecycle import ManagedNode
     make = ServoNode if bus is None else (lambda node, settings, shell: ServoNode(node, settings, shell, bus))
     return ManagedNode("mujoco_servo", declare_servo, make,
-                       {"automatically_declare_parameters_from_overrides": False})
+                       {"automatically_declare_parameters_from_overrides": False,
+                        "parameter_overrides": (overrides or {}).get("mujoco_servo")})
 
 
 def main(argv=None) -> int:

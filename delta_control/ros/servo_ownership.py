@@ -13,7 +13,7 @@ import time
 
 from ..shared.states import DriveState
 
-CMD_TOPIC = "/delta/servo/effort_command"
+from .names import COMMAND as CMD_TOPIC, ENABLE, RESET
 
 
 class Ownership:
@@ -69,8 +69,8 @@ class DriveServices:
         self.w = w
         rt = w.rt_node
         self._services = (
-            (ServiceTake(rt.create_service(SetBool, "/delta/servo/enable", lambda _q, r: r)), self._srv_enable),
-            (ServiceTake(rt.create_service(Trigger, "/delta/servo/reset", lambda _q, r: r)), self._srv_reset))
+            (ServiceTake(rt.create_service(SetBool, ENABLE, lambda _q, r: r)), self._srv_enable),
+            (ServiceTake(rt.create_service(Trigger, RESET, lambda _q, r: r)), self._srv_reset))
         self.refused_requests = 0
         self._stop = threading.Event()
         self._thread = None

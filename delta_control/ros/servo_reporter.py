@@ -20,11 +20,14 @@ class ServoReporter:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
         from . import common as ros
+        from . import names
         from .wire import publisher_gid
         self.w, self.ros = w, ros
         self._DiagArray = DiagnosticArray
-        self.drive_pub = w.rt_node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", ros.LATCHED_PUB)
-        self.diag_pub = w.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.drive_pub = w.rt_node.create_publisher(DiagnosticStatus, names.DRIVE_STATE, ros.LATCHED_PUB)
+        self.diag_pub = w.node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.diag_name = names.diagnostic_name(w.node, "servo drives")
+        self.hardware_id = w.node.get_fully_qualified_name()
         self.fb_gid_hex = publisher_gid(w.fb_pub).hex()      # the controller takes feedback from it only
         self._key = None                  # last published (state, reason, brake, quick stop, owner)
         self._pub_wall = 0.0
@@ -56,7 +59,7 @@ class ServoReporter:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
         st = DiagnosticStatus()
         st.level = DiagnosticStatus.ERROR if dr.state == DriveState.FAULT else DiagnosticStatus.OK
-        st.name, st.hardware_id = "delta_control: servo drives", "mujoco_servo"
+        st.name, st.hardware_id = self.diag_name, self.hardware_id
         st.message = f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else "")
         own = w.own
         vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
@@ -113,7 +116,7 @@ class ServoReporter:
         arr = self._DiagArray()
         ns = int(round(sim.t * 1e9))            # sim time: the one clock of every stamp in a bag
         arr.header.stamp.sec, arr.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        arr.status = [self.ros.diag_status("delta_control: servo drives", "mujoco_servo", level,
+        arr.status = [self.ros.diag_status(self.diag_name, self.hardware_id, level,
                                            f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else ""),
                                            vals)]
         self.diag_pub.publish(arr)

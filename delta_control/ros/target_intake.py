@@ -115,9 +115,9 @@ class TargetIntake:
         return max(t, st)
 
     def _check_frame(self, header) -> None:
-        if header.frame_id not in ("", self.shell.base_frame):
+        if header.frame_id not in ("", self.shell.base_frame, self.loop.base_frame_id):
             raise TrajectoryRejected(f"header.frame_id {header.frame_id!r} is not the base frame "
-                                     f"{self.shell.base_frame!r}")
+                                     f"{self.loop.base_frame_id!r}")
 
     def snapshot(self):
         """The core's reference state, taken on the loop thread between two ticks: admission

@@ -15,9 +15,7 @@ import time
 from ..shared.states import COMMANDING, FAULT, DriveReport, DriveState
 from .wire import BlockingTake, encode_float64_array
 
-CMD_TOPIC = "/delta/servo/effort_command"
-DRIVE_STATE_TOPIC = "/delta/servo/drive_state"
-FEEDBACK_TOPIC = "/delta/servo/joint_feedback"
+from .names import COMMAND as CMD_TOPIC, DRIVE_STATE as DRIVE_STATE_TOPIC, FEEDBACK as FEEDBACK_TOPIC
 
 
 class TopicLink:

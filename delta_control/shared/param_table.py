@@ -30,6 +30,9 @@ class Param:
     live: bool = False                 # may change at run time (else read-only once declared)
     lo_open: bool = False              # lo itself is outside the range: (lo, hi]
     from_robot: str = ""               # default = this DeltaParams attribute
+    # False: a deployment setting kept out of the shipped files (autostart, frame_prefix): a node's
+    # section in a file would win over what a launch file gives every node (rcl's precedence)
+    in_file: bool = True
 
     def __post_init__(self):
         if (self.default is None) == (not self.from_robot):

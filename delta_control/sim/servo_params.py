@@ -6,7 +6,7 @@ from ..shared.param_table import Param, defaults
 
 SERVO_PARAMS: tuple[Param, ...] = (
     Param("autostart", False, "configure and activate at start; false: wait (unconfigured) for `ros2 lifecycle "
-          "set NODE configure` / `activate` (or delta-control lifecycle)"),
+          "set NODE configure` / `activate` (or delta-control lifecycle)", in_file=False),
     Param("mode", "realtime", "realtime: a 5 kHz deadline loop, the clock of the whole system; lockstep: one "
           "period per command (deterministic)", choices=("realtime", "lockstep")),
     Param("rate", 5000, "servo period = feedback rate", "Hz", 1, 20000, integer=True),
@@ -14,13 +14,17 @@ SERVO_PARAMS: tuple[Param, ...] = (
           choices=("full", "simplified")),
     Param("physics_timestep", 0.0001, "MuJoCo step; must divide the servo period (docs/modelling.md)", "s",
           1e-6, 1e-2),
-    Param("platform_rate", 1000, "/delta/servo/platform_position (the true platform point); at most rate", "Hz",
+    Param("platform_rate", 1000, "delta/servo/platform_position (the true platform point); at most rate", "Hz",
           1, 20000, integer=True),
-    Param("publish_clock", True, "publish /clock (sim time): every node runs on the servo's time"),
-    Param("clock_rate", 100, "/clock (each costs every use_sim_time node a Python callback); at most rate", "Hz",
+    Param("publish_clock", True, "publish clock (sim time, in this node's namespace: /clock at the root): every node "
+          "of this robot runs on the servo's time"),
+    Param("clock_rate", 100, "clock (each costs every use_sim_time node a Python callback); at most rate", "Hz",
           1, 20000, integer=True),
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
-    Param("command_owner", "/controller", "fully qualified name of the node whose effort commands the drives take"),
+    Param("command_owner", "controller", "the node whose effort commands the drives take: a name relative to this "
+          "node's namespace (controller -> /robot1/controller under /robot1) or a fully qualified one"),
+    Param("frame_prefix", "auto", "prefix of the frame_id this node stamps (delta/servo/platform_position): "
+          "auto = the namespace ('robot1/' under /robot1, '' at the root), else the text itself", in_file=False),
     Param("command_latch_us", 60.0, "realtime: wait up to this long into the period for the answer to the last "
           "feedback before stepping", "us", 0.0, 180.0),
     Param("pace_to_commands", 6, "realtime: pause the sim while the newest command is older than this many "

@@ -32,44 +32,85 @@ import threading
 import time
 from pathlib import Path
 
+# every topic the package defines: relative names (in the recorder's namespace: one robot's) and
+# the three the robots share (only this robot's messages of those are kept: SharedTopicFilter)
 DEFAULT_TOPICS = {
-    "/delta/servo/joint_feedback": "sensor_msgs/msg/JointState",
-    "/delta/servo/effort_command": "std_msgs/msg/Float64MultiArray",
-    "/delta/servo/samples": "std_msgs/msg/Float64MultiArray",
-    "/delta/servo/platform_position": "geometry_msgs/msg/PointStamped",
-    "/delta/servo/drive_state": "diagnostic_msgs/msg/DiagnosticStatus",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/controller/reference": "sensor_msgs/msg/JointState",
-    "/controller/platform": "geometry_msgs/msg/PointStamped",
-    "/controller/platform_desired": "geometry_msgs/msg/PointStamped",
-    "/controller/tracking_error": "geometry_msgs/msg/Vector3Stamped",
-    "/controller/cartesian_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-    "/controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
-    "/controller/goal": "geometry_msgs/msg/PointStamped",
-    "/controller/status": "std_msgs/msg/String",
-    "/controller/state": "diagnostic_msgs/msg/DiagnosticStatus",
+    "delta/servo/joint_feedback": "sensor_msgs/msg/JointState",
+    "delta/servo/effort_command": "std_msgs/msg/Float64MultiArray",
+    "delta/servo/samples": "std_msgs/msg/Float64MultiArray",
+    "delta/servo/platform_position": "geometry_msgs/msg/PointStamped",
+    "delta/servo/drive_state": "diagnostic_msgs/msg/DiagnosticStatus",
+    "clock": "rosgraph_msgs/msg/Clock",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "robot_description": "std_msgs/msg/String",
+    "controller/reference": "sensor_msgs/msg/JointState",
+    "controller/platform": "geometry_msgs/msg/PointStamped",
+    "controller/platform_desired": "geometry_msgs/msg/PointStamped",
+    "controller/tracking_error": "geometry_msgs/msg/Vector3Stamped",
+    "controller/cartesian_trajectory": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "controller/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "controller/goal": "geometry_msgs/msg/PointStamped",
+    "controller/status": "std_msgs/msg/String",
+    "controller/state": "diagnostic_msgs/msg/DiagnosticStatus",
+    "demo/segment": "std_msgs/msg/String",
+    "controller/markers": "visualization_msgs/msg/MarkerArray",
+    "controller/controller_state": "control_msgs/msg/JointTrajectoryControllerState",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/demo/segment": "std_msgs/msg/String",
-    "/controller/markers": "visualization_msgs/msg/MarkerArray",
-    "/controller/controller_state": "control_msgs/msg/JointTrajectoryControllerState",
     "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
+SHARED = ("/diagnostics", "/tf", "/tf_static")
 
 
 def _known_qos() -> dict:
-    """The QoS the package's own publishers offer, for a topic whose publisher is not yet
-    discovered when recording starts (the bag then still says what a replay must offer:
-    the latched topics replay latched)."""
+    """The QoS the package's own publishers offer (relative names), for a topic whose publisher
+    is not yet discovered when recording starts (the bag then still says what a replay must
+    offer: the latched topics replay latched)."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     from ..ros import common as ros
-    latched = ("/controller/status", "/controller/state", "/delta/servo/drive_state")
-    hot = ("/delta/servo/joint_feedback", "/delta/servo/effort_command")
+    latched = ("controller/status", "controller/state", "delta/servo/drive_state")
+    hot = ("delta/servo/joint_feedback", "delta/servo/effort_command")
     out = {t: ros.LATCHED_PUB for t in latched}
     out.update({t: ros.HOT_PUB for t in hot})
-    out.update({t: ros.STATE for t in ("/delta/servo/samples", "/delta/servo/platform_position", "/clock",
-                                       "/joint_states", "/controller/reference", "/controller/platform",
-                                       "/controller/platform_desired", "/controller/tracking_error")})
+    out.update({t: ros.STATE for t in ("delta/servo/samples", "delta/servo/platform_position", "clock",
+                                       "joint_states", "controller/reference", "controller/platform",
+                                       "controller/platform_desired", "controller/tracking_error")})
+    once = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    out.update({"robot_description": once, "/tf_static": once})
     return out
+
+
+class SharedTopicFilter:
+    """Keeps, on the topics every robot shares, the messages of the recorder's robot: /tf and
+    /tf_static transforms whose child frames carry its frame prefix (at the root: no prefix),
+    /diagnostics arrays whose status names carry its name (ros/names.py)."""
+
+    def __init__(self, prefix: str, explicit_frame_prefix: str | None = None):
+        self.prefix = prefix                                   # 'robot1/' or ''
+        self.frame_prefix = prefix if explicit_frame_prefix is None else explicit_frame_prefix
+        from rclpy.serialization import deserialize_message
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._de, self._Diag = deserialize_message, DiagnosticArray
+        self._TF = None
+
+    def _ours_frame(self, frame: str) -> bool:
+        fp = self.frame_prefix
+        return frame.startswith(fp) and (fp != "" or "/" not in frame)
+
+    def keep(self, topic: str, data: bytes) -> bool:
+        try:
+            if topic == "/diagnostics":
+                m = self._de(data, self._Diag)
+                want = f"{self.prefix}delta_control: "
+                return bool(m.status) and all(s.name.startswith(want) for s in m.status)
+            if self._TF is None:
+                from tf2_msgs.msg import TFMessage
+                self._TF = TFMessage
+            m = self._de(data, self._TF)
+            return bool(m.transforms) and all(self._ours_frame(t.child_frame_id) for t in m.transforms)
+        except Exception:                      # undecodable: not this robot's to keep
+            return False
 
 
 def ensure_type(typestore, typename: str) -> None:
@@ -121,10 +162,13 @@ BATCH_SECONDS = 0.001         # while messages flow, take them in batches this f
 
 
 class Recorder:
-    def __init__(self, node, out: Path, topics: dict, storage: str = "mcap"):
+    def __init__(self, node, out: Path, topics: dict, storage: str = "mcap", shared_filter=None):
+        """topics: resolved name -> type; shared_filter: SharedTopicFilter for /tf, /tf_static,
+        /diagnostics (None: keep every message)."""
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
         self.node, self.out, self.topics = node, out, topics
+        self.filter = shared_filter
         if out.exists():
             raise FileExistsError(f"{out} exists; rosbag2 bags are never overwritten - choose another -o")
         if not out.parent.exists():
@@ -155,7 +199,7 @@ class Recorder:
         if self.error:
             raise self.error
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        known = _known_qos()
+        known = {self.node.resolve_topic_name(t): q for t, q in _known_qos().items()}
         for topic, typename in self.topics.items():
             pubs = self.node.get_publishers_info_by_topic(topic)
             offered = [p.qos_profile for p in pubs] or ([known[topic]] if topic in known else [])
@@ -174,7 +218,9 @@ class Recorder:
             self.subs.append(self.node.create_subscription(_import_msg(typename), topic, lambda _m: None, qos,
                                                            raw=True))
         from ..ros.wire import SenderTake
-        self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096)) for t, sub in zip(self.topics, self.subs))
+        keep = self.filter.keep if self.filter is not None else None
+        self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096), keep if t in SHARED else None)
+                             for t, sub in zip(self.topics, self.subs))
 
     def _call_writer(self, fn):
         """Run fn on the writer thread (sqlite3 needs the Writer on one thread) and return its result."""
@@ -250,12 +296,14 @@ class Recorder:
                     self._wait(0.05)
             took, t_pass = 0, time.monotonic()
             try:
-                for conn, topic, taker in self._takers:
+                for conn, topic, taker, keep in self._takers:
                     take = taker.take
                     while True:
                         m = take()
                         if m is None:
                             break
+                        if keep is not None and not keep(topic, m[0]):
+                            continue             # another robot's (a topic the robots share)
                         took += 1
                         counts[topic] += 1
                         # log time: the publisher's send time (DDS source timestamp, system clock);
@@ -376,7 +424,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bag_recorder", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", help="bag directory to create (must not exist)")
-    ap.add_argument("--topics", nargs="*", help="topics to record (default: the package's topics)")
+    ap.add_argument("--topics", nargs="*", help="topics to record (default: the package's topics, in this "
+                    "node's namespace: --ros-args -r __ns:=/robot1 records robot1's)")
+    ap.add_argument("--frame-prefix", default=None, help="the robot's TF frame prefix, if not its namespace's "
+                    "(the controller's frame_prefix): which /tf messages are this robot's")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until SIGINT)")
     ap.add_argument("--stats", help="write the per-topic counts as JSON here at the end")
@@ -414,9 +465,12 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    # every topic the package defines (the ones whose message packages import here)
-    topics = {t: DEFAULT_TOPICS.get(t) for t in (args.topics or [t for t, ty in DEFAULT_TOPICS.items()
-                                                                  if _importable(ty)])}
+    # every topic the package defines (the ones whose message packages import here), resolved in
+    # this node's namespace
+    wanted = args.topics or [t for t, ty in DEFAULT_TOPICS.items() if _importable(ty)]
+    topics = {node.resolve_topic_name(t): DEFAULT_TOPICS.get(t) or DEFAULT_TOPICS.get(t.lstrip("/")) for t in wanted}
+    from ..ros.names import namespace_prefix
+    shared = SharedTopicFilter(namespace_prefix(node), args.frame_prefix)
     try:
         unknown = [t for t, ty in topics.items() if ty is None]
         if unknown:                       # discover the types of topics we do not know
@@ -433,7 +487,7 @@ def main(argv=None) -> int:
                 for t in unknown:
                     topics.pop(t)
         try:
-            rec = Recorder(node, out, topics, args.storage)
+            rec = Recorder(node, out, topics, args.storage, shared)
             rec.start()
         except (OSError, FileExistsError, FileNotFoundError) as e:
             print(f"[record] cannot record to {out}: {e}", file=sys.stderr)

@@ -53,13 +53,13 @@ class Client:
         from ..ros.msgs import controller_state
         self.states: list[dict] = []          # the controller's ~/state, structured
         self.diag: dict = {}
-        self.node.create_subscription(DiagnosticStatus, "/controller/state",
+        self.node.create_subscription(DiagnosticStatus, "controller/state",
                                       lambda m: self.states.append(controller_state(m)),
                                       QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.traj_pub = self.node.create_publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory", 10)
-        self.goal_pub = self.node.create_publisher(PointStamped, "/controller/goal", 10)
-        self.mark_pub = self.node.create_publisher(String, "/demo/segment", 10)
+        self.traj_pub = self.node.create_publisher(MultiDOFJointTrajectory, "controller/cartesian_trajectory", 10)
+        self.goal_pub = self.node.create_publisher(PointStamped, "controller/goal", 10)
+        self.mark_pub = self.node.create_publisher(String, "demo/segment", 10)
         from lifecycle_msgs.srv import ChangeState
         self.lifecycle_cli = self.node.create_client(ChangeState, "/controller/change_state")
         self._String, self._Point = String, PointStamped

@@ -21,19 +21,44 @@ from pathlib import Path
 import numpy as np
 
 
+ROBOT_TOPICS = ("controller/state", "controller/status", "delta/servo/drive_state", "delta/servo/samples")
+
+
+def robot_namespace(topics) -> str:
+    """The namespace of the robot a bag holds ('/' at the root, '/robot1/' under /robot1): the
+    one in front of the package's topics; ValueError for a bag of several robots."""
+    found = {t[: -len(rel)] for t in topics for rel in ROBOT_TOPICS if t.endswith("/" + rel)}
+    if len(found) > 1:
+        raise ValueError(f"the bag holds several robots ({sorted(found)}): record one per bag")
+    return found.pop() if found else "/"
+
+
 def read_bag(path: Path) -> dict:
-    """Every message of the package's topics as arrays (receive time in s from the bag start)."""
+    """Every message of the package's topics as arrays (receive time in s from the bag start),
+    under their root names (a namespaced robot's /robot1/controller/state as /controller/state;
+    its /diagnostics status names without 'robot1/'); joint_states: the actuated joints' messages."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
     out: dict = {}
     with AnyReader([path], default_typestore=ts) as r:
+        ns = robot_namespace([c.topic for c in r.connections])
+        prefix = ns.strip("/") + "/" if ns != "/" else ""
+
+        def root(topic):
+            return "/" + topic[len(ns):] if ns != "/" and topic.startswith(ns) else topic
         t0 = r.start_time
         for conn, t, raw in r.messages():
             msg = r.deserialize(raw, conn.msgtype)
-            out.setdefault(conn.topic, []).append(((t - t0) * 1e-9, msg))
+            topic = root(conn.topic)
+            if topic == "/joint_states" and len(msg.name) != 3:
+                continue                        # every joint of the URDF, for robot_state_publisher
+            if topic == "/diagnostics" and prefix:
+                for st in msg.status:
+                    st.name = st.name[len(prefix):] if st.name.startswith(prefix) else st.name
+            out.setdefault(topic, []).append(((t - t0) * 1e-9, msg))
         meta = {"duration_s": (r.end_time - r.start_time) * 1e-9,
-                "counts": {c.topic: c.msgcount for c in r.connections}}
+                "counts": {root(c.topic): c.msgcount for c in r.connections}, "namespace": ns}
     return {"msgs": out, "meta": meta}
 
 

@@ -242,9 +242,9 @@ def _follow(node, msg, timeout: float) -> int:
     from control_msgs.action import FollowJointTrajectory
     from rclpy.action import ActionClient
     R = FollowJointTrajectory.Result
-    client = ActionClient(node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
+    client = ActionClient(node, FollowJointTrajectory, "controller/follow_joint_trajectory")
     if not client.wait_for_server(timeout_sec=5.0):
-        print("[trajectory] no /controller/follow_joint_trajectory server (is the controller running?)", file=sys.stderr)
+        print("[trajectory] no controller/follow_joint_trajectory server (is the controller running?)", file=sys.stderr)
         return 4
     goal = FollowJointTrajectory.Goal(trajectory=msg)
     fut = client.send_goal_async(goal, feedback_callback=lambda _f: None)
@@ -275,7 +275,7 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
     try:
         if args.joint_space:
             from trajectory_msgs.msg import JointTrajectory
-            topic = args.topic or "/controller/joint_trajectory"
+            topic = args.topic or "controller/joint_trajectory"
             k = np.minimum(np.round(t * _controller_setting("update_rate")).astype(int), ref.n - 1)  # validated samples
             msg = joint_trajectory_msg(t, ref.q[k], ref.qd[k], ref.qdd[k], P.joint_names)
             if args.wait and not args.topic and _has_action():
@@ -283,13 +283,13 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
             pub = node.create_publisher(JointTrajectory, topic, 10)
         else:
             from trajectory_msgs.msg import MultiDOFJointTrajectory
-            topic = args.topic or "/controller/cartesian_trajectory"
+            topic = args.topic or "controller/cartesian_trajectory"
             pub = node.create_publisher(MultiDOFJointTrajectory, topic, 10)
             msg = cartesian_trajectory_msg(t, p, v, a)
         from diagnostic_msgs.msg import DiagnosticStatus
         from ..ros.msgs import controller_state
         status = []
-        state_sub = node.create_subscription(DiagnosticStatus, "/controller/state",
+        state_sub = node.create_subscription(DiagnosticStatus, "controller/state",
                                              lambda m: status.append(controller_state(m)),
                                              QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         t0 = time.monotonic()
