@@ -19,7 +19,12 @@ $(VENV)/.stamp: requirements.txt requirements-ros.txt requirements-base.txt inte
 
 venv: $(VENV)/.stamp
 
-test: venv
+# the real launch / launch_ros for the launch tests (../shared/vendor; none of the package needs them)
+$(VENV)/.launch-stamp: $(VENV)/.stamp interfaces/vendor_launch.py interfaces/composition_interfaces/CMakeLists.txt
+	$(VPY) interfaces/vendor_launch.py
+	touch $@
+
+test: venv $(VENV)/.launch-stamp
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} $(VPY) -m pytest -q test
 
 bench: venv

@@ -30,6 +30,46 @@ def _say(msg: str) -> None:
     print(f"[interfaces] {msg}", flush=True)
 
 
+def build_wheels_ready(todo) -> bool:
+    """The toolchain and the rosidl build wheels (interfaces/requirements.txt) are there."""
+    missing = [t for t in ("cmake", "make", "cc", "c++") if shutil.which(t) is None]
+    if missing:
+        _say(f"cannot build {', '.join(todo)}: {', '.join(missing)} not found (install cmake and a C/C++ "
+             "compiler, e.g. apt install cmake build-essential)")
+        return False
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-r", str(HERE / "requirements.txt")])
+    if r.returncode:
+        _say("cannot build: installing the rosidl build wheels (interfaces/requirements.txt) failed")
+        return False
+    return True
+
+
+def build_package(pkg: str, source: Path, module: str) -> bool:
+    """Generate, build and install one interface package from `source` into the venv's prefix;
+    True when `import module` works afterwards (else one line saying why)."""
+    prefix = Path(sys.prefix)
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), MAKEFLAGS="-j1")
+    env["PATH"] = f"{prefix / 'bin'}:{env.get('PATH', '')}"
+    b = prefix / "build-interfaces" / pkg
+    _say(f"{pkg}: generating and building into {prefix} ...")
+    steps = [["cmake", "-S", str(source), "-B", str(b), f"-DCMAKE_INSTALL_PREFIX={prefix}",
+              f"-DCMAKE_PREFIX_PATH={prefix}", f"-DPython3_EXECUTABLE={sys.executable}",
+              f"-DDELTA_INTERFACES_DIR={HERE}", "-DBUILD_TESTING=OFF", "-DCMAKE_BUILD_TYPE=Release"],
+             ["cmake", "--build", str(b)], ["cmake", "--install", str(b)]]
+    for cmd in steps:
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if r.returncode:
+            tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-15:])
+            _say(f"{pkg}: `{' '.join(cmd[:2])}` failed:\n{tail}")
+            return False
+    shutil.rmtree(b, ignore_errors=True)
+    if not _imports(module):
+        _say(f"{pkg}: built and installed, but `import {module}` still fails")
+        return False
+    _say(f"{pkg}: built")
+    return True
+
+
 def main() -> int:
     todo = [p for p, mod in PACKAGES.items() if not _imports(mod)]
     for p in PACKAGES:
@@ -37,37 +77,12 @@ def main() -> int:
             _say(f"{p}: imports already; using it (nothing built)")
     if not todo:
         return 0
-    missing = [t for t in ("cmake", "make", "cc", "c++") if shutil.which(t) is None]
-    if missing:
-        _say(f"cannot build {', '.join(todo)}: {', '.join(missing)} not found (install cmake and a C/C++ "
-             "compiler, e.g. apt install cmake build-essential)")
+    if not build_wheels_ready(todo):
         return 3
-    prefix = Path(sys.prefix)
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "-r", str(HERE / "requirements.txt")])
-    if r.returncode:
-        _say("cannot build: installing the rosidl build wheels (interfaces/requirements.txt) failed")
-        return 3
-    env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), MAKEFLAGS="-j1")
-    env["PATH"] = f"{prefix / 'bin'}:{env.get('PATH', '')}"
-    build_root = prefix / "build-interfaces"
     for pkg in todo:
-        _say(f"{pkg}: generating and building into {prefix} ...")
-        b = build_root / pkg
-        steps = [["cmake", "-S", str(HERE / pkg), "-B", str(b), f"-DCMAKE_INSTALL_PREFIX={prefix}",
-                  f"-DCMAKE_PREFIX_PATH={prefix}", f"-DPython3_EXECUTABLE={sys.executable}",
-                  "-DBUILD_TESTING=OFF", "-DCMAKE_BUILD_TYPE=Release"],
-                 ["cmake", "--build", str(b)], ["cmake", "--install", str(b)]]
-        for cmd in steps:
-            r = subprocess.run(cmd, env=env, capture_output=True, text=True)
-            if r.returncode:
-                tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-15:])
-                _say(f"{pkg}: `{' '.join(cmd[:2])}` failed:\n{tail}")
-                return 3
-        if not _imports(PACKAGES[pkg]):
-            _say(f"{pkg}: built and installed, but `import {PACKAGES[pkg]}` still fails")
+        if not build_package(pkg, HERE / pkg, PACKAGES[pkg]):
             return 3
-        _say(f"{pkg}: built")
-    shutil.rmtree(build_root, ignore_errors=True)
+    shutil.rmtree(Path(sys.prefix) / "build-interfaces", ignore_errors=True)
     return 0
 
 

@@ -417,10 +417,12 @@ class LoopNode:
         self._stop.set()
         if self.loop is not None:
             self.loop.stop()
-        self._thread.join(1.0)
+        if self._thread is not None:
+            self._thread.join(1.0)
 
     def alive(self) -> bool:
-        return self._thread.is_alive()
+        t = self._thread                      # (None until start(): not started is not dead)
+        return t is None or t.is_alive()
 
     def loop_error(self):
         return None if self.loop is None else self.loop.error

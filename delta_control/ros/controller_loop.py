@@ -57,6 +57,11 @@ class ControllerLoop:
         self.js_layout = JointStateLayout(self.P.joint_names)
         self.point_layout = StampedVector3Layout(PointStamped, self.base_frame_id)
         self.vector_layout = StampedVector3Layout(Vector3Stamped, self.base_frame_id)
+        # what goes out at controller_state_rate (ros/controller_state.py, ros/robot_model.py): each
+        # encode(sec, nsec, q, v) -> [(publisher, bytes)], on its own period of the slot
+        self.slow: list = []
+        rate = self.shell.controller_state_rate
+        self.slow_decimation = max(1, int(round(self.cfg.update_rate / rate))) if rate > 0 else 0
         self.ops: queue.Queue = queue.Queue()
         self.stopped = threading.Event()
         self.pending = None                # the one hand-off slot: a validated Reference waiting for its start
@@ -217,17 +222,26 @@ class ControllerLoop:
     # ------------------------------------------------------------ the 1 kHz state topics
     def publish_due(self, stamp: float) -> None:
         """The three state groups go out once per state period, on different periods when it is
-        at least 3 long (spreading the publish cost), all at once otherwise."""
+        at least 3 long (spreading the publish cost), all at once otherwise; the slow ones
+        (controller_state_rate) on periods 3, 4, ... of their slot."""
         if not self.active:
             return
+        tick = int(round(stamp * self.cfg.update_rate))
         dec = self.shell.state_decimation
-        k = int(round(stamp * self.cfg.update_rate)) % dec if dec > 1 else 0
+        k = tick % dec if dec > 1 else 0
         if dec >= 3:
             if k < 3:
                 self._publish_states(k)
         elif k == 0:
             for phase in range(3):
                 self._publish_states(phase)
+        if self.slow_decimation and self.fb is not None:
+            j = tick % self.slow_decimation - 3
+            if 0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3):
+                fb, out = self.fb, self.out
+                for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
+                    for pub, data in enc(self.sim_stamp.sec, self.sim_stamp.nanosec, fb[0], fb[1]):
+                        out(pub, data)
 
     def _publish_states(self, phase: int):
         core, fb = self.core, self.fb

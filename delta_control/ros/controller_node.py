@@ -108,13 +108,13 @@ class ControllerNode:
         if missing:
             self.log.warn("running without " + "; without ".join(missing))
         if have["control_msgs"]:
-            from .controller_state import ControllerStatePublisher
+            from .controller_state import ControllerState
             from .follow_joint_trajectory import FollowJointTrajectoryServer
             self.action = FollowJointTrajectoryServer(node, loop, self.intake, shell.action_monitor_rate)
-            self.controller_state = ControllerStatePublisher(node, loop, shell.controller_state_rate)
-        from .robot_model import RobotModelPublisher
-        self.robot_model = RobotModelPublisher(node, loop, shell.controller_state_rate,
-                                               tf=have["tf2_msgs"] and shell.publish_tf)
+            loop.slow.append(ControllerState(node, loop).encode)
+        from .robot_model import RobotModel
+        self.robot_model = RobotModel(node, loop, tf=have["tf2_msgs"] and shell.publish_tf)
+        loop.slow.append(self.robot_model.encode)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
         self.log.info(f"controller: mode {cfg.mode}, {shell.loop_mode} loop, PID {cfg.update_rate} Hz, "

@@ -1,35 +1,40 @@
 """``~/controller_state`` (control_msgs/JointTrajectoryControllerState, as joint_trajectory_controller
-publishes it) at controller_state_rate while the node is active, stamped with sim time.  Built
-only where control_msgs imports (make venv builds it; a ROS install has it)."""
+publishes it) at controller_state_rate while the node is active, stamped with sim time: the
+reference, the measured feedback, their error and the output torques.  Made on the loop thread
+from a byte template (wire.PatchTemplate).  Built only where control_msgs imports (make venv
+builds it; a ROS install has it)."""
 from __future__ import annotations
 
 
-class ControllerStatePublisher:
-    def __init__(self, node, loop, rate: float):
+class ControllerState:
+    def __init__(self, node, loop):
         from control_msgs.msg import JointTrajectoryControllerState
         from trajectory_msgs.msg import JointTrajectoryPoint
 
-        from . import common as ros
+        from .wire import PatchTemplate
         self.loop = loop
-        self._State, self._Point = JointTrajectoryControllerState, JointTrajectoryPoint
-        self.state_pub = node.create_lifecycle_publisher(JointTrajectoryControllerState, "~/controller_state", 10)
-        if rate > 0:
-            ros.steady_timer(node, 1.0 / rate, self.publish)
+        self.pub = node.create_lifecycle_publisher(JointTrajectoryControllerState, "~/controller_state", 10)
+        names = list(loop.P.joint_names)
 
-    def publish(self) -> None:
-        loop = self.loop
-        fb, core = loop.fb, loop.core
-        if fb is None or not loop.active:
-            return
-        q, v = list(fb[0]), list(fb[1])
+        def build(f, st):
+            def point(k0, **fields):
+                return JointTrajectoryPoint(**{name: [f(k0 + 3 * i + j) for j in range(3)]
+                                               for i, name in enumerate(fields)})
+            m = JointTrajectoryControllerState(joint_names=names)
+            m.header.stamp = st(0)
+            m.reference = point(0, positions=1, velocities=1)
+            m.feedback = point(6, positions=1, velocities=1)
+            m.error = point(12, positions=1, velocities=1)
+            m.output = point(18, effort=1)
+            m.speed_scaling_factor = 1.0
+            return m
+        self.template = PatchTemplate(build)
+
+    def encode(self, sec: int, nanosec: int, q, v) -> list:
+        """(loop thread) [(publisher, bytes)]: reference, feedback, error, output now."""
+        core = self.loop.core
         qd, vd = core.last_des
-        m = self._State()
-        m.header.stamp = loop.sim_time_msg()
-        m.joint_names = list(loop.P.joint_names)
-        m.feedback = self._Point(positions=q, velocities=v)
-        m.output = self._Point(effort=list(core.last_tau))
-        if qd is not None:
-            m.reference = self._Point(positions=list(qd), velocities=list(vd))
-            m.error = self._Point(positions=[a - b for a, b in zip(qd, q)], velocities=[a - b for a, b in zip(vd, v)])
-        m.speed_scaling_factor = 1.0
-        self.state_pub.publish(m)
+        if qd is None:
+            qd, vd = q, v
+        err = [a - b for a, b in zip(qd, q)] + [a - b for a, b in zip(vd, v)]
+        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, *q, *v, *err, *core.last_tau)))]

@@ -171,6 +171,7 @@ class ServoNode(LoopNode):
         self.ops: queue.Queue = queue.Queue()
         self._stop = self.stopped = threading.Event()
         self.loop = None
+        self._thread = None
         # counters (loop thread)
         self.published = self.commands = self.periods = 0
         self.catchup_periods = 0          # periods run late to keep sim time = wall time

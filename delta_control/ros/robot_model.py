@@ -8,16 +8,19 @@
                      at controller_state_rate: what robot_state_publisher needs to draw the
                      forearms (the actuated joints alone also go out at state_publish_rate)
 
-Frames carry the controller's frame_prefix ('robot1/delta_base').  /tf needs tf2_msgs; the
-rest does not.  A user who runs robot_state_publisher instead sets publish_tf false.
+Frames carry the controller's frame_prefix ('robot1/delta_base').  The two latched ones go out
+once, at configure; the two at controller_state_rate are made on the loop thread from byte
+templates (wire.PatchTemplate: rclpy takes ~0.9 ms to serialize an 11-transform TFMessage) and
+leave through the loop's output (the outbox in process).  /tf needs tf2_msgs; the rest does not.
+A user who runs robot_state_publisher instead sets publish_tf false.
 """
 from __future__ import annotations
 
 from ..model import description
 
 
-class RobotModelPublisher:
-    def __init__(self, node, loop, rate: float, tf: bool):
+class RobotModel:
+    def __init__(self, node, loop, tf: bool):
         """tf: publish /tf and /tf_static (tf2_msgs imports and publish_tf is set)."""
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
@@ -25,70 +28,64 @@ class RobotModelPublisher:
 
         from . import common as ros
         from . import names
+        from .wire import PatchTemplate
         self.loop = loop
         shell, P = loop.shell, loop.P
-        self.tree = description.robot_tree(P, shell.base_frame, shell.platform_joint)
+        tree = description.robot_tree(P, shell.base_frame, shell.platform_joint)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.urdf = description.build_urdf(P, shell.base_frame, shell.platform_joint)
         self.desc_pub = node.create_publisher(String, names.ROBOT_DESCRIPTION, latched)
         self.desc_pub.publish(String(data=self.urdf))
-        self._JointState = JointState
-        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
         self.names = [*P.joint_names, *description.PASSIVE]
+        n = len(self.names)
+        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
+
+        def joint_state(f, st):
+            m = JointState(name=self.names, position=[f(k) for k in range(n)],
+                           velocity=[f(n + k) for k in range(n)])
+            m.header.stamp = st(0)
+            return m
+        self.js = PatchTemplate(joint_state)
         prefix = loop.frame_prefix
-        index = {n: k for k, n in enumerate(self.names)}
-        self._moving = [(index[j.name], prefix + j.parent, prefix + j.child, j.xyz, q0, axis)
-                        for j, q0, axis in description.moving_joint_rotations(self.tree)]
-        self.tf_pub = None
+        index = {j: k for k, j in enumerate(self.names)}
+        self._moving = [(index[j.name], q0, axis) for j, q0, axis in description.moving_joint_rotations(tree)]
+        self.tf_pub = self.tf = None
         if tf:
+            from geometry_msgs.msg import TransformStamped
             from tf2_msgs.msg import TFMessage
-            self._TF = TFMessage
-            self.tf_pub = node.create_lifecycle_publisher(TFMessage, names.TF, 100)
+
+            def transform(parent, child, t, q, stamp=None):
+                m = TransformStamped()
+                if stamp is not None:
+                    m.header.stamp = stamp
+                m.header.frame_id, m.child_frame_id = prefix + parent, prefix + child
+                tr, r = m.transform.translation, m.transform.rotation
+                tr.x, tr.y, tr.z = (float(x) for x in t)
+                r.x, r.y, r.z, r.w = q
+                return m
             static = node.create_publisher(TFMessage, names.TF_STATIC, latched)
-            fixed = [(prefix + j.parent, prefix + j.child, j.xyz, description.quaternion(description.joint_transform(j)[0]))
-                     for j in self.tree.joints if j.kind == "fixed"]
-            static.publish(TFMessage(transforms=[self._transform(*f) for f in fixed]))
+            static.publish(TFMessage(transforms=[
+                transform(j.parent, j.child, j.xyz, description.quaternion(description.joint_transform(j)[0]))
+                for j in tree.joints if j.kind == "fixed"]))
             self._static_pub = static            # kept: the latched sample lives with its publisher
-        if rate > 0:
-            ros.steady_timer(node, 1.0 / rate, self.publish)
+            self.tf_pub = node.create_lifecycle_publisher(TFMessage, names.TF, 100)
+            moving = [j for j in tree.joints if j.kind != "fixed"]     # translations fixed: pure rotations
+            self.tf = PatchTemplate(lambda f, st: TFMessage(transforms=[
+                transform(j.parent, j.child, j.xyz, (f(4 * k), f(4 * k + 1), f(4 * k + 2), f(4 * k + 3)), st(0))
+                for k, j in enumerate(moving)]))
 
-    @staticmethod
-    def _transform(parent, child, t, q, stamp=None):
-        from geometry_msgs.msg import TransformStamped
-        m = TransformStamped()
-        if stamp is not None:
-            m.header.stamp = stamp
-        m.header.frame_id, m.child_frame_id = parent, child
-        m.transform.translation.x, m.transform.translation.y, m.transform.translation.z = (float(x) for x in t)
-        m.transform.rotation.x, m.transform.rotation.y, m.transform.rotation.z, m.transform.rotation.w = q
-        return m
-
-    def joint_state(self):
-        """(positions, velocities) of every joint (self.names) now, or None (no feedback, a pose
-        without a solution)."""
-        fb = self.loop.fb
-        if fb is None:
-            return None
-        q, v = tuple(fb[0]), tuple(fb[1])
-        passive = description.passive_joints(self.loop.robot.fast, q, v)
+    def encode(self, sec: int, nanosec: int, q, v) -> list:
+        """(loop thread) [(publisher, bytes)] of every joint's state and /tf for measured arm
+        angles q and rates v; [] where the pose has no solution."""
+        passive = description.passive_joints(self.loop.robot.fast, tuple(q), tuple(v))
         if passive is None:
-            return None
-        return list(q + passive[0]), list(v + passive[1])
-
-    def publish(self) -> None:
-        loop = self.loop
-        if not loop.active:
-            return
-        s = self.joint_state()
-        if s is None:
-            return
-        pos, vel = s
-        stamp = loop.sim_time_msg()
-        m = self._JointState(name=self.names, position=pos, velocity=vel)
-        m.header.stamp = stamp
-        self.js_pub.publish(m)
-        if self.tf_pub is not None:
-            rotated, tf = description.rotated, self._transform
-            self.tf_pub.publish(self._TF(transforms=[tf(parent, child, t, rotated(q0, axis, pos[k]), stamp)
-                                                     for k, parent, child, t, q0, axis in self._moving]))
+            return []
+        pos = (*q, *passive[0])
+        out = [(self.js_pub, self.js.encode(sec, nanosec, (*pos, *v, *passive[1])))]
+        if self.tf is not None:
+            rotated, quats = description.rotated, []
+            for k, q0, axis in self._moving:
+                quats.extend(rotated(q0, axis, pos[k]))
+            out.append((self.tf_pub, self.tf.encode(sec, nanosec, quats)))
+        return out

@@ -13,6 +13,7 @@ Layouts: ``rcl/subscription.h``, ``rmw/types.h`` (RMW_GID_STORAGE_SIZE 16 in Jaz
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import struct
 import sys
@@ -314,6 +315,75 @@ class StampedVector3Layout:
         buf = self.template
         _I_U.pack_into(buf, 4, sec, nanosec)
         _F64_3.pack_into(buf, self._xyz, x, y, z)
+        return bytes(buf)
+
+
+class PatchTemplate:
+    """Bytes of a message of fixed shape whose float64 values and header stamps change from one
+    publish to the next: rclpy serializes it once with marker values in the slots that change,
+    the slots' offsets are found in those bytes, and :meth:`encode` patches a copy (a few us
+    where rclpy's serialize_message takes ~0.9 ms for an 11-transform TFMessage).
+
+    build(floats, stamps) must return the message with ``floats(k)`` in the k-th changing float
+    field and ``stamps(0)`` (a builtin_interfaces/Time) in every stamp that changes (all get the
+    same time)."""
+
+    _F = struct.Struct("<d")
+
+    def __init__(self, build):
+        from builtin_interfaces.msg import Time
+        from rclpy.serialization import serialize_message
+        marks_f, marks_s = [], []
+
+        def floats(k):
+            while len(marks_f) <= k:
+                marks_f.append(math.ldexp(1.0 + (len(marks_f) + 1) * 2.0 ** -20, 700))   # unique, exact
+            return marks_f[k]
+
+        def stamps(k):
+            while len(marks_s) <= k:
+                marks_s.append((0x5A5A0000 + len(marks_s), 0xC3C30000 + len(marks_s)))
+            return Time(sec=marks_s[k][0], nanosec=marks_s[k][1])
+        self.template = bytearray(serialize_message(build(floats, stamps)))
+        b = bytes(self.template)
+
+        def where(pattern, what):
+            i = b.find(pattern)
+            if i < 0 or b.find(pattern, i + 1) >= 0:
+                raise ValueError(f"PatchTemplate: {what} not found exactly once in the serialized message")
+            return i
+        self.float_offsets = [where(self._F.pack(v), f"float slot {k}") for k, v in enumerate(marks_f)]
+        self.stamp_offsets = []                 # a stamp slot may stand in several headers
+        for k, v in enumerate(marks_s):
+            pat, i = _I_U.pack(*v), b.find(_I_U.pack(*v))
+            if i < 0:
+                raise ValueError(f"PatchTemplate: stamp slot {k} not found in the serialized message")
+            while i >= 0:
+                self.stamp_offsets.append(i)
+                i = b.find(pat, i + 8)
+        self._floats = struct.Struct("<" + "d" * len(marks_f))
+        order = sorted(range(len(marks_f)), key=lambda k: self.float_offsets[k])
+        # contiguous runs of slots pack in one call
+        self._runs = []
+        for k in order:
+            off = self.float_offsets[k]
+            if self._runs and self._runs[-1][0] + 8 * len(self._runs[-1][1]) == off:
+                self._runs[-1][1].append(k)
+            else:
+                self._runs.append((off, [k]))
+        self._runs = [(off, struct.Struct("<" + "d" * len(ks)), ks) for off, ks in self._runs]
+
+    @property
+    def n_floats(self) -> int:
+        return len(self.float_offsets)
+
+    def encode(self, sec: int, nanosec: int, values) -> bytes:
+        """The message with every stamp slot at (sec, nanosec) and the float slots = values."""
+        buf = self.template
+        for off in self.stamp_offsets:
+            _I_U.pack_into(buf, off, sec, nanosec)
+        for off, st, ks in self._runs:
+            st.pack_into(buf, off, *[values[k] for k in ks])
         return bytes(buf)
 
 
