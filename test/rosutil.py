@@ -120,3 +120,38 @@ class RosRig:
             p.stop()
         self.node.destroy_node()
         rclpy.shutdown(context=self.ctx)
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def install_env(install: Path, domain: int) -> dict:
+    """The environment of a sourced colcon workspace (install/setup.bash): its share directory on
+    AMENT_PREFIX_PATH, its site-packages first on PYTHONPATH, its executables on PATH."""
+    import sys
+    prefix = install / "delta_control"
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env = ros_env(domain)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix), sys.prefix, env.get("AMENT_PREFIX_PATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join([str(site), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PATH"] = os.pathsep.join([str(prefix / "lib" / "delta_control"), str(Path(sys.executable).parent), env["PATH"]])
+    return env
+
+
+class Launch(Proc):
+    """`ros2 launch delta_control delta_control.launch.py ARG:=VALUE ...` (test/run_launch.py: the
+    real launch and launch_ros, as ros2launch runs them), in the rig's domain."""
+
+    def __init__(self, rig, install: Path, name: str, **args):
+        import sys
+        cmd = [sys.executable, str(REPO / "test" / "run_launch.py"), "delta_control", "delta_control.launch.py",
+               *(f"{k}:={str(v).lower() if isinstance(v, bool) else v}" for k, v in args.items())]
+        super().__init__(name, cmd, install_env(install, rig.domain), rig.logs, cwd=rig.logs)
+        rig.procs.append(self)
+
+
+def run_tool(rig, install: Path, exe: str, *args, timeout: float = 120.0):
+    """An executable of the installed package (as `ros2 run delta_control EXE ...`)."""
+    import subprocess
+    return subprocess.run([exe, *args], env=install_env(install, rig.domain), capture_output=True, text=True,
+                          timeout=timeout, cwd=rig.logs)

@@ -121,6 +121,33 @@ def steady_timer(node, period_s: float, callback, callback_group=None):
                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
+PROCESS_REMAPS: list = []      # the process's -r rules but __node / __ns (spin_node sets them)
+
+
+def side_node(node, name: str):
+    """A helper node of `node` (its hot path, its service clients: entities no executor spins)
+    in `node`'s namespace, under its own name whatever the command line renames: a process-wide
+    ``-r __node:=controller`` (what a launch file's name= gives) would otherwise make three nodes
+    called controller.  The process's topic remaps apply to it as to `node`."""
+    import rclpy
+    return rclpy.create_node(name, namespace=node.get_namespace(), context=node.context,
+                             cli_args=["--ros-args", *PROCESS_REMAPS] if PROCESS_REMAPS else None,
+                             use_global_arguments=False)
+
+
+def process_remaps(args) -> list:
+    """The ``-r`` / ``--remap`` rules of a command line, but those of the node name and namespace."""
+    if "--ros-args" not in args:
+        return []
+    rest, out = args[args.index("--ros-args") + 1:], []
+    for i, a in enumerate(rest):
+        if a in ("-r", "--remap") and i + 1 < len(rest):
+            target = rest[i + 1].split(":=")[0].rsplit(":", 1)[-1]     # (a node-prefixed rule: its name part)
+            if target not in ("__node", "__name", "__ns"):
+                out += ["-r", rest[i + 1]]
+    return out
+
+
 def fq_name(endpoint_info) -> str:
     """Fully qualified node name of a graph endpoint (``/ns/name``)."""
     ns = endpoint_info.node_namespace.rstrip("/")
@@ -179,6 +206,7 @@ def spin_node(name: str, make, argv=None) -> int:
         check_params_files(args)
         check_shadowed_overrides(NODE_NAMES.get(name, (name,)), args)
         overrides = node_prefixed_overrides(NODE_NAMES.get(name, (name,)), args)
+        PROCESS_REMAPS[:] = process_remaps(args)
     except ParameterError as e:
         return fail_startup(name, e)
     try:

@@ -85,7 +85,8 @@ class ControllerNode:
         out = self.bus.outbox.put if in_process else (lambda pub, data: pub.publish(data))
         self.loop = loop = ControllerLoop(node, DeltaRobot(settings.P), (cfg, shell, opts), out)
         self.status = loop.status = StatusReporter(node, loop, lifecycle)
-        self.rt_node = rclpy.create_node("_controller_rt")
+        from .common import side_node
+        self.rt_node = side_node(node, "_controller_rt")
         base = node.get_fully_qualified_name()
         if in_process:
             from .in_process import InProcessDrives, InProcessLink
@@ -95,7 +96,7 @@ class ControllerNode:
             from .drive_client import TopicDrives
             from .topic_link import TopicLink
             loop.link = TopicLink(node, self.rt_node, loop)
-            loop.drives = TopicDrives(rclpy)
+            loop.drives = TopicDrives(rclpy, side_node(node, "_controller_clients"))
         self.sequences = DriveSequences(loop, loop.drives, self.log, lifecycle.stopping)
         self.intake = TargetIntake(node, loop)
         self.markers = MarkerPublisher(node, loop, shell.marker_rate)

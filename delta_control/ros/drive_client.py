@@ -11,14 +11,15 @@ import threading
 
 
 class TopicDrives:
-    def __init__(self, rclpy):
+    def __init__(self, rclpy, node):
+        """node: the clients' own node (common.side_node), spun by a thread of its own here."""
         from rclpy.executors import SingleThreadedExecutor
         from std_srvs.srv import SetBool, Trigger
 
         from . import names
         self.rclpy = rclpy
         self._SetBool, self._Trigger = SetBool, Trigger
-        self.node = rclpy.create_node("_controller_clients")
+        self.node = node
         self._enable = self.node.create_client(SetBool, names.ENABLE)
         self._reset = self.node.create_client(Trigger, names.RESET)
         self._ex = SingleThreadedExecutor()

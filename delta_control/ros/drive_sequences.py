@@ -71,6 +71,14 @@ class DriveSequences:
         if alive:
             self.controlled_stop("exit requested", wall_timeout=5.0)
             time.sleep(0.05)              # the stop's last ~/status and ~/state leave before the writers go
+            # the stop's end asked the drives off already: their report confirms it, or the request is repeated
+            off = lambda: self.loop.drive_report.state != DriveState.ENABLED or not self.loop.drive_report.owned
+            t_end = time.monotonic() + 0.3
+            while not off() and time.monotonic() < t_end:
+                time.sleep(0.005)
+            if off():
+                self.log.info(f"exit: drives off: {self.loop.drive_report.describe()}")
+                return
         ok, msg = self.drives.disable(timeout=1.0)
         (self.log.info if ok else self.log.warn)(f"exit: drives {'off' if ok else 'not confirmed off'}: {msg}")
 

@@ -126,6 +126,8 @@ def drive_config_from(P, v: dict):
 
 from .common import LoopNode
 
+OWNER_STOP_WAIT = 0.6        # s (wall) the servo leaves its drives to their controller at exit
+
 
 class ServoNode(LoopNode):
     """The servo's worker, from the lifecycle's configure to its cleanup (ros/lifecycle.py): the
@@ -160,7 +162,7 @@ class ServoNode(LoopNode):
                             settings=SimSettings(timestep=v["physics_timestep"]))
         self.active = False                   # lifecycle active: the drives may be enabled
         # the hot path lives on a node no executor spins: polled from the loop thread
-        self.rt_node = rclpy.create_node("_mujoco_servo_rt")
+        self.rt_node = ros.side_node(node, "_mujoco_servo_rt")
         self.fb_pub = self.rt_node.create_publisher(JointState, names.FEEDBACK, ros.HOT_PUB)
         self.plat_pub = self.rt_node.create_publisher(PointStamped, names.PLATFORM_POSITION, ros.STATE)
         self.clock_pub = self.rt_node.create_publisher(Clock, names.CLOCK, ros.STATE) if self.cfg.publish_clock else None
@@ -296,9 +298,17 @@ class ServoNode(LoopNode):
         return f"drives disabled, brakes on ({r[1]})"
 
     def prepare_exit(self) -> None:
-        """Every exit path: the drives off, brakes on - after their quick stop (bounded)."""
+        """Every exit path: the drives off, brakes on - after their quick stop (bounded).  Drives
+        that a controller in another process commands are left to it for OWNER_STOP_WAIT first:
+        launch's Ctrl-C reaches both processes at once, and the controller's controlled stop (on
+        the path, then the drives off) is the better stop than the drives' quick stop."""
+        from ..shared.states import DriveState
         self.active = False
         if self.alive():
+            if self.bus is None and self.own.owner is not None:
+                t_end = time.monotonic() + OWNER_STOP_WAIT
+                while self.sim.drives.state == DriveState.ENABLED and time.monotonic() < t_end and self.alive():
+                    time.sleep(0.005)
             self.run_op(self.disable, timeout=0.5)
             t_end = time.monotonic() + 1.0
             while self.sim.drives.stopping and self.alive() and time.monotonic() < t_end:

@@ -42,8 +42,10 @@ class RobotModel:
         self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
 
         def joint_state(f, st):
+            # (effort too: a JointState ending in an empty array serializes with 4 bytes that
+            # rosbags' reader refuses as a size mismatch)
             m = JointState(name=self.names, position=[f(k) for k in range(n)],
-                           velocity=[f(n + k) for k in range(n)])
+                           velocity=[f(n + k) for k in range(n)], effort=[f(2 * n + k) for k in range(n)])
             m.header.stamp = st(0)
             return m
         self.js = PatchTemplate(joint_state)
@@ -82,7 +84,8 @@ class RobotModel:
         if passive is None:
             return []
         pos = (*q, *passive[0])
-        out = [(self.js_pub, self.js.encode(sec, nanosec, (*pos, *v, *passive[1])))]
+        effort = (*self.loop.core.last_tau, *(0.0,) * len(passive[0]))       # the passive joints carry none
+        out = [(self.js_pub, self.js.encode(sec, nanosec, (*pos, *v, *passive[1], *effort)))]
         if self.tf is not None:
             rotated, quats = description.rotated, []
             for k, q0, axis in self._moving:
