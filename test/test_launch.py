@@ -111,6 +111,24 @@ def test_two_robots_in_namespaces_share_a_domain_each_tracking_its_own_line_into
     rig.wait(lambda: desc, 10, "robot1/robot_description")
     model = mujoco.MjModel.from_xml_string(desc[0])
     assert {"joint_1", "joint_2", "joint_3"} <= {model.joint(i).name for i in range(model.njnt)}
+    # with the joint angles robot1 publishes (every joint), MuJoCo puts each forearm's end on the platform
+    from sensor_msgs.msg import JointState
+    full = []
+    rig.node.create_subscription(JointState, "/robot1/joint_states", lambda m: len(m.name) > 3 and full.append(m), 10)
+    rig.wait(lambda: full, 10, "robot1's joint_states with every joint")
+    data = mujoco.MjData(model)
+    for name, q in zip(full[-1].name, full[-1].position):
+        data.qpos[model.jnt_qposadr[model.joint(name).id]] = q
+    mujoco.mj_kinematics(model, data)
+    from delta_control.model.params import DeltaParams
+    P = DeltaParams.default()
+    mount = data.body("platform_mount_1")
+    centre = mount.xpos + mount.xmat.reshape(3, 3) @ np.array([-P.b, 0.0, 0.0])
+    for i, phi in enumerate(P.phi):
+        fa = data.body(f"forearm_{i + 1}")
+        end = fa.xpos + fa.xmat.reshape(3, 3) @ np.array([P.l2, 0.0, 0.0])
+        attach = centre + np.diag([1.0, -1.0, -1.0]) @ (P.b * np.array([math.cos(phi), math.sin(phi), 0.0]))
+        assert np.linalg.norm(end - attach) < 1e-4, (i, end, attach)
     for _ns, _axis, _status, launch in robots.values():
         _ctrl_c(launch)
     assert (tmp_path / "bag1_2" / "metadata.yaml").is_file() and not any((tmp_path / "bag1").iterdir())

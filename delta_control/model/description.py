@@ -200,7 +200,7 @@ def link_poses(tree: RobotTree, angles: dict[str, float]) -> dict[str, tuple[np.
 
 # ---------------------------------------------------------------- URDF
 def _f(*v) -> str:
-    return " ".join(f"{x:.12g}" for x in v)
+    return " ".join(f"{x:.17g}" for x in v)
 
 
 def build_urdf(P: DeltaParams, base_frame: str = "delta_base", platform_frame: str = "platform",
@@ -216,19 +216,19 @@ def build_urdf(P: DeltaParams, base_frame: str = "delta_base", platform_frame: s
         body = []
         ine = tree.inertials.get(link)
         if ine is not None:
-            body.append(f'<inertial><origin xyz="{_f(*ine.com)}" rpy="0 0 0"/><mass value="{ine.mass:.12g}"/>'
-                        f'<inertia ixx="{ine.diag[0]:.12g}" ixy="0" ixz="0" iyy="{ine.diag[1]:.12g}" iyz="0" '
-                        f'izz="{ine.diag[2]:.12g}"/></inertial>')
+            body.append(f'<inertial><origin xyz="{_f(*ine.com)}" rpy="0 0 0"/><mass value="{ine.mass:.17g}"/>'
+                        f'<inertia ixx="{ine.diag[0]:.17g}" ixy="0" ixz="0" iyy="{ine.diag[1]:.17g}" iyz="0" '
+                        f'izz="{ine.diag[2]:.17g}"/></inertial>')
         vis = tree.visuals.get(link)
         if vis is not None:
             length, r = vis
             body.append(f'<visual><origin xyz="{_f(length / 2, 0, 0)}" rpy="{_f(0, math.pi / 2, 0)}"/>'
-                        f'<geometry><cylinder length="{length:.12g}" radius="{r:.12g}"/></geometry></visual>')
+                        f'<geometry><cylinder length="{length:.17g}" radius="{r:.17g}"/></geometry></visual>')
         elif link == platform_frame:
-            body.append(f'<visual><geometry><cylinder length="0.008" radius="{P.b + 0.01:.12g}"/></geometry></visual>')
+            body.append(f'<visual><geometry><cylinder length="0.008" radius="{P.b + 0.01:.17g}"/></geometry></visual>')
         elif link == base_frame:
             body.append(f'<visual><origin xyz="0 0 -0.012"/><geometry><cylinder length="0.02" '
-                        f'radius="{P.a + 0.03:.12g}"/></geometry></visual>')
+                        f'radius="{P.a + 0.03:.17g}"/></geometry></visual>')
         out.append(f'  <link name="{link}">{"".join(body)}</link>')
     for jt in tree.joints:
         s = (f'  <joint name="{jt.name}" type="{jt.kind}"><parent link="{jt.parent}"/><child link="{jt.child}"/>'
@@ -236,8 +236,8 @@ def build_urdf(P: DeltaParams, base_frame: str = "delta_base", platform_frame: s
         if jt.kind != "fixed":
             s += f'<axis xyz="{_f(*jt.axis)}"/>'
         if jt.kind == "revolute":
-            s += (f'<limit lower="{P.theta_min:.12g}" upper="{P.theta_max:.12g}" effort="{P.drive_torque_limit:.12g}" '
-                  f'velocity="{P.max_velocity:.12g}"/>')
+            s += (f'<limit lower="{P.theta_min:.17g}" upper="{P.theta_max:.17g}" effort="{P.drive_torque_limit:.17g}" '
+                  f'velocity="{P.max_velocity:.17g}"/>')
         out.append(s + "</joint>")
     out.append("</robot>")
     return "\n".join(out) + "\n"

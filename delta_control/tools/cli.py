@@ -2,6 +2,7 @@
 
     delta-control validate [--out DIR]            Fig. 5: model vs MuJoCo full, PNG + table
     delta-control mjcf [--variant full|simplified] > delta.xml
+    delta-control urdf [--params-file F] > delta_robot.urdf   the robot_description the controller publishes
     delta-control trajectory ...                  validate and publish a target trajectory
     delta-control record ...                      record a rosbag2 (MCAP) bag
     delta-control report BAG [--out DIR]          plots and summary of a recorded run
@@ -26,6 +27,14 @@ def _mjcf(args) -> int:
     from ..model.params import DeltaParams
     P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
     sys.stdout.write(build_mjcf(P, args.variant, SimSettings(timestep=args.timestep)))
+    return 0
+
+
+def _urdf(args) -> int:
+    from ..model.description import build_urdf
+    from ..model.params import DeltaParams
+    P = DeltaParams.from_yaml(args.params_file) if args.params_file else DeltaParams.default()
+    sys.stdout.write(build_urdf(P, args.base_frame, args.platform_frame))
     return 0
 
 
@@ -66,6 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--timestep", type=float, default=2e-4)
     m.add_argument("--params-file", default=None)
     m.set_defaults(fn=_mjcf)
+    u = sub.add_parser("urdf", help="write the robot's URDF (what the controller publishes on robot_description)")
+    u.add_argument("--params-file", default=None, help="robot parameter YAML (default: config/delta.yaml)")
+    u.add_argument("--base-frame", default="delta_base", help="the controller's base_frame")
+    u.add_argument("--platform-frame", default="platform", help="the controller's platform_joint")
+    u.set_defaults(fn=_urdf)
     pr = sub.add_parser("params", help="a node's parameter table as markdown (docs/interfaces.md's tables come from it)")
     pr.add_argument("node", choices=["controller", "mujoco_servo"])
     pr.set_defaults(fn=_params)
