@@ -134,15 +134,31 @@ def test_a_new_goal_preempts_the_running_one_and_an_invalid_one_does_not(rig, mo
     assert first.result.error_string == "Current goal cancelled due to new incoming action."
 
 
-def test_the_platform_frame_is_on_tf(rig, moveit):
+def test_the_platform_frame_is_on_tf_at_the_measured_point(rig, moveit):
+    """/tf (every moving joint) and /tf_static (the fixed ones), composed as tf2 would from
+    delta_base down the tree to platform: the platform's point, in the base frame."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from tf2_msgs.msg import TFMessage
-    got = []
-    rig.node.create_subscription(TFMessage, "/tf", got.append, 10)
-    rig.wait(lambda: got, 10, "/tf")
-    t = got[-1].transforms[0]
-    assert (t.header.frame_id, t.child_frame_id) == ("delta_base", "platform")
-    p = np.array([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z])
-    assert np.linalg.norm(p - np.array(ROBOT.params.home)) < 0.002
+    moving, static = [], []
+    rig.node.create_subscription(TFMessage, "/tf", moving.append, 10)
+    rig.node.create_subscription(TFMessage, "/tf_static", static.append,
+                                 QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    rig.wait(lambda: moving and static, 10, "/tf and /tf_static")
+
+    def matrix(q):
+        x, y, z, w = q.x, q.y, q.z, q.w
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    edges = {t.child_frame_id: (t.header.frame_id, matrix(t.transform.rotation),
+                                np.array([t.transform.translation.x, t.transform.translation.y,
+                                          t.transform.translation.z]))
+             for m in (*static, moving[-1]) for t in m.transforms}
+    R, p, frame = np.eye(3), np.zeros(3), "platform"
+    while frame != "delta_base":                         # child -> parent, up to the base frame
+        parent, Rp, tp = edges[frame]
+        R, p, frame = Rp @ R, Rp @ p + tp, parent
+    assert np.linalg.norm(p - np.array(ROBOT.params.home)) < 0.002 and np.allclose(R, np.eye(3), atol=1e-6)
 
 
 def test_trajectory_publisher_wait_sends_a_joint_trajectory_as_an_action_goal(rig, moveit, tmp_path):

@@ -46,7 +46,12 @@ COVERED = {
     "delta-control lifecycle": "block", "ros2 bag record": "block",
     "delta-control mjcf": "test_workflow.py::test_colcon_build_installs_the_executables",
     "delta-control params": "test_params.py::test_the_docs_show_the_table",
-    "ros2 launch delta_control delta_control.launch.py": "test_launch.py::test_the_launch_file_starts_executables_the_package_installs",
+    "ros2 launch delta_control delta_control.launch.py":
+        "test_launch.py::test_the_launch_file_brings_the_robot_up_tracks_the_line_and_ctrl_c_ends_it",
+    "bag_recorder --ros-args -r __ns:=/robot1":
+        "test_launch.py::test_two_robots_in_namespaces_share_a_domain_each_tracking_its_own_line_into_its_own_bag",
+    "delta-control report": "block",                                  # run on the block's bag
+    "delta-control urdf": "test_moveit_config.py::test_the_installed_urdf_is_what_the_controller_publishes_and_the_verb_prints",
 }
 TEMPLATE = re.compile(r"\.\.\.|\b(NODE|BAG|DIR|FILE)\b|[\[{]")         # syntax descriptions, not commands
 
