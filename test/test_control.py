@@ -201,6 +201,83 @@ def test_preemption_continues_smoothly_or_is_refused():
     assert np.linalg.norm(sim.platform_position() - (np.array(P.home) + [0.0, 0.05, -0.03])) < 0.5e-3
 
 
+# 7 m/s along x through home, 0.35 m (the paper's 0.525 m starts within 1.4 mrad of a joint stop, which
+# interpolating the joint points would overshoot)
+FAST_JOINT_LINE = paper_line("x", center=P.home, length=0.35)
+
+
+def _joint_line():
+    """The paper's 7 m/s x line as a joint-space trajectory (what a FollowJointTrajectory client
+    sends): its joint positions, rates and accelerations at 1 kHz (Eqs 4-11)."""
+    from delta_control.model import kinematics as kin
+    t, p, v, a = FAST_JOINT_LINE.sample_uniform(1000)
+    qdd, qd, legs = kin.joint_accelerations(P, p, v, a)
+    return t, legs.theta1, qd, qdd
+
+
+def _hand_over(core, run, sim, ref):
+    """What the node does with a validated reference: the tick installs it in the period of its
+    start time (ControllerLoop.service_ops)."""
+    while ref.t0 > sim.t + 0.5 * core.cfg.dt:
+        run.run(1)
+    return core.install(ref, sim.t)
+
+
+@pytest.mark.parametrize("first_point", ["stale", "after_start"])
+def test_a_preempting_joint_goal_planned_30ms_before_it_starts_continues_the_moving_reference(first_point):
+    """A second client's goal during the 7 m/s joint-space line: validated against the reference
+    of one instant, installed 50 ms later (start_lead) when that reference has moved ~1.5 rad on.
+    Its start is the running reference's own sample at the start time, so the command does not
+    jump: no FAULT, and the goal is reached.  (Its first point at t = 0 - the client's view of a
+    state the reference has left - is replaced by the reference; a first point after t = 0 is
+    reached from it, as JTC does.)"""
+    t, q, qd, qdd = _joint_line()
+    sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])             # held at the line's start
+    ok, msg = submit_joint(core, t, q, qd, qdd, now=sim.t)
+    assert ok, msg
+    run.run(150)                                                # 30 ms into the line: ~40 rad/s on joint 1
+    snap = core.snapshot()                                     # validation sees this instant ...
+    q_seen = np.array(core.last_des[0])
+    target = q_seen + np.array([0.05, -0.05, 0.02])
+    start = sim.t + 0.05                                        # start_lead: 50 ms
+    if first_point == "stale":
+        pts, Q = np.array([0.0, 0.4]), np.vstack([q_seen, target])
+    else:
+        pts, Q = np.array([0.4]), target[None]
+    ref = core.admit(core.admission.joint, snap, pts, Q, None, None, start, "second client's goal")
+    run.run(150)                                               # ... 30 ms later the reference has moved on
+    tau_before, q_ref_before = np.array(core.last_tau), np.array(core.last_des[0])
+    ok, msg = _hand_over(core, run, sim, ref)
+    assert ok and core.state == TRACKING, msg
+    old_q = np.array(core.last_des[0])
+    run.run(1)
+    assert np.abs(np.array(core.last_des[0]) - old_q).max() < 0.02          # 0.2 ms at ~40 rad/s: no jump
+    assert np.abs(np.array(core.last_tau) - tau_before).max() < 60.0        # (and no FAULT below)
+    run.run_until_idle(40000)
+    run.run(3000)
+    assert core.state == HOLD and not any(s == FAULT for s in run.log.state), core.reason
+    assert str(core.result) == "SUCCESSFUL", core.reason
+    assert np.abs(np.array(sim.feedback().position) - target).max() < 0.005
+
+
+def test_a_preemption_whose_reference_was_replaced_meanwhile_is_refused_with_the_reason():
+    t, q, qd, qdd = _joint_line()
+    sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])
+    assert submit_joint(core, t, q, qd, qdd, now=sim.t)[0]
+    run.run(150)
+    snap = core.snapshot()
+    ref = core.admit(core.admission.joint, snap, np.array([0.4]), np.array(core.last_des[0])[None], None, None,
+                     sim.t + 0.05, "planned on the line")
+    # meanwhile another goal preempts the line at once
+    other = core.admit(core.admission.joint, core.snapshot(), np.array([0.4]), np.array(core.last_des[0])[None],
+                       None, None, sim.t, "another client's goal")
+    assert core.install(other, sim.t)[0]
+    ok, msg = _hand_over(core, run, sim, ref)
+    assert not ok and "no longer runs" in msg and "another client's goal" in msg, msg
+    run.run_until_idle(40000)
+    assert core.state == HOLD
+
+
 def test_stale_feedback_faults_and_reset_reseeds():
     sim, core, run = make(feedback_timeout=0.010)
     fb = sim.feedback()

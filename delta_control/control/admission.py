@@ -22,7 +22,7 @@ from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
 from ..shared.states import HOLD, STOPPING, TRACKING, ControllerState
-from .trajectory import hermite_sample, ruckig_move, ruckig_stop
+from .trajectory import catmull_rom_rates, hermite_sample, ruckig_move, ruckig_stop
 
 
 class TrajectoryRejected(ValueError):
@@ -53,6 +53,9 @@ class Reference:
     goal_tolerance: tuple | None = None
     goal_time: float | None = None
     tag: object = None                # who sent it (an action goal's id), kept by its stop
+    # a preemption: the running reference it was planned to continue from its start time t0
+    # (the tick installs it only while that one still runs: handover.install)
+    continues: "Reference | None" = None
 
     @property
     def n(self) -> int:
@@ -89,6 +92,18 @@ class Admission:
         if snap.hold_q is not None:
             return np.array(self.robot.fast.fk(*snap.hold_q)), np.zeros(3), np.zeros(3)
         raise TrajectoryRejected("controller has no position yet (no feedback / not enabled)")
+
+    def reference_joint_state(self, snap: ReferenceSnapshot, t: float):
+        """The joint reference (q, q_dot, q_ddot) at controller time t (rad, rad/s, rad/s^2): the
+        running reference's own sample at t (it is fixed once started, so a start planned for a
+        later t continues exactly what the tick will command then), or the held position."""
+        if snap.state in (TRACKING, STOPPING) and snap.ref is not None:
+            k = min(max(int(round((t - snap.ref_t0) * self.cfg.update_rate)), 0), snap.ref.n - 1)
+            return snap.ref.q[k].copy(), snap.ref.qd[k].copy(), snap.ref.qdd[k].copy()
+        q = snap.hold_q if snap.hold_q is not None else snap.last_des[0]
+        if q is None:
+            raise TrajectoryRejected("controller has no position yet (no feedback / not enabled)")
+        return np.array(q, dtype=float), np.zeros(3), np.zeros(3)
 
     def goal(self, snap: ReferenceSnapshot, goal, now: float) -> Reference:
         """Plan the ruckig move and validate it like any Cartesian trajectory."""
@@ -254,25 +269,41 @@ class Admission:
         tau = dyn.inverse_dynamics(self.P, P_[sl], V_[sl], A_[sl]).tau
         peak = self._check_torque(ts[sl], tau)
         return Reference(now, q, qd, qdd, P_, V_, A_, label=label, peak_tau=peak,
-                         after_tracking=snap.state == TRACKING, epoch=epoch)
+                         after_tracking=snap.state == TRACKING, epoch=epoch,
+                         continues=snap.ref if snap.state == TRACKING else None)
 
     def joint(self, snap: ReferenceSnapshot, t_pts, q, qd, qdd, now: float, label: str) -> Reference:
-        """A joint trajectory (rad, rad/s, rad/s^2) validated into a Reference."""
+        """A joint trajectory (rad, rad/s, rad/s^2, times from `now`, its start) validated into a
+        Reference.  It starts from the reference as it will be at `now` (JTC: a first point after
+        t = 0 is reached from there).  While tracking, a first point at t = 0 away from the moving
+        reference (a client's snapshot of a state the reference has left: MoveIt replanning) is
+        replaced by the reference at the start, so the preemption continues it without a jump;
+        the rest of the trajectory is validated as sent."""
         t_pts = np.asarray(t_pts, float)
         c = self.cfg
         epoch = snap.epoch
         q, qd, qdd = self._check_points(t_pts, (q, qd, qdd), ("positions", "velocities", "accelerations"), "joints rad")
+        q_now, qd_now, qdd_now = self.reference_joint_state(snap, now)
+        moving = snap.state == TRACKING
         if t_pts[0] > 0:
-            qn = np.array(snap.hold_q if snap.state == HOLD else snap.last_des[0] if snap.last_des[0] is not None
-                          else snap.hold_q, dtype=float)
             t_pts = np.r_[0.0, t_pts]
-            q = np.vstack([qn, q])
-            qd = None if qd is None else np.vstack([np.zeros(3) if snap.state == HOLD else snap.last_des[1], qd])
-            qdd = None if qdd is None else np.vstack([np.zeros(3), qdd])
-        q_now = np.array(snap.hold_q if snap.state == HOLD or snap.last_des[0] is None else snap.last_des[0])
-        if np.abs(q[0] - q_now).max() > c.start_tolerance / self.P.l1:
-            raise TrajectoryRejected(f"start {np.round(q[0], 4).tolist()} rad is {np.abs(q[0] - q_now).max():.4f} rad "
-                                     f"from the current reference {np.round(q_now, 4).tolist()} rad")
+            q = np.vstack([q_now, q])
+            qd = None if qd is None else np.vstack([qd_now, qd])
+            qdd = None if qdd is None else np.vstack([qdd_now, qdd])
+        off = float(np.abs(q[0] - q_now).max())
+        if off > c.start_tolerance / self.P.l1:
+            if not (moving and len(t_pts) > 1):
+                raise TrajectoryRejected(f"start {np.round(q[0], 4).tolist()} rad is {off:.4f} rad from the current "
+                                         f"reference {np.round(q_now, 4).tolist()} rad")
+            q = q.copy()
+            q[0] = q_now
+            label += f" (its first point, {off:.3f} rad from the moving reference, taken from the reference)"
+        if moving:                                  # continue the running reference's rates too
+            qd = catmull_rom_rates(t_pts, q) if qd is None else qd.copy()
+            qd[0] = qd_now
+            if qdd is not None:
+                qdd = qdd.copy()
+                qdd[0] = qdd_now
         T = float(t_pts[-1] - t_pts[0])
         n = int(round(T * c.update_rate)) + 1
         ts = t_pts[0] + np.arange(n) * c.dt
@@ -299,8 +330,8 @@ class Admission:
         js = dyn.joint_space_terms(self.P, Q[sl], QD[sl])
         tau = np.einsum("nij,nj->ni", js.M, QDD[sl]) + js.h
         peak = self._check_torque(ts[sl], tau)
-        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=snap.state == TRACKING,
-                         epoch=epoch)
+        return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=moving, epoch=epoch,
+                         continues=snap.ref if moving else None)
 
     def retreat(self, snap: ReferenceSnapshot, p0: np.ndarray, now: float) -> Reference:
         """A jerk-limited move (goal limits) from the measured point p0 (m), at rest, along the line

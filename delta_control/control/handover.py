@@ -44,6 +44,9 @@ def start(core, ref: Reference, now: float):
         return _refuse(core, f"rejected: validated while {'TRACKING' if ref.after_tracking else 'HOLD'} but "
                             f"the controller is now {core.state}; resend")
     preempt = core.state == TRACKING
+    if preempt and ref.continues is not None and core.ref is not ref.continues:
+        return _refuse(core, f"rejected: {ref.label} was planned to continue {ref.continues.label}, which no longer "
+                             f"runs (now {core.ref.label if core.ref is not None else 'none'}: {core.reason}); resend")
     core.constraints.goal = None        # a new target ends the previous one's goal check
     core.result, core.result_tag = None, ref.tag     # its result, once it is over
     ref.t0, core.ref, core.state = now, ref, TRACKING

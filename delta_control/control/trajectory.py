@@ -198,6 +198,14 @@ class Concatenation(Trajectory):
 
 
 # ------------------------------------------------------------------ interpolation of sampled trajectories
+def catmull_rom_rates(t_pts, p) -> np.ndarray:
+    """The rates hermite_sample gives points without velocities: central differences, rest at
+    both ends."""
+    v = np.zeros_like(p, dtype=float)
+    v[1:-1] = (p[2:] - p[:-2]) / (t_pts[2:] - t_pts[:-2])[:, None]
+    return v
+
+
 def hermite_sample(t_pts, p, v=None, a=None, t=None):
     """Interpolate a point trajectory (times t_pts (M,), p (M, D), optional v, a) at times t.
 
@@ -217,10 +225,7 @@ def hermite_sample(t_pts, p, v=None, a=None, t=None):
     if M == 1:
         n = len(np.atleast_1d(t))
         return np.repeat(p, n, 0), np.zeros((n, D)), np.zeros((n, D))
-    if v is None:
-        v = np.zeros_like(p)
-        v[1:-1] = (p[2:] - p[:-2]) / (t_pts[2:] - t_pts[:-2])[:, None]
-    v = np.asarray(v, dtype=float)
+    v = catmull_rom_rates(t_pts, p) if v is None else np.asarray(v, dtype=float)
     quintic = a is not None
     a = np.asarray(a, dtype=float) if quintic else np.zeros_like(p)
     t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), t_pts[0], t_pts[-1])
