@@ -218,17 +218,19 @@ def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
     assert "invalid parameters" in r.stderr and key in r.stderr, r.stderr
 
 
-@pytest.mark.parametrize("module,node,files", [("mujoco_servo_node", "mujoco_servo", ["servo.yaml"]),
-                                               ("bringup", "controller", ["servo.yaml", "controller.yaml"])])
-def test_a_plain_override_the_parameter_file_would_shadow_exits_2_naming_the_prefixed_form(module, node, files):
-    """rcl gives a node's own section of a parameter file precedence over a global -p: the plain
-    `-p autostart:=true` would be ignored without a word."""
+@pytest.mark.parametrize("module,node,files,key", [("mujoco_servo_node", "mujoco_servo", ["servo.yaml"], "mode"),
+                                                   ("bringup", "controller", ["servo.yaml", "controller.yaml"],
+                                                    "loop_mode")])
+def test_a_plain_override_the_parameter_file_would_shadow_exits_2_naming_the_prefixed_form(module, node, files, key):
+    """rcl applies the -p of no node to the first parameter-file section of every node, so a
+    node's own section in a later file wins over it: the plain `-p loop_mode:=lockstep` would be
+    ignored without a word."""
     cmd = [sys.executable, "-m", f"delta_control.ros.{module}", "--ros-args"]
     for f in ["delta.yaml", *files]:
         cmd += ["--params-file", str(config(f))]
-    r = subprocess.run(cmd + ["-p", "autostart:=true"], env=ros_env(198), capture_output=True, text=True, timeout=60)
+    r = subprocess.run(cmd + ["-p", f"{key}:=lockstep"], env=ros_env(198), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert "-p autostart:=..." in r.stderr and ":autostart:=..." in r.stderr, r.stderr
+    assert f"-p {key}:=..." in r.stderr and f"{node}:{key}:=..." in r.stderr, r.stderr
 
 
 def test_an_unknown_parameter_is_refused_naming_the_closest_one(rig):

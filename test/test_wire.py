@@ -34,6 +34,17 @@ def test_effort_commands_of_another_layout_decode_the_slow_way():
     assert decode_float64_array(serialize_message(m)) == [1.0, 2.0, 3.0]
 
 
+def _padding(lay) -> set:
+    """The byte offsets of a layout that carry no meaning (CDR alignment)."""
+    meaning = set()
+    for a, z in lay._fixed:
+        meaning |= set(range(a, z))
+    for off in lay.offsets:
+        meaning |= set(range(off, off + 24))
+    meaning |= set(range(0, 12))                          # encapsulation + stamp
+    return set(range(lay.size)) - meaning
+
+
 def test_joint_feedback_bytes_equal_rclpys_for_random_values():
     lay = JointStateLayout(NAMES)
     for _ in range(200):
@@ -43,7 +54,10 @@ def test_joint_feedback_bytes_equal_rclpys_for_random_values():
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         ref = serialize_message(m)
         got = lay.encode(sec, nsec, q, v, e)
-        assert got == ref
+        # equal but for CDR alignment padding (rclpy leaves it uninitialised: it differs from one
+        # serialization to the next) and the trailing bytes serialize_message may add
+        pad = _padding(lay)
+        assert len(got) <= len(ref) and all(got[i] == ref[i] for i in range(len(got)) if i not in pad)
         back = deserialize_message(got, JointState)
         assert list(back.position) == q and list(back.effort) == e
         t, q2, v2, e2 = lay.decode(ref)

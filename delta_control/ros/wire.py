@@ -228,7 +228,7 @@ def encode_float64_array(values) -> bytes:
     if _f64_template is None:
         from rclpy.serialization import serialize_message
         from std_msgs.msg import Float64MultiArray
-        _f64_template = bytearray(serialize_message(Float64MultiArray(data=[0.0, 0.0, 0.0])))
+        _f64_template = bytearray(exact_cdr(serialize_message(Float64MultiArray(data=[0.0, 0.0, 0.0])), Float64MultiArray))
     _F64_3.pack_into(_f64_template, 20, *values)
     return bytes(_f64_template)
 
@@ -245,7 +245,7 @@ class JointStateLayout:
         from sensor_msgs.msg import JointState
         m = JointState(name=list(names), position=[0.0] * 3, velocity=[0.0] * 3, effort=[0.0] * 3)
         m.header.frame_id = frame_id
-        self.template = bytearray(serialize_message(m))
+        self.template = bytearray(exact_cdr(serialize_message(m), JointState))
         b = bytes(self.template)
         # the bytes that carry meaning besides the stamp and the values: every length and every
         # character (CDR alignment padding between them is left out: rclpy does not initialise
@@ -308,7 +308,7 @@ class StampedVector3Layout:
         from rclpy.serialization import serialize_message
         m = msg_type()
         m.header.frame_id = frame_id
-        self.template = bytearray(serialize_message(m))
+        self.template = bytearray(exact_cdr(serialize_message(m), msg_type))
         self._xyz = len(self.template) - 24
 
     def encode(self, sec: int, nanosec: int, x: float, y: float, z: float) -> bytes:
@@ -316,6 +316,29 @@ class StampedVector3Layout:
         _I_U.pack_into(buf, 4, sec, nanosec)
         _F64_3.pack_into(buf, self._xyz, x, y, z)
         return bytes(buf)
+
+
+def exact_cdr(data: bytes, msg_type) -> bytes:
+    """The serialized message cut to its CDR size: rclpy's serialize_message can return more
+    (4 alignment bytes after a message that ends in an empty sequence; 64 bytes of whatever the
+    buffer held after a JointTrajectoryControllerState), which a DDS writer never sends and
+    rosbags' reader refuses.  The shortest prefix rclpy still deserializes (a binary search)."""
+    from rclpy.serialization import deserialize_message
+
+    def ok(n):
+        try:
+            deserialize_message(data[:n], msg_type)
+            return True
+        except Exception:
+            return False
+    lo, hi = 4, len(data)                     # ok(hi); the answer is the smallest n with ok(n)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return data[:hi]
 
 
 class PatchTemplate:
@@ -344,8 +367,9 @@ class PatchTemplate:
             while len(marks_s) <= k:
                 marks_s.append((0x5A5A0000 + len(marks_s), 0xC3C30000 + len(marks_s)))
             return Time(sec=marks_s[k][0], nanosec=marks_s[k][1])
-        self.template = bytearray(serialize_message(build(floats, stamps)))
-        b = bytes(self.template)
+        msg = build(floats, stamps)
+        b = exact_cdr(serialize_message(msg), type(msg))
+        self.template = bytearray(b)
 
         def where(pattern, what):
             i = b.find(pattern)
@@ -489,7 +513,7 @@ class SampleBatchLayout:
         m = Float64MultiArray(data=[0.0] * (n * self.width))
         m.layout.dim = [MultiArrayDimension(label="samples", size=n, stride=n * self.width),
                         MultiArrayDimension(label=",".join(SAMPLE_FIELDS), size=self.width, stride=self.width)]
-        b = bytes(serialize_message(m))
+        b = exact_cdr(serialize_message(m), Float64MultiArray)
         self.head = b[:len(b) - 8 * n * self.width]
         self.row = struct.Struct(f"<{self.width}d")
         self.buffer = bytearray(8 * n * self.width)
