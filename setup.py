@@ -30,9 +30,9 @@ setup(
     entry_points={
         "console_scripts": [
             "delta-control = delta_control.tools.cli:main",
-            "mujoco_servo = delta_control.ros.entry:mujoco_servo",
-            "controller = delta_control.ros.entry:controller",
-            "bringup = delta_control.ros.entry:bringup",
+            "mujoco_servo = delta_control.ros.plumbing.entry:mujoco_servo",
+            "controller = delta_control.ros.plumbing.entry:controller",
+            "bringup = delta_control.ros.plumbing.entry:bringup",
             "trajectory_publisher = delta_control.tools.trajectory_publisher:main",
             "bag_recorder = delta_control.tools.bag_recorder:main",
         ],

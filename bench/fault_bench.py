@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from delta_control.tools.launch import config, ros_env, start_node
-from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import paper_line
 
 from .common import table
@@ -21,9 +21,9 @@ from .common import Client, f
 def rig(domain):
     tmp = Path(tempfile.mkdtemp(prefix="delta_fault_"))
     env = ros_env(domain)
-    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
+    servo = start_node("servo", "servo.node", tmp, env, [config("servo.yaml")],
                        {"diagnostics_rate": 20.0, "autostart": True})
-    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 20.0})
+    ctrl = start_node("controller", "controller.node", tmp, env, [config("controller.yaml")], {"diagnostics_rate": 20.0})
     c = Client(domain)
     c.bring_up()
     c.spin(0.5)
@@ -99,7 +99,7 @@ def _watch(c):
     from geometry_msgs.msg import PointStamped
     from sensor_msgs.msg import JointState
 
-    from delta_control.ros.common import LATCHED
+    from delta_control.ros.plumbing.qos import LATCHED
     w = {"v": [], "p": [], "drive": []}
     c.node.create_subscription(JointState, "/joint_states", lambda m: len(m.name) == 3 and w["v"].append(np.abs(m.velocity).max()), 1000)
     c.node.create_subscription(PointStamped, "/delta/servo/platform_position",

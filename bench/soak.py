@@ -15,7 +15,7 @@ import numpy as np
 
 from delta_control.tools.demo import DEFAULT_PACE, DEFAULT_THREAD_PRIORITIES
 from delta_control.tools.launch import Proc, config, ros_env, start_node
-from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import pick_and_place
 
 from .common import table
@@ -39,10 +39,10 @@ def main(argv) -> int:
     # the demo's settings = the shipped ones (watchdogs included); only diagnostics more often
     # as make demo: its pace and its thread priorities (DELTA_SOAK_PRIORITIES=0,0,0: normal scheduling)
     prio = [int(x) for x in os.environ.get("DELTA_SOAK_PRIORITIES", ",".join(map(str, DEFAULT_THREAD_PRIORITIES))).split(",")]
-    servo = start_node("servo", "mujoco_servo_node", tmp, env, [config("servo.yaml")],
+    servo = start_node("servo", "servo.node", tmp, env, [config("servo.yaml")],
                        {"diagnostics_rate": 1.0, "autostart": True, "pace_to_commands": int(os.environ.get("DELTA_SOAK_PACE", str(DEFAULT_PACE))),
                         "loop.thread_priority": prio[0]})
-    ctrl = start_node("controller", "controller_node", tmp, env, [config("controller.yaml")],
+    ctrl = start_node("controller", "controller.node", tmp, env, [config("controller.yaml")],
                       {"diagnostics_rate": 1.0, "loop.thread_priority": prio[1]})
     rec = Proc("recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(tmp / "bag"),
                             "--priority", str(prio[2])], env, tmp)

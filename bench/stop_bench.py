@@ -20,7 +20,7 @@ import numpy as np
 
 from delta_control.control.trajectory import paper_line
 from delta_control.model.params import DeltaParams
-from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg
 from delta_control.tools.launch import Proc, config, ros_env, start_node
 
 from .common import table
@@ -41,9 +41,9 @@ class Run:
         self.bag = self.tmp / "bag"
         self.rec = Proc("bag_recorder", [sys.executable, "-m", "delta_control.tools.bag_recorder", "-o", str(self.bag),
                                          "--topics", *TOPICS], env, self.tmp)
-        self.servo = start_node("servo", "mujoco_servo_node", self.tmp, env, [config("servo.yaml")],
+        self.servo = start_node("servo", "servo.node", self.tmp, env, [config("servo.yaml")],
                                 {"autostart": True, **(servo or {})})
-        self.ctrl = start_node("controller", "controller_node", self.tmp, env, [config("controller.yaml")], ctrl or {})
+        self.ctrl = start_node("controller", "controller.node", self.tmp, env, [config("controller.yaml")], ctrl or {})
         self.c = Client(domain)
         from geometry_msgs.msg import PointStamped
         self.goal = self.c.node.create_publisher(PointStamped, "/controller/goal", 10)

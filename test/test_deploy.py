@@ -51,11 +51,11 @@ def test_without_control_msgs_and_tf2_msgs_the_controller_runs_and_says_so_once(
     activate succeed; one warning names what is off and what to install."""
     from std_msgs.msg import String
     from rclpy.qos import DurabilityPolicy, QoSProfile
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
-    cmd = node_cmd("controller_node", [config("controller.yaml")], {"loop_mode": "lockstep", "autostart": True})
+    rig.start("servo", "servo.node", ["servo.yaml"], mode="lockstep", autostart=True)
+    cmd = node_cmd("controller.node", [config("controller.yaml")], {"loop_mode": "lockstep", "autostart": True})
     blocked = ("import sys, runpy; sys.modules.update(control_msgs=None, tf2_msgs=None); "
                "sys.argv = ['controller'] + sys.argv[1:]; "
-               "runpy.run_module('delta_control.ros.controller_node', run_name='__main__')")
+               "runpy.run_module('delta_control.ros.controller.node', run_name='__main__')")
     p = Proc("controller_bare", [sys.executable, "-c", blocked, *cmd[3:]], rig.env, rig.logs)
     rig.procs.append(p)
     rig.wait_status("HOLD", 60)
@@ -66,3 +66,36 @@ def test_without_control_msgs_and_tf2_msgs_the_controller_runs_and_says_so_once(
     assert len(warn) == 1, log[-3000:]
     assert "control_msgs" in warn[0] and "ros-jazzy-control-msgs" in warn[0] and "tf2_msgs" in warn[0], warn
     assert "Traceback" not in log
+
+
+def test_on_rcl_rmw_of_other_struct_layouts_the_nodes_fall_back_to_rclpys_calls_and_say_so_once(rig):
+    """ffi's struct layouts are rcl 9.2 / rmw 7.3's: on another version nothing is laid over
+    memory; the nodes run on rclpy's own calls (the servo and the controller in two processes,
+    lockstep: feedback, commands, drive services, enable), with one warning each."""
+    layouts = "import delta_control.ros.plumbing.ffi as f; f.LAYOUTS['rmw'] = '99.0'; "
+    procs = []
+    for name, module, files, over in (("servo", "servo.node", ["servo.yaml"], {"mode": "lockstep", "autostart": True}),
+                                      ("controller", "controller.node", ["controller.yaml"],
+                                       {"loop_mode": "lockstep", "autostart": True})):
+        cmd = node_cmd(module, [config(f) for f in files], over)
+        run = (f"import sys, runpy; {layouts}sys.argv = ['{name}'] + sys.argv[1:]; "
+               f"runpy.run_module('delta_control.ros.{module}', run_name='__main__')")
+        p = Proc(f"{name}_fallback", [sys.executable, "-c", run, *cmd[3:]], rig.env, rig.logs)
+        rig.procs.append(p)
+        procs.append(p)
+    rig.wait_status("HOLD", 60)
+    from geometry_msgs.msg import PointStamped
+    from delta_control.model.params import DeltaParams
+    goal = rig.publisher(PointStamped, "/controller/goal")
+    rig.wait(lambda: goal.get_subscription_count() > 0, 10, "the goal subscription")
+    g = PointStamped()
+    g.header.frame_id = "delta_base"
+    g.point.x, g.point.y, g.point.z = DeltaParams.default().home[0] + 0.01, 0.0, DeltaParams.default().home[2]
+    n0 = len(rig.status)
+    goal.publish(g)
+    rig.wait_status("HOLD: trajectory finished: goal reached", 60, n0)
+    for p in procs:
+        log = p.log()
+        warn = [line for line in log.splitlines() if "fast paths off" in line]
+        assert len(warn) == 1 and "rmw 7.3" in warn[0], log[-2000:]
+        assert "Traceback" not in log

@@ -18,7 +18,9 @@ def _module(f: Path) -> str:
 
 
 def _graph():
-    """module ('layer.name') -> the package modules it imports."""
+    """module ('layer.name' or 'layer.package.name') -> the package modules it imports."""
+    mods = {_module(f) for f in PKG.rglob("*.py") if f.name != "__init__.py"}
+    packages = {_module(f.parent / "x.py").rsplit(".", 1)[0] for f in PKG.rglob("__init__.py") if f.parent != PKG}
     g = {}
     for f in PKG.rglob("*.py"):
         if f.name == "__init__.py":
@@ -36,10 +38,13 @@ def _graph():
                     mod = node.module.split(".")[1:]
                 else:
                     continue
-                if len(mod) == 2:
-                    deps.add(".".join(mod))
-                else:                               # from . import a, b  /  from ..layer import a
-                    deps |= {".".join(mod + [a.name]) for a in node.names}
+                name = ".".join(mod)
+                if name in mods:
+                    deps.add(name)
+                elif name in packages or not mod:    # from . import a, b  /  from ..layer import a
+                    deps |= {f"{name}.{a.name}".lstrip(".") for a in node.names}
+                else:
+                    deps.add(name)                  # a module that does not exist: reported below
         g[me] = deps - {me}
     return g
 
@@ -65,7 +70,26 @@ def test_every_module_lives_in_a_layer():
     assert top == ["__init__.py"], top
     g = _graph()
     assert len(g) > 20 and all(m.split(".")[0] in LAYERS for m in g), sorted(g)
-    assert all(d in g for deps in g.values() for d in deps), "an import names a module that does not exist"
+    missing = sorted({d for deps in g.values() for d in deps if d not in g})
+    assert not missing, f"imports of modules that do not exist: {missing}"
+
+
+def test_the_ros_layer_shows_the_two_nodes_and_their_plumbing():
+    """ros/: the servo's room, the controller's room and the shared plumbing, each a package; the
+    servo's and the controller's parts do not import each other (they meet in plumbing's bus
+    and in bringup)."""
+    ros = PKG / "ros"
+    assert sorted(p.name for p in ros.iterdir() if p.is_dir() and (p / "__init__.py").exists()) == \
+        ["controller", "plumbing", "servo"]
+    assert sorted(f.name for f in ros.glob("*.py")) == ["__init__.py", "bringup.py"]
+    g = _graph()
+    cross = [(m, d) for m, deps in g.items() for d in deps
+             if {m.split(".")[1:2][0] if m.startswith("ros.") else "", d.split(".")[1:2][0] if d.startswith("ros.") else ""}
+             == {"servo", "controller"}]
+    assert not cross, cross
+    up = [(m, d) for m, deps in g.items() if m.startswith("ros.plumbing.") for d in deps
+          if d.startswith(("ros.servo.", "ros.controller."))]
+    assert not up, up
 
 
 def _layer_violations(g):
@@ -168,3 +192,41 @@ def test_the_class_and_api_checks_find_what_they_look_for():
                         "class N(LifecycleNode):\n    def s(self):\n        return self._state_machine\n")
     found = _private_uses(patched, {"_state_machine", "_service_change_state"}, set())
     assert len(found) == 3, found
+
+
+# ------------------------------------------------------------ the FFI in one module
+FFI_MODULE = "ros.plumbing.ffi"
+FENCED = ("ctypes", "_ctypes", "rclpy.impl", "rclpy._rclpy_pybind11", "cffi")
+
+
+def _ffi_uses(tree: ast.AST) -> list[str]:
+    """Imports of ctypes / rclpy.impl (any alias or form: import x as y, from x import y,
+    from rclpy import impl, __import__ / importlib.import_module with the name as a string)."""
+    bad = []
+
+    def fenced(name: str) -> bool:
+        return any(name == f or name.startswith(f + ".") for f in FENCED)
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Import):
+            bad += [a.name for a in n.names if fenced(a.name)]
+        elif isinstance(n, ast.ImportFrom) and n.level == 0 and n.module:
+            if fenced(n.module) or any(fenced(f"{n.module}.{a.name}") for a in n.names):
+                bad.append(f"from {n.module} import {', '.join(a.name for a in n.names)}")
+        elif isinstance(n, ast.Call) and ast.unparse(n.func) in ("__import__", "importlib.import_module", "import_module"):
+            if n.args and isinstance(n.args[0], ast.Constant) and isinstance(n.args[0].value, str) \
+                    and fenced(n.args[0].value):
+                bad.append(ast.unparse(n))
+    return bad
+
+
+def test_every_ctypes_and_rclpy_impl_use_is_in_the_ffi_module():
+    found = {_module(f): _ffi_uses(ast.parse(f.read_text())) for f in PKG.rglob("*.py")}
+    assert found.pop(FFI_MODULE), "the ffi module itself uses them"
+    assert not {m: b for m, b in found.items() if b}, {m: b for m, b in found.items() if b}
+
+
+def test_the_ffi_check_finds_every_form():
+    src = ("import ctypes as c\nfrom ctypes import CDLL\nfrom rclpy import impl\n"
+           "import rclpy.impl.implementation_singleton as s\nimportlib.import_module('ctypes')\n"
+           "__import__('rclpy.impl')\nimport rclpy\nfrom rclpy.node import Node\n")
+    assert len(_ffi_uses(ast.parse(src))) == 6, _ffi_uses(ast.parse(src))

@@ -11,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.tools.launch import config, node_cmd, ros_env
-from delta_control.ros.msgs import cartesian_trajectory_msg
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg
 from delta_control.control.trajectory import paper_line
 
 
@@ -24,8 +24,8 @@ def bring_up(rig, mode="lockstep", link="topics", **ctrl):
     if link == "in_process":
         rig.start_bringup(servo=dict(mode=mode, autostart=True), controller=dict(loop_mode=mode, **ctrl))
     else:
-        rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode=mode, autostart=True)
-        rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+        rig.start("servo", "servo.node", ["servo.yaml"], mode=mode, autostart=True)
+        rig.start("controller", "controller.node", ["controller.yaml"], loop_mode=mode, **ctrl)
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
@@ -129,7 +129,7 @@ def test_bad_trajectories_over_the_topic_are_rejected_and_the_robot_holds(rig, l
 
 
 def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0, autostart=True)
+    rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0, autostart=True)
     pub = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the servo")
     rig.spin(0.5)
@@ -157,7 +157,7 @@ def test_servo_killed_mid_trajectory_controller_faults_then_activates_without_ju
     s = rig.wait_status("FAULT", 10, n0)
     assert "stale feedback" in s and "commands stopped" in s
     # the servo comes back (a new process: drives disabled, robot at home); reset re-seeds from it
-    rig.start("servo2", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
+    rig.start("servo2", "servo.node", ["servo.yaml"], mode="lockstep", autostart=True)
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
     rig.spin(1.5)
     n1 = len(rig.status)
@@ -184,7 +184,7 @@ def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(
     assert "command timeout" in d["fault_reason"] and d["brake_engaged"] == "True"
     # a restarted controller: configuring it leaves the drives faulted and braked; only the
     # explicit activate resets them, and says so
-    rig.start("controller2", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    rig.start("controller2", "controller.node", ["controller.yaml"], loop_mode="realtime")
     assert rig.transition("controller", "configure")
     rig.spin(2.0)
     assert rig.diag["delta_control: servo drives"]["state"] == "fault"
@@ -194,14 +194,14 @@ def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(
 
 
 @pytest.mark.parametrize("module,override,key", [
-    ("mujoco_servo_node", "robot.l1:=-0.171", "robot.l1"),
-    ("controller_node", "update_rate:=5000", None),
-    ("controller_node", "dynamics_rate:=3000", "dynamics_rate"),
-    ("controller_node", "gains.joint_1.p:=-5.0", "gains.joint_1"),
-    ("mujoco_servo_node", "drive.fault_action:=explode", "drive.fault_action"),
+    ("servo.node", "robot.l1:=-0.171", "robot.l1"),
+    ("controller.node", "update_rate:=5000", None),
+    ("controller.node", "dynamics_rate:=3000", "dynamics_rate"),
+    ("controller.node", "gains.joint_1.p:=-5.0", "gains.joint_1"),
+    ("servo.node", "drive.fault_action:=explode", "drive.fault_action"),
 ])
 def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
-    node = {"mujoco_servo_node": "mujoco_servo", "controller_node": "controller"}[module]
+    node = {"servo.node": "mujoco_servo", "controller.node": "controller"}[module]
     files = ["servo.yaml"] if node == "mujoco_servo" else ["controller.yaml"]
     cmd = node_cmd(module, [config(f) for f in files]) + ["-p", f"{node}:{override}"]
     if key is None:             # a valid override: the node starts; stop it
@@ -218,7 +218,7 @@ def test_invalid_parameters_exit_at_start_naming_the_key(module, override, key):
     assert "invalid parameters" in r.stderr and key in r.stderr, r.stderr
 
 
-@pytest.mark.parametrize("module,node,files,key", [("mujoco_servo_node", "mujoco_servo", ["servo.yaml"], "mode"),
+@pytest.mark.parametrize("module,node,files,key", [("servo.node", "mujoco_servo", ["servo.yaml"], "mode"),
                                                    ("bringup", "controller", ["servo.yaml", "controller.yaml"],
                                                     "loop_mode")])
 def test_a_plain_override_the_parameter_file_would_shadow_exits_2_naming_the_prefixed_form(module, node, files, key):
@@ -259,7 +259,7 @@ def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
 
 def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
     from trajectory_msgs.msg import JointTrajectory
-    from delta_control.ros.msgs import joint_trajectory_msg
+    from delta_control.ros.plumbing.msgs import joint_trajectory_msg
     bring_up(rig, mode="lockstep")
     pub = rig.publisher(JointTrajectory, "/controller/joint_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 10, "joint trajectory subscriber")
@@ -273,14 +273,14 @@ def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
 
 
 def test_start_order_controller_first_servo_later(rig):
-    ctrl = rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="realtime")
+    ctrl = rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="realtime")
     assert rig.transition("controller", "configure")
     rig.spin(3.0)
     assert not rig.transition("controller", "activate")                # nothing to hold yet: refused ...
     s = rig.wait_status("IDLE: activate refused", 10)
     assert "no joint feedback" in s, s                                  # ... saying why
     assert rig.lifecycle_state("controller") == "inactive"
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="realtime", autostart=True)
+    rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", autostart=True)
     rig.spin(2.0)
     assert rig.transition("controller", "activate"), rig.status[-3:]
     rig.wait_status("HOLD", 10)
@@ -454,8 +454,8 @@ def test_the_lifecycle_round_trip_and_shutdown(rig, link):
 @pytest.mark.parametrize("state", ["unconfigured", "inactive", "active"])
 def test_ctrl_c_in_every_lifecycle_state_stops_cleanly(rig, state):
     import signal as sig
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
-    ctrl = rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    rig.start("servo", "servo.node", ["servo.yaml"], mode="lockstep", autostart=True)
+    ctrl = rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="lockstep")
     rig.lifecycle_state("controller")                                 # up and answering
     if state != "unconfigured":
         assert rig.transition("controller", "configure")

@@ -6,8 +6,8 @@ import rclpy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from delta_control.ros.outbox import Outbox
-from delta_control.ros.wire import RawPublish
+from delta_control.ros.plumbing.outbox import Outbox
+from delta_control.ros.plumbing.ffi import RawPublish
 
 
 class FakePublisher:

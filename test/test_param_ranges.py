@@ -6,7 +6,7 @@ from delta_control.control.controller_params import CONTROLLER_PARAMS
 from delta_control.shared.param_table import expand
 from delta_control.model.params import DeltaParams, ParameterError
 from delta_control.control.controller_settings import settings_from
-from delta_control.ros.mujoco_servo_node import servo_settings_from
+from delta_control.ros.servo.node import servo_settings_from
 from delta_control.sim.servo_params import SERVO_PARAMS
 
 P = DeltaParams.default()

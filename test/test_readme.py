@@ -137,7 +137,7 @@ def _translate(cmd: str, bag: Path) -> list[str]:
     argv = [a.replace("install/delta_control/share/delta_control/config", cfg) for a in shlex.split(cmd)]
     if argv[:3] == ["ros2", "run", "delta_control"]:
         exe, rest = argv[3], argv[4:]
-        module = {"mujoco_servo": "delta_control.ros.mujoco_servo_node", "controller": "delta_control.ros.controller_node",
+        module = {"mujoco_servo": "delta_control.ros.servo.node", "controller": "delta_control.ros.controller.node",
                   "bringup": "delta_control.ros.bringup",
                   "trajectory_publisher": "delta_control.tools.trajectory_publisher"}[exe]
         lock = {"mujoco_servo": ["-p", "mujoco_servo:mode:=lockstep"],

@@ -16,8 +16,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from delta_control.ros.msgs import cartesian_trajectory_msg
-from delta_control.ros.common import LATCHED
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg
+from delta_control.ros.plumbing.qos import LATCHED
 from delta_control.control.trajectory import paper_line, pick_and_place
 
 SERVO_DIAG = "delta_control: servo drives"
@@ -31,8 +31,8 @@ def bring_up(rig, mode="lockstep", servo=None, link="topics", **ctrl):
     if link == "in_process":
         rig.start_bringup(servo=servo, controller=dict(loop_mode=mode, **ctrl))
     else:
-        rig.start("servo", "mujoco_servo_node", ["servo.yaml"], **servo)
-        rig.start("controller", "controller_node", ["controller.yaml"], loop_mode=mode, **ctrl)
+        rig.start("servo", "servo.node", ["servo.yaml"], **servo)
+        rig.start("controller", "controller.node", ["controller.yaml"], loop_mode=mode, **ctrl)
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
@@ -134,7 +134,7 @@ def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_
 def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):
     """A feedback source without a drive state (a restarted controller before the latched state
     has arrived, or a foreign feedback publisher): enabling is refused, the drives never asked."""
-    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="lockstep")
     assert rig.transition("controller", "configure")
     fb = rig.publisher(JointState, "/delta/servo/joint_feedback")
 
@@ -208,8 +208,8 @@ def test_a_stray_publisher_does_not_feed_the_watchdog_of_a_dead_controller(rig):
 def _fake_servo(rig):
     """A stray node's feedback publisher and a drive state naming it as the servo's feedback."""
     from diagnostic_msgs.msg import KeyValue
-    from delta_control.ros.common import HOT_PUB, LATCHED_PUB
-    from delta_control.ros.wire import publisher_gid
+    from delta_control.ros.plumbing.qos import HOT_PUB, LATCHED_PUB
+    from delta_control.ros.plumbing.ffi import publisher_gid
     fb = rig.node.create_publisher(JointState, "/delta/servo/joint_feedback", HOT_PUB)
     ds = rig.node.create_publisher(DiagnosticStatus, "/delta/servo/drive_state", LATCHED_PUB)
     lie = DiagnosticStatus(values=[KeyValue(key=k, value=v) for k, v in (
@@ -245,8 +245,8 @@ def test_a_stray_servo_cannot_take_the_loop_over(rig):
 
 
 def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
-    rig.start("servo", "mujoco_servo_node", ["servo.yaml"], mode="lockstep", autostart=True)
-    rig.start("controller", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    rig.start("servo", "servo.node", ["servo.yaml"], mode="lockstep", autostart=True)
+    rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="lockstep")
     assert rig.transition("controller", "configure")
     fb, _ds, _lie = _fake_servo(rig)
     rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
@@ -314,7 +314,7 @@ def test_a_start_stamped_in_the_future_is_announced_not_silent(rig):
 
 def test_a_second_controller_refuses_to_start(rig):
     bring_up(rig)
-    second = rig.start("controller_b", "controller_node", ["controller.yaml"], loop_mode="lockstep")
+    second = rig.start("controller_b", "controller.node", ["controller.yaml"], loop_mode="lockstep")
     rig.wait(lambda: not second.alive(), 20, "the second controller to exit")
     assert second.p.returncode == 1
     assert "another node named /controller" in second.log()
@@ -382,18 +382,18 @@ def _run_node(module, *args):
 def test_a_parameter_typo_exits_2_naming_the_closest_key(tmp_path):
     f = tmp_path / "typo.yaml"
     f.write_text("/**:\n  ros__parameters:\n    robot:\n      paylaod: 1.0\n")
-    r = _run_node("controller_node", "--params-file", str(f))
+    r = _run_node("controller.node", "--params-file", str(f))
     assert r.returncode == 2, r.stderr
     assert "robot.paylaod" in r.stderr and "robot.payload" in r.stderr and "Traceback" not in r.stderr + r.stdout
     f.write_text("controller:\n  ros__parameters:\n    gains:\n      joint_1: {pp: 1.0}\n")
-    r = _run_node("controller_node", "--params-file", str(f))
+    r = _run_node("controller.node", "--params-file", str(f))
     assert r.returncode == 2 and "gains.joint_1.pp" in r.stderr and "gains.joint_1.p" in r.stderr, r.stderr
 
 
 def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("controller: [unclosed\n")
-    for module in ("controller_node", "mujoco_servo_node"):
+    for module in ("controller.node", "servo.node"):
         for path in ("/nonexistent.yaml", str(bad)):
             r = _run_node(module, "--params-file", path)
             assert r.returncode == 2, (module, path, r.stderr)

@@ -6,8 +6,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from delta_control.ros.msgs import cartesian_trajectory_msg, joint_trajectory_msg
-from delta_control.ros.wire import (F64_PADDING, JointStateLayout, StampedVector3Layout, decode_float64_array,
+from delta_control.ros.plumbing.msgs import cartesian_trajectory_msg, joint_trajectory_msg
+from delta_control.ros.plumbing.wire import (F64_PADDING, JointStateLayout, StampedVector3Layout, decode_float64_array,
                                 encode_float64_array, trajectory_point_count)
 
 NAMES = ("joint_1", "joint_2", "joint_3")

@@ -22,7 +22,7 @@ def pump(rig, seconds, n_per_topic_rate=5000):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from delta_control.ros.common import HOT_PUB
+    from delta_control.ros.plumbing.qos import HOT_PUB
     from delta_control.control.rt_loop import DeadlineLoop
     p1 = rig.node.create_publisher(JointState, "/delta/servo/joint_feedback", HOT_PUB)
     p2 = rig.node.create_publisher(Float64MultiArray, "/delta/servo/effort_command", HOT_PUB)
@@ -139,7 +139,7 @@ def test_trajectory_publisher_options_go_before_or_after_the_kind():
     assert "74 points" in after.stdout and after.stdout == before.stdout == both.stdout, after.stdout
 
 
-@pytest.mark.parametrize("module,node", [("controller_node", "controller"), ("mujoco_servo_node", "mujoco_servo")])
+@pytest.mark.parametrize("module,node", [("controller.node", "controller"), ("servo.node", "mujoco_servo")])
 def test_node_help_prints_usage_and_exits_0_and_stray_arguments_exit_2(module, node):
     """`controller --help` used to start the node."""
     h = subprocess.run([PY, "-m", f"delta_control.ros.{module}", "--help"], capture_output=True, text=True, timeout=60)
@@ -200,7 +200,7 @@ def test_demo_end_to_end_in_lockstep(tmp_path):
 
 def test_markers_draw_the_closed_chain_from_fk():
     from visualization_msgs.msg import Marker
-    from delta_control.ros.markers import robot_markers
+    from delta_control.ros.controller.markers import robot_markers
     from delta_control.model.robot import DeltaRobot
     R = DeltaRobot()
     p = np.array([0.05, -0.03, 0.35])
@@ -266,8 +266,8 @@ def test_help_on_every_executable_prints_usage_and_starts_nothing(argv):
 
 @pytest.mark.parametrize("argv", [["delta_control.tools.cli", "validate"], ["delta_control.tools.cli", "mjcf"],
                                   ["delta_control.tools.trajectory_publisher", "line", "--dry-run"],
-                                  ["delta_control.ros.controller_node", "--ros-args"],
-                                  ["delta_control.ros.mujoco_servo_node", "--ros-args"]])
+                                  ["delta_control.ros.controller.node", "--ros-args"],
+                                  ["delta_control.ros.servo.node", "--ros-args"]])
 @pytest.mark.parametrize("bad", ["missing", "malformed"])
 def test_a_missing_or_malformed_parameter_file_is_one_line_and_exit_2(argv, bad, tmp_path):
     path = tmp_path / "robot.yaml"

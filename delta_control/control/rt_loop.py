@@ -10,7 +10,6 @@ the same rate as an empty loop, where a plain rclpy timer reaches ~3.5-3.8 kHz o
 """
 from __future__ import annotations
 
-import ctypes
 import gc
 import os
 import sys
@@ -21,15 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 _now = time.perf_counter_ns
-
-
-def set_timer_slack_ns(ns: int = 1) -> bool:
-    """Linux prctl(PR_SET_TIMERSLACK): sleeps wake closer to their deadline (default slack 50 us)."""
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        return libc.prctl(29, ctypes.c_ulong(ns), 0, 0, 0) == 0
-    except OSError:
-        return False
 
 
 class LoopStats:
@@ -127,12 +117,13 @@ def is_fifo() -> bool:
     return os.sched_getscheduler(0) == os.SCHED_FIFO
 
 
-def apply_thread_options(o: LoopOptions) -> list[str]:
-    """Everything LoopOptions sets, for the calling thread: timer slack, interpreter options,
+def apply_thread_options(o: LoopOptions, set_timer_slack=None) -> list[str]:
+    """Everything LoopOptions sets, for the calling thread: timer slack (through
+    ``set_timer_slack(ns) -> bool``, the ROS layer's ffi: Linux prctl), interpreter options,
     CPU affinity and SCHED_FIFO priority (as ros2_control's ``thread_priority``).  Returns notes
     for what could not be set (e.g. no permission for SCHED_FIFO: it runs at normal priority)."""
     notes = []
-    if o.timer_slack_ns and not set_timer_slack_ns(o.timer_slack_ns):
+    if o.timer_slack_ns and set_timer_slack is not None and not set_timer_slack(o.timer_slack_ns):
         notes.append("timer slack not set")
     apply_interpreter_options(o)
     if o.cpu >= 0:
@@ -181,8 +172,10 @@ def raise_receive_threads(priority: int) -> tuple[int, list[str]]:
 class DeadlineLoop:
     """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``."""
 
-    def __init__(self, period_s: float, work, options: LoopOptions = LoopOptions(), name: str = "rt-loop"):
+    def __init__(self, period_s: float, work, options: LoopOptions = LoopOptions(), name: str = "rt-loop",
+                 set_timer_slack=None):
         self.period_ns = int(round(period_s * 1e9))
+        self._set_timer_slack = set_timer_slack
         self.work = work
         self.opt = options
         self.name = name
@@ -193,7 +186,7 @@ class DeadlineLoop:
         self.error: BaseException | None = None
 
     def _setup_thread(self) -> None:
-        self.notes += apply_thread_options(self.opt)
+        self.notes += apply_thread_options(self.opt, self._set_timer_slack)
 
     def run(self) -> None:
         """The loop body (call in the thread that should own it)."""

@@ -7,7 +7,7 @@
 The two nodes are the same lifecycle nodes as ``mujoco_servo`` and ``controller`` (the same
 parameters, services, topics and diagnostics; parameters are given per node, ``-p NODE:KEY:=VALUE``).
 With the controller's ``servo_link`` ``auto`` or ``in_process`` the servo's 5 kHz loop
-runs the controller's update every period - read -> update -> write -> step (ros/in_process.py)
+runs the controller's update every period - read -> update -> write -> step (ros/servo/composed.py)
 - and the 5 kHz samples leave in 1 kHz batches on /delta/servo/samples, published off the loop
 thread.  ``-p controller:servo_link:=topics`` keeps both nodes in this process on the DDS path.
 Each node follows its own lifecycle and ``autostart`` (``ros2 lifecycle set /mujoco_servo
@@ -74,8 +74,9 @@ class Composed:
 
 def make_node(overrides=None):
     """overrides: node name -> rclpy Parameters (the command line's -p NODE:key:=value)."""
-    from . import controller_node, mujoco_servo_node
-    from .in_process import InProcessBus
+    from .controller import node as controller_node
+    from .servo import node as mujoco_servo_node
+    from .plumbing.bus import InProcessBus
     bus = InProcessBus()
     servo = mujoco_servo_node.make_node(bus, overrides)
     try:
@@ -87,7 +88,7 @@ def make_node(overrides=None):
 
 
 def main(argv=None) -> int:
-    from .common import spin_node
+    from .plumbing.spin import spin_node
     return spin_node("bringup", make_node, argv)
 
 

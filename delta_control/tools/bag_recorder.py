@@ -22,7 +22,6 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import queue
@@ -68,7 +67,7 @@ def _known_qos() -> dict:
     offer: the latched topics replay latched)."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from ..ros import common as ros
+    from ..ros.plumbing import qos as ros
     latched = ("controller/status", "controller/state", "delta/servo/drive_state")
     hot = ("delta/servo/joint_feedback", "delta/servo/effort_command")
     out = {t: ros.LATCHED_PUB for t in latched}
@@ -217,7 +216,7 @@ class Recorder:
             # their bytes itself (no callback, no queue per message)
             self.subs.append(self.node.create_subscription(_import_msg(typename), topic, lambda _m: None, qos,
                                                            raw=True))
-        from ..ros.wire import SenderTake
+        from ..ros.plumbing.ffi import SenderTake
         keep = self.filter.keep if self.filter is not None else None
         self._takers = tuple((self.conns[t], t, SenderTake(sub, 4096), keep if t in SHARED else None)
                              for t, sub in zip(self.topics, self.subs))
@@ -246,19 +245,10 @@ class Recorder:
         if not subs:
             time.sleep(timeout_s)
             return
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         if self._ws is None or self._ws_n != len(subs):
-            self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.node.context.handle)
-            self._ws_n = len(subs)
-        ws = self._ws
-        with contextlib.ExitStack() as stack:
-            for sub in subs:
-                stack.enter_context(sub.handle)
-            stack.enter_context(self.node.context.handle)
-            ws.clear_entities()
-            for sub in subs:
-                ws.add_subscription(sub.handle)
-            ws.wait(int(timeout_s * 1e9))
+            from ..ros.plumbing.ffi import Waiter
+            self._ws, self._ws_n = Waiter(self.node, subs), len(subs)
+        self._ws.wait(timeout_s)
 
     def _write_loop(self):
         try:
@@ -469,7 +459,7 @@ def main(argv=None) -> int:
     # this node's namespace
     wanted = args.topics or [t for t, ty in DEFAULT_TOPICS.items() if _importable(ty)]
     topics = {node.resolve_topic_name(t): DEFAULT_TOPICS.get(t) or DEFAULT_TOPICS.get(t.lstrip("/")) for t in wanted}
-    from ..ros.names import namespace_prefix
+    from ..ros.plumbing.names import namespace_prefix
     shared = SharedTopicFilter(namespace_prefix(node), args.frame_prefix)
     try:
         unknown = [t for t, ty in topics.items() if ty is None]

@@ -50,7 +50,7 @@ class Client:
         self.rclpy = rclpy
         self.node = rclpy.create_node("delta_demo")
         from diagnostic_msgs.msg import DiagnosticStatus
-        from ..ros.msgs import controller_state
+        from ..ros.plumbing.msgs import controller_state
         self.states: list[dict] = []          # the controller's ~/state, structured
         self.diag: dict = {}
         self.node.create_subscription(DiagnosticStatus, "controller/state",
@@ -86,7 +86,7 @@ class Client:
     def bring_up(self, settle: float) -> str:
         """The controller through its lifecycle: configure, `settle` s for the recorder to match
         the publishers configure created, then activate (drives on, HOLD)."""
-        from ..ros.lifecycle import request_transition
+        from ..ros.plumbing.lifecycle import request_transition
         ok, st = request_transition(self.node, "/controller", "configure")
         if not ok:
             raise RuntimeError(f"controller configure failed (lifecycle state {st}); see its log")
@@ -140,7 +140,7 @@ class Client:
     def trajectory(self, traj, rate: float = 1000.0, max_points: int = CONTROLLER_DEFAULTS["max_points"]) -> None:
         """Sampled at `rate`, or sparser where that would exceed the controller's max_points
         (the controller interpolates between points)."""
-        from ..ros.msgs import cartesian_trajectory_msg
+        from ..ros.plumbing.msgs import cartesian_trajectory_msg
         rate = min(rate, (max_points - 1) / max(traj.duration, 1e-9))
         t, p, v, a = traj.sample_uniform(rate)
         self.traj_pub.publish(cartesian_trajectory_msg(t, p, v, a))
@@ -268,8 +268,8 @@ def main(argv=None) -> int:
         if composed:
             procs.append(Proc("bringup", bringup_cmd(overrides_s, overrides_c), env, logs))
         else:
-            procs.append(start_node("mujoco_servo", "mujoco_servo_node", logs, env, [config("servo.yaml")], overrides_s))
-            procs.append(start_node("controller", "controller_node", logs, env, [config("controller.yaml")],
+            procs.append(start_node("mujoco_servo", "servo.node", logs, env, [config("servo.yaml")], overrides_s))
+            procs.append(start_node("controller", "controller.node", logs, env, [config("controller.yaml")],
                                     overrides_c))
         client = Client()
         say("waiting for the nodes ...")

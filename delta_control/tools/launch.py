@@ -21,7 +21,7 @@ def ros_env(domain_id: int | None = None) -> dict:
     return env
 
 
-NODE_NAMES = {"mujoco_servo_node": "mujoco_servo", "controller_node": "controller"}
+NODE_NAMES = {"servo.node": "mujoco_servo", "controller.node": "controller"}
 
 
 def _overrides(node: str, overrides: dict) -> list[str]:

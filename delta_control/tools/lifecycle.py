@@ -18,7 +18,7 @@ import argparse
 import sys
 import time
 
-from ..ros.lifecycle import TRANSITIONS
+from ..ros.plumbing.lifecycle import TRANSITIONS
 
 
 def main(argv=None) -> int:
@@ -35,8 +35,8 @@ def main(argv=None) -> int:
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    from ..ros.lifecycle import lifecycle_state, request_transition
-    from ..ros.msgs import controller_state
+    from ..ros.plumbing.lifecycle import lifecycle_state, request_transition
+    from ..ros.plumbing.msgs import controller_state
     rclpy.init()
     node = rclpy.create_node("delta_control_lifecycle")
     try:

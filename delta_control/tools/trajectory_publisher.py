@@ -269,7 +269,7 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
 
-    from ..ros.msgs import cartesian_trajectory_msg, joint_trajectory_msg
+    from ..ros.plumbing.msgs import cartesian_trajectory_msg, joint_trajectory_msg
     rclpy.init(args=["trajectory_publisher", *ros_args])
     node = rclpy.create_node("trajectory_publisher")
     try:
@@ -287,7 +287,7 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
             pub = node.create_publisher(MultiDOFJointTrajectory, topic, 10)
             msg = cartesian_trajectory_msg(t, p, v, a)
         from diagnostic_msgs.msg import DiagnosticStatus
-        from ..ros.msgs import controller_state
+        from ..ros.plumbing.msgs import controller_state
         status = []
         state_sub = node.create_subscription(DiagnosticStatus, "controller/state",
                                              lambda m: status.append(controller_state(m)),

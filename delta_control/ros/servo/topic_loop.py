@@ -10,8 +10,8 @@ from __future__ import annotations
 import collections
 import time
 
-from ..shared.states import DriveState
-from .servo_ownership import CMD_TOPIC
+from ...shared.states import DriveState
+from .ownership import CMD_TOPIC
 
 
 class ServoTopicLoop:
@@ -19,12 +19,12 @@ class ServoTopicLoop:
         """w: the servo worker (sim, cfg, ownership, publishers, counters)."""
         from std_msgs.msg import Float64MultiArray
 
-        from . import common as ros
-        from .wire import BlockingTake, SenderTake
+        from ..plumbing import qos
+        from ..plumbing.ffi import BlockingTake, SenderTake
         self.w = w
         lock = w.cfg.mode == "lockstep"
         self.cmd_sub = SenderTake(w.rt_node.create_subscription(
-            Float64MultiArray, CMD_TOPIC, lambda _m: None, ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME,
+            Float64MultiArray, CMD_TOPIC, lambda _m: None, qos.HOT_SUB_LOCKSTEP if lock else qos.HOT_SUB_REALTIME,
             raw=True))
         self._cmd_wait = BlockingTake(w.rt_node, self.cmd_sub.subscription)   # its wait (the latch)
         # freshness: which feedback does each command answer (by its DDS source timestamp)?
@@ -79,7 +79,7 @@ class ServoTopicLoop:
             last = m
 
     def _apply(self, data) -> None:
-        from .wire import decode_float64_array
+        from ..plumbing.wire import decode_float64_array
         w = self.w
         try:
             values = decode_float64_array(data)

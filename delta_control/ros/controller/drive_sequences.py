@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import time
 
-from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, DriveState
-from .controller_loop import LoopTimeout
-from .controller_status import StatusEvent
+from ...shared.states import COMMANDING, FAULT, HOLD, IDLE, STARTING, TRACKING, DriveState
+from .loop import LoopTimeout
+from .status import StatusEvent
 
 
 class DriveSequences:

@@ -14,6 +14,7 @@ What it gives, and why rclpy's own API does not:
                   rcl_publish_serialized_message
   Waiter          block until subscriptions / services have work, the GIL released: rclpy.impl's
                   WaitSet, as rclpy's executors use it
+  set_timer_slack_ns   a real-time thread's sleeps wake on time: libc's prctl(PR_SET_TIMERSLACK)
 
 The struct layouts below are those of rcl 9.2, rmw 7.3 and rcutils 6.7 (ROS 2 Jazzy; rcl/subscription.h,
 rmw/types.h, RMW_GID_STORAGE_SIZE 16).  :func:`check` compares them with the installed versions
@@ -31,6 +32,7 @@ import time
 GID_SIZE = 16
 RCL_RET_OK = 0
 LAYOUTS = {"rcl": "9.2", "rmw": "7.3", "rcutils": "6.7"}     # major.minor the structs were written for
+PR_SET_TIMERSLACK = 29                                        # linux/prctl.h
 SYMBOLS = ("rcl_take_serialized_message", "rcl_publisher_get_rmw_handle", "rcl_take_request_with_info",
            "rcl_send_response", "rcl_publish_serialized_message", "rcutils_get_default_allocator",
            "rcutils_uint8_array_init", "rmw_get_gid_for_publisher")
@@ -341,6 +343,27 @@ class Waiter:
             return bool(ws.get_ready_entities("subscription") or ws.get_ready_entities("service"))
 
 
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    """Linux prctl(PR_SET_TIMERSLACK) for the calling thread: its sleeps wake closer to their
+    deadline (default slack 50 us).  libc, no struct: independent of the rcl/rmw check."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def same_participant(gid_a: bytes, gid_b: bytes) -> bool:
     """Two DDS endpoint GUIDs of one participant (their 12-byte GUID prefix)."""
     return len(gid_a) >= 12 and gid_a[:12] == gid_b[:12]
+
+
+class BlockingTake:
+    """One subscription's Waiter and SenderTake together: wait (GIL released), then take."""
+
+    def __init__(self, node, subscription, capacity: int = 512):
+        self._waiter = Waiter(node, (subscription,))
+        self.take = SenderTake(subscription, capacity).take
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._waiter.wait(timeout_s)

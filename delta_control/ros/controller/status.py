@@ -8,7 +8,8 @@ import collections
 import threading
 from enum import StrEnum
 
-from ..shared.states import COMMANDING, FAULT, HOLD
+from ..plumbing import rclpy_tools
+from ...shared.states import COMMANDING, FAULT, HOLD
 
 
 MISMATCH_HOLD = 2.0       # s of HOLD with the integral above model_mismatch_warn before it is said
@@ -27,14 +28,14 @@ class StatusReporter:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from std_msgs.msg import String
 
-        from . import common as ros
-        from . import names
-        self.ros, self.loop, self.lifecycle = ros, loop, lifecycle
+        from ..plumbing import qos
+        from ..plumbing import names
+        self.loop, self.lifecycle = loop, lifecycle
         self.log = node.get_logger()
         self._String, self._DiagArray = String, DiagnosticArray
         # always published (also while inactive: a latched FAULT must stay visible)
-        self.status_pub = node.create_publisher(String, "~/status", ros.LATCHED_PUB)
-        self.state_pub = node.create_publisher(DiagnosticStatus, "~/state", ros.LATCHED_PUB)
+        self.status_pub = node.create_publisher(String, "~/status", qos.LATCHED_PUB)
+        self.state_pub = node.create_publisher(DiagnosticStatus, "~/state", qos.LATCHED_PUB)
         self.diag_pub = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.diag_name = names.diagnostic_name(node, "controller")
         self.hardware_id = node.get_fully_qualified_name()
@@ -48,8 +49,8 @@ class StatusReporter:
         self.mismatch = False
         self._over_since = None                    # monotonic time the integral went above the threshold
         self.superseded = 0
-        ros.steady_timer(node, loop.shell.diagnostics_period, self.publish_diagnostics)
-        ros.steady_timer(node, 0.05, self.publish_status)
+        rclpy_tools.steady_timer(node, loop.shell.diagnostics_period, self.publish_diagnostics)
+        rclpy_tools.steady_timer(node, 0.05, self.publish_status)
 
     # ------------------------------------------------------------ what the other parts say
     def note(self, line: str) -> None:
@@ -131,7 +132,7 @@ class StatusReporter:
         self.counts[event] += 1
         self.status_pub.publish(self._String(data=f"{state}: {reason}"))
         level = 2 if state == FAULT else (1 if event == StatusEvent.REJECTED else 0)
-        self.state_pub.publish(self.ros.diag_status(
+        self.state_pub.publish(rclpy_tools.diag_status(
             "delta_control: controller state", self.hardware_id, level, reason,
             {"state": state, "reason": reason, "event": event, "sim_time_s": f"{t:.6f}", "result": result or "",
              **{f"{e}_count": n for e, n in self.counts.items()}}))
@@ -154,6 +155,6 @@ class StatusReporter:
         vals.update(loop.statistics())
         arr = self._DiagArray()
         arr.header.stamp = loop.sim_time_msg()
-        arr.status = [self.ros.diag_status(self.diag_name, self.hardware_id, 2 if c.state == FAULT else 0,
+        arr.status = [rclpy_tools.diag_status(self.diag_name, self.hardware_id, 2 if c.state == FAULT else 0,
                                            f"{c.state}: {c.reason}", vals)]
         self.diag_pub.publish(arr)

@@ -8,8 +8,9 @@ import time
 
 import numpy as np
 
-from ..shared.states import DriveState
-from .servo_ownership import CMD_TOPIC
+from ..plumbing import rclpy_tools
+from ...shared.states import DriveState
+from .ownership import CMD_TOPIC
 
 DRIVE_STATE_REPEAT = 0.5        # s (wall) between two publications of an unchanged drive state
 
@@ -19,21 +20,21 @@ class ServoReporter:
         """w: the servo worker (its sim, counters, ownership and publishers)."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-        from . import common as ros
-        from . import names
-        from .wire import publisher_gid
-        self.w, self.ros = w, ros
+        from ..plumbing import qos
+        from ..plumbing import names
+        from ..plumbing.ffi import publisher_gid
+        self.w = w
         self._DiagArray = DiagnosticArray
-        self.drive_pub = w.rt_node.create_publisher(DiagnosticStatus, names.DRIVE_STATE, ros.LATCHED_PUB)
+        self.drive_pub = w.rt_node.create_publisher(DiagnosticStatus, names.DRIVE_STATE, qos.LATCHED_PUB)
         self.diag_pub = w.node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.diag_name = names.diagnostic_name(w.node, "servo drives")
         self.hardware_id = w.node.get_fully_qualified_name()
-        self.fb_gid_hex = publisher_gid(w.fb_pub).hex()      # the controller takes feedback from it only
+        self.fb_gid_hex = publisher_gid(w.fb_pub, w.rt_node).hex()      # the controller takes feedback from it only
         self._key = None                  # last published (state, reason, brake, quick stop, owner)
         self._pub_wall = 0.0
         self.closure_mm = 1e3 * w.sim.closure_error()       # the loop thread refreshes it
         self._closure_step = 0
-        ros.steady_timer(w.node, w.cfg.diagnostics_period, self.publish_diagnostics)
+        rclpy_tools.steady_timer(w.node, w.cfg.diagnostics_period, self.publish_diagnostics)
 
     def publish_drive_state(self) -> None:
         """(loop thread) The latched drive state, on every change and again every
@@ -77,7 +78,7 @@ class ServoReporter:
         w = self.w
         if not w.own.foreign_gids:
             return ""
-        names = {bytes(i.endpoint_gid): self.ros.fq_name(i) for i in w.node.get_publishers_info_by_topic(CMD_TOPIC)}
+        names = {bytes(i.endpoint_gid): rclpy_tools.fq_name(i) for i in w.node.get_publishers_info_by_topic(CMD_TOPIC)}
         return ", ".join(f"{names.get(g, 'gone, gid ' + g.hex())} ({n})" for g, n in dict(w.own.foreign_gids).items())
 
     def publish_diagnostics(self):
@@ -116,7 +117,7 @@ class ServoReporter:
         arr = self._DiagArray()
         ns = int(round(sim.t * 1e9))            # sim time: the one clock of every stamp in a bag
         arr.header.stamp.sec, arr.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        arr.status = [self.ros.diag_status(self.diag_name, self.hardware_id, level,
+        arr.status = [rclpy_tools.diag_status(self.diag_name, self.hardware_id, level,
                                            f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else ""),
                                            vals)]
         self.diag_pub.publish(arr)

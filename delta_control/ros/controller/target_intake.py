@@ -12,10 +12,10 @@ callbacks keep only the newest target, and the timer runs only while one waits.
 """
 from __future__ import annotations
 
-from ..control.admission import TrajectoryRejected
-from .controller_loop import LoopTimeout
-from .controller_status import StatusEvent
-from .msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
+from ...control.admission import TrajectoryRejected
+from .loop import LoopTimeout
+from .status import StatusEvent
+from ..plumbing.msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
 
 
 class TargetIntake:
@@ -23,7 +23,7 @@ class TargetIntake:
         from geometry_msgs.msg import PointStamped
         from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-        from . import common as ros
+        from ..plumbing import rclpy_tools
         self.loop, self.log = loop, node.get_logger()
         self._inbox = None
         # trajectories arrive as bytes: the point count is read first, and only a message within
@@ -37,7 +37,7 @@ class TargetIntake:
         node.create_subscription(PointStamped, "~/goal", lambda m: self._receive(self._on_goal, m), 100)
         # the timer runs only while a target waits (a timer that wakes the executor 200 times a
         # second cost its thread ~20 % of a core here, and the loop its GIL time)
-        self._timer = ros.steady_timer(node, 0.005, self._validate_newest)
+        self._timer = rclpy_tools.steady_timer(node, 0.005, self._validate_newest)
         self._timer.cancel()
 
     @property
@@ -57,7 +57,7 @@ class TargetIntake:
 
     def _receive_raw(self, handler, msg_type, what, data: bytes):
         """Bytes of a trajectory: count its points before anything is deserialised."""
-        from .wire import trajectory_point_count
+        from ..plumbing.wire import trajectory_point_count
         try:
             n = trajectory_point_count(data)
         except ValueError as e:

@@ -11,7 +11,7 @@ class ControllerState:
         from control_msgs.msg import JointTrajectoryControllerState
         from trajectory_msgs.msg import JointTrajectoryPoint
 
-        from .wire import PatchTemplate
+        from ..plumbing.wire import PatchTemplate
         self.loop = loop
         self.pub = node.create_lifecycle_publisher(JointTrajectoryControllerState, "~/controller_state", 10)
         names = list(loop.P.joint_names)

@@ -68,7 +68,7 @@ def _seconds(d) -> float:
 
 def cartesian_trajectory_arrays(msg):
     """MultiDOFJointTrajectory (one joint, the platform) -> (t s, p m, v m/s or None, a m/s^2 or None)."""
-    from ..control.admission import TrajectoryRejected
+    from ...control.admission import TrajectoryRejected
     pts = msg.points
     t = np.array([_seconds(pt.time_from_start) for pt in pts])
     if any(len(pt.transforms) != 1 for pt in pts):
@@ -89,7 +89,7 @@ def cartesian_trajectory_arrays(msg):
 def joint_trajectory_arrays(msg, joint_names):
     """JointTrajectory (joints in any order) -> (t s, q rad, qd rad/s or None, qdd rad/s^2 or None),
     columns in `joint_names` order."""
-    from ..control.admission import TrajectoryRejected
+    from ...control.admission import TrajectoryRejected
     names = list(msg.joint_names)
     if sorted(names) != sorted(joint_names):
         raise TrajectoryRejected(f"joint_names {names} must be {list(joint_names)} (any order)")

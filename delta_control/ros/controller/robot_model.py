@@ -16,7 +16,7 @@ A user who runs robot_state_publisher instead sets publish_tf false.
 """
 from __future__ import annotations
 
-from ..model import description
+from ...model import description
 
 
 class RobotModel:
@@ -26,9 +26,9 @@ class RobotModel:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
-        from . import common as ros
-        from . import names
-        from .wire import PatchTemplate
+        from ..plumbing import qos
+        from ..plumbing import names
+        from ..plumbing.wire import PatchTemplate
         self.loop = loop
         shell, P = loop.shell, loop.P
         tree = description.robot_tree(P, shell.base_frame, shell.platform_joint)
@@ -39,7 +39,7 @@ class RobotModel:
         self.desc_pub.publish(String(data=self.urdf))
         self.names = [*P.joint_names, *description.PASSIVE]
         n = len(self.names)
-        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
+        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, qos.STATE)
 
         def joint_state(f, st):
             # (effort too: a JointState ending in an empty array serializes with 4 bytes that

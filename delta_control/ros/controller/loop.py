@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from ..shared.states import COMMANDING, FAULT, HOLD, IDLE, STOPPING, TRACKING, DriveReport
-from .controller_status import StatusEvent
+from ...shared.states import COMMANDING, FAULT, HOLD, IDLE, STOPPING, TRACKING, DriveReport
+from .status import StatusEvent
 
 
 class LoopTimeout(RuntimeError):
@@ -34,10 +34,10 @@ class ControllerLoop:
         from geometry_msgs.msg import PointStamped, Vector3Stamped
         from sensor_msgs.msg import JointState
 
-        from ..control.core import ControllerCore
-        from . import common as ros
-        from . import names
-        from .wire import JointStateLayout, StampedVector3Layout
+        from ...control.core import ControllerCore
+        from ..plumbing import qos
+        from ..plumbing import names
+        from ..plumbing.wire import JointStateLayout, StampedVector3Layout
         cfg, self.shell, self.opts = settings
         self.robot, self.P = robot, robot.params
         self.core = ControllerCore(robot, cfg)
@@ -46,11 +46,11 @@ class ControllerLoop:
         self.link = None                   # TopicLink or InProcessLink (set by the node)
         self.drives = None                 # the drives' client (set by the node)
         # lifecycle publishers: the state topics go out while the node is active only
-        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, ros.STATE)
-        self.ref_pub = node.create_lifecycle_publisher(JointState, "~/reference", ros.STATE)
-        self.plat_pub = node.create_lifecycle_publisher(PointStamped, "~/platform", ros.STATE)
-        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, "~/platform_desired", ros.STATE)
-        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, "~/tracking_error", ros.STATE)
+        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, qos.STATE)
+        self.ref_pub = node.create_lifecycle_publisher(JointState, "~/reference", qos.STATE)
+        self.plat_pub = node.create_lifecycle_publisher(PointStamped, "~/platform", qos.STATE)
+        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, "~/platform_desired", qos.STATE)
+        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, "~/tracking_error", qos.STATE)
         self.frame_prefix = names.frame_prefix(node, self.shell.frame_prefix)      # e.g. 'robot1/'
         self.base_frame_id = self.frame_prefix + self.shell.base_frame
         self.active = False                # set while the lifecycle node is active (the outbox's bytes too)

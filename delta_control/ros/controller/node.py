@@ -29,20 +29,20 @@ from __future__ import annotations
 
 import sys
 
-from ..model.params import ParameterError
-from ..shared.states import TRACKING
+from ...model.params import ParameterError
+from ...shared.states import TRACKING
 
 
 def declare_controller(node):
     """Declare every parameter from the table (control/controller_params.py) and the robot's,
     and validate the whole (settings_from): a DeclaredParams, or ParameterError naming the key."""
-    from ..control.controller_params import CONTROLLER_PARAMS
-    from ..control.controller_settings import settings_from
-    from . import common as ros
-    P = ros.declare_robot(node)
-    v = ros.declare_table(node, CONTROLLER_PARAMS, P)
+    from ...control.controller_params import CONTROLLER_PARAMS
+    from ...control.controller_settings import settings_from
+    from ..plumbing import params
+    P = params.declare_robot(node)
+    v = params.declare_table(node, CONTROLLER_PARAMS, P)
     settings_from(P, v)
-    return ros.DeclaredParams(P, v, CONTROLLER_PARAMS)
+    return params.DeclaredParams(P, v, CONTROLLER_PARAMS)
 
 
 MISSING_OFF = {"control_msgs": "~/follow_joint_trajectory and ~/controller_state", "tf2_msgs": "/tf and /tf_static"}
@@ -65,10 +65,10 @@ class ControllerNode:
     def __init__(self, node, settings, lifecycle, bus=None):
         import rclpy
 
-        from ..control.controller_settings import settings_from
-        from ..model.robot import DeltaRobot
-        from .controller_loop import ControllerLoop
-        from .controller_status import StatusReporter
+        from ...control.controller_settings import settings_from
+        from ...model.robot import DeltaRobot
+        from .loop import ControllerLoop
+        from .status import StatusReporter
         from .drive_sequences import DriveSequences
         from .markers import MarkerPublisher
         from .target_intake import TargetIntake
@@ -85,7 +85,7 @@ class ControllerNode:
         out = self.bus.outbox.put if in_process else (lambda pub, data: pub.publish(data))
         self.loop = loop = ControllerLoop(node, DeltaRobot(settings.P), (cfg, shell, opts), out)
         self.status = loop.status = StatusReporter(node, loop, lifecycle)
-        from .common import side_node
+        from ..plumbing.rclpy_tools import side_node
         self.rt_node = side_node(node, "_controller_rt")
         base = node.get_fully_qualified_name()
         if in_process:
@@ -127,7 +127,7 @@ class ControllerNode:
         if self.bus is not None:
             from dataclasses import replace
 
-            from ..control.rt_loop import apply_interpreter_options
+            from ...control.rt_loop import apply_interpreter_options
             # the process's GIL hand-over and collector (the servo's loop thread runs this
             # controller's update; its own thread options are the servo's)
             apply_interpreter_options(replace(loop.opts, gc_mode="default"))
@@ -177,9 +177,9 @@ class ControllerNode:
         (settings_from), and the result is applied between two ticks (ControllerCore.reconfigure:
         gains bumpless, limits and constraints for the next target and the next check).
         `mode` and robot.payload change only while not TRACKING."""
-        from ..control.controller_settings import settings_from
-        from ..model.robot import DeltaRobot
-        from .controller_loop import LoopTimeout
+        from ...control.controller_settings import settings_from
+        from ...model.robot import DeltaRobot
+        from .loop import LoopTimeout
         loop = self.loop
         try:
             values, P = self.settings.proposed(params)      # robot.payload: the model's (the servo has its own)
@@ -214,7 +214,7 @@ class ControllerNode:
 def make_node(bus=None, overrides=None):
     """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode (`bus`: the servo
     in this process, see ros/in_process.py; servo_link in_process needs it)."""
-    from .lifecycle import ManagedNode
+    from ..plumbing.lifecycle import ManagedNode
 
     def declare(node):
         d = declare_controller(node)
@@ -228,7 +228,7 @@ def make_node(bus=None, overrides=None):
 
 
 def main(argv=None) -> int:
-    from .common import spin_node
+    from ..plumbing.spin import spin_node
     return spin_node("controller", make_node, argv)
 
 

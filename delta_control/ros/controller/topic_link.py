@@ -12,10 +12,11 @@ import math
 import threading
 import time
 
-from ..shared.states import COMMANDING, FAULT, DriveReport, DriveState
-from .wire import BlockingTake, encode_float64_array
+from ...shared.states import COMMANDING, FAULT, DriveReport, DriveState
+from ..plumbing.wire import encode_float64_array
+from ..plumbing.ffi import BlockingTake
 
-from .names import COMMAND as CMD_TOPIC, DRIVE_STATE as DRIVE_STATE_TOPIC, FEEDBACK as FEEDBACK_TOPIC
+from ..plumbing.names import COMMAND as CMD_TOPIC, DRIVE_STATE as DRIVE_STATE_TOPIC, FEEDBACK as FEEDBACK_TOPIC
 
 
 class TopicLink:
@@ -26,22 +27,27 @@ class TopicLink:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from . import common as ros
-        from .wire import JointStateLayout, SenderTake, publisher_gid
+        from ..plumbing import qos
+        from ..plumbing.wire import JointStateLayout
+        from ..plumbing import ffi
+        from ..plumbing.ffi import SenderTake, publisher_gid
+        # without the rcl/rmw fast paths no message carries its sender: nothing is checked by GID
+        # (ffi.fallback_notice says so once)
+        self.gids = ffi.available()
         self.loop, self.rt_node = loop, rt_node
         lock = loop.shell.loop_mode == "lockstep"
         # the hot path: feedback taken raw (with its sender) by a thread that blocks on it
         self.fb_raw_sub = rt_node.create_subscription(JointState, FEEDBACK_TOPIC, lambda _m: None,
-                                                      ros.HOT_SUB_LOCKSTEP if lock else ros.HOT_SUB_REALTIME, raw=True)
+                                                      qos.HOT_SUB_LOCKSTEP if lock else qos.HOT_SUB_REALTIME, raw=True)
         self.fb_layout = JointStateLayout(loop.P.joint_names)
         # the command publisher belongs to the node named /controller: the servo takes commands
         # from this publisher only (by its GID), found through that name in the ROS graph
-        self.cmd_pub = node.create_publisher(Float64MultiArray, CMD_TOPIC, ros.HOT_PUB)
-        self.cmd_gid = publisher_gid(self.cmd_pub)
+        self.cmd_pub = node.create_publisher(Float64MultiArray, CMD_TOPIC, qos.HOT_PUB)
+        self.cmd_gid = publisher_gid(self.cmd_pub, node)
         # the drives' latched state, taken raw with its sender's GID by the loop thread
         # (wire.SenderTake; rclpy's MessageInfo has no GID)
         self.drive_state_sub = SenderTake(rt_node.create_subscription(
-            DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, ros.LATCHED, raw=True))
+            DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, qos.LATCHED, raw=True))
         self._DiagnosticStatus = DiagnosticStatus
         self.bound: tuple[bytes, bytes] | None = None     # (feedback GID, drive-state GID)
         self.fb_sender = b""               # sender of the newest feedback (before binding)
@@ -82,10 +88,10 @@ class TopicLink:
             state = DriveState(vals.get("state", "unknown"))
         except ValueError:
             state = DriveState.UNKNOWN
-        report = DriveReport(state, vals.get("fault_reason", ""), vals.get("owner_gid", "") == self.cmd_gid.hex(),
-                             vals.get("brake_engaged", "True") == "True")
+        owned = vals.get("owner_gid", "") == self.cmd_gid.hex() if self.gids else bool(vals.get("owner_node"))
+        report = DriveReport(state, vals.get("fault_reason", ""), owned, vals.get("brake_engaged", "True") == "True")
         self.drive_values = vals
-        if self.bound is not None and vals.get("feedback_gid") != self.bound[0].hex():
+        if self.bound is not None and self.gids and vals.get("feedback_gid") != self.bound[0].hex():
             self.conflict(f"the drive state names another feedback publisher ({vals.get('feedback_gid')})")
             return
         if report != self.loop.drive_report:
@@ -111,7 +117,7 @@ class TopicLink:
         """(loop thread, after the drives confirmed) bind to the servo whose feedback and drive
         state arrived: '' or why not."""
         d = self.drive_values.get("feedback_gid", "")
-        if d != self.fb_sender.hex():
+        if self.gids and d != self.fb_sender.hex():
             return (f"the drive state names feedback publisher {d or '-'} but feedback comes from "
                     f"{self.fb_sender.hex() or '-'}")
         self.bound, self._conflict = (self.fb_sender, self.ds_sender), ""
@@ -125,7 +131,9 @@ class TopicLink:
         state from the same process, else why not: a stray publisher on either topic, and the
         controller does not choose between them.  (A crashed servo's endpoints can linger in the
         graph for its DDS lease: what counts is who publishes.)"""
-        from .wire import same_participant
+        from ..plumbing.ffi import same_participant
+        if not self.gids:
+            return ""                         # (no senders to compare: ffi's fallback)
         now = time.monotonic()
         live = [g for g, t in list(self.fb_seen.items()) if now - t < 0.5]
         t_end = now + 2.0                     # the drive state repeats every 0.5 s: wait for this servo's
@@ -213,10 +221,11 @@ class TopicLink:
                     answered is answered again."""
         from dataclasses import replace
 
-        from ..control.rt_loop import apply_thread_options
+        from ...control.rt_loop import apply_thread_options
         loop = self.loop
         lock = loop.shell.loop_mode == "lockstep"
-        for note in apply_thread_options(loop.opts if not lock else replace(loop.opts, sched_fifo=0)):
+        from ..plumbing.ffi import set_timer_slack_ns
+        for note in apply_thread_options(loop.opts if not lock else replace(loop.opts, sched_fifo=0), set_timer_slack_ns):
             loop.status.note(f"controller loop: {note}")
         limit = loop.shell.lockstep_feedback_timeout if lock else loop.cfg.feedback_timeout
         take = BlockingTake(self.rt_node, self.fb_raw_sub)

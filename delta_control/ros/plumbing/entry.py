@@ -36,8 +36,8 @@ def bringup() -> None:
 
 
 def controller() -> None:
-    sys.exit(_run("controller_node"))
+    sys.exit(_run("controller.node"))
 
 
 def mujoco_servo() -> None:
-    sys.exit(_run("mujoco_servo_node"))
+    sys.exit(_run("servo.node"))

@@ -69,7 +69,7 @@ class ManagedNode(LifecycleNodeMixin, Node):
             self.destroy_node()
             raise
         self.add_on_set_parameters_callback(self._on_params)
-        from .common import steady_timer
+        from .rclpy_tools import steady_timer
         self._post_timer = steady_timer(self, 0.001, self._run_posted, callback_group=self.lifecycle_group)
         self._post_timer.cancel()
         import time

@@ -44,7 +44,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from ..model.params import ParameterError
+from ...model.params import ParameterError
 
 
 @dataclass(frozen=True)
@@ -71,18 +71,20 @@ class ServoSettings:
 def declare_servo(node):
     """Declare every parameter from the table (sim/servo_params.py) and the robot's, and
     validate the whole (servo_settings_from): a DeclaredParams, or ParameterError naming the key."""
-    from ..sim.servo_params import SERVO_PARAMS
-    from . import common as ros
-    P = ros.declare_robot(node)
-    v = ros.declare_table(node, SERVO_PARAMS, P)
+    from ...sim.servo_params import SERVO_PARAMS
+    from ..plumbing import params
+    from ..plumbing import qos
+    from ..plumbing import rclpy_tools
+    P = params.declare_robot(node)
+    v = params.declare_table(node, SERVO_PARAMS, P)
     servo_settings_from(P, v)
-    return ros.DeclaredParams(P, v, SERVO_PARAMS)
+    return params.DeclaredParams(P, v, SERVO_PARAMS)
 
 
 def servo_settings_from(P, v: dict):
     """(DriveConfig, ServoSettings, LoopOptions) from validated parameter values: the one code
     path for start-up, configure and live changes.  Raises ParameterError."""
-    from ..control.rt_loop import LoopOptions
+    from ...control.rt_loop import LoopOptions
     rate, ts = v["rate"], v["physics_timestep"]
     period = 1.0 / rate
     if abs(round(period / ts) * ts - period) > 1e-12:
@@ -110,7 +112,7 @@ def servo_settings_from(P, v: dict):
 def drive_config_from(P, v: dict):
     """The drives' DriveConfig from validated parameter values: the one code path for start-up
     and live changes.  Raises ParameterError."""
-    from ..sim.servo_sim import DriveConfig
+    from ...sim.servo_sim import DriveConfig
     if v["drive.torque_limit"] > P.drive_torque_limit:
         raise ParameterError(f"drive.torque_limit: {v['drive.torque_limit']} N m exceeds the drives' rating "
                              f"robot.drive_torque_limit {P.drive_torque_limit} N m (config/delta.yaml)")
@@ -124,7 +126,49 @@ def drive_config_from(P, v: dict):
         raise ParameterError(str(e)) from None
 
 
-from .common import LoopNode
+class LoopNode:
+    """The servo worker's real-time thread that owns the sim, and the queue through which other
+    threads run work on it (transitions, services, parameter changes).
+
+    The subclass sets ``self.node`` (the lifecycle node, spun), ``self.ops`` (queue.Queue),
+    ``self.loop`` (DeadlineLoop or None), ``self._thread``, ``self._stop``, and lists the nodes
+    it creates itself in ``side_nodes()`` (destroyed at cleanup)."""
+
+    def prepare_exit(self) -> None:
+        """Make the hardware safe before the node goes quiet (override)."""
+
+    def run_op(self, fn, timeout: float = 2.0):
+        """Run fn on the loop thread between two ticks and return its result."""
+        import threading
+        done, box = threading.Event(), {}
+
+        def op():
+            box["r"] = fn()
+            done.set()
+        self.ops.put(op)
+        if not done.wait(timeout):
+            return False, f"{self.node.get_name()} loop did not answer within {timeout} s"
+        return box["r"]
+
+    def drain_ops(self) -> None:
+        # empty() first: no exception raised and caught on every 5 kHz tick
+        while not self.ops.empty():
+            self.ops.get_nowait()()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.loop is not None:
+            self.loop.stop()
+        if self._thread is not None:
+            self._thread.join(1.0)
+
+    def alive(self) -> bool:
+        t = self._thread                      # (None until start(): not started is not dead)
+        return t is None or t.is_alive()
+
+    def loop_error(self):
+        return None if self.loop is None else self.loop.error
+
 
 OWNER_STOP_WAIT = 0.6        # s (wall) the servo leaves its drives to their controller at exit
 
@@ -143,15 +187,18 @@ class ServoNode(LoopNode):
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
 
-        from . import common as ros
-        from . import names
-        from ..sim.mjcf import SimSettings
-        from ..sim.servo_sim import DeltaSim
-        from .servo_ownership import DriveServices, Ownership
-        from .servo_reporter import ServoReporter
-        from .servo_topic_loop import ServoTopicLoop
-        from .wire import JointStateLayout, StampedVector3Layout
-        self.rclpy, self.ros = rclpy, ros
+        from ..plumbing import params
+        from ..plumbing import qos
+
+        from ..plumbing import rclpy_tools
+        from ..plumbing import names
+        from ...sim.mjcf import SimSettings
+        from ...sim.servo_sim import DeltaSim
+        from .ownership import DriveServices, Ownership
+        from .reporter import ServoReporter
+        from .topic_loop import ServoTopicLoop
+        from ..plumbing.wire import JointStateLayout, StampedVector3Layout
+        self.rclpy = rclpy
         self.node, self.settings = node, settings
         self.log = node.get_logger()
         self.P, v = settings.P, settings.values
@@ -162,10 +209,10 @@ class ServoNode(LoopNode):
                             settings=SimSettings(timestep=v["physics_timestep"]))
         self.active = False                   # lifecycle active: the drives may be enabled
         # the hot path lives on a node no executor spins: polled from the loop thread
-        self.rt_node = ros.side_node(node, "_mujoco_servo_rt")
-        self.fb_pub = self.rt_node.create_publisher(JointState, names.FEEDBACK, ros.HOT_PUB)
-        self.plat_pub = self.rt_node.create_publisher(PointStamped, names.PLATFORM_POSITION, ros.STATE)
-        self.clock_pub = self.rt_node.create_publisher(Clock, names.CLOCK, ros.STATE) if self.cfg.publish_clock else None
+        self.rt_node = rclpy_tools.side_node(node, "_mujoco_servo_rt")
+        self.fb_pub = self.rt_node.create_publisher(JointState, names.FEEDBACK, qos.HOT_PUB)
+        self.plat_pub = self.rt_node.create_publisher(PointStamped, names.PLATFORM_POSITION, qos.STATE)
+        self.clock_pub = self.rt_node.create_publisher(Clock, names.CLOCK, qos.STATE) if self.cfg.publish_clock else None
         self.fb_layout = JointStateLayout(self.P.joint_names)     # feedback goes out as bytes
         self.plat_layout = StampedVector3Layout(PointStamped, names.frame_prefix(node, v["frame_prefix"]) + "delta_base")
         self.clock_msg = Clock()
@@ -195,7 +242,7 @@ class ServoNode(LoopNode):
         self.bus = bus
         self.composed = None
         if bus is not None:
-            from .in_process import ComposedCycle
+            from .composed import ComposedCycle
             self.composed = ComposedCycle(self)
         self.log.info(f"mujoco_servo: {self.cfg.mode} at {self.cfg.rate} Hz, variant "
                       f"{self.sim.mj.variant}, {self.sim.substeps} physics substeps, drives {self.sim.drives.state}"
@@ -272,7 +319,7 @@ class ServoNode(LoopNode):
     # ------------------------------------------------------------ lifecycle (executor thread)
     def start(self):
         self.services.start()
-        from ..control.rt_loop import DeadlineLoop
+        from ...control.rt_loop import DeadlineLoop
         c = self.composed
         if c is not None:
             # the publishing thread under the loop and above a recorder (when the loop is FIFO)
@@ -281,7 +328,9 @@ class ServoNode(LoopNode):
             self.bus.servo = c
         if self.cfg.mode == "realtime":
             tick = c.tick if c is not None else self.topics.tick
-            self.loop = DeadlineLoop(self.cfg.period, tick, self.opts, name="servo-loop").start()
+            from ..plumbing.ffi import set_timer_slack_ns
+            self.loop = DeadlineLoop(self.cfg.period, tick, self.opts, name="servo-loop",
+                                     set_timer_slack=set_timer_slack_ns).start()
             self._thread = self.loop.thread
         else:
             self._thread = threading.Thread(target=c.run_lockstep if c is not None else self.topics.run,
@@ -302,7 +351,7 @@ class ServoNode(LoopNode):
         that a controller in another process commands are left to it for OWNER_STOP_WAIT first:
         launch's Ctrl-C reaches both processes at once, and the controller's controlled stop (on
         the path, then the drives off) is the better stop than the drives' quick stop."""
-        from ..shared.states import DriveState
+        from ...shared.states import DriveState
         self.active = False
         if self.alive():
             if self.bus is None and self.own.owner is not None:
@@ -333,7 +382,7 @@ class ServoNode(LoopNode):
 def make_node(bus=None, overrides=None):
     """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode (`bus`: the controller
     in this process, see ros/in_process.py; overrides: the command line's node-prefixed -p)."""
-    from .lifecycle import ManagedNode
+    from ..plumbing.lifecycle import ManagedNode
     make = ServoNode if bus is None else (lambda node, settings, shell: ServoNode(node, settings, shell, bus))
     return ManagedNode("mujoco_servo", declare_servo, make,
                        {"automatically_declare_parameters_from_overrides": False,
@@ -341,7 +390,7 @@ def make_node(bus=None, overrides=None):
 
 
 def main(argv=None) -> int:
-    from .common import spin_node
+    from ..plumbing.spin import spin_node
     return spin_node("mujoco_servo", make_node, argv)
 
 

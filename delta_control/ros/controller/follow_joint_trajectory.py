@@ -22,10 +22,10 @@ joint_trajectory_controller serves it, for MoveIt, rqt's trajectory controller a
 """
 from __future__ import annotations
 
-from ..control.admission import TrajectoryRejected
-from ..shared.states import HOLD, STOPPING, TRACKING, TrajectoryResult
-from .controller_loop import LoopTimeout
-from .msgs import joint_trajectory_arrays
+from ...control.admission import TrajectoryRejected
+from ...shared.states import HOLD, STOPPING, TRACKING, TrajectoryResult
+from .loop import LoopTimeout
+from ..plumbing.msgs import joint_trajectory_arrays
 
 
 class FollowJointTrajectoryServer:
@@ -33,7 +33,7 @@ class FollowJointTrajectoryServer:
         from control_msgs.action import FollowJointTrajectory
         from rclpy.action import ActionServer, CancelResponse, GoalResponse
 
-        from .common import steady_timer
+        from ..plumbing.rclpy_tools import steady_timer
         self.loop, self.intake, self.log = loop, intake, node.get_logger()
         self.Action = FollowJointTrajectory
         self._Goal, self._Cancel = GoalResponse, CancelResponse

@@ -11,9 +11,10 @@ from __future__ import annotations
 import threading
 import time
 
-from ..shared.states import DriveState
+from ...shared.states import DriveState
 
-from .names import COMMAND as CMD_TOPIC, ENABLE, RESET
+from ..plumbing.names import COMMAND as CMD_TOPIC, ENABLE, RESET
+from ..plumbing.rclpy_tools import fq_name
 
 
 class Ownership:
@@ -28,7 +29,7 @@ class Ownership:
         """A command from `gid` arrived: is it the owner's (or are the drives unowned)?  Others'
         are counted while owned."""
         self.last_seen[gid] = time.monotonic()
-        if self.owner is None or gid == self.owner:
+        if self.owner is None or gid == self.owner or not gid:     # b'': sender unknown (ffi's fallback)
             return True
         self.foreign += 1
         self.foreign_gids[gid] = self.foreign_gids.get(gid, 0) + 1
@@ -65,7 +66,7 @@ class DriveServices:
     def __init__(self, w):
         from std_srvs.srv import SetBool, Trigger
 
-        from .wire import ServiceTake
+        from ..plumbing.ffi import ServiceTake
         self.w = w
         rt = w.rt_node
         self._services = (
@@ -86,9 +87,9 @@ class DriveServices:
 
     def _serve(self):
         """Block on both (rcl wait set, GIL released), answer each request."""
-        from .wire import ServiceWait
+        from ..plumbing.ffi import Waiter
         w = self.w
-        wait = ServiceWait(w.rt_node, [take.service for take, _h in self._services])
+        wait = Waiter(w.rt_node, services=[take.service for take, _h in self._services])
         while not self._stop.is_set():
             try:
                 wait.wait(0.1)
@@ -109,12 +110,17 @@ class DriveServices:
         arrived within the last ``live`` seconds (a controller asks for enable while it already
         commands its hold torque; a crashed one can linger in the graph until its DDS lease ends).
         Node names reach the graph after the endpoints: wait for them, bounded."""
+        from ..plumbing import ffi
         w = self.w
         want = w.cfg.command_owner
+        if not ffi.available():               # no sender GIDs: the publisher on node command_owner, if one
+            mine = [bytes(i.endpoint_gid)[:16] for i in w.node.get_publishers_info_by_topic(CMD_TOPIC)
+                    if fq_name(i) == want]
+            return (mine[0], want) if len(mine) == 1 else (None, f"{len(mine)} publishers of {CMD_TOPIC} on {want}")
         t_end = time.monotonic() + wait
         while True:
             infos = w.node.get_publishers_info_by_topic(CMD_TOPIC)
-            names = [w.ros.fq_name(i) for i in infos]
+            names = [fq_name(i) for i in infos]
             now = time.monotonic()
             cands = [bytes(i.endpoint_gid) for i, n in zip(infos, names) if n == want]
             alive = [g for g in cands if now - w.own.last_seen.get(g, -1e9) < live]
@@ -132,10 +138,13 @@ class DriveServices:
     def _from_owner(self, guid: bytes, what: str) -> str:
         """'' if the request comes from the process (DDS participant) of the command publisher
         the drives take commands from (or, unowned, of a publisher on node command_owner)."""
-        from .wire import same_participant
+        from ..plumbing import ffi
+        from ..plumbing.ffi import same_participant
+        if not ffi.available():
+            return ""                          # (no client GUIDs: ffi's fallback)
         w = self.w
         infos = w.node.get_publishers_info_by_topic(CMD_TOPIC)
-        owners = [bytes(i.endpoint_gid) for i in infos if w.ros.fq_name(i) == w.cfg.command_owner]
+        owners = [bytes(i.endpoint_gid) for i in infos if fq_name(i) == w.cfg.command_owner]
         if w.own.owner is not None and w.own.owner in owners:
             owners = [w.own.owner]             # the owner is still there: only its process
         if any(same_participant(guid, g) for g in owners):
@@ -145,7 +154,7 @@ class DriveServices:
                 f"publisher (client {guid.hex()}); only the controller that commands the drives may {what} them")
 
     def _srv_enable(self, on: bool, guid: bytes):
-        from .wire import same_participant
+        from ..plumbing.ffi import same_participant
         w = self.w
         if on and w.bus is not None:
             self.refused_requests += 1
@@ -160,7 +169,7 @@ class DriveServices:
                 ok, msg = False, f"drives faulted ({w.sim.drives.fault_reason}): reset first"
             elif gid is None:
                 ok, msg = False, name
-            elif not same_participant(guid, gid):
+            elif guid and not same_participant(guid, gid):
                 self.refused_requests += 1
                 ok, msg = False, (f"enable refused: the request does not come from the process of {name}'s command "
                                   f"publisher (client {guid.hex()}); only the controller that commands the drives "

@@ -21,112 +21,15 @@ rejected and counted), the controller's drive report is read from the drives the
 period, and enable / reset come only from this controller (the DDS services refuse them;
 disable stays open to anyone).
 """
-from __future__ import annotations
 
 import math
 import time
 
-from ..shared.states import DriveReport, DriveState
-from .wire import SAMPLE_FIELDS
+from ...shared.states import DriveReport, DriveState
+from ..plumbing.bus import IN_PROCESS_OWNER
+from ..plumbing.wire import SAMPLE_FIELDS
 
-IN_PROCESS_OWNER = b"in-process"     # the drives' owner when the controller is in their process
 _NAN3 = (math.nan, math.nan, math.nan)
-
-
-class InProcessBus:
-    """Where the two nodes of one process find each other: the servo worker registers while it
-    is configured, the controller worker (servo_link in_process) while it is."""
-
-    def __init__(self):
-        from .outbox import Outbox
-        self.servo = None
-        self.controller = None
-        # one thread publishes for both nodes (each wake costs the loop a GIL hand-over)
-        self.outbox = Outbox("in-process-outbox", period=0.002)
-
-    def start(self, priority: int = 0) -> None:
-        if not self.outbox.started:
-            self.outbox.start(priority)
-
-
-class InProcessDrives:
-    """The controller's client of drives in its own process.  enable / disable / reset run as
-    operations of the controller's update (the servo's loop thread drains them before the
-    controller ticks), so they act between two periods; ``disable_now`` is for the loop thread."""
-
-    def __init__(self, bus: InProcessBus, run_op, name: str):
-        self.bus, self._run_op, self.name = bus, run_op, name
-
-    def _servo_op(self, what: str, fn, timeout: float = 2.0) -> tuple[bool, str]:
-        if self.bus.servo is None:
-            return False, f"{what}: the servo of this process is not configured (configure /mujoco_servo)"
-        from .controller_loop import LoopTimeout
-        try:
-            return self._run_op(lambda: fn(self.bus.servo), timeout=timeout)
-        except LoopTimeout as e:
-            return False, f"{what}: {e}"
-
-    def available(self) -> bool:
-        return self.bus.servo is not None
-
-    def enable(self, timeout: float = 2.0) -> tuple[bool, str]:
-        return self._servo_op("enable drives", lambda s: s.bus_enable(self.name), timeout)
-
-    def disable(self, timeout: float = 2.0) -> tuple[bool, str]:
-        return self._servo_op("disable drives", lambda s: s.bus_disable(), timeout)
-
-    def reset(self, timeout: float = 2.0) -> tuple[bool, str]:
-        return self._servo_op("reset drives", lambda s: s.bus_reset(), timeout)
-
-    def disable_now(self) -> str:
-        """Loop thread (inside the controller's update): torque off + brakes at once."""
-        s = self.bus.servo
-        if s is None:
-            return "no servo in this process: relying on the drives' command watchdog"
-        s.bus_disable()
-        return "commanded the drives off (brakes on)"
-
-
-class InProcessLink:
-    """servo_link in_process, the controller's side: the servo's loop runs the controller's
-    update (ControllerLoop.cycle) every period; the drive report is read from the drives
-    themselves; one servo by construction (nothing to bind)."""
-    name = "in_process"
-    foreign_feedback = 0
-
-    def __init__(self, loop, bus: InProcessBus):
-        self.loop, self.bus = loop, bus
-
-    def refresh(self) -> None:
-        servo = self.bus.servo
-        self.loop.drive_report = servo.bus_report if servo is not None else DriveReport()
-
-    def bind(self) -> str:
-        return ""
-
-    def unbind(self) -> None:
-        pass
-
-    def one_servo(self) -> str:
-        return ""
-
-    def owner(self) -> str:
-        return "owner: not the controller of this process"
-
-    def start(self) -> None:
-        self.bus.start()
-        self.bus.controller = self.loop          # the servo's loop runs `cycle` from now on
-
-    def stop(self) -> None:
-        self.loop.stopped.set()
-        if self.bus.controller is self.loop:
-            self.bus.controller = None
-        time.sleep(0.002)                        # a cycle under way ends (a period is 0.2 ms)
-        self.bus.outbox.flush()                  # before the publishers go
-
-    def alive(self) -> bool:                     # the loop is the servo's (absent: nothing to die)
-        servo = self.bus.servo
-        return servo is None or servo.alive()
 
 
 def drive_report(drives, owner) -> DriveReport:
@@ -143,11 +46,11 @@ class ComposedCycle:
     def __init__(self, w):
         from std_msgs.msg import Float64MultiArray
 
-        from . import common as ros
-        from . import names
-        from .wire import SampleBatchLayout
+        from ..plumbing import qos
+        from ..plumbing import names
+        from ..plumbing.wire import SampleBatchLayout
         self.w = w
-        self.samples_pub = w.rt_node.create_publisher(Float64MultiArray, names.SAMPLES, ros.STATE)
+        self.samples_pub = w.rt_node.create_publisher(Float64MultiArray, names.SAMPLES, qos.STATE)
         self.batch = SampleBatchLayout(w.cfg.samples_per_message)
         self.k = 0                          # rows filled in the batch
         self.samples = 0                    # periods recorded

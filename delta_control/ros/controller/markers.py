@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import kinematics as kin
-from ..model.params import DeltaParams
+from ...model import kinematics as kin
+from ...model.params import DeltaParams
 
 
 def robot_markers(P: DeltaParams, theta, desired_path=None, actual_path=None, frame: str = "delta_base", stamp=None):
@@ -62,7 +62,7 @@ class MarkerPublisher:
 
         from visualization_msgs.msg import MarkerArray
 
-        from .common import steady_timer
+        from ..plumbing.rclpy_tools import steady_timer
         self.loop, self._time = loop, time
         self.pub = node.create_lifecycle_publisher(MarkerArray, "~/markers", 1)
         self._trail = collections.deque(maxlen=100)

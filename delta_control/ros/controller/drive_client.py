@@ -16,7 +16,7 @@ class TopicDrives:
         from rclpy.executors import SingleThreadedExecutor
         from std_srvs.srv import SetBool, Trigger
 
-        from . import names
+        from ..plumbing import names
         self.rclpy = rclpy
         self._SetBool, self._Trigger = SetBool, Trigger
         self.node = node

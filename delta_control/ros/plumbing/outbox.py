@@ -77,7 +77,7 @@ class Outbox:
                 if isinstance(msg, bytes):
                     r = raw.get(pub)
                     if r is None:
-                        from .wire import RawPublish
+                        from .ffi import RawPublish
                         r = raw[pub] = RawPublish(pub)
                     r.publish(msg)             # the GIL is free while the middleware works
                 else:
