@@ -124,8 +124,9 @@ def test_a_new_goal_preempts_the_running_one_and_an_invalid_one_does_not(rig, mo
     rig.wait(lambda: f1.done(), 10, "the first goal's answer")
     r1 = f1.result().get_result_async()
     rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
-    _h, bad = _send(rig, moveit, _goal([q0 + 0.2, q0 + 0.2]))     # starts away from the running reference
+    _h, bad = _send(rig, moveit, _goal([q0, q0 + 3.0]))          # leaves the joint limits
     assert bad.result.error_code == R.INVALID_GOAL and not r1.done(), bad.result.error_string   # the first runs on
+    assert "limits" in bad.result.error_string, bad.result.error_string
     _h2, r2 = _send(rig, moveit, _goal([q0, q0 + np.array([0.02, 0.0, 0.0])]))
     rig.wait(lambda: r1.done(), 10, "the first goal's result")
     assert r2.result.error_code == R.SUCCESSFUL, r2.result.error_string

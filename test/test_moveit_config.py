@@ -40,7 +40,7 @@ def test_moveit_drives_the_controllers_follow_joint_trajectory_with_its_joints()
     assert mgr["controller_names"] == ["controller"]
     c = mgr["controller"]
     # the server is ~/follow_joint_trajectory of the node named controller (ros/follow_joint_trajectory.py)
-    src = (REPO / "delta_control" / "ros" / "follow_joint_trajectory.py").read_text()
+    src = (REPO / "delta_control" / "ros" / "controller" / "follow_joint_trajectory.py").read_text()
     assert '"~/follow_joint_trajectory"' in src and c["action_ns"] == "follow_joint_trajectory"
     assert c["type"] == "FollowJointTrajectory" and c["joints"] == list(P.joint_names)
     w = cfg["trajectory_execution"]            # MoveIt's defaults, which README's timing section cites

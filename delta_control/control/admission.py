@@ -25,6 +25,13 @@ from ..shared.states import HOLD, STOPPING, TRACKING, ControllerState
 from .trajectory import catmull_rom_rates, hermite_sample, ruckig_move, ruckig_stop
 
 
+def sample_index(t0: float, t: float, rate: float, n: int | None = None) -> int:
+    """The sample a reference started at t0 plays at controller time t (rate: samples per
+    second): the one formula, rounded to the nearest sample; clamped to [0, n - 1] if n is given."""
+    k = int(round((t - t0) * rate))
+    return k if n is None else min(max(k, 0), n - 1)
+
+
 class TrajectoryRejected(ValueError):
     """A target trajectory failed validation; the message says what and where."""
 
@@ -83,7 +90,7 @@ class Admission:
     def reference_state(self, snap: ReferenceSnapshot, now: float):
         """Desired Cartesian (p, v, a) at controller time `now` (m, m/s, m/s^2), from the snapshot."""
         if snap.state in (TRACKING, STOPPING) and snap.ref is not None:
-            k = min(max(int(round((now - snap.ref_t0) * self.cfg.update_rate)), 0), snap.ref.n - 1)
+            k = sample_index(snap.ref_t0, now, self.cfg.update_rate, snap.ref.n)
             if snap.ref.p is not None:
                 return snap.ref.p[k].copy(), snap.ref.pd[k].copy(), snap.ref.pdd[k].copy()
             q, qd = snap.ref.q[k], snap.ref.qd[k]
@@ -98,7 +105,7 @@ class Admission:
         running reference's own sample at t (it is fixed once started, so a start planned for a
         later t continues exactly what the tick will command then), or the held position."""
         if snap.state in (TRACKING, STOPPING) and snap.ref is not None:
-            k = min(max(int(round((t - snap.ref_t0) * self.cfg.update_rate)), 0), snap.ref.n - 1)
+            k = sample_index(snap.ref_t0, t, self.cfg.update_rate, snap.ref.n)
             return snap.ref.q[k].copy(), snap.ref.qd[k].copy(), snap.ref.qdd[k].copy()
         q = snap.hold_q if snap.hold_q is not None else snap.last_des[0]
         if q is None:

@@ -22,7 +22,7 @@ from ..model.kinematics import WorkspaceError
 from ..model.robot import DeltaRobot
 from ..shared.states import (FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, ControllerState, DriveReport,
                              DriveState, TrajectoryResult)
-from .admission import Admission, Reference, ReferenceSnapshot, TrajectoryRejected
+from .admission import Admission, Reference, ReferenceSnapshot, TrajectoryRejected, sample_index
 from .controller_config import ControlMode, ControllerConfig
 from . import handover
 from .feedforward import Feedforward, holding_torque
@@ -255,7 +255,7 @@ class ControllerCore:
         if self.state != TRACKING or ref is None:
             return False, f"nothing to cancel ({self.state})"
         if not ref.stop_reason:
-            k = min(max(int(round((now - ref.t0) * self.cfg.update_rate)), 0), ref.n - 1)
+            k = sample_index(ref.t0, now, self.cfg.update_rate, ref.n)
             self.abort(k, now, why, count=False, result=TrajectoryResult.CANCELED)
         return True, self.reason
 
@@ -320,7 +320,7 @@ class ControllerCore:
         if not (st == TRACKING or (st == STOPPING and ref is not None)):
             self._held(now, q, v, st, slot)
             return self._hold_tick(q, v, now)
-        k = int(round((now - ref.t0) * c.update_rate))
+        k = sample_index(ref.t0, now, c.update_rate)
         if k >= ref.n:
             if st == STOPPING:               # the stop's reference has ended: hold until at rest
                 self._hold_still(ref.q[-1])

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..shared.states import FAULT, IDLE, STARTING, STOPPING, TRACKING, ControllerState, DriveState
-from .admission import Reference
+from .admission import Reference, sample_index
 from .supervision import DRIVES_OFF_WAIT, REST_SPEED, STOP_DECELERATION_SHARE, STOP_SETTLE, ramp_to_rest
 
 
@@ -45,7 +45,7 @@ class ControlledStops:
         ref = core.ref
         if st == TRACKING and ref is not None:
             if not ref.stop_reason:          # on its path; an aborted one is already stopping on it
-                k = min(max(int(round((now - ref.t0) * core.cfg.update_rate)), 0), ref.n - 1)
+                k = sample_index(ref.t0, now, core.cfg.update_rate, ref.n)
                 core.abort(k, now, why, count=False)
             core.constraints.goal = None
         else:                                # every joint from its measured state to rest on a ramp

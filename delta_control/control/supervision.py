@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .admission import sample_index
 from .controller_params import DEFAULTS as D
 
 STOP_DECELERATION_SHARE = 0.5   # of each joint's acceleration limit (the drives keep torque for gravity)
@@ -82,7 +83,7 @@ class Supervisor:
         command answered is (None: not checked, STARTING); distance(q, p): m from the measured
         platform to p."""
         if ref is not None:
-            k = min(max(int(round((now - ref.t0) * update_rate)), 0), ref.n - 1)
+            k = sample_index(ref.t0, now, update_rate, ref.n)
             qr, pr = ref.q[k], (None if ref.p is None else ref.p[k])
         else:
             qr, pr = held

@@ -14,15 +14,16 @@ class InProcessDrives:
     operations of the controller's update (the servo's loop thread drains them before the
     controller ticks), so they act between two periods; ``disable_now`` is for the loop thread."""
 
-    def __init__(self, bus: InProcessBus, run_op, name: str):
-        self.bus, self._run_op, self.name = bus, run_op, name
+    def __init__(self, bus, call, name: str):
+        """call: ControllerLoop.call (the lifecycle transitions' way to run on the loop)."""
+        self.bus, self._call, self.name = bus, call, name
 
     def _servo_op(self, what: str, fn, timeout: float = 2.0) -> tuple[bool, str]:
         if self.bus.servo is None:
             return False, f"{what}: the servo of this process is not configured (configure /mujoco_servo)"
         from .loop import LoopTimeout
         try:
-            return self._run_op(lambda: fn(self.bus.servo), timeout=timeout)
+            return self._call(lambda: fn(self.bus.servo), timeout=timeout)
         except LoopTimeout as e:
             return False, f"{what}: {e}"
 
@@ -54,7 +55,7 @@ class InProcessLink:
     name = "in_process"
     foreign_feedback = 0
 
-    def __init__(self, loop, bus: InProcessBus):
+    def __init__(self, loop, bus):
         self.loop, self.bus = loop, bus
 
     def refresh(self) -> None:

@@ -1,9 +1,13 @@
-"""The controller's update, the same for both servo links: one tick of the core per feedback,
-the queued operations of the executor thread between two ticks, the one hand-off slot for a new
-trajectory, and the 1 kHz state topics.
+"""The controller's loop, the same for both servo links: it owns the controller core and everything
+a tick reads.  One tick of the core per feedback; between two ticks it runs what other threads
+posted (targets, cancels, parameter changes, drive and lifecycle operations) and starts a pending
+reference in the period of its start time.  What it does leaves through its outputs: the
+snapshot and the latest sample (snapshot.py: what the executor reads), the status lines
+(status.py's StatusOut, through the outbox), the state topics (state_topics.py) and events for
+the action server.
 
 Who calls it: the servo's loop thread in this process (:meth:`ControllerLoop.cycle`, servo_link
-in_process) or the controller's own feedback thread (ros/topic_link.py, servo_link topics).
+in_process) or the controller's own feedback thread (topic_link.py, servo_link topics).
 """
 from __future__ import annotations
 
@@ -12,9 +16,8 @@ import queue
 import threading
 import time
 
-import numpy as np
-
-from ...shared.states import COMMANDING, FAULT, HOLD, IDLE, STOPPING, TRACKING, DriveReport
+from ...shared.states import COMMANDING, FAULT, IDLE, STOPPING, TRACKING, DriveReport
+from .snapshot import ControllerSnapshot, Latest
 from .status import StatusEvent
 
 
@@ -23,54 +26,35 @@ class LoopTimeout(RuntimeError):
 
 
 class ControllerLoop:
-    """The loop thread's objects: the core, the newest feedback, the controller time (the
-    newest feedback's sim time), the drives' newest report, the pending target and the loop's
-    own statistics.  The executor thread reaches them through :meth:`run_op` only."""
+    """The loop thread's objects: the core, the newest feedback and the controller time (its sim
+    time), the drives' newest report, the pending reference, the loop's own statistics."""
 
-    def __init__(self, node, robot, settings, out):
-        """settings: (ControllerConfig, NodeSettings, LoopOptions); out(pub, bytes) publishes
-        (at once, or through the in-process outbox)."""
+    def __init__(self, robot, settings, status_out):
+        """settings: (ControllerConfig, NodeSettings, LoopOptions); status_out: StatusOut (the
+        loop publishes ~/status and ~/state through it)."""
         from builtin_interfaces.msg import Time
-        from geometry_msgs.msg import PointStamped, Vector3Stamped
-        from sensor_msgs.msg import JointState
 
         from ...control.core import ControllerCore
-        from ..plumbing import qos
-        from ..plumbing import names
-        from ..plumbing.wire import JointStateLayout, StampedVector3Layout
         cfg, self.shell, self.opts = settings
         self.robot, self.P = robot, robot.params
         self.core = ControllerCore(robot, cfg)
-        self.out = out
-        self.status = None                 # the StatusReporter (set by the node)
+        self.status = status_out
         self.link = None                   # TopicLink or InProcessLink (set by the node)
         self.drives = None                 # the drives' client (set by the node)
-        # lifecycle publishers: the state topics go out while the node is active only
-        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, qos.STATE)
-        self.ref_pub = node.create_lifecycle_publisher(JointState, "~/reference", qos.STATE)
-        self.plat_pub = node.create_lifecycle_publisher(PointStamped, "~/platform", qos.STATE)
-        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, "~/platform_desired", qos.STATE)
-        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, "~/tracking_error", qos.STATE)
-        self.frame_prefix = names.frame_prefix(node, self.shell.frame_prefix)      # e.g. 'robot1/'
-        self.base_frame_id = self.frame_prefix + self.shell.base_frame
-        self.active = False                # set while the lifecycle node is active (the outbox's bytes too)
-        self.js_layout = JointStateLayout(self.P.joint_names)
-        self.point_layout = StampedVector3Layout(PointStamped, self.base_frame_id)
-        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.base_frame_id)
-        # what goes out at controller_state_rate (ros/controller_state.py, ros/robot_model.py): each
-        # encode(sec, nsec, q, v) -> [(publisher, bytes)], on its own period of the slot
-        self.slow: list = []
-        rate = self.shell.controller_state_rate
-        self.slow_decimation = max(1, int(round(self.cfg.update_rate / rate))) if rate > 0 else 0
-        self.ops: queue.Queue = queue.Queue()
+        self.topics = None                 # StateTopics (set by the node)
+        self.active = False                # the lifecycle node is active (posted by its transitions)
+        self.ops: queue.SimpleQueue = queue.SimpleQueue()
         self.stopped = threading.Event()
         self.pending = None                # the one hand-off slot: a validated Reference waiting for its start
-        self.last_refused = None           # (Reference, why) the tick refused to start last
+        self.deferred = None               # (cfg, shell, robot) of a parameter change waiting for the trajectory's end
+        self.events: collections.deque = collections.deque()   # (kind, tag, text) for the action server
+        self.log_lines: collections.deque = collections.deque()    # the core's events, for the executor's log
         self.fb = None                     # (q, v, stamp_s)
         self.now = 0.0                     # controller time = the newest feedback's stamp (sim time)
         self.sim_stamp = Time()
         self.drive_report = DriveReport()
         self.fb_count = self.commands = self.resent = 0
+        # statistics, append-only (read by /diagnostics as copies)
         self.tick_us = collections.deque(maxlen=20000)
         self.ff_us = collections.deque(maxlen=5000)
         self.answer_us = collections.deque(maxlen=20000)   # feedback taken -> command published
@@ -85,15 +69,24 @@ class ControllerLoop:
         self._last_state = self.core.state
         self._last_reason = self.core.reason
         self._drives_off_sent = False      # the drives asked off for the core's wants_drives_off
+        self._snap_key = None
+        self.snap: ControllerSnapshot | None = None
+        self.latest: Latest | None = None
+        self.publish_snapshot()
 
     @property
     def cfg(self):
         return self.core.cfg
 
-    # ------------------------------------------------------------ the executor thread's way in
-    def run_op(self, fn, timeout: float = 2.0):
+    # ------------------------------------------------------------ other threads' way in
+    def post(self, fn) -> None:
+        """Run fn on the loop thread between two ticks (never waits)."""
+        self.ops.put(fn)
+
+    def call(self, fn, timeout: float = 2.0):
         """Run fn on the loop thread between two ticks and return its result; LoopTimeout when
-        the loop does not take it within timeout (then it never runs)."""
+        the loop does not take it within timeout (then it never runs).  For lifecycle transitions,
+        which may wait (their own callback group); no other callback does."""
         done, box, lock = threading.Event(), {}, threading.Lock()
 
         def op():
@@ -112,10 +105,62 @@ class ControllerLoop:
             done.wait()                  # taken just now: its result is on its way
         return box["r"]
 
+    # ------------------------------------------------------------ loop-side operations (posted)
     def hand_over(self, ref) -> None:
-        """A validated Reference for the loop (executor thread): the newest wins; the tick starts
-        it at its t0 (ControllerCore.install holds the late-start rule)."""
-        self.pending = ref
+        """A validated Reference: the newest wins; the tick starts it in the period of its t0
+        (ControllerCore.install holds the late-start rule and the check that the reference it
+        was planned to continue still runs)."""
+        old, self.pending = self.pending, ref
+        if old is not None and old.tag is not None:
+            self.events.append(("dropped", old.tag, f"replaced before it started by {ref.label}"))
+        self.publish_snapshot()
+
+    def cancel(self, tag, why: str) -> None:
+        """Cancel the reference of `tag`: waiting -> dropped; running -> a stop on its path."""
+        if self.pending is not None and self.pending.tag == tag:
+            self.pending = None
+            self.events.append(("dropped", tag, "canceled before it started"))
+            self.publish_snapshot()
+        elif self.core.ref is not None and self.core.ref.tag == tag:
+            self.core.cancel(self.now, why)
+            self.after_core()
+
+    def reconfigure(self, cfg, shell, robot, what_waits: str) -> None:
+        """Live parameters (validated by the node): applied now, or - a mode or payload change
+        while TRACKING - at the trajectory's end (said on ~/status)."""
+        if self.core.state == TRACKING and (cfg.mode != self.core.cfg.mode or robot is not None):
+            self.deferred = (cfg, shell, robot)
+            self.status.queue(f"{what_waits}: applied when the running trajectory ends", StatusEvent.NOTICE)
+            return
+        self._apply(cfg, shell, robot)
+
+    def _apply(self, cfg, shell, robot) -> None:
+        self.core.reconfigure(cfg)
+        if robot is not None:
+            self.core.set_robot(robot)
+            self.robot, self.P = robot, robot.params
+        self.shell = shell
+        self.publish_snapshot(force=True)
+
+    # ------------------------------------------------------------ the published view
+    def publish_snapshot(self, force: bool = False) -> None:
+        """A new ControllerSnapshot when what it shows has changed (cheap to check each tick)."""
+        c = self.core
+        pend = self.pending
+        key = (c.state, c.reason, c.epoch, c.result, c.result_tag, c.ref, self.drive_report, pend, c.cfg, c.robot,
+               self.shell)
+        if not force and self._snap_key is not None and all(a is b for a, b in zip(key, self._snap_key)):
+            return
+        self._snap_key = key
+        ref = c.ref
+        k = c.constraints
+        self.snap = ControllerSnapshot(
+            state=c.state, reason=c.reason, epoch=c.epoch, result=c.result, result_tag=c.result_tag,
+            ref_tag=None if ref is None else ref.tag, ref_label="" if ref is None else ref.label,
+            pending_tag=None if pend is None else pend.tag, drives=self.drive_report, reference=c.snapshot(),
+            admission=c.admission, cfg=c.cfg, shell=self.shell, robot=c.robot, accepted=c.accepted,
+            rejected=c.rejected,
+            aborted=k.aborted, goals_reached=k.goals_reached, goals_missed=k.goals_missed)
 
     # ------------------------------------------------------------ between two ticks (loop thread)
     def service_ops(self) -> None:
@@ -123,35 +168,50 @@ class ControllerLoop:
         r = self.drive_report
         if r is not self.core.drives:
             self.core.set_drives(r)
-        while not self.ops.empty():       # empty() first: no exception raised and caught per tick
-            self.ops.get_nowait()()
+            self.publish_snapshot()
+        ops = self.ops
+        while not ops.empty():            # empty() first: no exception raised and caught per tick
+            ops.get_nowait()()
         ref = self.pending
         if ref is not None and ref.t0 <= self.now + 0.5 * self.cfg.dt:
             self.pending = None
             ok, msg = self.core.install(ref, self.now)
             if not ok:
-                self.last_refused = (ref, msg)
                 self.status.queue(msg, StatusEvent.REJECTED)
+                if ref.tag is not None:
+                    self.events.append(("refused", ref.tag, msg))
+            self.after_core()
 
     def after_core(self) -> None:
         """After every core call: every transition reaches ~/status; leaving motion drops the
-        pending target; commanding the drives off is an action taken now."""
-        st, why = self.core.state, self.core.reason
+        pending target; commanding the drives off is an action taken now; a deferred parameter
+        change applies once the trajectory is over."""
+        core = self.core
+        st, why = core.state, core.reason
+        if core.events:
+            self.log_lines.extend(core.events)
+            core.events.clear()
         if why is not self._last_reason or st != self._last_state:
             self._last_reason = why
-            self.status.transition(st, why, self.now, self.core.result)
+            self.status.transition(st, why, self.now, core.result)
         if st != self._last_state:
-            if st in (FAULT, STOPPING):
-                self.pending = None
+            if st in (FAULT, STOPPING) and self.pending is not None:
+                dropped, self.pending = self.pending, None
+                if dropped.tag is not None:
+                    self.events.append(("dropped", dropped.tag, f"not started: controller {st}: {why}"))
             if st in (FAULT, IDLE):
                 self.link.unbind()            # the next activate binds again
             if (st == FAULT and self._last_state != STOPPING) or (st == STOPPING and why.endswith("(FAULT)")):
                 self.fault_wall_time = time.time()        # for measured detection times (bench)
+            if self.deferred is not None and st != TRACKING:
+                deferred, self.deferred = self.deferred, None
+                self._apply(*deferred)
             self._last_state = st
-        if self.core.wants_drives_off != self._drives_off_sent:
-            self._drives_off_sent = self.core.wants_drives_off
+        if core.wants_drives_off != self._drives_off_sent:
+            self._drives_off_sent = core.wants_drives_off
             if self._drives_off_sent:        # torque off + brakes; their own watchdog brakes too if this is lost
                 self.status.note(self.drives.disable_now())
+        self.publish_snapshot()
 
     def request_stop(self, why: str, then) -> None:
         """A controlled stop from the loop thread (a source conflict while commanding)."""
@@ -172,20 +232,24 @@ class ControllerLoop:
         self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         self.service_ops()
         t0 = time.perf_counter_ns()
-        tracking = self.core.state == TRACKING
-        tau = self.core.tick(stamp, q, v, stamp)
-        self.after_core()
+        core = self.core
+        tracking = core.state == TRACKING
+        tau = core.tick(stamp, q, v, stamp)
+        if core.state != self._last_state or core.reason is not self._last_reason or core.events:
+            self.after_core()
         if tracking:
-            self.ff_updates += self.core.did_ff
+            self.ff_updates += core.did_ff
             w = time.monotonic()
             if self._track_prev is not None and w - self._track_prev < 0.1:
                 self.tracking_wall += w - self._track_prev
             self._track_prev = w
         else:
             self._track_prev = None
+        des = core.last_des
+        self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], core.last_tau, core.pid.integral_peak)
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
-        if self.core.did_ff:
+        if core.did_ff:
             self.ff_us.append(dt)
         return tau
 
@@ -207,7 +271,8 @@ class ControllerLoop:
                 self.first_cmd_wall = now_w
         if stamp != self._published_stamp:     # (lockstep, nobody commanding: time stands still)
             self._published_stamp = stamp
-            self.publish_due(stamp)
+            if self.active:
+                self.topics.publish_due(stamp)
         return tau
 
     def clock_restarted(self, old: float, new: float) -> None:
@@ -218,55 +283,9 @@ class ControllerLoop:
         if dropped is not None:
             self.status.queue(f"the servo's clock restarted ({old:.3f} s -> {new:.3f} s): the waiting target "
                               "stamped on the old clock was dropped (resend it)", StatusEvent.REJECTED)
-
-    # ------------------------------------------------------------ the 1 kHz state topics
-    def publish_due(self, stamp: float) -> None:
-        """The three state groups go out once per state period, on different periods when it is
-        at least 3 long (spreading the publish cost), all at once otherwise; the slow ones
-        (controller_state_rate) on periods 3, 4, ... of their slot."""
-        if not self.active:
-            return
-        tick = int(round(stamp * self.cfg.update_rate))
-        dec = self.shell.state_decimation
-        k = tick % dec if dec > 1 else 0
-        if dec >= 3:
-            if k < 3:
-                self._publish_states(k)
-        elif k == 0:
-            for phase in range(3):
-                self._publish_states(phase)
-        if self.slow_decimation and self.fb is not None:
-            j = tick % self.slow_decimation - 3
-            if 0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3):
-                fb, out = self.fb, self.out
-                for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
-                    for pub, data in enc(self.sim_stamp.sec, self.sim_stamp.nanosec, fb[0], fb[1]):
-                        out(pub, data)
-
-    def _publish_states(self, phase: int):
-        core, fb = self.core, self.fb
-        if fb is None:
-            return
-        # the feedback's sim time: one clock in every bag; bytes from templates (bench: about half
-        # the cost of a message publish)
-        sec, nsec = self.sim_stamp.sec, self.sim_stamp.nanosec
-        out = self.out
-        moving = core.state in (HOLD, TRACKING, STOPPING)
-        if phase == 2:
-            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
-        elif phase == 1 and core.last_des[0] is not None and moving:
-            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.feedforward.ff))
-        elif phase == 0:            # the first period of the 1 kHz slot: FK shared with the core's check
-            p = core.platform.point(fb[0])
-            if p is None:
-                return
-            x, y, z = p
-            out(self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z))
-            d = core.desired_cartesian(self.now) if moving else None
-            if d is not None:
-                px, py, pz = (float(c) for c in d[0])
-                out(self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz))
-                out(self.err_pub, self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
+            if dropped.tag is not None:
+                self.events.append(("dropped", dropped.tag, "the servo's clock restarted"))
+        self.publish_snapshot()
 
     def sim_time_msg(self):
         """The sim time of the newest feedback, the clock of every stamp the controller sends
@@ -278,7 +297,8 @@ class ControllerLoop:
     def statistics(self) -> dict:
         """Rates per wall-clock second (PID: commands since the first one; feedforward: updates
         per second of TRACKING), the answer latency (feedback taken -> command published) and
-        the core's own tick time."""
+        the core's own tick time.  Any thread (copies of the append-only buffers)."""
+        import numpy as np
         out = {}
         if self.first_cmd_wall is not None:
             span = time.monotonic() - self.first_cmd_wall
@@ -286,7 +306,7 @@ class ControllerLoop:
         if self.tracking_wall > 0:
             out["ff_rate_hz"] = self.ff_updates / self.tracking_wall
         for key, buf in (("answer", self.answer_us), ("core_tick", self.tick_us), ("ff_tick", self.ff_us)):
-            a = np.array(buf)
+            a = np.array(list(buf))
             if len(a):
                 out[f"{key}_p50_us"], out[f"{key}_p99_us"] = float(np.percentile(a, 50)), float(np.percentile(a, 99))
         out["foreign_feedback_ignored"] = self.link.foreign_feedback

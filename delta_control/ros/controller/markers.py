@@ -54,16 +54,17 @@ def robot_markers(P: DeltaParams, theta, desired_path=None, actual_path=None, fr
 
 class MarkerPublisher:
     """~/markers at marker_rate while the node is active and someone listens: the arms, the
-    measured trail (last 100 points) and the desired path."""
+    measured trail (last 100 points) and the desired path; from the loop's latest sample and
+    snapshot (executor thread)."""
 
-    def __init__(self, node, loop, rate: float):
+    def __init__(self, node, loop, rate: float, frame: str):
         import collections
         import time
 
         from visualization_msgs.msg import MarkerArray
 
         from ..plumbing.rclpy_tools import steady_timer
-        self.loop, self._time = loop, time
+        self.loop, self.frame, self._time = loop, frame, time
         self.pub = node.create_lifecycle_publisher(MarkerArray, "~/markers", 1)
         self._trail = collections.deque(maxlen=100)
         self._desired_sent = (None, 0.0)      # (reference, monotonic time) of the last desired path sent
@@ -71,21 +72,24 @@ class MarkerPublisher:
             steady_timer(node, 1.0 / rate, self.publish)
 
     def publish(self):
+        from builtin_interfaces.msg import Time
         loop = self.loop
-        fb = loop.fb
-        if fb is None or not loop.active or self.pub.get_subscription_count() == 0:
+        latest, snap = loop.latest, loop.snap
+        if latest is None or snap.state == "IDLE" or self.pub.get_subscription_count() == 0:
             return
+        robot = snap.robot
         try:
-            self._trail.append(loop.robot.fast.fk(*fb[0]))
+            self._trail.append(robot.fast.fk(*latest.q))
             # building a MarkerArray costs ~0.1 ms per point here, with the GIL held: the desired
             # path (<= 100 points) goes out when it changes and every 2 s (RViz keeps it meanwhile)
-            ref, now = loop.core.ref, self._time.monotonic()
+            ref, now = snap.reference.ref, self._time.monotonic()
             desired = None
             if ref is not None and ref.p is not None and (ref is not self._desired_sent[0]
                                                           or now - self._desired_sent[1] > 2.0):
                 desired = ref.p[:: max(1, ref.n // 100)]
                 self._desired_sent = (ref, now)
-            self.pub.publish(robot_markers(loop.P, fb[0], desired, list(self._trail),
-                                           loop.base_frame_id, loop.sim_time_msg()))
+            ns = int(round(latest.now * 1e9))
+            self.pub.publish(robot_markers(robot.params, latest.q, desired, list(self._trail), self.frame,
+                                           Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
             loop.status.note(f"markers skipped: {e}")

@@ -81,25 +81,32 @@ class ControllerNode:
             raise ParameterError("servo_link: in_process needs the servo in this process (ros2 run delta_control "
                                  "bringup); a controller of its own reaches its servo over topics")
         in_process = self.bus is not None
-        # in process the loop hands what it publishes to a thread of its own (ros/outbox.py)
-        out = self.bus.outbox.put if in_process else (lambda pub, data: pub.publish(data))
-        self.loop = loop = ControllerLoop(node, DeltaRobot(settings.P), (cfg, shell, opts), out)
-        self.status = loop.status = StatusReporter(node, loop, lifecycle)
+        # what the loop publishes leaves through an outbox thread (plumbing/outbox.py): the bus's
+        # in process, one of its own with the servo elsewhere
+        from ..plumbing.outbox import Outbox
+        self.outbox = self.bus.outbox if in_process else Outbox("controller-outbox", period=0.002)
+        out = self.outbox.put
+        from .state_topics import StateTopics
+        from .status import StatusOut
+        self.loop = loop = ControllerLoop(DeltaRobot(settings.P), (cfg, shell, opts), StatusOut(node, out))
+        loop.topics = StateTopics(node, loop, out)
+        self.status = StatusReporter(node, loop, lifecycle)
         from ..plumbing.rclpy_tools import side_node
         self.rt_node = side_node(node, "_controller_rt")
         base = node.get_fully_qualified_name()
         if in_process:
             from .in_process import InProcessDrives, InProcessLink
             loop.link = InProcessLink(loop, self.bus)
-            loop.drives = InProcessDrives(self.bus, loop.run_op, base)
+            loop.drives = InProcessDrives(self.bus, loop.call, base)
         else:
             from .drive_client import TopicDrives
             from .topic_link import TopicLink
             loop.link = TopicLink(node, self.rt_node, loop)
             loop.drives = TopicDrives(rclpy, side_node(node, "_controller_clients"))
         self.sequences = DriveSequences(loop, loop.drives, self.log, lifecycle.stopping)
-        self.intake = TargetIntake(node, loop)
-        self.markers = MarkerPublisher(node, loop, shell.marker_rate)
+        frame = loop.topics.base_frame_id
+        self.intake = TargetIntake(node, loop, self.status, frame)
+        self.markers = MarkerPublisher(node, loop, shell.marker_rate, frame)
         # the interfaces of ros2_control's tools: control_msgs and tf2_msgs, where they import
         self.action = None
         have = {pkg: optional_interface(mod) for pkg, mod in (("control_msgs", "control_msgs.action"),
@@ -111,11 +118,11 @@ class ControllerNode:
         if have["control_msgs"]:
             from .controller_state import ControllerState
             from .follow_joint_trajectory import FollowJointTrajectoryServer
-            self.action = FollowJointTrajectoryServer(node, loop, self.intake, shell.action_monitor_rate)
-            loop.slow.append(ControllerState(node, loop).encode)
+            self.action = FollowJointTrajectoryServer(node, loop, self.intake, lifecycle, shell.action_monitor_rate)
+            loop.topics.slow.append(ControllerState(node, loop).encode)
         from .robot_model import RobotModel
-        self.robot_model = RobotModel(node, loop, tf=have["tf2_msgs"] and shell.publish_tf)
-        loop.slow.append(self.robot_model.encode)
+        self.robot_model = RobotModel(node, loop, loop.topics.frame_prefix, tf=have["tf2_msgs"] and shell.publish_tf)
+        loop.topics.slow.append(self.robot_model.encode)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
         self.log.info(f"controller: mode {cfg.mode}, {shell.loop_mode} loop, PID {cfg.update_rate} Hz, "
@@ -132,16 +139,24 @@ class ControllerNode:
             # controller's update; its own thread options are the servo's)
             apply_interpreter_options(replace(loop.opts, gc_mode="default"))
         else:
+            self.outbox.start()
             loop.drives.start()
         loop.link.start()
 
+    def _set_active(self, on: bool) -> None:
+        loop = self.loop
+        loop.post(lambda: setattr(loop, "active", on))
+
     def activate(self) -> tuple[bool, str]:
-        self.loop.active = True
-        return self.sequences.activate()
+        self._set_active(True)
+        ok, msg = self.sequences.activate()
+        if not ok:
+            self._set_active(False)
+        return ok, msg
 
     def deactivate(self) -> str:
         msg = self.sequences.deactivate()
-        self.loop.active = False
+        self._set_active(False)
         return msg
 
     def prepare_exit(self) -> None:
@@ -160,11 +175,13 @@ class ControllerNode:
         self.loop.link.stop()
         if self.bus is None:
             self.loop.drives.stop()
+            self.outbox.stop()
 
     def side_nodes(self):
         return (self.rt_node,) if self.bus is not None else (self.rt_node, self.loop.drives.node)
 
     def shutdown_report(self):
+        self.outbox.flush()
         self.status.publish_status()
         s = self.loop.statistics()
         self.log.info(f"stopped in {self.loop.core.state}: {self.loop.commands} commands published; "
@@ -174,40 +191,26 @@ class ControllerNode:
     def on_params(self, params):
         """Live parameters (the table's `live` ones; rclpy refuses the read-only ones before this
         is called): the new values go through the same checks and config code as at start-up
-        (settings_from), and the result is applied between two ticks (ControllerCore.reconfigure:
-        gains bumpless, limits and constraints for the next target and the next check).
-        `mode` and robot.payload change only while not TRACKING."""
+        (settings_from), here, and are posted to the loop, which applies them between two ticks
+        (ControllerCore.reconfigure: gains bumpless, limits and constraints for the next target
+        and the next check).  `mode` and robot.payload are refused while the snapshot shows
+        TRACKING; one that arrives as a trajectory starts waits for its end (said on ~/status)."""
         from ...control.controller_settings import settings_from
         from ...model.robot import DeltaRobot
-        from .loop import LoopTimeout
-        loop = self.loop
+        loop, snap = self.loop, self.loop.snap
         try:
             values, P = self.settings.proposed(params)      # robot.payload: the model's (the servo has its own)
             cfg, shell, _ = settings_from(P, values)
         except ValueError as e:                             # ParameterError is one
             return self._SetParametersResult(successful=False, reason=str(e))
-        robot = None if P is loop.P else DeltaRobot(P)
-
-        def apply():
-            core = loop.core
-            if core.state == TRACKING and (cfg.mode != core.cfg.mode or robot is not None):
-                what = "mode" if cfg.mode != core.cfg.mode else "robot.payload"
-                return f"{what}: cannot change while TRACKING ({core.reason}); nothing changed"
-            core.reconfigure(cfg)
-            if robot is not None:
-                core.set_robot(robot)
-            loop.shell = shell
-            if robot is not None:
-                loop.robot, loop.P = robot, robot.params
-            return ""
-        try:
-            why = loop.run_op(apply)
-        except LoopTimeout as e:                            # nothing changed
-            why = str(e)
-        if why:
-            return self._SetParametersResult(successful=False, reason=why)
+        robot = None if P is self.settings.P else DeltaRobot(P)
+        what = "mode" if cfg.mode != snap.cfg.mode else "robot.payload" if robot is not None else ""
+        if what and snap.state == TRACKING:
+            return self._SetParametersResult(successful=False, reason=(
+                f"{what}: cannot change while TRACKING ({snap.reason}); nothing changed"))
+        loop.post(lambda: loop.reconfigure(cfg, shell, robot, what))
         self.settings.take(values, P)
-        self.status.note("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
+        loop.status.note("parameters changed: " + ", ".join(f"{p.name}={p.value}" for p in params))
         return self._SetParametersResult(successful=True)
 
 

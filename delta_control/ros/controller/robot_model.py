@@ -20,8 +20,9 @@ from ...model import description
 
 
 class RobotModel:
-    def __init__(self, node, loop, tf: bool):
-        """tf: publish /tf and /tf_static (tf2_msgs imports and publish_tf is set)."""
+    def __init__(self, node, loop, prefix: str, tf: bool):
+        """prefix: the frame prefix; tf: publish /tf and /tf_static (tf2_msgs imports and
+        publish_tf is set)."""
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
@@ -49,7 +50,6 @@ class RobotModel:
             m.header.stamp = st(0)
             return m
         self.js = PatchTemplate(joint_state)
-        prefix = loop.frame_prefix
         index = {j: k for k, j in enumerate(self.names)}
         self._moving = [(index[j.name], q0, axis) for j, q0, axis in description.moving_joint_rotations(tree)]
         self.tf_pub = self.tf = None

@@ -1,30 +1,33 @@
 """How targets reach the controller: ``~/cartesian_trajectory``, ``~/joint_trajectory`` and
-``~/goal``, validated on the executor thread and handed to the loop through one slot.
+``~/goal``, validated on the executor thread and posted to the loop, which starts them.
 
     subscription (bytes) -> point count within max_points? -> the newest waits (coalesced)
-      -> 5 ms timer: deserialise, check frame / joint names / header.stamp -> a snapshot of the
-      reference state taken on the loop thread -> admission (control/admission.py)
-      -> ControllerLoop.hand_over (the newest wins) -> the tick starts it (ControllerCore.install:
-      the late-start rule)
+      -> 5 ms timer: deserialise, check frame / joint names / header.stamp -> admission
+      (control/admission.py) against the loop's snapshot, planned for the start time ->
+      posted: ControllerLoop.hand_over (the newest wins) -> the tick starts it in the period of
+      its start time (ControllerCore.install: the late-start rule, and the reference it
+      continues still running)
 
-A burst of messages must not hold the GIL away from the 5 kHz loop one validation after another:
+Nothing here waits for the loop or reads more of it than its snapshot and latest sample.  A burst
+of messages must not hold the GIL away from the 5 kHz loop one validation after another:
 callbacks keep only the newest target, and the timer runs only while one waits.
 """
 from __future__ import annotations
 
 from ...control.admission import TrajectoryRejected
-from .loop import LoopTimeout
-from .status import StatusEvent
+from ..plumbing import rclpy_tools
 from ..plumbing.msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
+from .status import StatusEvent
 
 
 class TargetIntake:
-    def __init__(self, node, loop):
+    def __init__(self, node, loop, reporter, base_frame_id: str):
+        """reporter: the StatusReporter (it counts what is refused here); base_frame_id: the
+        prefixed base frame a target's header.frame_id may name."""
         from geometry_msgs.msg import PointStamped
         from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
-
-        from ..plumbing import rclpy_tools
-        self.loop, self.log = loop, node.get_logger()
+        self.loop, self.reporter, self.base_frame_id = loop, reporter, base_frame_id
+        self.log = node.get_logger()
         self._inbox = None
         # trajectories arrive as bytes: the point count is read first, and only a message within
         # max_points is deserialised (rclpy's deserialisation costs ~30 ms per 1000 points)
@@ -42,16 +45,20 @@ class TargetIntake:
 
     @property
     def shell(self):
-        return self.loop.shell
+        return self.loop.snap.shell
+
+    def say(self, reason: str, event: StatusEvent) -> None:
+        """A line on ~/status, in order with the loop's transitions (posted to it)."""
+        status = self.loop.status
+        self.loop.post(lambda: status.queue(reason, event))
 
     # ------------------------------------------------------------ arrival (executor thread)
     def _receive(self, handler, msg):
-        status = self.loop.status
         if self._inbox is not None:
-            status.superseded += 1
-            status.queue(f"target superseded by a newer one before validation ({status.superseded} so far)",
-                         StatusEvent.SUPERSEDED)
-        self._inbox = (handler, msg, self.loop.core.epoch)
+            self.reporter.superseded += 1
+            self.say(f"target superseded by a newer one before validation ({self.reporter.superseded} so far)",
+                     StatusEvent.SUPERSEDED)
+        self._inbox = (handler, msg, self.loop.snap.epoch)
         if self._timer.is_canceled():
             self._timer.reset()
 
@@ -61,12 +68,12 @@ class TargetIntake:
         try:
             n = trajectory_point_count(data)
         except ValueError as e:
-            self._reject(what, f"malformed message: {e}")
+            self.reject(what, f"malformed message: {e}")
             return
         lim = self.shell.max_points
         if n > lim:
-            self._reject(what, f"{n} points exceed max_points {lim} (not read: deserialising it would stall "
-                               f"the node); sample the trajectory more sparsely - points are interpolated")
+            self.reject(what, f"{n} points exceed max_points {lim} (not read: deserialising it would stall "
+                              f"the node); sample the trajectory more sparsely - points are interpolated")
             return
         self._receive(lambda b: self._deserialize_then(handler, msg_type, what, b), data)
 
@@ -75,7 +82,7 @@ class TargetIntake:
         try:
             msg = deserialize_message(data, msg_type)
         except Exception as e:
-            self._reject(what, f"cannot deserialise: {type(e).__name__}: {e}")
+            self.reject(what, f"cannot deserialise: {type(e).__name__}: {e}")
             return
         handler(msg)
 
@@ -85,23 +92,29 @@ class TargetIntake:
         if item is None:
             return
         handler, msg, epoch = item
-        if epoch != self.loop.core.epoch:
-            self.loop.status.queue("a target received before the controller was last enabled, reset, disabled or "
-                                   "faulted was dropped (resend it)", StatusEvent.REJECTED)
+        if epoch != self.loop.snap.epoch:
+            self.say("a target received before the controller was last enabled, reset, disabled or faulted was "
+                     "dropped (resend it)", StatusEvent.REJECTED)
             return
         handler(msg)
 
     # ------------------------------------------------------------ validation (executor thread)
-    def _reject(self, what, msg):
-        self.log.error(f"{what} rejected: {msg}; robot keeps {self.loop.core.state}")
-        self.loop.status.queue(f"{what} rejected: {msg}", StatusEvent.REJECTED)
+    def reject(self, what, msg):
+        self.reporter.rejected += 1
+        self.log.error(f"{what} rejected: {msg}; robot keeps {self.loop.snap.state}")
+        self.say(f"{what} rejected: {msg}", StatusEvent.REJECTED)
+
+    def now(self) -> float:
+        """The controller's clock: the newest feedback's sim time."""
+        latest = self.loop.latest
+        return latest.now if latest is not None else 0.0
 
     def start_time(self, header) -> float:
         """Controller (sim) time at which the trajectory starts: now + start_lead, or the
         header.stamp if that is later (stamps are on the controller's clock: the servo's sim
         time).  A stamp further than max_start_delay from that clock is rejected: it is on
         another clock (wall time?) or a mistake, and the robot would wait for it silently."""
-        now = self.loop.now
+        now = self.now()
         t = now + self.shell.start_lead
         st = header.stamp.sec + header.stamp.nanosec * 1e-9
         if st == 0:
@@ -114,65 +127,60 @@ class TargetIntake:
                 "Send 0 to start now")
         return max(t, st)
 
-    def _check_frame(self, header) -> None:
-        if header.frame_id not in ("", self.shell.base_frame, self.loop.base_frame_id):
+    def check_frame(self, header) -> None:
+        if header.frame_id not in ("", self.shell.base_frame, self.base_frame_id):
             raise TrajectoryRejected(f"header.frame_id {header.frame_id!r} is not the base frame "
-                                     f"{self.loop.base_frame_id!r}")
+                                     f"{self.base_frame_id!r}")
 
-    def snapshot(self):
-        """The core's reference state, taken on the loop thread between two ticks: admission
-        validates against it here, and the tick starts the result only if the controller is
-        still in that state and epoch."""
-        try:
-            return self.loop.run_op(self.loop.core.snapshot)
-        except LoopTimeout as e:
-            raise TrajectoryRejected(f"not validated: {e}") from None
+    def admit(self, check: str, *args):
+        """One of admission's checks ('cartesian', 'joint', 'goal') against the loop's snapshot
+        of this instant, with the configuration in force; raises TrajectoryRejected."""
+        snap = self.loop.snap
+        return getattr(snap.admission, check)(snap.reference, *args)
 
     def _prepare(self, what, fn):
         try:
             ref = fn()
         except TrajectoryRejected as e:
-            self._reject(what, str(e))
+            self.reject(what, str(e))
             return
         except Exception as e:            # a malformed message must not kill the node
-            self._reject(what, f"{type(e).__name__}: {e}")
+            self.reject(what, f"{type(e).__name__}: {e}")
             return
-        self.loop.hand_over(ref)
-        now, dt = self.loop.now, self.loop.cfg.dt
-        delay = max(0.0, ref.t0 - now)
-        self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) * dt:.3f} s, starts in {1e3 * delay:.1f} ms")
-        if delay > self.shell.start_lead + dt:     # a wait nobody would otherwise see
-            self.loop.status.queue(f"{what} accepted: starts at t={ref.t0:.3f} s of sim time, in {delay:.3f} s "
-                                   "(its header.stamp)", StatusEvent.NOTICE)
+        self.hand_over(ref)
+        delay = max(0.0, ref.t0 - self.now())
+        self.log.info(f"{what} accepted: {ref.label}, {(ref.n - 1) / self.loop.snap.cfg.update_rate:.3f} s, "
+                      f"starts in {1e3 * delay:.1f} ms")
+        if delay > self.shell.start_lead + 1e-3:     # a wait nobody would otherwise see
+            self.say(f"{what} accepted: starts at t={ref.t0:.3f} s of sim time, in {delay:.3f} s "
+                     "(its header.stamp)", StatusEvent.NOTICE)
+
+    def hand_over(self, ref) -> None:
+        loop = self.loop
+        loop.post(lambda: loop.hand_over(ref))
 
     def _on_cartesian(self, msg):
         def fn():
-            if self.shell.loop_mode == "lockstep" and self.loop.fb is None:
+            if self.shell.loop_mode == "lockstep" and self.loop.latest is None:
                 raise TrajectoryRejected("no feedback yet")
-            self._check_frame(msg.header)
+            self.check_frame(msg.header)
             if list(msg.joint_names) != [self.shell.platform_joint]:
                 raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
                                          f"platform_joint), got {list(msg.joint_names)}")
             start = self.start_time(msg.header)
             t, p, v, a = cartesian_trajectory_arrays(msg)
-            core = self.loop.core
-            return core.admit(core.admission.cartesian, self.snapshot(), t, p, v, a, start,
-                              f"cartesian trajectory ({len(t)} points)")
+            return self.admit("cartesian", t, p, v, a, start, f"cartesian trajectory ({len(t)} points)")
         self._prepare("cartesian trajectory", fn)
 
     def _on_joint(self, msg):
         def fn():
-            t, q, qd, qdd = joint_trajectory_arrays(msg, self.loop.P.joint_names)     # names checked first
+            t, q, qd, qdd = joint_trajectory_arrays(msg, self.loop.snap.robot.params.joint_names)     # names checked first
             start = self.start_time(msg.header)
-            core = self.loop.core
-            return core.admit(core.admission.joint, self.snapshot(), t, q, qd, qdd, start,
-                              f"joint trajectory ({len(t)} points)")
+            return self.admit("joint", t, q, qd, qdd, start, f"joint trajectory ({len(t)} points)")
         self._prepare("joint trajectory", fn)
 
     def _on_goal(self, msg):
         def fn():
-            self._check_frame(msg.header)
-            core = self.loop.core
-            return core.admit(core.admission.goal, self.snapshot(), [msg.point.x, msg.point.y, msg.point.z],
-                              self.loop.now + self.shell.start_lead)
+            self.check_frame(msg.header)
+            return self.admit("goal", [msg.point.x, msg.point.y, msg.point.z], self.now() + self.shell.start_lead)
         self._prepare("goal", fn)

@@ -127,18 +127,15 @@ class TopicLink:
         self.bound = None
 
     def one_servo(self) -> str:
-        """'' if joint feedback comes from exactly one publisher now (within 0.5 s) and the drive
-        state from the same process, else why not: a stray publisher on either topic, and the
-        controller does not choose between them.  (A crashed servo's endpoints can linger in the
-        graph for its DDS lease: what counts is who publishes.)"""
+        """(loop thread) '' if joint feedback comes from exactly one publisher now (within 0.5 s)
+        and the drive state from the same process, else why not: a stray publisher on either
+        topic, and the controller does not choose between them.  (A crashed servo's endpoints can
+        linger in the graph for its DDS lease: what counts is who publishes.)"""
         from ..plumbing.ffi import same_participant
         if not self.gids:
             return ""                         # (no senders to compare: ffi's fallback)
         now = time.monotonic()
         live = [g for g, t in list(self.fb_seen.items()) if now - t < 0.5]
-        t_end = now + 2.0                     # the drive state repeats every 0.5 s: wait for this servo's
-        while len(live) == 1 and not same_participant(self.ds_sender, live[0]) and time.monotonic() < t_end:
-            time.sleep(0.02)
         if len(live) != 1:
             return (f"joint feedback from {len(live)} publishers ({', '.join(g.hex() for g in live)}); the controller "
                     "binds to one servo only: not enabling")
@@ -274,7 +271,8 @@ class TopicLink:
                 loop.answer_us.append((time.perf_counter_ns() - t_take) / 1e3)
                 if loop.first_cmd_wall is None:
                     loop.first_cmd_wall = now_w
-            loop.publish_due(stamp)
+            if loop.active:
+                loop.topics.publish_due(stamp)
 
     def _peek(self, take) -> bool:
         """Is there a feedback to take now?  (It is taken and kept for the next drain.)"""

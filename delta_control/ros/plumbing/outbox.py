@@ -17,7 +17,8 @@ import time
 
 
 class Outbox:
-    """(publisher, message or serialized bytes) pairs, published in order by one thread."""
+    """(publisher, message, serialized bytes, or a function that builds the message) pairs,
+    published in order by one thread."""
 
     def __init__(self, name: str, period: float = 0.001, capacity: int = 50000):
         self.name, self.period, self.capacity = name, period, capacity
@@ -74,6 +75,8 @@ class Outbox:
         while q:
             pub, msg = q.popleft()
             try:
+                if callable(msg):              # a message built here, off the loop thread
+                    msg = msg()
                 if isinstance(msg, bytes):
                     r = raw.get(pub)
                     if r is None:

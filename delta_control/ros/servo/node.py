@@ -333,9 +333,10 @@ class ServoNode(LoopNode):
                                      set_timer_slack=set_timer_slack_ns).start()
             self._thread = self.loop.thread
         else:
-            self._thread = threading.Thread(target=c.run_lockstep if c is not None else self.topics.run,
-                                            name="servo-lockstep", daemon=True)
-            self._thread.start()
+            t = threading.Thread(target=c.run_lockstep if c is not None else self.topics.run,
+                                 name="servo-lockstep", daemon=True)
+            t.start()
+            self._thread = t                  # (set once running: alive() reads it from another thread)
 
     def activate(self) -> tuple[bool, str]:
         self.active = True

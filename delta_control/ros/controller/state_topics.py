@@ -1,0 +1,81 @@
+"""The controller's state topics, made on the loop thread from byte templates and handed to its
+outbox: ``joint_states``, ``~/reference`` (state_publish_rate, 1 kHz), ``~/platform``,
+``~/platform_desired``, ``~/tracking_error``, and what goes out at controller_state_rate
+(controller_state.py, robot_model.py).  Lifecycle publishers: only while the node is active (the
+loop calls :meth:`publish_due` then only)."""
+from __future__ import annotations
+
+from ...shared.states import HOLD, STOPPING, TRACKING
+
+
+class StateTopics:
+    def __init__(self, node, loop, out):
+        from geometry_msgs.msg import PointStamped, Vector3Stamped
+        from sensor_msgs.msg import JointState
+
+        from ..plumbing import names, qos
+        from ..plumbing.wire import JointStateLayout, StampedVector3Layout
+        self.loop, self.out = loop, out
+        self.js_pub = node.create_lifecycle_publisher(JointState, names.JOINT_STATES, qos.STATE)
+        self.ref_pub = node.create_lifecycle_publisher(JointState, "~/reference", qos.STATE)
+        self.plat_pub = node.create_lifecycle_publisher(PointStamped, "~/platform", qos.STATE)
+        self.pdes_pub = node.create_lifecycle_publisher(PointStamped, "~/platform_desired", qos.STATE)
+        self.err_pub = node.create_lifecycle_publisher(Vector3Stamped, "~/tracking_error", qos.STATE)
+        self.frame_prefix = names.frame_prefix(node, loop.shell.frame_prefix)      # e.g. 'robot1/'
+        self.base_frame_id = self.frame_prefix + loop.shell.base_frame
+        self.js_layout = JointStateLayout(loop.P.joint_names)
+        self.point_layout = StampedVector3Layout(PointStamped, self.base_frame_id)
+        self.vector_layout = StampedVector3Layout(Vector3Stamped, self.base_frame_id)
+        # what goes out at controller_state_rate: each encode(sec, nsec, q, v) -> [(publisher, bytes)],
+        # on its own period of the slot
+        self.slow: list = []
+        rate = loop.shell.controller_state_rate
+        self.slow_decimation = max(1, int(round(loop.cfg.update_rate / rate))) if rate > 0 else 0
+
+    def publish_due(self, stamp: float) -> None:
+        """(loop thread) The three state groups go out once per state period, on different
+        periods when it is at least 3 long (spreading the cost), all at once otherwise; the slow
+        ones (controller_state_rate) on periods 3, 4, ... of their slot."""
+        loop = self.loop
+        tick = int(round(stamp * loop.cfg.update_rate))
+        dec = loop.shell.state_decimation
+        k = tick % dec if dec > 1 else 0
+        if dec >= 3:
+            if k < 3:
+                self._publish_states(k)
+        elif k == 0:
+            for phase in range(3):
+                self._publish_states(phase)
+        if self.slow_decimation and loop.fb is not None:
+            j = tick % self.slow_decimation - 3
+            if 0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3):
+                fb, out, t = loop.fb, self.out, loop.sim_stamp
+                for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
+                    for pub, data in enc(t.sec, t.nanosec, fb[0], fb[1]):
+                        out(pub, data)
+
+    def _publish_states(self, phase: int):
+        loop = self.loop
+        core, fb = loop.core, loop.fb
+        if fb is None:
+            return
+        # the feedback's sim time: one clock in every bag; bytes from templates (bench: about half
+        # the cost of a message publish)
+        sec, nsec = loop.sim_stamp.sec, loop.sim_stamp.nanosec
+        out = self.out
+        moving = core.state in (HOLD, TRACKING, STOPPING)
+        if phase == 2:
+            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
+        elif phase == 1 and core.last_des[0] is not None and moving:
+            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.feedforward.ff))
+        elif phase == 0:            # the first period of the 1 kHz slot: FK shared with the core's check
+            p = core.platform.point(fb[0])
+            if p is None:
+                return
+            x, y, z = p
+            out(self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z))
+            d = core.desired_cartesian(loop.now) if moving else None
+            if d is not None:
+                px, py, pz = (float(c) for c in d[0])
+                out(self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz))
+                out(self.err_pub, self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
