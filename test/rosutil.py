@@ -31,6 +31,7 @@ class RosRig:
         self.node.create_subscription(String, "/controller/status", lambda m: self.status.append(m.data),
                                       QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.diag = {}
+        self.diag_count = {}
         self._clients = {}
         from diagnostic_msgs.msg import DiagnosticArray
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
@@ -38,6 +39,7 @@ class RosRig:
     def _on_diag(self, m):
         for st in m.status:
             self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+            self.diag_count[st.name] = self.diag_count.get(st.name, 0) + 1
 
     def start(self, name, module, files=(), **overrides):
         p = start_node(name, module, self.logs, self.env, [config(f) for f in files], overrides)
@@ -50,10 +52,23 @@ class RosRig:
         self.procs.append(p)
         return p
 
-    def spin(self, seconds):
+    def observe(self, seconds, what: str):
+        """Let `seconds` pass on purpose, spinning: a window in which `what` must (not) happen,
+        asserted after it (absence can only be shown by waiting).  Every other wait is for a
+        condition (:meth:`wait`)."""
+        assert what
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             self.ex.spin_once(timeout_sec=0.02)
+
+    def wait_last_status(self, prefix, timeout=10.0):
+        """Until the newest ~/status line starts with prefix (the controller settled there)."""
+        self.wait(lambda: self.status and self.status[-1].startswith(prefix), timeout, f"the status to settle at {prefix!r}")
+
+    def wait_new_diagnostics(self, name, n=2, timeout=10.0):
+        """Until `n` more /diagnostics arrays of status `name` came (what they say is now's)."""
+        c0 = self.diag_count.get(name, 0)
+        self.wait(lambda: self.diag_count.get(name, 0) >= c0 + n, timeout, f"{n} new diagnostics of {name!r}")
 
     def wait(self, cond, timeout, what):
         t_end = time.monotonic() + timeout

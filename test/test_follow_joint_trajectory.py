@@ -47,7 +47,10 @@ def moveit(rig):
     bring_up(rig, link="in_process")
     client = ActionClient(rig.node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
     assert client.wait_for_server(timeout_sec=20)
-    rig.spin(0.5)
+    # its feedback and status topics matched too (wait_for_server looks at the services only)
+    rig.wait(lambda: rig.node.count_publishers("/controller/follow_joint_trajectory/_action/feedback") > 0
+             and rig.node.count_publishers("/controller/follow_joint_trajectory/_action/status") > 0, 10,
+             "the action's topics")
     return client
 
 
@@ -65,7 +68,7 @@ def test_a_good_goal_moves_the_arm_and_succeeds_with_feedback(rig, moveit):
     assert r.status == 4 and r.result.error_code == R.SUCCESSFUL, (r.status, r.result.error_string, rig.status[-4:])
     assert "goal reached" in r.result.error_string
     assert feedback and list(feedback[-1].joint_names) == NAMES
-    rig.spin(0.3)
+    rig.wait(lambda: got, 10, "~/controller_state")
     st = got[-1]
     assert list(st.joint_names) == NAMES and st.speed_scaling_factor == 1.0
     assert np.abs(np.array(st.feedback.positions) - q1).max() < 0.005          # it went there
@@ -88,8 +91,7 @@ def test_a_goal_outside_the_joint_limits_is_aborted_with_invalid_goal_and_the_ar
     _h, r = _send(rig, moveit, _goal([q0, far]))
     assert r.status == 6 and r.result.error_code == R.INVALID_GOAL, r.result.error_string
     assert r.result.error_string                          # says what and where
-    rig.spin(0.3)
-    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+    rig.wait_last_status("HOLD")
 
 
 def test_the_goals_own_path_tolerance_aborts_it_on_its_path(rig, moveit):
@@ -97,8 +99,7 @@ def test_the_goals_own_path_tolerance_aborts_it_on_its_path(rig, moveit):
     tight = [JointTolerance(name=n, position=1e-6) for n in NAMES]     # no real arm follows this closely
     _h, r = _send(rig, moveit, _goal([q0, q0 + np.array([0.2, -0.1, 0.1])], dt=0.3, path_tolerance=tight))
     assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, r.result.error_string
-    rig.spin(0.3)
-    assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
+    rig.wait_last_status("HOLD")
 
 
 def test_cancel_stops_on_the_path_and_holds(rig, moveit):
@@ -107,14 +108,13 @@ def test_cancel_stops_on_the_path_and_holds(rig, moveit):
     rig.wait(lambda: fut.done(), 10, "the goal's answer")
     handle = fut.result()
     rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
-    rig.spin(0.3)
+    rig.observe(0.3, "the goal moving before its cancel")
     c = handle.cancel_goal_async()
     rig.wait(lambda: c.done(), 10, "the cancel's answer")
     res = handle.get_result_async()
     rig.wait(lambda: res.done(), 20, "the result")
     assert res.result().status == 5, (res.result().status, res.result().result.error_string)     # CANCELED
-    rig.spin(0.3)
-    assert rig.status[-1].startswith("HOLD: stopped on the path"), rig.status[-3:]
+    rig.wait_last_status("HOLD: stopped on the path")
     assert any("stopping on the path" in s for s in rig.status), rig.status[-5:]
 
 
@@ -205,3 +205,53 @@ def test_deactivating_the_controller_under_a_running_goal_aborts_it_with_the_rea
     r = res.result()
     assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, (r.status, r.result.error_string)
     assert r.result.error_string.startswith("controller "), r.result.error_string
+
+
+def _dense_goal(t, q, qd, qdd):
+    g = FollowJointTrajectory.Goal()
+    g.trajectory = JointTrajectory(joint_names=NAMES)
+    for k in range(len(t)):
+        ns = int(round(t[k] * 1e9))
+        g.trajectory.points.append(JointTrajectoryPoint(
+            positions=[float(x) for x in q[k]], velocities=[float(x) for x in qd[k]],
+            accelerations=[float(x) for x in qdd[k]], time_from_start=Duration(sec=ns // 10 ** 9, nanosec=ns % 10 ** 9)))
+    return g
+
+
+@pytest.mark.parametrize("first_point", ["as_seen", "none"])
+def test_a_second_clients_goal_preempts_a_fast_goal_without_a_fault(rig, moveit, first_point):
+    """MoveIt replanning: while a fast joint-space goal runs (7 m/s in Cartesian space, ~40 rad/s
+    on a joint), a second client sends a goal from the reference it saw on ~/controller_state (or
+    one with no point at t = 0: "from wherever you are").  It is validated against one instant and
+    starts 50 ms later, from the reference of that period: no jump, no FAULT; the first goal ends
+    ABORTED with JTC's words, the second SUCCEEDED."""
+    from delta_control.control.trajectory import paper_line
+    from delta_control.model import kinematics as kin
+    P = ROBOT.params
+    t, p, v, a = paper_line("x", center=P.home, length=0.35).sample_uniform(200)
+    qdd, qd, legs = kin.joint_accelerations(P, p, v, a)
+    q = legs.theta1
+    _h, r = _send(rig, moveit, _goal([_home_q(), q[0]], dt=1.0))         # to the line's start
+    assert r.result.error_code == R.SUCCESSFUL, r.result.error_string
+    seen = []
+    rig.node.create_subscription(JointTrajectoryControllerState, "/controller/controller_state", seen.append, 10)
+    n0 = len(rig.status)
+    f1 = moveit.send_goal_async(_dense_goal(t, q, qd, qdd))
+    rig.wait(lambda: f1.done(), 10, "the fast goal's answer")
+    r1 = f1.result().get_result_async()
+    rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status[n0:]), 10, "the fast goal running")
+    k0 = len(seen)
+    rig.wait(lambda: len(seen) > k0 and np.abs(seen[-1].reference.velocities).max() > 5.0, 20,
+             "the reference moving fast")
+    q_seen = np.array(seen[-1].reference.positions)
+    target = q[-1]                                       # the line's end, reached later than the line would
+    goal = _goal([q_seen, target], dt=0.5) if first_point == "as_seen" else _goal([target], dt=0.5)
+    if first_point == "none":
+        goal.trajectory.points[0].time_from_start = Duration(sec=0, nanosec=500_000_000)
+    second = ActionClient(rig.node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
+    assert second.wait_for_server(timeout_sec=10)
+    _h2, res2 = _send(rig, second, goal)
+    rig.wait(lambda: r1.done(), 10, "the fast goal's result")
+    assert res2.status == 4 and res2.result.error_code == R.SUCCESSFUL, res2.result.error_string
+    assert r1.result().status == 6 and "incoming action" in r1.result().result.error_string
+    assert not any(s.startswith(("FAULT", "STOPPING")) for s in rig.status[n0:]), rig.status[n0:]

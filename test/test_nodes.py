@@ -29,8 +29,7 @@ def bring_up(rig, mode="lockstep", link="topics", **ctrl):
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
-    rig.spin(1.0)
-    assert rig.transition("controller", "activate"), rig.status[-3:]
+    assert rig.transition("controller", "activate"), rig.status[-3:]     # (it waits for fresh feedback itself)
     rig.wait_status("HOLD", 10)
     return pub
 
@@ -47,8 +46,7 @@ def test_lockstep_closed_loop_tracks_the_7ms_line(rig, link):
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
     rig.wait_status("TRACKING", 10, n0)
     rig.wait_status("HOLD: trajectory finished", 60, n0)
-    rig.spin(0.5)
-    assert len(errs) > 500
+    rig.wait(lambda: len(errs) > 500, 10, "500 tracking errors")
     assert max(errs) < 1.0e-3                    # approach + 7 m/s line, full model, 0.5 kg
 
 
@@ -101,7 +99,6 @@ def test_the_structured_state_says_what_the_status_line_says_with_sim_time_and_c
     p[3, 0] = np.nan
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
     rig.wait(lambda: any(x["event"] == "rejected" for x in states), 20, "the rejection on ~/state")
-    rig.spin(0.3)
     moves = [x["state"] for x in states if x["event"] == "transition"]
     if moves[0] == "IDLE":              # configured and idle long enough to say so before activate
         moves = moves[1:]
@@ -132,10 +129,9 @@ def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
     rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0, autostart=True)
     pub = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the servo")
-    rig.spin(0.5)
     for data in ([1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [math.nan, 0.0, 0.0], [0.0, math.inf, 0.0]):
         pub.publish(Float64MultiArray(data=data))
-        rig.spin(0.05)
+        rig.ex.spin_once(timeout_sec=0.05)
     rig.wait(lambda: int(rig.diag.get("delta_control: servo drives", {}).get("commands_rejected", 0)) >= 4, 10,
              "4 rejected commands in /diagnostics")
     d = rig.diag["delta_control: servo drives"]
@@ -152,32 +148,32 @@ def test_servo_killed_mid_trajectory_controller_faults_then_activates_without_ju
     n0 = len(rig.status)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))              # long approach move first
     rig.wait_status("TRACKING", 10, n0)
-    rig.spin(0.2)
+    rig.observe(0.2, "the trajectory under way before the servo dies")
     servo.kill()                                                   # SIGKILL mid-trajectory
     s = rig.wait_status("FAULT", 10, n0)
     assert "stale feedback" in s and "commands stopped" in s
     # the servo comes back (a new process: drives disabled, robot at home); reset re-seeds from it
     rig.start("servo2", "servo.node", ["servo.yaml"], mode="lockstep", autostart=True)
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
-    rig.spin(1.5)
+    rig.wait(lambda: rig.lifecycle_state("mujoco_servo") == "active", 30, "the new servo active")
     n1 = len(rig.status)
     assert rig.transition("controller", "activate"), rig.status[-3:]          # activating from FAULT resets it
     rig.wait_status("HOLD: fault reset", 10, n1)
-    rig.spin(1.0)
+    rig.observe(1.0, "no FAULT after the reset")
     assert not any(s.startswith("FAULT") for s in rig.status[n1:])
     # no jump: the new reference is the restarted robot's measured position (home), and it holds
     from geometry_msgs.msg import Vector3Stamped
     errs = []
     rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
                                  lambda m: errs.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 100)
-    rig.spin(1.0)
-    assert errs and max(errs) < 0.1e-3
+    rig.wait(lambda: len(errs) > 100, 20, "100 tracking errors")
+    assert max(errs) < 0.1e-3
 
 
 def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(rig):
     bring_up(rig, mode="realtime")
     ctrl = rig.procs[1]
-    rig.spin(0.5)
+    rig.observe(0.5, "holding before the controller dies")
     ctrl.kill()
     rig.wait(lambda: rig.diag.get("delta_control: servo drives", {}).get("state") == "fault", 15, "drive fault")
     d = rig.diag["delta_control: servo drives"]
@@ -186,7 +182,7 @@ def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(
     # explicit activate resets them, and says so
     rig.start("controller2", "controller.node", ["controller.yaml"], loop_mode="realtime")
     assert rig.transition("controller", "configure")
-    rig.spin(2.0)
+    rig.observe(2.0, "the drives' fault staying latched while a new controller is configured")
     assert rig.diag["delta_control: servo drives"]["state"] == "fault"
     n0 = len(rig.status)
     assert rig.transition("controller", "activate"), rig.status[-3:]
@@ -251,7 +247,6 @@ def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
     for k in range(300):
         pub.publish(msgs[k % 2])
         rig.ex.spin_once(timeout_sec=0)
-    rig.spin(2.0)
     rig.wait(lambda: rig.status and rig.status[-1].startswith(("HOLD", "TRACKING")), 60, "controller settles")
     assert not any(s.startswith("FAULT") for s in rig.status)
     assert rig.lifecycle_state("controller") == "active"                       # still answers services
@@ -275,13 +270,12 @@ def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
 def test_start_order_controller_first_servo_later(rig):
     ctrl = rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="realtime")
     assert rig.transition("controller", "configure")
-    rig.spin(3.0)
     assert not rig.transition("controller", "activate")                # nothing to hold yet: refused ...
     s = rig.wait_status("IDLE: activate refused", 10)
     assert "no joint feedback" in s, s                                  # ... saying why
     assert rig.lifecycle_state("controller") == "inactive"
     rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", autostart=True)
-    rig.spin(2.0)
+    rig.wait(lambda: rig.lifecycle_state("mujoco_servo") == "active", 30, "the servo active")
     assert rig.transition("controller", "activate"), rig.status[-3:]
     rig.wait_status("HOLD", 10)
     assert ctrl.alive()
@@ -313,19 +307,33 @@ def test_the_right_payload_is_not_reported_as_a_mismatch_after_the_7ms_line(rig)
     t, p, v, a = paper_line("x").sample_uniform(1000)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
     rig.wait_status("HOLD: trajectory finished: goal reached", 60, n0)
-    rig.spin(4.0)
+    rig.observe(4.0, "no model-mismatch notice in 2 s of HOLD and more")
     assert not any("model mismatch" in x for x in rig.status[n0:]), rig.status[n0:]
 
 
-def test_state_topics_all_publish_at_the_full_update_rate(rig):
-    """state_publish_rate == update_rate: every group goes out each tick (it once sent /joint_states only)."""
+@pytest.mark.parametrize("rate", [1000, 5000])
+def test_state_topics_publish_at_state_publish_rate_in_sim_time(rig, rate):
+    """Each state group goes out at state_publish_rate, measured on the messages' stamps (sim
+    time: lockstep makes it exact): 1 kHz by default, every period at update_rate (it once sent
+    /joint_states only).  The rate is what 400 consecutive messages span."""
     from geometry_msgs.msg import PointStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    got = {"ref": 0, "plat": 0}
-    rig.node.create_subscription(JointState, "/controller/reference", lambda m: got.__setitem__("ref", got["ref"] + 1), 100)
-    rig.node.create_subscription(PointStamped, "/controller/platform", lambda m: got.__setitem__("plat", got["plat"] + 1), 100)
-    bring_up(rig, mode="lockstep", state_publish_rate=5000)
-    rig.wait(lambda: got["ref"] > 50 and got["plat"] > 50, 20, "reference and platform at the full rate")
+    got = {"ref": [], "plat": [], "js": []}
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+    def stamp(key):
+        return lambda m: (key != "js" or len(m.name) == 3) and got[key].append(
+            m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec)
+    rig.node.create_subscription(JointState, "/controller/reference", stamp("ref"), qos)
+    rig.node.create_subscription(PointStamped, "/controller/platform", stamp("plat"), qos)
+    rig.node.create_subscription(JointState, "/joint_states", stamp("js"), qos)
+    bring_up(rig, mode="lockstep", state_publish_rate=rate)
+    rig.wait(lambda: all(len(v) > 400 for v in got.values()), 60, "400 messages of each group")
+    for key, stamps in got.items():
+        s = np.array(stamps[-400:])
+        measured = 1e9 * (len(s) - 1) / (s[-1] - s[0])
+        assert measured == pytest.approx(rate, rel=1e-6), (key, measured)
 
 
 def test_a_parameter_that_cannot_change_live_is_refused_not_silently_ignored(rig):
@@ -366,7 +374,7 @@ def test_pid_gains_change_live_validated_and_applied_and_bad_ones_are_refused(ri
     assert rig.diag["delta_control: controller"]["gains_joint_1"].startswith("p=3000 ")
     bad = setp("gains.joint_2.i_clamp", -1.0)
     assert not bad.successful and "gains.joint_2.i_clamp" in bad.reason, bad.reason
-    rig.spin(0.5)
+    rig.wait_new_diagnostics("delta_control: controller")
     assert "i_clamp=20 " in rig.diag["delta_control: controller"]["gains_joint_2"]
     assert rig.status[-1].startswith("HOLD"), rig.status[-3:]
 
@@ -460,7 +468,6 @@ def test_ctrl_c_in_every_lifecycle_state_stops_cleanly(rig, state):
     if state != "unconfigured":
         assert rig.transition("controller", "configure")
     if state == "active":
-        rig.spin(1.0)
         assert rig.transition("controller", "activate"), rig.status[-3:]
     assert rig.lifecycle_state("controller") == state
     assert ctrl.stop(sig.SIGINT, timeout=15) == 0
@@ -495,3 +502,41 @@ def test_a_flood_of_parameter_requests_is_answered_every_one(rig, link):
     got = rig.call(GetParameters, "/controller/get_parameters", GetParameters.Request(names=["gains.joint_1.p"]))
     assert got.values[0].double_value == 3000.0 + 999 % 7
     assert rig.status[-1].startswith("HOLD")
+
+
+def test_with_the_servo_frozen_activate_is_refused_with_the_reason_and_the_node_answers_meanwhile(rig):
+    """The servo stopped (SIGSTOP) under a configured controller: activate waits for fresh
+    feedback within drive_enable_timeout only, and is refused saying why; parameter requests sent
+    while it waits are answered before it is (the transition holds its own callback group).  The
+    lifecycle is rclpy's own: every one of its services is there."""
+    import signal as sig
+    from rcl_interfaces.srv import GetParameters
+    from lifecycle_msgs.srv import ChangeState
+    servo = rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", autostart=True)
+    rig.start("controller", "controller.node", ["controller.yaml"], loop_mode="realtime", drive_enable_timeout=2.0)
+    assert rig.transition("controller", "configure")
+    names = {n for n, _ in rig.node.get_service_names_and_types()}
+    for s in ("change_state", "get_state", "get_available_states", "get_available_transitions",
+              "get_transition_graph"):
+        assert f"/controller/{s}" in names and f"/mujoco_servo/{s}" in names, s
+    assert "/controller/transition_event" in {t for t, _ in rig.node.get_topic_names_and_types()}
+    rig.wait(lambda: rig.lifecycle_state("mujoco_servo") == "active", 30, "the servo active")
+    servo.p.send_signal(sig.SIGSTOP)
+    try:
+        rig.observe(0.7, "the servo's feedback going stale (older than 0.5 s)")
+        cli = rig.client(ChangeState, "/controller/change_state")
+        req = ChangeState.Request()
+        req.transition.label = "activate"
+        activate = cli.call_async(req)
+        params = rig.client(GetParameters, "/controller/get_parameters")
+        answered_before = 0
+        while not activate.done():
+            f = params.call_async(GetParameters.Request(names=["update_rate"]))
+            rig.wait(lambda: f.done() or activate.done(), 10, "an answer")
+            answered_before += f.done() and not activate.done()
+        assert not activate.result().success
+        assert answered_before >= 3, answered_before
+        s = rig.wait_status("IDLE: activate refused", 10)
+        assert "no joint feedback" in s, s
+    finally:
+        servo.p.send_signal(sig.SIGCONT)

@@ -36,8 +36,7 @@ def bring_up(rig, mode="lockstep", servo=None, link="topics", **ctrl):
     assert rig.transition("controller", "configure")
     pub = rig.publisher(MultiDOFJointTrajectory, "/controller/cartesian_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the controller")
-    rig.spin(1.0)
-    assert rig.transition("controller", "activate"), rig.status[-3:]
+    assert rig.transition("controller", "activate"), rig.status[-3:]     # (it waits for fresh feedback itself)
     rig.wait_status("HOLD", 10)
     return pub
 
@@ -75,14 +74,13 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_d
     n0 = len(rig.status)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
     rig.wait_status("TRACKING", 10, n0)
-    rig.spin(0.3)
+    rig.observe(0.3, "the trajectory under way before the operator's call")
     r = rig.call(SetBool, "/delta/servo/enable", SetBool.Request(data=False))      # the operator's call
     assert r.success
     s = rig.wait_status("FAULT", 10, n0)
     assert "drives disabled" in s and "TRACKING" in s, s
     assert not any(x.startswith("HOLD: trajectory finished") for x in rig.status[n0:])
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
-    rig.spin(0.5)
     n1 = len(rig.status)
     assert rig.transition("controller", "activate"), rig.status[-3:]          # the reset: explicit
     rig.wait_status("HOLD: fault reset", 10, n1)
@@ -106,7 +104,7 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
         ctrl.p.send_signal(signal.SIGCONT)
     rig.wait(lambda: any(x.startswith("FAULT") and ("drives fault" in x or "stale feedback" in x)
                          for x in rig.status[n0:]), 10, "the controller's FAULT naming the drives")
-    rig.spin(1.0)
+    rig.observe(1.0, "the FAULT staying latched")
     assert rig.status[-1].startswith("FAULT"), rig.status[-3:]
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to leave active")
     assert rig.status[-1].startswith("FAULT")                                  # the latch stays
@@ -144,11 +142,10 @@ def test_enable_waits_for_the_drives_report_and_refuses_without_one(rig):
         fb.publish(m)
     rig.node.create_timer(0.01, feed)
     rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
-    rig.spin(1.0)
     assert not rig.transition("controller", "activate")
     s = rig.wait_status("IDLE: activate refused", 10)
     assert "have not reported their state" in s, s
-    rig.spin(0.3)
+    rig.observe(0.3, "no motion after the refusal")
     assert not any(x.startswith(("HOLD", "TRACKING", "STARTING")) for x in rig.status), rig.status
 
 
@@ -162,13 +159,13 @@ def test_a_target_queued_before_a_disable_never_runs_after_the_next_enable(rig):
     msg.header.stamp.sec, msg.header.stamp.nanosec = s // 10 ** 9, s % 10 ** 9      # starts in 1 s (sim)
     n0 = len(rig.status)
     pub.publish(msg)
-    rig.spin(0.5)
+    rig.observe(0.5, "the waiting target is not rejected")
     assert not any("rejected" in x for x in rig.status[n0:]), rig.status[n0:]
     assert rig.transition("controller", "deactivate")
     assert rig.transition("controller", "activate"), rig.status[-3:]
     n1 = len(rig.status)
     rig.wait(lambda: sim_time(rig) > t_sim + 2.0, 120, "sim time past the stale start")
-    rig.spin(0.3)
+    rig.observe(0.3, "the stale target never starting")
     assert not any(x.startswith("TRACKING") for x in rig.status[n1:]), rig.status[n1:]
 
 
@@ -179,12 +176,12 @@ def test_a_stray_publisher_cannot_move_the_arm_and_is_named(rig, link):
     w = watch(rig)
     stray = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: stray.get_subscription_count() > 0, 10, "the servo")
-    rig.spin(0.5)
+    rig.wait(lambda: w["p"], 10, "the platform's position")
     p0 = np.array(w["p"][-1])
     for _ in range(300):
         stray.publish(Float64MultiArray(data=[-60.0, 60.0, -60.0]))
         rig.ex.spin_once(timeout_sec=0.002)
-    rig.spin(1.2)
+    rig.observe(1.2, "the platform staying where it is after the stray's commands")
     moved = np.abs(np.array(w["p"][-500:]) - p0).max()
     assert moved < 0.05e-3, f"the stray moved the platform {1e3 * moved:.2f} mm"     # the attack: 389 mm
     d = rig.diag[SERVO_DIAG]
@@ -238,7 +235,7 @@ def test_a_stray_servo_cannot_take_the_loop_over(rig):
     s = rig.wait_status("FAULT", 20, n0)
     assert "source conflict" in s and "stopped in" in s, s
     assert any(x.startswith("STOPPING: source conflict") for x in rig.status[n0:]), rig.status[n0:]
-    rig.spin(0.5)
+    rig.observe(0.5, "the platform at rest after the stop")
     moved = np.abs(np.array(w["p"]) - p0).max()
     assert moved < 1e-3, f"the stray moved the platform {1e3 * moved:.2f} mm"
     assert w["drive"][-1]["state"] == "disabled" and w["drive"][-1]["brake_engaged"] == "True"
@@ -252,13 +249,15 @@ def test_activate_refuses_while_a_second_feedback_publisher_is_there(rig):
     rig.wait(lambda: fb.get_subscription_count() > 0, 20, "the controller")
     fake = JointState(name=["joint_1", "joint_2", "joint_3"], position=[0.6] * 3, velocity=[0.0] * 3, effort=[0.0] * 3)
     timer = rig.node.create_timer(0.01, lambda: fb.publish(fake))     # a second source, publishing
-    rig.spin(1.0)
+    rig.wait(lambda: len({bytes(i.endpoint_gid) for i in rig.node.get_publishers_info_by_topic(
+        "/delta/servo/joint_feedback")}) >= 2, 10, "two feedback publishers")
+    rig.observe(0.6, "the controller hearing both (its window is 0.5 s)")
     n0 = len(rig.status)
     assert not rig.transition("controller", "activate")
     s = rig.wait_status("IDLE: activate refused", 10, n0)
     assert "joint feedback from 2 publishers" in s and "binds to one servo only" in s, s
     rig.node.destroy_timer(timer)
-    rig.spin(1.0)
+    rig.observe(0.6, "the second source silent for the controller's 0.5 s window")
     assert rig.transition("controller", "activate"), rig.status[-3:]
 
 
@@ -274,7 +273,7 @@ def test_only_the_commanding_controller_may_enable_or_reset_the_drives(rig, link
     assert not r.success and why in r.message, r.message
     r = rig.call(Trigger, "/delta/servo/reset", Trigger.Request())
     assert not r.success and why in r.message, r.message
-    rig.spin(0.5)
+    rig.wait_new_diagnostics(SERVO_DIAG)
     assert rig.status[-1].startswith("HOLD")
     assert int(rig.diag[SERVO_DIAG]["refused_requests"]) == 2
     n0 = len(rig.status)
@@ -294,7 +293,7 @@ def test_a_refused_activate_leaves_the_fault_latched(rig):
     assert not rig.transition("controller", "activate")
     r = rig.wait_status("FAULT: activate refused", 30, n0)
     assert "the FAULT stays latched" in r, r
-    rig.spin(0.5)
+    rig.observe(0.5, "the FAULT staying latched after the refused activate")
     assert not any(x.startswith("IDLE") for x in rig.status[n0:]), rig.status[n0:]
     assert rig.status[-1].startswith("FAULT")
 
@@ -318,7 +317,7 @@ def test_a_second_controller_refuses_to_start(rig):
     rig.wait(lambda: not second.alive(), 20, "the second controller to exit")
     assert second.p.returncode == 1
     assert "another node named /controller" in second.log()
-    rig.spin(0.5)
+    rig.observe(0.5, "the first controller holding on")
     assert rig.status[-1].startswith("HOLD") and rig.procs[1].alive()
 
 
@@ -366,7 +365,7 @@ def test_stamps_names_and_sizes_are_checked_before_anything_moves(rig):
              (cartesian_trajectory_msg(t, p, v, a, joint="gripper"), "joint_names"),
              (cartesian_trajectory_msg(np.arange(5000) * 1e-3, np.tile(P_HOME, (5000, 1))), "max_points")]
     rig.expect_rejections(pub, cases)
-    rig.spin(0.5)
+    rig.observe(0.5, "none of them starting")
     assert not any(x.startswith("TRACKING") for x in rig.status)
 
 
@@ -423,7 +422,9 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
         return (round(float(s["sim_time_s"]) / 2e-4), int(s["commands_accepted"]), int(c["commands_published"]),
                 int(c["commands_resent"]), int(s["stale_commands_dropped"]))
     steps0, acc0, pub0, res0, stale0 = counts()
-    rig.spin(2.0)
+    rig.wait(lambda: counts()[0] - steps0 > 300, 20, "300 lockstep periods")
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    rig.wait_new_diagnostics("delta_control: controller")
     steps1, acc1, pub1, res1, stale1 = counts()
     assert steps1 - steps0 > 300
     assert abs((steps1 - steps0) - (acc1 - acc0)) <= 1               # one step per accepted command
@@ -485,7 +486,7 @@ def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):
         fb.publish(fake)
         stray.publish(Float64MultiArray(data=[-60.0, 60.0, -60.0]))
         rig.ex.spin_once(timeout_sec=0.002)
-    rig.spin(1.2)
+    rig.observe(1.2, "no FAULT or stop from the strays")
     assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
     assert rig.status[-1].startswith("HOLD")
     moved = np.abs(np.array(w["p"][-500:]) - p0).max()

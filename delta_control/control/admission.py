@@ -22,7 +22,7 @@ from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
 from ..shared.states import HOLD, STOPPING, TRACKING, ControllerState
-from .trajectory import catmull_rom_rates, hermite_sample, ruckig_move, ruckig_stop
+from .trajectory import catmull_rom_rates, hermite_sample, ruckig_blend, ruckig_move, ruckig_stop
 
 
 def sample_index(t0: float, t: float, rate: float, n: int | None = None) -> int:
@@ -30,6 +30,9 @@ def sample_index(t0: float, t: float, rate: float, n: int | None = None) -> int:
     second): the one formula, rounded to the nearest sample; clamped to [0, n - 1] if n is given."""
     k = int(round((t - t0) * rate))
     return k if n is None else min(max(k, 0), n - 1)
+
+
+BLEND_ACCELERATION_SHARE = 0.5     # of the joint acceleration limits, for a preemption's blend
 
 
 class TrajectoryRejected(ValueError):
@@ -305,12 +308,9 @@ class Admission:
             q = q.copy()
             q[0] = q_now
             label += f" (its first point, {off:.3f} rad from the moving reference, taken from the reference)"
-        if moving:                                  # continue the running reference's rates too
-            qd = catmull_rom_rates(t_pts, q) if qd is None else qd.copy()
-            qd[0] = qd_now
-            if qdd is not None:
-                qdd = qdd.copy()
-                qdd[0] = qdd_now
+        if moving and len(t_pts) > 1:
+            t_pts, q, qd, qdd, note = self._blend_from(t_pts, q, qd, qdd, q_now, qd_now, qdd_now)
+            label += note
         T = float(t_pts[-1] - t_pts[0])
         n = int(round(T * c.update_rate)) + 1
         ts = t_pts[0] + np.arange(n) * c.dt
@@ -339,6 +339,30 @@ class Admission:
         peak = self._check_torque(ts[sl], tau)
         return Reference(now, Q, QD, QDD, label=label, peak_tau=peak, after_tracking=moving, epoch=epoch,
                          continues=snap.ref if moving else None)
+
+    def _blend_from(self, t_pts, q, qd, qdd, q_now, qd_now, qdd_now):
+        """A preemption's way from the moving reference (q_now, qd_now, qdd_now at its start) to
+        its next point: a jerk-limited blend (ruckig; the speed limits, BLEND_ACCELERATION_SHARE of
+        the acceleration limits - the drives' torque, not the joints, binds first - jerk 100 x that)
+        in place of the first segment, taking at least its time; when the reference moves too
+        fast to get there in that time, the rest of the trajectory starts that much later (said).
+        A cubic through points without rates would overshoot a fast start by radians."""
+        qd = catmull_rom_rates(t_pts, q) if qd is None else qd
+        v_lim = self._limits(self.cfg.max_joint_velocity, self.P.max_velocity)
+        a_lim = BLEND_ACCELERATION_SHARE * self.joint_acceleration_limits()
+        target_a = np.zeros(3) if qdd is None else qdd[1]
+        try:
+            b = ruckig_blend(q_now, qd_now, qdd_now, q[1], qd[1], target_a, v_lim, a_lim, 100.0 * a_lim,
+                             t_pts[1] - t_pts[0], rate_hz=self.cfg.update_rate)
+        except ValueError as e:
+            raise TrajectoryRejected(f"no blend from the moving reference to the first point: {e}") from None
+        late = b.t_pts[-1] - (t_pts[1] - t_pts[0])
+        rest = slice(2, None)
+        t_new = np.r_[b.t_pts, t_pts[rest] - t_pts[0] + late]
+        q_new, qd_new = np.vstack([b.p, q[rest]]), np.vstack([b.v, qd[rest]])
+        qdd_new = None if qdd is None else np.vstack([b.a, qdd[rest]])
+        note = f" (from the moving reference, {1e3 * late:.0f} ms later than sent)" if late > 1e-4 else ""
+        return t_new, q_new, qd_new, qdd_new, note
 
     def retreat(self, snap: ReferenceSnapshot, p0: np.ndarray, now: float) -> Reference:
         """A jerk-limited move (goal limits) from the measured point p0 (m), at rest, along the line

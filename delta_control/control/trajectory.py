@@ -316,6 +316,34 @@ def _resampled(traj, rate_hz: float) -> SampledTrajectory:
     return SampledTrajectory(ts, P, V, A)
 
 
+def ruckig_blend(start, start_v, start_a, target, target_v, target_a, v_max, a_max, j_max, min_duration: float,
+                 rate_hz=1000.0) -> SampledTrajectory:
+    """Jerk-limited move in any 3-dof space from a moving state to a target state (position,
+    velocity, acceleration), per-dof limits, taking at least min_duration (ruckig, the dofs
+    synchronised in time): how a preemption continues a moving reference to a goal's first point
+    without a jump in position, velocity or acceleration.  Resampled like :func:`ruckig_move`
+    (the end keeps the target's velocity and acceleration)."""
+    from ruckig import InputParameter, Result, Ruckig, Synchronization
+    from ruckig import Trajectory as RTraj
+    inp = InputParameter(3)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = (
+        [float(x) for x in a] for a in (start, start_v, start_a))
+    inp.target_position, inp.target_velocity, inp.target_acceleration = (
+        [float(x) for x in a] for a in (target, target_v, target_a))
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (
+        [float(x) for x in np.broadcast_to(a, 3)] for a in (v_max, a_max, j_max))
+    inp.synchronization = Synchronization.Time
+    inp.minimum_duration = float(min_duration)
+    traj = RTraj(3)
+    res = Ruckig(3).calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise ValueError(f"ruckig could not plan the blend: {res}")
+    T = max(traj.duration, 1.0 / rate_hz)
+    ts = np.linspace(0.0, T, int(math.ceil(T * rate_hz)) + 1)
+    P, V, A = (np.array(x) for x in zip(*[traj.at_time(float(t)) for t in ts]))
+    return SampledTrajectory(ts, P, V, A)
+
+
 def ruckig_stop(start_p, start_v, start_a, a_max, j_max, rate_hz=1000.0) -> SampledTrajectory:
     """Jerk-limited, time-optimal stop from a moving state (ruckig's velocity interface: target
     velocity and acceleration 0, the position where it ends), in any 3-dof space (Cartesian m or

@@ -60,7 +60,7 @@ class TopicDrives:
                 r = fut.result()
                 return r.success, r.message
             fut.cancel()
-        return False, f"{what}: no answer from {client.srv_name} within {timeout} s (2 attempts)"
+        return False, f"{what}: no answer from {client.srv_name} within {timeout:.1f} s (2 attempts)"
 
     def enable(self, timeout: float = 12.0) -> tuple[bool, str]:
         # the servo looks its owner up in the ROS graph (names can take a second to resolve)
