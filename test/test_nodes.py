@@ -157,7 +157,7 @@ def test_servo_killed_mid_trajectory_controller_faults_then_activates_without_ju
     rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the FAULT to deactivate the controller")
     rig.wait(lambda: rig.lifecycle_state("mujoco_servo") == "active", 30, "the new servo active")
     n1 = len(rig.status)
-    assert rig.transition("controller", "activate"), rig.status[-3:]          # activating from FAULT resets it
+    assert rig.transition("controller", "activate"), (rig.status[-3:], rig.procs[1].log()[-2000:])  # resets the FAULT
     rig.wait_status("HOLD: fault reset", 10, n1)
     rig.observe(1.0, "no FAULT after the reset")
     assert not any(s.startswith("FAULT") for s in rig.status[n1:])

@@ -422,19 +422,22 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
         return (round(float(s["sim_time_s"]) / 2e-4), int(s["commands_accepted"]), int(c["commands_published"]),
                 int(c["commands_resent"]), int(s["stale_commands_dropped"]))
     steps0, acc0, pub0, res0, stale0 = counts()
+    w0 = time.monotonic()
     rig.wait(lambda: counts()[0] - steps0 > 300, 20, "300 lockstep periods")
     rig.wait_new_diagnostics(SERVO_DIAG)
     rig.wait_new_diagnostics("delta_control: controller")
     steps1, acc1, pub1, res1, stale1 = counts()
+    step_rate = (steps1 - steps0) / (time.monotonic() - w0)     # lockstep periods per wall second
     assert steps1 - steps0 > 300
     assert abs((steps1 - steps0) - (acc1 - acc0)) <= 1               # one step per accepted command
     # a host stall > lockstep.republish_period makes the servo repeat its state and the controller
     # answer it again: only such repeated answers may be dropped as stale (none without a stall)
     resent = res1 - res0
     assert stale1 - stale0 <= resent + 1, (stale1 - stale0, resent)
-    # the two nodes' diagnostics (10 Hz each) are sampled up to 0.1 s apart at each of the two
-    # reads: over the 2 s window that is up to 2 x 0.1 s / 2 s = 10 % of the steps
-    assert abs((pub1 - pub0 - resent) - (steps1 - steps0)) <= 0.1 * (steps1 - steps0) + 5   # one answer per state
+    # the two nodes' diagnostics (10 Hz each) are gathered up to 0.1 s apart: at each of the two
+    # reads the counts may differ by what the lockstep ran in that 0.1 s
+    skew = 2 * 0.1 * step_rate + 5
+    assert abs((pub1 - pub0 - resent) - (steps1 - steps0)) <= skew, (pub1 - pub0, resent, steps1 - steps0, skew)
     lo, hi = min(fb), max(fb)
     inside = [t for t in js if lo <= t <= hi]
     assert len(inside) > 50 and set(inside) <= set(fb)              # stamped with the feedback's sim time
