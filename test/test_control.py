@@ -189,12 +189,12 @@ def test_preemption_continues_smoothly_or_is_refused():
     # own limits and with no jump in the command
     assert submit_goal(core, np.array(P.home) + [0.05, 0.0, 0.0], now=sim.t)[0]
     run.run(100)
-    tau_before = np.array(core.last_tau)
+    tau_before = np.array(core.command.last_tau)
     ok, msg = submit_goal(core, np.array(P.home) + [0.0, 0.05, -0.03], now=sim.t)
     assert ok and core.state == TRACKING, msg
     ref = core.ref
     run.run(1)
-    assert np.abs(np.array(core.last_tau) - tau_before).max() < 2.0
+    assert np.abs(np.array(core.command.last_tau) - tau_before).max() < 2.0
     assert np.linalg.norm(ref.pd, axis=1).max() <= 0.5 * 1.001
     assert np.linalg.norm(ref.pdd, axis=1).max() <= 5.0 * 1.001
     run.run_until_idle(40000)
@@ -237,7 +237,7 @@ def test_a_preempting_joint_goal_planned_30ms_before_it_starts_continues_the_mov
     assert ok, msg
     run.run(150)                                                # 30 ms into the line: ~40 rad/s on joint 1
     snap = core.snapshot()                                     # validation sees this instant ...
-    q_seen = np.array(core.last_des[0])
+    q_seen = np.array(core.command.last_des[0])
     target = q_seen + np.array([0.05, -0.05, 0.02])
     start = sim.t + 0.05                                        # start_lead: 50 ms
     if first_point == "stale":
@@ -246,13 +246,13 @@ def test_a_preempting_joint_goal_planned_30ms_before_it_starts_continues_the_mov
         pts, Q = np.array([0.4]), target[None]
     ref = core.admit(core.admission.joint, snap, pts, Q, None, None, start, "second client's goal")
     run.run(150)                                               # ... 30 ms later the reference has moved on
-    tau_before, q_ref_before = np.array(core.last_tau), np.array(core.last_des[0])
+    tau_before, q_ref_before = np.array(core.command.last_tau), np.array(core.command.last_des[0])
     ok, msg = _hand_over(core, run, sim, ref)
     assert ok and core.state == TRACKING, msg
-    old_q = np.array(core.last_des[0])
+    old_q = np.array(core.command.last_des[0])
     run.run(1)
-    assert np.abs(np.array(core.last_des[0]) - old_q).max() < 0.02          # 0.2 ms at ~40 rad/s: no jump
-    assert np.abs(np.array(core.last_tau) - tau_before).max() < 60.0        # (and no FAULT below)
+    assert np.abs(np.array(core.command.last_des[0]) - old_q).max() < 0.02          # 0.2 ms at ~40 rad/s: no jump
+    assert np.abs(np.array(core.command.last_tau) - tau_before).max() < 60.0        # (and no FAULT below)
     run.run_until_idle(40000)
     run.run(3000)
     assert core.state == HOLD and not any(s == FAULT for s in run.log.state), core.reason
@@ -266,10 +266,10 @@ def test_a_preemption_whose_reference_was_replaced_meanwhile_is_refused_with_the
     assert submit_joint(core, t, q, qd, qdd, now=sim.t)[0]
     run.run(150)
     snap = core.snapshot()
-    ref = core.admit(core.admission.joint, snap, np.array([0.4]), np.array(core.last_des[0])[None], None, None,
+    ref = core.admit(core.admission.joint, snap, np.array([0.4]), np.array(core.command.last_des[0])[None], None, None,
                      sim.t + 0.05, "planned on the line")
     # meanwhile another goal preempts the line at once
-    other = core.admit(core.admission.joint, core.snapshot(), np.array([0.4]), np.array(core.last_des[0])[None],
+    other = core.admit(core.admission.joint, core.snapshot(), np.array([0.4]), np.array(core.command.last_des[0])[None],
                        None, None, sim.t, "another client's goal")
     assert core.install(other, sim.t)[0]
     ok, msg = _hand_over(core, run, sim, ref)
@@ -288,7 +288,7 @@ def test_stale_feedback_faults_and_reset_reseeds():
     ok, _ = submit_goal(core, np.array(P.home), now=sim.t)
     assert not ok
     ok, msg = reset(core, sim.t, fb.position, fb.velocity)
-    assert ok and core.state == HOLD and core.hold_q == tuple(fb.position)
+    assert ok and core.state == HOLD and core.command.hold_q == tuple(fb.position)
 
 
 def test_idle_and_fault_never_command():
@@ -312,7 +312,7 @@ def test_a_trajectory_that_does_not_end_at_rest_is_rejected():
     ok, msg = submit_cartesian(core, t, p, v, now=sim.t)
     assert not ok and "not at rest" in msg and "constraints.stopped_velocity_tolerance" in msg
     assert "allow_nonzero_velocity_at_trajectory_end is false" in msg
-    q = np.array(core.hold_q)
+    q = np.array(core.command.hold_q)
     ok, msg = submit_joint(core, t, np.vstack([q, q + 0.01, q + 0.02]), np.array([[0, 0, 0], [0.1] * 3, [0.1] * 3]), now=sim.t)
     assert not ok and "not at rest" in msg
     assert core.state == HOLD
@@ -383,7 +383,7 @@ def test_a_reference_handed_over_after_its_start_never_starts_in_the_past():
     ok, msg = core.install(ref, now)
     assert ok and core.state == TRACKING and core.ref.t0 == now
     assert any("started 20.0 ms after its requested start" in e for e in core.events)
-    assert np.linalg.norm(core.desired_cartesian(now)[0] - p[0]) < 1e-9       # its first point, now
+    assert np.linalg.norm(core.admission.desired_cartesian(core.snapshot(), now)[0] - p[0]) < 1e-9       # its first point, now
     run.run(200)                                                   # 40 ms into the line
     late = prepare_cartesian(core, t[40:] - t[40], p[40:], v[40:], a[40:], start=sim.t,
                                   label="the rest of the line")                 # continues the line

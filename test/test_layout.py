@@ -112,7 +112,7 @@ def test_the_checks_find_what_they_look_for():
     assert _cycle({"a": {"b"}, "b": set()}) is None
     assert _layer_violations({"sim.x": {"control.core"}, "control.core": {"model.robot"}}) == [("sim.x", "control.core")]
     g = _graph()
-    assert "model.kinematics" in g["control.core"] and "model.params" in g["model.kinematics"] | g["model.dynamics"]
+    assert "model.kinematics" in g["control.admission"] and "model.params" in g["model.kinematics"] | g["model.dynamics"]
 
 
 # ------------------------------------------------------------ one job per class

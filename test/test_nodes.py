@@ -129,13 +129,14 @@ def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
     rig.start("servo", "servo.node", ["servo.yaml"], mode="realtime", diagnostics_rate=5.0, autostart=True)
     pub = rig.publisher(Float64MultiArray, "/delta/servo/effort_command")
     rig.wait(lambda: pub.get_subscription_count() > 0, 20, "the servo")
-    for data in ([1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [math.nan, 0.0, 0.0], [0.0, math.inf, 0.0]):
+    rejected = lambda: int(rig.diag.get("delta_control: servo drives", {}).get("commands_rejected", 0))  # noqa: E731
+    # one at a time: the servo's loop takes the newest command each period (a burst is one command)
+    for i, (data, why) in enumerate((([1.0, 2.0], "expected 3"), ([1.0, 2.0, 3.0, 4.0], "expected 3"),
+                                     ([math.nan, 0.0, 0.0], "non-finite"), ([0.0, math.inf, 0.0], "non-finite"))):
         pub.publish(Float64MultiArray(data=data))
-        rig.ex.spin_once(timeout_sec=0.05)
-    rig.wait(lambda: int(rig.diag.get("delta_control: servo drives", {}).get("commands_rejected", 0)) >= 4, 10,
-             "4 rejected commands in /diagnostics")
-    d = rig.diag["delta_control: servo drives"]
-    assert d["state"] == "disabled" and "non-finite" in d["last_rejection"] or "expected 3" in d["last_rejection"]
+        rig.wait(lambda: rejected() > i, 10, f"rejected command {i + 1} in /diagnostics")
+        d = rig.diag["delta_control: servo drives"]
+        assert d["state"] == "disabled" and why in d["last_rejection"], d
     assert rig.procs[0].alive()
 
 

@@ -105,12 +105,12 @@ class LockstepRunner:
             if record:
                 log.t.append(sim.t)
                 log.q.append(fb.position)
-                log.q_des.append(core.last_des[0] if core.last_des[0] is not None else [np.nan] * 3)
+                log.q_des.append(core.command.last_des[0] if core.command.last_des[0] is not None else [np.nan] * 3)
                 log.p.append(sim.platform_position())
-                d = core.desired_cartesian(sim.t)
+                d = core.admission.desired_cartesian(core.snapshot(), sim.t)
                 log.p_des.append(d[0] if d is not None else np.full(3, np.nan))
                 log.tau.append(tau if tau is not None else (np.nan,) * 3)
-                log.ff.append(core.feedforward.ff)
+                log.ff.append(core.command.feedforward.ff)
                 log.state.append(core.state)
             sim.step()
         return self.log

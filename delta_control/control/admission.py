@@ -90,6 +90,14 @@ class Admission:
     def __init__(self, robot: DeltaRobot, cfg):
         self.robot, self.cfg, self.P = robot, cfg, robot.params
 
+    def desired_cartesian(self, snap: ReferenceSnapshot, now: float):
+        """(p, v) desired at controller time `now` (m, m/s), or None."""
+        try:
+            p, v, _ = self.reference_state(snap, now)
+            return p, v
+        except TrajectoryRejected:
+            return None
+
     def reference_state(self, snap: ReferenceSnapshot, now: float):
         """Desired Cartesian (p, v, a) at controller time `now` (m, m/s, m/s^2), from the snapshot."""
         if snap.state in (TRACKING, STOPPING) and snap.ref is not None:
@@ -363,27 +371,6 @@ class Admission:
         qdd_new = None if qdd is None else np.vstack([b.a, qdd[rest]])
         note = f" (from the moving reference, {1e3 * late:.0f} ms later than sent)" if late > 1e-4 else ""
         return t_new, q_new, qd_new, qdd_new, note
-
-    def retreat(self, snap: ReferenceSnapshot, p0: np.ndarray, now: float) -> Reference:
-        """A jerk-limited move (goal limits) from the measured point p0 (m), at rest, along the line
-        to home to the first usable point plus retreat_margin; validated like any target except
-        that its first samples may lie outside the usable workspace."""
-        home = np.array(self.P.home)
-        d = float(np.linalg.norm(home - p0))
-        s = np.linspace(0.0, 1.0, max(2, int(d / 5e-4) + 1))
-        pts = p0 + s[:, None] * (home - p0)
-        code, *_ = kin.workspace_check(self.P, pts)
-        good = np.flatnonzero(code == 0)
-        if not len(good):
-            raise TrajectoryRejected("no usable point on the line to home")
-        c = self.cfg
-        target = pts[min(len(pts) - 1, good[0] + int(math.ceil(c.retreat_margin / max(d, 1e-9) * (len(pts) - 1))))]
-        mv = ruckig_move(p0, np.zeros(3), np.zeros(3), target, c.approach_velocity, c.approach_acceleration,
-                         c.approach_jerk, rate_hz=c.dynamics_rate)
-        ref = self.cartesian(snap, mv.t_pts, mv.p, mv.v, mv.a, now, "retreat into the usable workspace",
-                             allow_prefix=False, unusable_start_ok=True)
-        ref.retreat_distance = float(np.linalg.norm(target - p0))
-        return ref
 
     def joint_acceleration_limits(self) -> np.ndarray:
         """rad/s^2 per joint: joint_limits.*.max_acceleration, at most the robot's."""

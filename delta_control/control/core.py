@@ -11,26 +11,37 @@ stop: to rest, then the drives off), FAULT (latched; commands stop until reset).
 does is supervised in every commanding state (supervision.py); the trajectory constraints are
 tolerances.py's; targets are validated by admission.py before anything moves, and the ticks
 then only index their pre-sampled arrays and run the PID.  Units: SI, rad.
+
+Every way into motion (enable, reset) re-seeds from the measured state and starts a new epoch;
+every way out of it (disable, fault) starts one too.  A target validated in an older epoch is
+never started.  HOLD and TRACKING are only entered and kept while the drives report ENABLED with
+this controller as the owner of their command stream.  Only this class assigns the state:
+stops.py and handover.py decide, the core applies.
+
+Targets: admission.py validates against a snapshot of the reference state (:meth:`snapshot`) and
+the tick starts the result (:meth:`install`); a node takes the snapshot on its loop thread,
+validates in its I/O thread and hands the Reference over.
 """
 from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
-
-from ..model.kinematics import WorkspaceError
 from ..model.robot import DeltaRobot
 from ..shared.states import (FAULT, HOLD, IDLE, STARTING, STOPPING, TRACKING, ControllerState, DriveReport,
                              DriveState, TrajectoryResult)
 from .admission import Admission, Reference, ReferenceSnapshot, TrajectoryRejected, sample_index
-from .controller_config import ControlMode, ControllerConfig
-from . import handover
-from .feedforward import Feedforward, holding_torque
+from .command import JointCommand
+from .controller_config import ControllerConfig
+from . import handover, retreat
 from .path_stop import stop_reference
-from .pid import JointPID
-from .stops import ControlledStops
+from .stops import ControlledStops, StopEnd
 from .supervision import Supervisor
 from .tolerances import Constraints, GoalCheck, MeasuredPlatform
+
+
+def _with_torque_limit(cfg: ControllerConfig, P) -> ControllerConfig:
+    """torque_limit None: the drives' own limit."""
+    return cfg if cfg.torque_limit is not None else replace(cfg, torque_limit=P.drive_torque_limit)
 
 
 class ControllerCore:
@@ -38,21 +49,16 @@ class ControllerCore:
     (N m, 3) or None when the controller must not command (IDLE, FAULT)."""
 
     def __init__(self, robot: DeltaRobot, cfg: ControllerConfig):
-        if cfg.torque_limit is None:
-            cfg = replace(cfg, torque_limit=robot.params.drive_torque_limit)
+        cfg = _with_torque_limit(cfg, robot.params)
         self.robot, self.cfg, self.fast, self.P = robot, cfg, robot.fast, robot.params
         self.admission = Admission(robot, cfg)
-        self.pid = JointPID(cfg.gains, cfg.dt)
-        self.feedforward = Feedforward(robot)
+        self.command = JointCommand(robot, cfg)      # the torque each tick, what was last commanded
         self.supervisor = Supervisor(self.P.joint_names)
         self.constraints = Constraints(self.P.joint_names)
         self.platform = MeasuredPlatform(robot.fast)
         self.state, self.reason = IDLE, "waiting for enable"
         self.ref = self._retreat = None         # the reference played; a retreat move waiting for the drives
-        self.hold_q = self.hold_p = None        # rad, the held position; m, its FK (None: no solution)
-        self.hold_tau = self.last_tau = self.last_u = (0.0, 0.0, 0.0)
-        self.ticks, self.did_ff, self.rejected, self.accepted = 0, False, 0, 0
-        self.last_des = (None, None)
+        self.ticks, self.rejected, self.accepted = 0, 0, 0
         self.events: list[str] = []        # human-readable log lines for the shell to print
         self.epoch = 0                     # +1 at every enable, reset, disable and fault
         self.drives = DriveReport()
@@ -63,10 +69,6 @@ class ControllerCore:
         self._starting_since = self._last_cmd_t = 0.0   # s; the newest command's time (its feedback's stamp)
 
     # ------------------------------------------------------------ states
-    # Every way into motion (enable, reset) re-seeds from the measured state and starts a new
-    # epoch; every way out of it (disable, fault) starts one too.  A target validated in an
-    # older epoch is never started.  HOLD and TRACKING are only entered and kept while the
-    # drives report ENABLED with this controller as the owner of their command stream.
     def event(self, msg: str) -> None:
         self.events.append(msg)
 
@@ -121,18 +123,21 @@ class ControllerCore:
             self.reason = (f"enabled at a point outside the usable workspace; retreating "
                            f"{1e3 * ref.retreat_distance:.1f} mm to a usable point")
             self.event(self.reason)
-            handover.start(self, ref, now)
+            self._take(ref, now)
             return
         if self._hold_unusable:
             self.reason = f"{self.reason} (outside the usable workspace: {self._hold_unusable})"
         self.event(self.reason)
 
+    def _out_of_motion(self, state: ControllerState, reason: str, line: str | None = None) -> None:
+        """Every way out of motion: a new epoch, the drives asked off, `state` because of `reason`."""
+        self.new_epoch()
+        self.state, self.reason, self.wants_drives_off = state, reason, True
+        self.event(f"{state}: {reason}" if line is None else line)
+
     def disable(self) -> tuple[bool, str]:
         """IDLE now (use request_stop while the arm may move: this one does not stop it)."""
-        self.new_epoch()
-        self.state, self.reason = IDLE, "disabled by request"
-        self.wants_drives_off = True
-        self.event(self.reason)
+        self._out_of_motion(IDLE, "disabled by request", "disabled by request")
         return True, self.reason
 
     def fault(self, reason: str) -> None:
@@ -140,10 +145,7 @@ class ControllerCore:
         For lost or untrusted feedback and faults of the drives; a violation whose feedback is
         still good stops under control first (request_stop(..., FAULT))."""
         if self.state != FAULT:
-            self.new_epoch()
-            self.state, self.reason = FAULT, reason
-            self.wants_drives_off = True
-            self.event(f"FAULT: {reason}")
+            self._out_of_motion(FAULT, reason)
 
     def clear_fault(self) -> tuple[bool, str]:
         """FAULT -> IDLE (the shell then enables again, which re-seeds from the measured state)."""
@@ -157,16 +159,39 @@ class ControllerCore:
     # ------------------------------------------------------------ controlled stops (stops.py)
     def request_stop(self, now: float, q, v, why: str, then: ControllerState = IDLE) -> tuple[bool, str]:
         """Bring the arm to rest under control, then the drives off, then `then` (IDLE for a
-        deactivate or an exit, FAULT for a fault).  Returns (ok, message)."""
-        return self.stopper.request(self, now, q, v, why, then)
+        deactivate or an exit, FAULT for a fault): a trajectory stops on its path, a held arm
+        ramps its measured speed to zero.  Returns (ok, message)."""
+        st = self.state
+        if st in (IDLE, FAULT):
+            return True, f"not commanding ({st})"
+        if st == STARTING:                       # nothing moves yet: the brakes are still on
+            self._out_of_motion(then, why)
+            return True, why
+        if st == STOPPING:
+            return True, self.stopper.escalate(then, why, self.reason)
+        self.wants_drives_off = False
+        if st == TRACKING and self.ref is not None:
+            if not self.ref.stop_reason:         # on its path; an aborted one is already stopping on it
+                self.abort(sample_index(self.ref.t0, now, self.cfg.update_rate, self.ref.n), now, why, count=False)
+            self.constraints.goal = None
+        else:
+            self.new_epoch(keep_ref=True)        # targets validated before the stop are dropped
+            self.ref = self.stopper.ramp(now, q, v, why, self.admission.joint_acceleration_limits(),
+                                         self.cfg.update_rate, self.epoch)
+            self.command.feedforward.restart()
+        self.state = STOPPING
+        self.reason = self.stopper.begin(then, why, now, (self.ref.n - 1) * self.cfg.dt)
+        self.event(f"{STOPPING}: {self.reason}")
+        return True, self.reason
+
+    def _stop_over(self, now: float, end) -> None:
+        """A controlled stop is over (its drives are off) or cut (stops.StopEnd): IDLE or FAULT."""
+        self._out_of_motion(*self.stopper.ending(now, end, self.drives))
 
     # ------------------------------------------------------------ holding
     def _hold_still(self, q) -> None:
-        """Freeze the reference at q (rad) with its gravity torque as feedforward."""
-        self.hold_q = tuple(float(x) for x in q)
-        self.hold_p, self.hold_tau = holding_torque(self.fast, self.hold_q)
-        self.feedforward.ff = self.hold_tau
-        self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
+        """Freeze the reference at q (rad) with its gravity torque as feedforward: HOLD."""
+        self.command.hold_still(q)
         self.ref, self.state = None, HOLD
 
     def hold_at(self, q, v, now: float) -> None:
@@ -174,30 +199,15 @@ class ControllerCore:
         integral empty).  A point outside the usable workspace gets a retreat move, started once
         the drives confirm."""
         self._hold_still(q)
-        self.pid.reset(v_meas=v)
-        self._hold_unusable = ""
-        try:
-            p = np.array(self.fast.fk(*self.hold_q))
-        except WorkspaceError as e:
-            self._hold_unusable = str(e)
-            return
-        code, reason = self.robot.workspace_check(p)
-        if code:
-            self._hold_unusable = reason
-            try:
-                self._retreat = self.admission.retreat(self.snapshot(), p, now)
-            except TrajectoryRejected as e:
-                self._hold_unusable = f"{reason}; no retreat move: {e}"
-                self.event(f"no retreat move from {np.round(p, 4).tolist()} m: {e}")
+        self.command.pid.reset(v_meas=v)
+        self._hold_unusable, self._retreat, note = retreat.holding_point(self.admission, self.snapshot(),
+                                                                             self.command.hold_q, now)
+        if note:
+            self.event(note)
 
     def _hold_tick(self, q, v, now: float):
-        u = self.pid.update(self.hold_q, (0.0, 0.0, 0.0), q, v)
-        g, lim = self.hold_tau, self.cfg.torque_limit
-        self.last_u = tuple(u)
-        self.last_tau = (max(-lim, min(lim, u[0] + g[0])), max(-lim, min(lim, u[1] + g[1])),
-                         max(-lim, min(lim, u[2] + g[2])))
         self._last_cmd_t = now
-        return self.last_tau
+        return self.command.holding(q, v, self.cfg.torque_limit)
 
     # ------------------------------------------------------------ live changes (loop thread, between ticks)
     def set_robot(self, robot: DeltaRobot) -> None:
@@ -206,12 +216,8 @@ class ControllerCore:
         payload itself means, and the PID integral that carried the mismatch unwinds."""
         self.robot, self.fast, self.P = robot, robot.fast, robot.params
         self.admission = Admission(robot, self.cfg)
-        self.feedforward.set_robot(robot)
+        self.command.set_robot(robot, holding=self.state in (HOLD, STARTING))
         self.platform = MeasuredPlatform(robot.fast)
-        if self.state in (HOLD, STARTING) and self.hold_q is not None:
-            st = self.state
-            self._hold_still(self.hold_q)
-            self.state = st
 
     def reconfigure(self, cfg: ControllerConfig) -> None:
         """Live parameters: new gains bumplessly (JointPID), new limits and tolerances for the
@@ -219,22 +225,19 @@ class ControllerCore:
         while TRACKING).  The rates cannot change."""
         if (cfg.update_rate, cfg.dynamics_rate) != (self.cfg.update_rate, self.cfg.dynamics_rate):
             raise ValueError("update_rate / dynamics_rate cannot change at run time")
-        if cfg.torque_limit is None:
-            cfg = replace(cfg, torque_limit=self.P.drive_torque_limit)
+        cfg = _with_torque_limit(cfg, self.P)
         if cfg.gains != self.cfg.gains:
-            self.pid.set_gains(tuple(cfg.gains))
+            self.command.pid.set_gains(tuple(cfg.gains))
         self.cfg = cfg
         self.admission = Admission(self.robot, cfg)
 
     # ------------------------------------------------------------ trajectories
-    # Admission (admission.py) validates against a snapshot of the reference state and the tick
-    # starts the result (install); a node takes the snapshot on its loop thread, validates in its
-    # I/O thread and hands the Reference over.
     def snapshot(self) -> ReferenceSnapshot:
         """The reference state admission needs, at this instant (call it on the loop thread)."""
         ref = self.ref if self.state in (TRACKING, STOPPING) else None
-        return ReferenceSnapshot(self.state, self.epoch, None if self.hold_q is None else tuple(self.hold_q),
-                                 tuple(self.last_des), ref, ref.t0 if ref is not None else 0.0)
+        hq = self.command.hold_q
+        return ReferenceSnapshot(self.state, self.epoch, hq, tuple(self.command.last_des), ref,
+                                 ref.t0 if ref is not None else 0.0)
 
     def admit(self, check, snap: ReferenceSnapshot | None, *args) -> Reference:
         """One of admission's checks (cartesian, joint, goal: check(snap, *args)) against `snap`
@@ -247,7 +250,27 @@ class ControllerCore:
 
     def install(self, ref: Reference, now: float):
         """Start a prepared reference (loop thread): (ok, message); handover.py has the rules."""
-        return handover.install(self, ref, now)
+        t, note = handover.start_time(ref, now, self.cfg.dt)
+        return self._take(ref, t, note)
+
+    def _take(self, ref: Reference, t: float | None, note: str = ""):
+        """TRACKING `ref` from controller time t if handover allows it (t None: refused, `note` says why)."""
+        why = note if t is None else handover.refusal(ref, self.epoch, self.state, self.reason, self.ref)
+        if why:
+            self.rejected += 1
+            self.event(why)
+            return False, why
+        preempt = self.state == TRACKING
+        self.constraints.goal = None             # a new target ends the previous one's goal check
+        self.result, self.result_tag = None, ref.tag     # its result, once it is over
+        ref.t0, self.ref, self.state = t, ref, TRACKING
+        self.command.feedforward.restart()
+        self.accepted += 1
+        self.reason = handover.started(ref, preempt, self.cfg.dt)
+        self.event(self.reason)
+        if note:
+            self.event(note)
+        return True, self.reason
 
     def cancel(self, now: float, why: str) -> tuple[bool, str]:
         """The running trajectory stops on its path, then HOLD (CANCELED); the drives stay on."""
@@ -258,14 +281,6 @@ class ControllerCore:
             k = sample_index(ref.t0, now, self.cfg.update_rate, ref.n)
             self.abort(k, now, why, count=False, result=TrajectoryResult.CANCELED)
         return True, self.reason
-
-    def desired_cartesian(self, now: float):
-        """(p, v) desired now (m, m/s), or None."""
-        try:
-            p, v, _ = self.admission.reference_state(self.snapshot(), now)
-            return p, v
-        except TrajectoryRejected:
-            return None
 
     # ------------------------------------------------------------ the 5 kHz tick
     def tick(self, now: float, q, v, fb_time: float):
@@ -278,16 +293,20 @@ class ControllerCore:
             self.fault(f"stale feedback: newest joint feedback is {1e3 * (now - fb_time):.1f} ms old "
                        f"(limit {1e3 * c.feedback_timeout:.1f} ms); commands stopped")
             return None
-        if st == STOPPING and self.stopper.over(self, now):
-            return None
+        if st == STOPPING:
+            end = self.stopper.over(now, self.drives, self.wants_drives_off)
+            if end is not None:
+                self._stop_over(now, end)
+                return None
         slot = int(now * c.dynamics_rate + 1e-6)          # the 1 kHz slot, by time (sim time)
         playing = self.ref if st in (TRACKING, STOPPING) else None
-        why = self.supervisor.check(c.supervision, c.update_rate, slot, now, q, v, playing, (self.hold_q, self.hold_p),
+        cmd = self.command
+        why = self.supervisor.check(c.supervision, c.update_rate, slot, now, q, v, playing, (cmd.hold_q, cmd.hold_p),
                                     st == STOPPING, None if st == STARTING else now - self._last_cmd_t,
                                     self.platform.distance)
         if why:
             if st == STOPPING:
-                self.stopper.end(self, now, f"{why} during the stop", cut=True)
+                self._stop_over(now, StopEnd(f"{why} during the stop", True))
                 return None
             if st == STARTING:
                 self.fault(f"{why} before the drives were enabled")
@@ -309,13 +328,12 @@ class ControllerCore:
                            f"{c.drive_enable_timeout:g} s of enable")
                 return None
             else:
-                self.pid.reset(v_meas=v)        # nothing moves yet: the integral stays empty
+                self.command.pid.reset(v_meas=v)   # nothing moves yet: the integral stays empty
                 return self._hold_tick(q, v, now)
         elif st != STOPPING and not self.drives.ready:
             self.fault(f"{self.drives.describe()} while the controller was {st}; commands stopped")
             return None
         self.ticks += 1
-        self.did_ff = False
         ref = self.ref
         if not (st == TRACKING or (st == STOPPING and ref is not None)):
             self._held(now, q, v, st, slot)
@@ -331,31 +349,22 @@ class ControllerCore:
             return self._hold_tick(q, v, now)
         k = max(k, 0)
         qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
-        self.last_des = (qr, vr)
         if not ref.stop_reason:
             why = self.constraints.path_violation(c, ref, k, q, qr, slot, self.platform.distance)
             if why:
                 self.abort(k, now, why)
                 ref, k = self.ref, 0                # the stop's first sample is this one
-        u = self.pid.update(qr, vr, q, v)
-        if c.mode == ControlMode.PID:
-            tau = u
-        elif c.mode == ControlMode.PID_FF:           # 1 kHz: a new feedforward every `decimation` ticks
-            ff, self.did_ff = self.feedforward.along(ref, k, c.decimation, c.ff_interpolation)
-            tau = (u[0] + ff[0], u[1] + ff[1], u[2] + ff[2])
-        else:
-            tau, self.did_ff = self.feedforward.computed_torque(q, v, u, ref.qdd[k], slot)
-        self.last_u = tuple(u)
-        lim = c.torque_limit
-        self.last_tau = (max(-lim, min(lim, tau[0])), max(-lim, min(lim, tau[1])), max(-lim, min(lim, tau[2])))
         self._last_cmd_t = now
-        return self.last_tau
+        return self.command.tracking(c, ref, k, qr, vr, q, v, slot)
 
     def _held(self, now: float, q, v, st, slot: int) -> None:
         """HOLD (or a stop at rest): the drives off once at rest, the goal check after a trajectory."""
-        if st == STOPPING:
-            self.stopper.holding(self, now, v)
-        done = self.constraints.check_goal(self.cfg, now, q, self.hold_q, slot, self.platform.distance)
+        if st == STOPPING and not self.wants_drives_off:
+            msg = self.stopper.at_rest(now, v)
+            if msg:                              # at rest: the drives off (still holding)
+                self.wants_drives_off, self.reason = True, msg
+                self.event(f"{STOPPING}: {msg}")
+        done = self.constraints.check_goal(self.cfg, now, q, self.command.hold_q, slot, self.platform.distance)
         if done is not None:
             self.result, self.reason = done
             self.event(self.reason)
@@ -366,7 +375,7 @@ class ControllerCore:
         r = self.ref
         self.ref = stop_reference(r, k, now, self.cfg, self.admission.joint_acceleration_limits(), self.epoch, why)
         self.ref.stop_result = result
-        self.feedforward.restart()
+        self.command.feedforward.restart()
         self.constraints.aborted += count
         self.reason = (f"aborted {r.label} at t={k * self.cfg.dt:.4f} s: {why}; stopping on the path in "
                        f"{(self.ref.n - 1) * self.cfg.dt:.3f} s")

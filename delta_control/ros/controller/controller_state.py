@@ -33,8 +33,8 @@ class ControllerState:
     def encode(self, sec: int, nanosec: int, q, v) -> list:
         """(loop thread) [(publisher, bytes)]: reference, feedback, error, output now."""
         core = self.loop.core
-        qd, vd = core.last_des
+        qd, vd = core.command.last_des
         if qd is None:
             qd, vd = q, v
         err = [a - b for a, b in zip(qd, q)] + [a - b for a, b in zip(vd, v)]
-        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, *q, *v, *err, *core.last_tau)))]
+        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, *q, *v, *err, *core.command.last_tau)))]

@@ -238,18 +238,18 @@ class ControllerLoop:
         if core.state != self._last_state or core.reason is not self._last_reason or core.events:
             self.after_core()
         if tracking:
-            self.ff_updates += core.did_ff
+            self.ff_updates += core.command.did_ff
             w = time.monotonic()
             if self._track_prev is not None and w - self._track_prev < 0.1:
                 self.tracking_wall += w - self._track_prev
             self._track_prev = w
         else:
             self._track_prev = None
-        des = core.last_des
-        self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], core.last_tau, core.pid.integral_peak)
+        des = core.command.last_des
+        self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], core.command.last_tau, core.command.pid.integral_peak)
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
-        if core.did_ff:
+        if core.command.did_ff:
             self.ff_us.append(dt)
         return tau
 

@@ -84,7 +84,7 @@ class RobotModel:
         if passive is None:
             return []
         pos = (*q, *passive[0])
-        effort = (*self.loop.core.last_tau, *(0.0,) * len(passive[0]))       # the passive joints carry none
+        effort = (*self.loop.core.command.last_tau, *(0.0,) * len(passive[0]))       # the passive joints carry none
         out = [(self.js_pub, self.js.encode(sec, nanosec, (*pos, *v, *passive[1], *effort)))]
         if self.tf is not None:
             rotated, quats = description.rotated, []

@@ -65,16 +65,16 @@ class StateTopics:
         out = self.out
         moving = core.state in (HOLD, TRACKING, STOPPING)
         if phase == 2:
-            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.last_tau))
-        elif phase == 1 and core.last_des[0] is not None and moving:
-            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.last_des[0], core.last_des[1], core.feedforward.ff))
+            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.command.last_tau))
+        elif phase == 1 and core.command.last_des[0] is not None and moving:
+            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.command.last_des[0], core.command.last_des[1], core.command.feedforward.ff))
         elif phase == 0:            # the first period of the 1 kHz slot: FK shared with the core's check
             p = core.platform.point(fb[0])
             if p is None:
                 return
             x, y, z = p
             out(self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z))
-            d = core.desired_cartesian(loop.now) if moving else None
+            d = core.admission.desired_cartesian(core.snapshot(), loop.now) if moving else None
             if d is not None:
                 px, py, pz = (float(c) for c in d[0])
                 out(self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz))

@@ -180,7 +180,7 @@ class StatusReporter:
                     "targets_rejected_at_validation"),
                 "trajectories_aborted": c.constraints.aborted, "goals_reached": c.constraints.goals_reached,
                 "goals_missed": c.constraints.goals_missed, "last_result": c.result or "",
-                "fault_wall_time": loop.fault_wall_time, "pid_integral_max_Nm": c.pid.integral_peak,
+                "fault_wall_time": loop.fault_wall_time, "pid_integral_max_Nm": c.command.pid.integral_peak,
                 "drives": loop.drive_report.describe(), "drives_owned": loop.drive_report.owned,
                 "stamp": (loop.sim_stamp.sec, loop.sim_stamp.nanosec), **extra}
 
