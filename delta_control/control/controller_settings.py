@@ -23,7 +23,7 @@ class NodeSettings:
     controller_state_rate: float           # Hz, 0 = off
     publish_tf: bool
     base_frame: str
-    frame_prefix: str                      # 'auto': the namespace's (ros/names.py)
+    frame_prefix: str                      # 'auto': the namespace's (ros/plumbing/names.py)
     platform_joint: str
     mismatch_warn: float                   # N m
     start_lead: float                      # s

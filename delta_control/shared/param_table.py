@@ -1,7 +1,7 @@
 """Declarative parameter tables (no ROS): every parameter of a node once, with its default,
 range, unit, description and whether it may change at run time.
 
-The nodes declare their ROS parameters from their table (``ros/common.py: declare_table``), the
+The nodes declare their ROS parameters from their table (``ros/plumbing/params.py: declare_table``), the
 config objects take their defaults from it (``defaults``), and ``test/test_params.py`` holds the
 shipped YAML files and the parameter lists of docs/interfaces.md to it.  A name containing ``{joint}`` stands for
 one parameter per joint (``gains.{joint}.p`` -> ``gains.joint_1.p`` ...).  ``from_robot`` names a

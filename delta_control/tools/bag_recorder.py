@@ -83,7 +83,7 @@ def _known_qos() -> dict:
 class SharedTopicFilter:
     """Keeps, on the topics every robot shares, the messages of the recorder's robot: /tf and
     /tf_static transforms whose child frames carry its frame prefix (at the root: no prefix),
-    /diagnostics arrays whose status names carry its name (ros/names.py)."""
+    /diagnostics arrays whose status names carry its name (ros/plumbing/names.py)."""
 
     def __init__(self, prefix: str, explicit_frame_prefix: str | None = None):
         self.prefix = prefix                                   # 'robot1/' or ''

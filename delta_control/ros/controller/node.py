@@ -11,7 +11,7 @@ Publishes   /delta/servo/effort_command (std_msgs/Float64MultiArray, update_rate
             /joint_states (measured), ~/reference (desired q, q_dot; effort = feedforward),
             ~/platform (FK of the measured joints), ~/platform_desired, ~/tracking_error
             (all state_publish_rate), ~/status (std_msgs/String, latched), /diagnostics
-Lifecycle   a managed node (ros/lifecycle.py; `ros2 lifecycle set /controller ...` or
+Lifecycle   a managed node (ros/plumbing/lifecycle.py; `ros2 lifecycle set /controller ...` or
             `delta-control lifecycle /controller ...`):
               configure   topics, services, loop up; IDLE, not commanding
               activate    STARTING (re-seeded from the measured state, hold torque commanded) ->
@@ -59,7 +59,7 @@ def optional_interface(module: str) -> bool:
 
 
 class ControllerNode:
-    """The controller's worker, from the lifecycle's configure to its cleanup (ros/lifecycle.py):
+    """The controller's worker, from the lifecycle's configure to its cleanup (ros/plumbing/lifecycle.py):
     it builds the parts and answers the lifecycle and parameter requests."""
 
     def __init__(self, node, settings, lifecycle, bus=None):
@@ -215,8 +215,8 @@ class ControllerNode:
 
 
 def make_node(bus=None, overrides=None):
-    """The lifecycle node (ros/lifecycle.py) whose worker is a ControllerNode (`bus`: the servo
-    in this process, see ros/in_process.py; servo_link in_process needs it)."""
+    """The lifecycle node (ros/plumbing/lifecycle.py) whose worker is a ControllerNode (`bus`: the servo
+    in this process, see ros/plumbing/bus.py; servo_link in_process needs it)."""
     from ..plumbing.lifecycle import ManagedNode
 
     def declare(node):

@@ -14,7 +14,7 @@ Topics
                                                                   brake, owner node and GID
   pub  /diagnostics                    diagnostic_msgs/DiagnosticArray  drive state, faults, RTF
 Lifecycle
-  a managed node (ros/lifecycle.py): configure builds the sim and starts the loop (feedback and
+  a managed node (ros/plumbing/lifecycle.py): configure builds the sim and starts the loop (feedback and
   the clock run, drives disabled, brakes on); activate lets the drives be enabled; deactivate
   disables them (brakes); cleanup / shutdown stop the loop, brakes on.
 Services (the controller's interface to its drives, like a drive bus's control word)
@@ -174,7 +174,7 @@ OWNER_STOP_WAIT = 0.6        # s (wall) the servo leaves its drives to their con
 
 
 class ServoNode(LoopNode):
-    """The servo's worker, from the lifecycle's configure to its cleanup (ros/lifecycle.py): the
+    """The servo's worker, from the lifecycle's configure to its cleanup (ros/plumbing/lifecycle.py): the
     sim (:class:`servo_sim.DeltaSim`, touched on the loop thread only), its publishers and
     counters, and the parts - Ownership and DriveServices (servo_ownership.py), ServoReporter
     (servo_reporter.py), the loop body: ServoTopicLoop (servo_topic_loop.py) or, with the
@@ -381,8 +381,8 @@ class ServoNode(LoopNode):
 
 
 def make_node(bus=None, overrides=None):
-    """The lifecycle node (ros/lifecycle.py) whose worker is a ServoNode (`bus`: the controller
-    in this process, see ros/in_process.py; overrides: the command line's node-prefixed -p)."""
+    """The lifecycle node (ros/plumbing/lifecycle.py) whose worker is a ServoNode (`bus`: the controller
+    in this process, see ros/plumbing/bus.py; overrides: the command line's node-prefixed -p)."""
     from ..plumbing.lifecycle import ManagedNode
     make = ServoNode if bus is None else (lambda node, settings, shell: ServoNode(node, settings, shell, bus))
     return ManagedNode("mujoco_servo", declare_servo, make,
