@@ -9,7 +9,7 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: venv test bench demo validate soak clean
 
-$(VENV)/.stamp: requirements.txt requirements-ros.txt requirements-base.txt interfaces/requirements.txt $(wildcard interfaces/*/*.msg interfaces/*/*/*.msg interfaces/*/*/*.action interfaces/*/CMakeLists.txt interfaces/*.cmake)
+$(VENV)/.stamp: requirements.txt requirements-ros.txt requirements-base.txt interfaces/requirements.txt $(wildcard interfaces/*/*.msg interfaces/*/*/*.msg interfaces/*/*/*.action interfaces/*/*/*.srv interfaces/*/CMakeLists.txt interfaces/*.cmake)
 	$(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -r requirements.txt

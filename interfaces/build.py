@@ -18,11 +18,13 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PACKAGES = {"control_msgs": "control_msgs.action", "tf2_msgs": "tf2_msgs.msg"}
+# each package and the import that shows it is complete (a control_msgs without QueryTrajectoryState is rebuilt)
+PACKAGES = {"control_msgs": "from control_msgs.srv import QueryTrajectoryState; import control_msgs.action",
+            "tf2_msgs": "import tf2_msgs.msg"}
 
 
-def _imports(module: str) -> bool:
-    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True)
+def _imports(probe: str) -> bool:
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True)
     return r.returncode == 0
 
 
@@ -44,9 +46,9 @@ def build_wheels_ready(todo) -> bool:
     return True
 
 
-def build_package(pkg: str, source: Path, module: str) -> bool:
+def build_package(pkg: str, source: Path, probe: str) -> bool:
     """Generate, build and install one interface package from `source` into the venv's prefix;
-    True when `import module` works afterwards (else one line saying why)."""
+    True when the probe (`import ...`) works afterwards (else one line saying why)."""
     prefix = Path(sys.prefix)
     env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), MAKEFLAGS="-j1")
     env["PATH"] = f"{prefix / 'bin'}:{env.get('PATH', '')}"
@@ -63,8 +65,8 @@ def build_package(pkg: str, source: Path, module: str) -> bool:
             _say(f"{pkg}: `{' '.join(cmd[:2])}` failed:\n{tail}")
             return False
     shutil.rmtree(b, ignore_errors=True)
-    if not _imports(module):
-        _say(f"{pkg}: built and installed, but `import {module}` still fails")
+    if not _imports(probe):
+        _say(f"{pkg}: built and installed, but `{probe}` still fails")
         return False
     _say(f"{pkg}: built")
     return True

@@ -32,7 +32,7 @@ def vendor_dir() -> Path:
 
 
 def main() -> int:
-    if _imports("launch_ros.actions"):
+    if _imports("import launch_ros.actions"):
         _say("launch_ros imports already; using it (nothing installed)")
         return 0
     tar = vendor_dir() / TARBALL
@@ -49,16 +49,16 @@ def main() -> int:
             tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-10:])
             _say(f"installing launch / launch_ros from the vendored sources failed:\n{tail}")
             return 3
-        if not _imports("composition_interfaces.srv"):
+        if not _imports("import composition_interfaces.srv"):
             if not build_wheels_ready(["composition_interfaces"]):
                 return 3
             pkg = Path(tmp) / "composition_interfaces_build"
             shutil.copytree(HERE / "composition_interfaces", pkg)
             shutil.copytree(src["composition_interfaces"] / "srv", pkg / "srv")
-            if not build_package("composition_interfaces", pkg, "composition_interfaces.srv"):
+            if not build_package("composition_interfaces", pkg, "import composition_interfaces.srv"):
                 return 3
             shutil.rmtree(Path(sys.prefix) / "build-interfaces", ignore_errors=True)
-    if not _imports("launch_ros.actions"):
+    if not _imports("import launch_ros.actions"):
         _say("launch_ros installed, but `import launch_ros.actions` fails")
         return 3
     _say("launch 3.4.3 and launch_ros 0.26.6 installed from the vendored sources (for the launch tests)")

@@ -260,6 +260,39 @@ def test_a_preempting_joint_goal_planned_30ms_before_it_starts_continues_the_mov
     assert np.abs(np.array(sim.feedback().position) - target).max() < 0.005
 
 
+@pytest.mark.parametrize("field,words", [("velocity", "velocity"), ("acceleration", "acceleration")])
+def test_a_path_velocity_or_acceleration_tolerance_aborts_the_fast_joint_line_on_its_path(field, words):
+    """JTC's per-joint path tolerances beyond position: a goal's velocity tolerance of 1e-6 rad/s
+    (or acceleration 1e-6 rad/s^2) on the 7 m/s joint-space line, which the arm follows well in
+    position, aborts it (PATH_TOLERANCE_VIOLATED) and it stops on its path without a FAULT."""
+    from delta_control.control.tolerances import default_tolerances, goal_tolerances
+    t, q, qd, qdd = _joint_line()
+    sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])
+    vals = {"velocity": (0.0, 1e-6, 0.0), "acceleration": (0.0, 0.0, 1e-6)}[field]
+    tol, why = goal_tolerances(default_tolerances(core.cfg), list(P.joint_names),
+                               [(n, *vals) for n in P.joint_names], [], 0.0)
+    assert not why
+    ref = core.admit(core.admission.joint, None, t, q, qd, qdd, sim.t, "goal with a tight path tolerance")
+    ref.tolerances = tol
+    assert core.install(ref, sim.t)[0]
+    run.run(20)
+    assert core.constraints.aborted == 1 and f"{words} " in core.reason and "path_tolerance 1e-06" in core.reason, \
+        core.reason
+    run.run_until_idle(40000)
+    run.run(3000)
+    assert core.state == HOLD and str(core.result) == "PATH_TOLERANCE_VIOLATED", core.reason
+    assert not any(s == FAULT for s in run.log.state)
+
+
+def test_the_same_line_with_the_default_tolerances_succeeds():
+    t, q, qd, qdd = _joint_line()
+    sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])
+    assert submit_joint(core, t, q, qd, qdd, now=sim.t)[0]
+    run.run_until_idle(40000)
+    run.run(3000)
+    assert core.constraints.aborted == 0 and str(core.result) == "SUCCESSFUL", core.reason
+
+
 def test_a_preemption_whose_reference_was_replaced_meanwhile_is_refused_with_the_reason():
     t, q, qd, qdd = _joint_line()
     sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])

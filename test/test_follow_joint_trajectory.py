@@ -68,9 +68,14 @@ def test_a_good_goal_moves_the_arm_and_succeeds_with_feedback(rig, moveit):
     assert r.status == 4 and r.result.error_code == R.SUCCESSFUL, (r.status, r.result.error_string, rig.status[-4:])
     assert "goal reached" in r.result.error_string
     assert feedback and list(feedback[-1].joint_names) == NAMES
+    since = [f.desired.time_from_start.sec + f.desired.time_from_start.nanosec * 1e-9 for f in feedback]
+    assert since == sorted(since) and since[-1] > 0.2, since             # from acceptance, the time along it
+    assert all(len(f.desired.accelerations) == 3 for f in feedback)
+    assert max(np.abs(f.desired.accelerations).max() for f in feedback) > 0.1   # (the reference's, not zeros)
     rig.wait(lambda: got, 10, "~/controller_state")
     st = got[-1]
     assert list(st.joint_names) == NAMES and st.speed_scaling_factor == 1.0
+    assert len(st.reference.accelerations) == 3
     assert np.abs(np.array(st.feedback.positions) - q1).max() < 0.005          # it went there
     assert st.header.stamp.sec + st.header.stamp.nanosec * 1e-9 > 0           # sim time
 
@@ -80,9 +85,26 @@ def test_a_goal_naming_a_wrong_joint_is_aborted_with_invalid_joints(rig, moveit)
     _h, r = _send(rig, moveit, _goal([q0, q0 + 0.01], names=["joint_1", "joint_2", "elbow"]))
     assert r.status == 6 and r.result.error_code == R.INVALID_JOINTS, r.result.error_string
     assert "elbow" in r.result.error_string
-    tol = [JointTolerance(name="wrist", position=0.1)]
-    _h, r = _send(rig, moveit, _goal([q0, q0 + 0.01], path_tolerance=tol))
-    assert r.result.error_code == R.INVALID_JOINTS and "wrist" in r.result.error_string
+
+
+def test_a_tolerance_naming_an_unknown_joint_is_logged_and_the_defaults_apply(rig, moveit):
+    """As JTC: the goal runs with the parameters' tolerances (a 1e-6 rad position tolerance on a
+    real joint in the same list is not applied either), and the log says why."""
+    q0 = _home_q()
+    tol = [JointTolerance(name="joint_1", position=1e-6), JointTolerance(name="wrist", position=0.1)]
+    _h, r = _send(rig, moveit, _goal([q0, q0 + np.array([0.05, -0.03, 0.02])], path_tolerance=tol))
+    assert r.status == 4 and r.result.error_code == R.SUCCESSFUL, r.result.error_string
+    log = rig.procs[0].log()
+    assert "'wrist' in goal.path_tolerance does not exist; using the default tolerances" in log, log[-2000:]
+
+
+def test_the_goals_path_velocity_tolerance_aborts_it(rig, moveit):
+    q0 = _home_q()
+    tight = [JointTolerance(name=n, velocity=1e-6) for n in NAMES]
+    _h, r = _send(rig, moveit, _goal([q0, q0 + np.array([0.2, -0.1, 0.1])], dt=0.3, path_tolerance=tight))
+    assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, r.result.error_string
+    assert "velocity" in r.result.error_string and "path_tolerance 1e-06 rad/s" in r.result.error_string
+    rig.wait_last_status("HOLD")
 
 
 def test_a_goal_outside_the_joint_limits_is_aborted_with_invalid_goal_and_the_arm_holds(rig, moveit):
@@ -132,7 +154,7 @@ def test_a_new_goal_preempts_the_running_one_and_an_invalid_one_does_not(rig, mo
     assert r2.result.error_code == R.SUCCESSFUL, r2.result.error_string
     first = r1.result()                                            # ended with JTC's code and words
     assert first.status == 6 and first.result.error_code == R.INVALID_GOAL
-    assert first.result.error_string == "Current goal cancelled due to new incoming action."
+    assert first.result.error_string == "Current goal preempted by new incoming action."     # jazzy's
 
 
 def test_the_platform_frame_is_on_tf_at_the_measured_point(rig, moveit):
@@ -203,8 +225,9 @@ def test_deactivating_the_controller_under_a_running_goal_aborts_it_with_the_rea
     assert rig.transition("controller", "deactivate")
     rig.wait(lambda: res.done(), 20, "the goal's result")
     r = res.result()
-    assert r.status == 6 and r.result.error_code == R.PATH_TOLERANCE_VIOLATED, (r.status, r.result.error_string)
-    assert r.result.error_string.startswith("controller "), r.result.error_string
+    assert r.status == 6 and r.result.error_code == R.INVALID_GOAL, (r.status, r.result.error_string)
+    assert r.result.error_string == "Current goal cancelled during deactivate transition.", r.result.error_string
+    rig.wait_status("IDLE", 20)                          # the arm stopped under control meanwhile
 
 
 def _dense_goal(t, q, qd, qdd):
@@ -253,5 +276,59 @@ def test_a_second_clients_goal_preempts_a_fast_goal_without_a_fault(rig, moveit,
     _h2, res2 = _send(rig, second, goal)
     rig.wait(lambda: r1.done(), 10, "the fast goal's result")
     assert res2.status == 4 and res2.result.error_code == R.SUCCESSFUL, res2.result.error_string
-    assert r1.result().status == 6 and "incoming action" in r1.result().result.error_string
+    assert r1.result().status == 6 and r1.result().result.error_string == "Current goal preempted by new incoming action."
     assert not any(s.startswith(("FAULT", "STOPPING")) for s in rig.status[n0:]), rig.status[n0:]
+
+
+def test_oversized_goals_and_effort_fields_are_rejected_before_they_are_read(rig, moveit):
+    """JTC's goal callback: a goal over max_points (2000; 50 000 here) or max_duration, or with a
+    point's effort field (a torque is the controller's to choose), is rejected: not accepted, and
+    the controller never hears of it (its counts do not move)."""
+    import time
+    q0 = _home_q()
+    diag0 = dict(rig.diag.get("delta_control: controller", {}))
+    big = _goal([q0] * 50_000, dt=0.001)
+    t0 = time.monotonic()
+    fut = moveit.send_goal_async(big)
+    rig.wait(lambda: fut.done(), 30, "the answer to a 50 000-point goal")
+    assert not fut.result().accepted
+    took = time.monotonic() - t0
+    long = _goal([q0, q0], dt=61.0)                      # max_duration 60 s
+    effort = _goal([q0, q0 + 0.01])
+    effort.trajectory.points[1].effort = [1.0, 0.0, 0.0]
+    for g in (long, effort):
+        f = moveit.send_goal_async(g)
+        rig.wait(lambda: f.done(), 10, "the answer")
+        assert not f.result().accepted
+    log = rig.procs[0].log()
+    assert "50000 points exceed max_points 2000 (not read)" in log and "exceeds max_duration 60 s" in log
+    assert "Trajectories with effort fields are currently not supported." in log
+    rig.wait_new_diagnostics("delta_control: controller")
+    diag1 = rig.diag["delta_control: controller"]
+    for k in ("trajectories_accepted", "trajectories_rejected"):
+        assert diag1[k] == diag0.get(k, diag1[k]), k
+    assert rig.status[-1].startswith("HOLD")
+    print(f"50 000-point goal rejected after {took:.2f} s")
+
+
+def test_query_state_answers_the_reference_during_a_goal_and_the_held_point_after(rig, moveit):
+    from builtin_interfaces.msg import Time
+    from control_msgs.srv import QueryTrajectoryState
+    q0 = _home_q()
+    q1 = q0 + np.array([0.1, -0.05, 0.05])
+    fut = moveit.send_goal_async(_goal([q0, q1], dt=2.0))
+    rig.wait(lambda: fut.done(), 10, "the goal's answer")
+    res = fut.result().get_result_async()
+    rig.wait(lambda: any(s.startswith("TRACKING") for s in rig.status), 10, "tracking")
+    r = rig.call(QueryTrajectoryState, "/controller/query_state", QueryTrajectoryState.Request())   # time 0: now
+    assert r.success and list(r.name) == NAMES and len(r.position) == len(r.velocity) == len(r.acceleration) == 3
+    assert "from its start" in r.message, r.message
+    assert np.all(np.minimum(q0, q1) - 1e-6 <= r.position) and np.all(np.array(r.position) <= np.maximum(q0, q1) + 1e-6)
+    far = rig.call(QueryTrajectoryState, "/controller/query_state", QueryTrajectoryState.Request(time=Time(sec=100000)))
+    assert far.success and "its last point" in far.message and np.allclose(far.position, q1, atol=1e-9), far.message
+    early = rig.call(QueryTrajectoryState, "/controller/query_state", QueryTrajectoryState.Request(time=Time(nanosec=1)))
+    assert not early.success and "before the running trajectory's start" in early.message, early.message
+    rig.wait(lambda: res.done(), 60, "the goal's result")
+    held = rig.call(QueryTrajectoryState, "/controller/query_state", QueryTrajectoryState.Request())
+    assert held.success and "held position" in held.message and np.allclose(held.position, q1, atol=1e-9)
+    assert held.velocity.tolist() == [0.0] * 3

@@ -25,6 +25,14 @@ UPSTREAM = {
         "RIHS01_3fd0aaecf71725121ae1ff7f01098a5e0da581e672be18a6b2c286cb43d96b49",
     "tf2_msgs/msg/TFMessage":
         "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+    # ~/query_state: the hashes rosidl_generator_c wrote into upstream control_msgs' (jazzy, 5.x)
+    # query_trajectory_state__description.c
+    "control_msgs/srv/QueryTrajectoryState":
+        "RIHS01_4a0935dffef18bc5b9e101c9d03d84e681ecd4cebd724b8f11fde008751a325a",
+    "control_msgs/srv/QueryTrajectoryState_Request":
+        "RIHS01_ec3322824b7a1ee850e03ff951f48b10395cab62a5a5662da32000f8b06aa791",
+    "control_msgs/srv/QueryTrajectoryState_Response":
+        "RIHS01_f7b920129b8d5841312bcb89e6275508e19b3735a371b2df6e417447a44ea5db",
 }
 
 
@@ -42,7 +50,7 @@ def _installed_json(pkg: str, kind: str, name: str) -> Path:
 @pytest.mark.parametrize("full", sorted(UPSTREAM))
 def test_the_built_interfaces_have_upstreams_type_hashes(full):
     pkg, kind, name = full.split("/")
-    base = name.split("_")[0] if kind == "action" else name
+    base = name.split("_")[0] if kind in ("action", "srv") else name
     hashes = {h["type_name"]: h["hash_string"] for h in json.loads(_installed_json(pkg, kind, base).read_text())["type_hashes"]}
     assert hashes[full] == UPSTREAM[full]
 
@@ -59,9 +67,13 @@ def test_our_interface_files_hash_like_upstream_by_an_independent_implementation
         "\nJointComponentTolerance[]", "\ncontrol_msgs/JointComponentTolerance[]")
     for part, text in (("Goal", goal), ("Result", result), ("Feedback", feedback)):
         types.update(get_types_from_msg(text, f"control_msgs/action/FollowJointTrajectory_{part}"))
+    request, response = (src / "control_msgs" / "srv" / "QueryTrajectoryState.srv").read_text().split("\n---\n")
+    for part, text in (("Request", request), ("Response", response)):     # (rosbags files a name under .../msg/)
+        (_, fields), = get_types_from_msg(text, f"control_msgs/srv/QueryTrajectoryState_{part}").items()
+        types[f"control_msgs/srv/QueryTrajectoryState_{part}"] = fields
     ts.register(types)
     for full, want in UPSTREAM.items():
-        if full.startswith("control_msgs"):
+        if full.startswith("control_msgs") and full != "control_msgs/srv/QueryTrajectoryState":  # (a service: no message)
             assert ts.hash_rihs01(full) == want, full
     ours = get_typestore(Stores.EMPTY)
     ours.register(get_types_from_msg((src / "tf2_msgs" / "msg" / "TFMessage.msg").read_text(), "tf2_msgs/msg/TFMessage"))

@@ -253,15 +253,18 @@ def test_burst_of_trajectories_keeps_the_controller_responsive(rig):
     assert rig.lifecycle_state("controller") == "active"                       # still answers services
 
 
-def test_joint_trajectory_with_wrong_names_or_lengths_is_rejected(rig):
+def test_joint_trajectory_with_wrong_names_lengths_or_efforts_is_rejected(rig):
     from trajectory_msgs.msg import JointTrajectory
     from delta_control.ros.plumbing.msgs import joint_trajectory_msg
     bring_up(rig, mode="lockstep")
     pub = rig.publisher(JointTrajectory, "/controller/joint_trajectory")
     rig.wait(lambda: pub.get_subscription_count() > 0, 10, "joint trajectory subscriber")
     q = np.zeros((3, 3)) + 0.07
+    with_effort = joint_trajectory_msg([0.1, 0.2, 0.3], q, names=("joint_1", "joint_2", "joint_3"))
+    with_effort.points[1].effort = [1.0, 0.0, 0.0]
     for msg, why in ((joint_trajectory_msg([0.1, 0.2, 0.3], q, names=("a", "b", "c")), "joint_names"),
-                     (joint_trajectory_msg([0.1, 0.2, 0.3], np.zeros((3, 2)), names=("joint_1", "joint_2", "joint_3")), "3 values")):
+                     (joint_trajectory_msg([0.1, 0.2, 0.3], np.zeros((3, 2)), names=("joint_1", "joint_2", "joint_3")), "3 values"),
+                     (with_effort, "effort fields are currently not supported")):
         n0 = len(rig.status)
         pub.publish(msg)
         rig.wait(lambda: any("rejected" in s for s in rig.status[n0:]), 10, why)

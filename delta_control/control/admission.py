@@ -22,6 +22,7 @@ from ..model import kinematics as kin
 from ..model.kinematics import REASONS
 from ..model.robot import DeltaRobot
 from ..shared.states import HOLD, STOPPING, TRACKING, ControllerState
+from .tolerances import SegmentTolerances
 from .trajectory import catmull_rom_rates, hermite_sample, ruckig_blend, ruckig_move, ruckig_stop
 
 
@@ -57,11 +58,7 @@ class Reference:
     retreat_distance: float = 0.0     # m, for a retreat move into the usable workspace
     stop_reason: str = ""             # set: this is the stop on the path after an abort (why it was aborted)
     stop_result: str = "PATH_TOLERANCE_VIOLATED"   # the TrajectoryResult once that stop is over
-    # a FollowJointTrajectory goal's own tolerances (None: the parameters'): rad per joint
-    # (0 = not checked), and s after the end
-    path_tolerance: tuple | None = None
-    goal_tolerance: tuple | None = None
-    goal_time: float | None = None
+    tolerances: SegmentTolerances | None = None   # a FollowJointTrajectory goal's own (None: the parameters')
     tag: object = None                # who sent it (an action goal's id), kept by its stop
     # a preemption: the running reference it was planned to continue from its start time t0
     # (the tick installs it only while that one still runs: handover.install)

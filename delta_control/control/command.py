@@ -20,6 +20,7 @@ class JointCommand:
         self.hold_q = self.hold_p = None        # rad, the held position; m, its FK (None: no solution)
         self.hold_tau = self.last_tau = self.last_u = ZERO   # N m: the hold's gravity torque; the last command, its PID part
         self.last_des = (None, None)            # (rad, rad/s): the reference sample last commanded
+        self.last_acc = ZERO                    # rad/s^2: its acceleration (a row of the reference: no copy)
         self.did_ff = False                     # the last tick made a 1 kHz model update
 
     def set_robot(self, robot: DeltaRobot, holding: bool) -> None:
@@ -35,6 +36,7 @@ class JointCommand:
         self.hold_p, self.hold_tau = holding_torque(self.fast, self.hold_q)
         self.feedforward.ff = self.hold_tau
         self.last_des = (list(self.hold_q), [0.0, 0.0, 0.0])
+        self.last_acc = ZERO
 
     def holding(self, q, v, lim: float):
         """The held point's command: PID at rest plus the gravity torque (N m, 3)."""
@@ -47,7 +49,7 @@ class JointCommand:
 
     def tracking(self, c: ControllerConfig, ref, k: int, qr, vr, q, v, slot: int):
         """Reference sample k (qr, vr) of `ref`: PID plus the mode's model term (N m, 3)."""
-        self.last_des = (qr, vr)
+        self.last_des, self.last_acc = (qr, vr), ref.qdd[k]
         u = self.pid.update(qr, vr, q, v)
         if c.mode == ControlMode.PID:
             tau, self.did_ff = u, False

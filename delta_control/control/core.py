@@ -350,7 +350,7 @@ class ControllerCore:
         k = max(k, 0)
         qr, vr = ref.q[k].tolist(), ref.qd[k].tolist()
         if not ref.stop_reason:
-            why = self.constraints.path_violation(c, ref, k, q, qr, slot, self.platform.distance)
+            why = self.constraints.path_violation(c, ref, k, q, v, qr, vr, now, slot, self.platform.distance)
             if why:
                 self.abort(k, now, why)
                 ref, k = self.ref, 0                # the stop's first sample is this one
@@ -364,7 +364,7 @@ class ControllerCore:
             if msg:                              # at rest: the drives off (still holding)
                 self.wants_drives_off, self.reason = True, msg
                 self.event(f"{STOPPING}: {msg}")
-        done = self.constraints.check_goal(self.cfg, now, q, self.command.hold_q, slot, self.platform.distance)
+        done = self.constraints.check_goal(self.cfg, now, q, v, self.command.hold_q, slot, self.platform.distance)
         if done is not None:
             self.result, self.reason = done
             self.event(self.reason)
@@ -389,5 +389,5 @@ class ControllerCore:
         else:
             self.reason = "trajectory finished: holding its last point"
             self.constraints.goal = GoalCheck(now, ref.label, None if ref.p is None else tuple(ref.p[-1].tolist()),
-                                              joint_tolerance=ref.goal_tolerance, goal_time=ref.goal_time)
+                                              tolerances=ref.tolerances)
         self.event(self.reason)

@@ -11,6 +11,7 @@ find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/JointTolerance.msg" "msg/JointComponentTolerance.msg" "msg/JointTrajectoryControllerState.msg" "action/FollowJointTrajectory.action"
+  "srv/QueryTrajectoryState.srv"
   DEPENDENCIES action_msgs builtin_interfaces geometry_msgs std_msgs trajectory_msgs
 )
 

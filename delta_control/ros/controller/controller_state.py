@@ -22,19 +22,23 @@ class ControllerState:
                                                for i, name in enumerate(fields)})
             m = JointTrajectoryControllerState(joint_names=names)
             m.header.stamp = st(0)
-            m.reference = point(0, positions=1, velocities=1)
-            m.feedback = point(6, positions=1, velocities=1)
-            m.error = point(12, positions=1, velocities=1)
-            m.output = point(18, effort=1)
+            m.reference = point(0, positions=1, velocities=1, accelerations=1)
+            m.feedback = point(9, positions=1, velocities=1)
+            m.error = point(15, positions=1, velocities=1)
+            m.output = point(21, effort=1)
             m.speed_scaling_factor = 1.0
             return m
         self.template = PatchTemplate(build)
 
     def encode(self, sec: int, nanosec: int, q, v) -> list:
-        """(loop thread) [(publisher, bytes)]: reference, feedback, error, output now."""
-        core = self.loop.core
-        qd, vd = core.command.last_des
+        """(loop thread) [(publisher, bytes)]: reference (with its accelerations), feedback, error
+        (the drives report no acceleration: feedback and error carry none, as JTC's without an
+        acceleration state interface), output torques now."""
+        cmd = self.loop.core.command
+        qd, vd = cmd.last_des
         if qd is None:
             qd, vd = q, v
         err = [a - b for a, b in zip(qd, q)] + [a - b for a, b in zip(vd, v)]
-        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, *q, *v, *err, *core.command.last_tau)))]
+        a = cmd.last_acc
+        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, a[0], a[1], a[2], *q, *v, *err,
+                                                               *cmd.last_tau)))]

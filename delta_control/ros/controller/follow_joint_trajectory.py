@@ -1,33 +1,41 @@
 """``~/follow_joint_trajectory`` (control_msgs/action/FollowJointTrajectory), as
 joint_trajectory_controller serves it, for MoveIt, rqt's trajectory controller and scripts.
 
-  goal       rejected while the controller is not active (as JTC); otherwise accepted, then
-             validated like ~/joint_trajectory against the loop's snapshot, planned for its start
-             time, and aborted with JTC's error codes if it fails: INVALID_JOINTS (names),
-             OLD_HEADER_TIMESTAMP (it would end before now), INVALID_GOAL (anything else
-             admission refuses: limits, workspace, ...), with the reason in error_string
-  tolerances the goal's path_tolerance / goal_tolerance positions (rad, per joint; 0: the
-             parameter, -1: not checked) and goal_time_tolerance (0: constraints.goal_time)
-             override the parameters for this trajectory
-  feedback   desired / actual / error at action_monitor_rate, stamped with sim time
+  goal       rejected (JTC's goal callback, before anything reads its points) while the controller
+             is not active, over max_points or max_duration, or with a point's effort field;
+             otherwise accepted, then validated like ~/joint_trajectory against the loop's
+             snapshot, planned for its start time, and aborted with JTC's error codes if it fails:
+             INVALID_JOINTS (names), OLD_HEADER_TIMESTAMP (it would end before now), INVALID_GOAL
+             (anything else admission refuses: limits, workspace, ...), the reason in error_string
+  tolerances the goal's path_tolerance / goal_tolerance (position, velocity, acceleration per
+             joint) and goal_time_tolerance, by JTC's rules (control/tolerances.py)
+  feedback   desired (with accelerations) / actual / error, each with the time from the
+             trajectory's start, at action_monitor_rate from acceptance to the result (sim time)
   result     SUCCESSFUL (goal reached within the goal tolerances), PATH_TOLERANCE_VIOLATED (it
-             stopped on its path, holding), GOAL_TOLERANCE_VIOLATED; a FAULT or a preemption
-             by another trajectory aborts the goal with the reason
+             stopped on its path, holding), GOAL_TOLERANCE_VIOLATED; a FAULT aborts it with the
+             reason; a deactivate with JTC's INVALID_GOAL "Current goal cancelled during
+             deactivate transition."
   cancel     a controlled stop on the path, then HOLD; the goal ends canceled
-  preemption a new valid goal replaces the running one, which ends with JTC's INVALID_GOAL
-             "Current goal cancelled due to new incoming action." (status ABORTED: rclpy ends a
-             goal CANCELED only when its client asked); an invalid one is aborted and the running
-             one goes on
+  preemption a new valid goal replaces the running one, which ends ABORTED with jazzy JTC's
+             INVALID_GOAL "Current goal preempted by new incoming action."; an invalid one is
+             aborted and the running one goes on
 
 Nothing here waits for the loop: the goal is posted to it, a cancel too, and the outcome is read
 from the loop's snapshot and its events (refused / dropped) at action_monitor_rate.
 """
 from __future__ import annotations
 
+import threading
+
 from ...control.admission import TrajectoryRejected
+from ...control.tolerances import default_tolerances, goal_tolerances
 from ...shared.states import HOLD, STOPPING, TRACKING, TrajectoryResult
 from ..plumbing.msgs import joint_trajectory_arrays
 from ..plumbing.rclpy_tools import steady_timer
+
+
+PREEMPTED = "Current goal preempted by new incoming action."             # jazzy JTC's words
+DEACTIVATED = "Current goal cancelled during deactivate transition."
 
 
 class FollowJointTrajectoryServer:
@@ -47,12 +55,38 @@ class FollowJointTrajectoryServer:
     def destroy(self) -> None:
         self.server.destroy()
 
+    def deactivating(self) -> None:
+        """The controller is being deactivated (executor, before its stop): every goal ends as
+        JTC ends it, ABORTED with INVALID_GOAL and its words."""
+        for run in list(self.goals.values()):
+            run.finish("abort", self.Action.Result.INVALID_GOAL, DEACTIVATED)
+
     # ------------------------------------------------------------ rclpy's callbacks (executor thread)
     def _on_goal(self, goal):
-        if not self.lifecycle.active:
-            self.log.warn("follow_joint_trajectory: goal rejected: the controller is not active")
+        """JTC's goal callback: a goal it cannot run is rejected here, before anything reads its
+        points (the loop never hears of it).  Not active; more than max_points points or longer
+        than max_duration; a point with an effort field (JTC: "Trajectories with effort fields
+        are currently not supported." - on an effort interface the torque is the controller's)."""
+        why = self._refusal(goal)
+        if why:
+            self.log.warn(f"follow_joint_trajectory: goal rejected: {why}")
             return self._Goal.REJECT
         return self._Goal.ACCEPT
+
+    def _refusal(self, goal) -> str:
+        if not self.lifecycle.active:
+            return "the controller is not active"
+        snap, points = self.loop.snap, goal.trajectory.points
+        if len(points) > snap.shell.max_points:
+            return f"{len(points)} points exceed max_points {snap.shell.max_points} (not read)"
+        if points:
+            end = points[-1].time_from_start
+            if end.sec + end.nanosec * 1e-9 > snap.cfg.max_duration:
+                return (f"its last point at {end.sec + end.nanosec * 1e-9:.1f} s exceeds max_duration "
+                        f"{snap.cfg.max_duration:g} s (not read)")
+        if any(p.effort for p in points):
+            return "Trajectories with effort fields are currently not supported."
+        return ""
 
     def _on_cancel(self, goal_handle):
         return self._Cancel.ACCEPT
@@ -69,7 +103,7 @@ class FollowJointTrajectoryServer:
             return R(error_code=e.code, error_string=e.text)
         for other in list(self.goals.values()):          # JTC: the new goal preempts the running one (with
             # JTC's code and words; ABORTED: rclpy ends a goal CANCELED only after its client asked)
-            other.finish("abort", R.INVALID_GOAL, "Current goal cancelled due to new incoming action.")
+            other.finish("abort", R.INVALID_GOAL, PREEMPTED)
         self.goals[run.ref.tag] = run
         self.intake.hand_over(run.ref)
         if self._timer.is_canceled():
@@ -90,9 +124,14 @@ class FollowJointTrajectoryServer:
         if sorted(traj.joint_names) != sorted(names):
             raise _Refused(R.INVALID_JOINTS, f"joint_names {list(traj.joint_names)} do not match the controller's "
                                              f"joints {names}")
-        path_tol = self._tolerances(goal.path_tolerance, snap.cfg.joint_trajectory_tolerance, names, "path_tolerance")
-        goal_tol = self._tolerances(goal.goal_tolerance, snap.cfg.joint_goal_tolerance, names, "goal_tolerance")
-        gt = goal.goal_time_tolerance.sec + goal.goal_time_tolerance.nanosec * 1e-9
+        gt, defaults = goal.goal_time_tolerance, default_tolerances(snap.cfg)
+        tolerances, why = goal_tolerances(
+            defaults, names,
+            [(t.name, t.position, t.velocity, t.acceleration) for t in goal.path_tolerance],
+            [(t.name, t.position, t.velocity, t.acceleration) for t in goal.goal_tolerance],
+            gt.sec + gt.nanosec * 1e-9)
+        if why:                              # JTC: logged, and the parameters' tolerances used
+            self.log.error(f"follow_joint_trajectory: {why}")
         if not traj.points:
             raise _Refused(R.INVALID_GOAL, "the trajectory has no points")
         st = traj.header.stamp.sec + traj.header.stamp.nanosec * 1e-9
@@ -109,21 +148,9 @@ class FollowJointTrajectoryServer:
             raise _Refused(R.INVALID_GOAL, str(e)) from None
         except Exception as e:               # a malformed goal must not kill the node
             raise _Refused(R.INVALID_GOAL, f"{type(e).__name__}: {e}") from None
-        ref.path_tolerance, ref.goal_tolerance, ref.tag = path_tol, goal_tol, tag
-        ref.goal_time = gt if gt > 0 else None
+        ref.tolerances = None if tolerances == defaults else tolerances   # None: the parameters' (their names)
+        ref.tag = tag
         return ref
-
-    def _tolerances(self, given, defaults, names, what) -> tuple:
-        """JointTolerance[] -> rad per joint: > 0 the goal's, 0 the parameter's, -1 not checked."""
-        out = list(defaults)
-        for jt in given:
-            if jt.name not in names:
-                raise _Refused(self.Action.Result.INVALID_JOINTS, f"{what} names joint {jt.name!r}, not one of {names}")
-            if jt.position < 0:
-                out[names.index(jt.name)] = 0.0
-            elif jt.position > 0:
-                out[names.index(jt.name)] = float(jt.position)
-        return tuple(out)
 
     # ------------------------------------------------------------ execution (executor thread, action_monitor_rate)
     def _monitor(self) -> None:
@@ -143,6 +170,7 @@ class FollowJointTrajectoryServer:
                 self.goals.pop(tag, None)
                 continue
             self._step(run)
+            self._feedback(run)
 
     def _step(self, run) -> None:
         R, loop = self.Action.Result, self.loop
@@ -166,26 +194,30 @@ class FollowJointTrajectoryServer:
             run.finish(outcome, code, snap.reason)
         elif snap.state not in (HOLD, TRACKING) and not (snap.state == STOPPING and snap.ref_tag == tag):
             run.finish("abort", R.PATH_TOLERANCE_VIOLATED, f"controller {snap.state}: {snap.reason}")
-        elif snap.state == TRACKING:
-            run.handle.publish_feedback(self._feedback(snap))
 
-    def _feedback(self, snap):
-        from builtin_interfaces.msg import Time
+    def _feedback(self, run) -> None:
+        """JTC's feedback, from acceptance to the result: desired (with the reference's
+        accelerations), actual and error, each with the time from the trajectory's start (0 before
+        it starts), stamped with sim time.  (The drives report no acceleration: actual and error
+        carry none.)"""
+        from builtin_interfaces.msg import Duration, Time
         from trajectory_msgs.msg import JointTrajectoryPoint
         latest = self.loop.latest
+        if latest is None or latest.q_des is None or run.outcome is not None:
+            return
         f = self.Action.Feedback()
-        f.joint_names = list(snap.robot.params.joint_names)
-        if latest is None:
-            return f
+        f.joint_names = list(self.loop.snap.robot.params.joint_names)
         ns = int(round(latest.now * 1e9))
         f.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-        if latest.q_des is not None:
-            q, v, qd, vd = latest.q, latest.v, latest.q_des, latest.v_des
-            f.desired = JointTrajectoryPoint(positions=list(qd), velocities=list(vd))
-            f.actual = JointTrajectoryPoint(positions=list(q), velocities=list(v))
-            f.error = JointTrajectoryPoint(positions=[a - b for a, b in zip(qd, q)],
-                                           velocities=[a - b for a, b in zip(vd, v)])
-        return f
+        el = max(0, int(round((latest.now - run.ref.t0) * 1e9)))
+        since = Duration(sec=el // 1_000_000_000, nanosec=el % 1_000_000_000)
+        q, v, qd, vd, ad = latest.q, latest.v, latest.q_des, latest.v_des, latest.a_des
+        f.desired = JointTrajectoryPoint(positions=list(qd), velocities=list(vd),
+                                         accelerations=[float(x) for x in ad], time_from_start=since)
+        f.actual = JointTrajectoryPoint(positions=list(q), velocities=list(v), time_from_start=since)
+        f.error = JointTrajectoryPoint(positions=[a - b for a, b in zip(qd, q)],
+                                       velocities=[a - b for a, b in zip(vd, v)], time_from_start=since)
+        run.handle.publish_feedback(f)
 
 
 class _Refused(Exception):
@@ -202,8 +234,11 @@ class _Running:
         self.ref = None
         self.started = self.cancel_sent = False
         self.outcome = None
+        self._lock = threading.Lock()      # the monitor and a deactivate may end it at once
 
     def finish(self, outcome: str, code: int, text: str) -> None:
-        if self.outcome is None:
+        with self._lock:
+            if self.outcome is not None:
+                return
             self.outcome = outcome
-            self.done.set_result((outcome, code, text))
+        self.done.set_result((outcome, code, text))

@@ -246,7 +246,9 @@ class ControllerLoop:
         else:
             self._track_prev = None
         des = core.command.last_des
-        self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], core.command.last_tau, core.command.pid.integral_peak)
+        cmd = core.command
+        self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], cmd.last_acc, cmd.last_tau,
+                             cmd.pid.integral_peak)
         dt = (time.perf_counter_ns() - t0) / 1e3
         self.tick_us.append(dt)
         if core.command.did_ff:

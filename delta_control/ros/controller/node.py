@@ -119,6 +119,9 @@ class ControllerNode:
             from .controller_state import ControllerState
             from .follow_joint_trajectory import FollowJointTrajectoryServer
             self.action = FollowJointTrajectoryServer(node, loop, self.intake, lifecycle, shell.action_monitor_rate)
+            if optional_interface("control_msgs.srv"):
+                from .query_state import QueryState
+                self.query_state = QueryState(node, loop, lifecycle)
             loop.topics.slow.append(ControllerState(node, loop).encode)
         from .robot_model import RobotModel
         self.robot_model = RobotModel(node, loop, loop.topics.frame_prefix, tf=have["tf2_msgs"] and shell.publish_tf)
@@ -155,6 +158,8 @@ class ControllerNode:
         return ok, msg
 
     def deactivate(self) -> str:
+        if self.action is not None:
+            self.action.deactivating()
         msg = self.sequences.deactivate()
         self._set_active(False)
         return msg

@@ -44,5 +44,6 @@ class Latest(NamedTuple):
     wall: float                     # monotonic time of the feedback
     q_des: tuple | None
     v_des: tuple | None
+    a_des: tuple                    # rad/s^2, the reference's acceleration (0 while holding)
     tau: tuple
     integral_peak: float            # N m, the PID integral's largest (model-mismatch notice)

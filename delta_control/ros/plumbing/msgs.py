@@ -107,4 +107,6 @@ def joint_trajectory_arrays(msg, joint_names):
     q = col("positions")
     if q is None:
         raise TrajectoryRejected("positions missing")
+    if any(len(pt.effort) for pt in pts):       # as joint_trajectory_controller: the torque is the controller's
+        raise TrajectoryRejected("Trajectories with effort fields are currently not supported.")
     return t, q, col("velocities"), col("accelerations")
