@@ -14,6 +14,9 @@
     state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
     diagnostics_rate: 1.0        # Hz, /diagnostics
     action_monitor_rate: 20.0    # Hz, ~/follow_joint_trajectory feedback
+    action:                      # the action client's execution window (MoveIt's defaults): the result within
+      allowed_execution_duration_scaling: 1.1    # this x the goal's duration
+      allowed_goal_duration_margin: 0.5          # + this (s) of its receipt
     controller_state_rate: 50.0  # Hz, ~/controller_state, /tf and joint_states with the passive joints; 0 = off
     marker_rate: 10.0            # Hz, ~/markers (the robot for RViz); 0 = off
     feedback_timeout: 0.250      # s without new joint feedback while commanding -> FAULT (10 min soak: no spurious fault)

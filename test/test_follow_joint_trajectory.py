@@ -332,3 +332,21 @@ def test_query_state_answers_the_reference_during_a_goal_and_the_held_point_afte
     held = rig.call(QueryTrajectoryState, "/controller/query_state", QueryTrajectoryState.Request())
     assert held.success and "held position" in held.message and np.allclose(held.position, q1, atol=1e-9)
     assert held.velocity.tolist() == [0.0] * 3
+
+
+def test_a_short_goal_that_misses_its_goal_ends_inside_moveits_execution_window(rig, moveit):
+    """MoveIt cancels an execution 1.1 x its duration + 0.5 s after sending it (its defaults, the
+    controller's action.* parameters).  A 0.2 s goal whose goal tolerance cannot be met (1e-9 rad)
+    ends GOAL_TOLERANCE_VIOLATED before that, in sim time (the controller's clock)."""
+    from rosgraph_msgs.msg import Clock
+    clock = []
+    rig.node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    rig.wait(lambda: clock, 10, "/clock")
+    q0 = _home_q()
+    tight = [JointTolerance(name=n, position=1e-9) for n in NAMES]
+    t_sent = clock[-1]
+    _h, r = _send(rig, moveit, _goal([q0, q0 + np.array([0.02, 0.0, 0.0])], dt=0.2, goal_tolerance=tight))
+    t_result = clock[-1]
+    assert r.status == 6 and r.result.error_code == R.GOAL_TOLERANCE_VIOLATED, r.result.error_string
+    assert "goal_time_tolerance 0.3" in r.result.error_string, r.result.error_string     # cut from 0.5 s
+    assert t_result - t_sent <= 1.1 * 0.2 + 0.5, (t_result - t_sent)

@@ -47,3 +47,14 @@ def test_an_unknown_joint_or_an_invalid_value_keeps_every_default_and_says_why()
                                   ([("joint_1", 0.1, 0.0, 0.0)], [], -3.0, "illegal goal_time_tolerance")):
         t, why = goal_tolerances(D, NAMES, path, goal, gt)
         assert t is D and words in why and "default tolerances" in why, why
+
+
+def test_the_goal_time_is_cut_to_end_inside_the_clients_execution_window():
+    from delta_control.control.tolerances import within_window
+    # a 0.2 s goal received at 0, starting 50 ms later: MoveIt cancels at 1.1 x 0.2 + 0.5 = 0.72 s;
+    # its result may come 75 ms after the goal-time window: that window ends by 0.645 s, 0.395 s after the end
+    assert math.isclose(within_window(0.5, 0.0, 0.2, 0.25, 1.1, 0.5, 0.075), 0.395)
+    assert math.isclose(within_window(0.0, 0.0, 0.2, 0.25, 1.1, 0.5, 0.075), 0.395)    # no limit: the window's
+    assert within_window(0.5, 0.0, 10.0, 10.05, 1.1, 0.5, 0.075) == 0.5                # a long goal: room enough
+    assert within_window(0.5, 0.0, 0.2, 0.25, 0.0, 0.5, 0.075) == 0.5                  # no window
+    assert within_window(0.5, 0.0, 0.2, 5.0, 1.1, 0.5, 0.075) == 1e-6                  # no room: one check

@@ -39,6 +39,12 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
     Param("action_monitor_rate", 20.0, "~/follow_joint_trajectory feedback and its goal's checks (JTC's name)", "Hz",
           1.0, 200.0),
+    Param("action.allowed_execution_duration_scaling", 1.1, "the action client's execution window (MoveIt's "
+          "trajectory_execution parameter of this name, and its default): a FollowJointTrajectory goal's result comes "
+          "within this x its duration + action.allowed_goal_duration_margin of its receipt, its goal-time window cut "
+          "to fit (0 = no window)", "", 0.0, 10.0, live=True),
+    Param("action.allowed_goal_duration_margin", 0.5, "the execution window's margin (MoveIt's, and its default)",
+          "s", 0.0, 60.0, live=True),
     Param("controller_state_rate", 50.0, "~/controller_state (control_msgs/JointTrajectoryControllerState), /tf "
           "(every moving joint of the URDF) and joint_states with every joint (actuated and passive); 0 = off",
           "Hz", 0.0, 1000.0),

@@ -20,6 +20,7 @@ class NodeSettings:
     diagnostics_period: float              # s
     marker_rate: float                     # Hz, 0 = off
     action_monitor_rate: float             # Hz
+    execution_window: tuple                # (scaling, margin s): the action client's (MoveIt's); scaling 0: none
     controller_state_rate: float           # Hz, 0 = off
     publish_tf: bool
     base_frame: str
@@ -104,6 +105,7 @@ def settings_from(P, v: dict):
         loop_mode=v["loop_mode"], servo_link=v["servo_link"], state_decimation=update_rate // state_rate,
         lockstep_feedback_timeout=v["lockstep_feedback_timeout"], diagnostics_period=1.0 / v["diagnostics_rate"],
         marker_rate=v["marker_rate"], action_monitor_rate=v["action_monitor_rate"],
+        execution_window=(v["action.allowed_execution_duration_scaling"], v["action.allowed_goal_duration_margin"]),
         controller_state_rate=v["controller_state_rate"], publish_tf=v["publish_tf"], base_frame=v["base_frame"], platform_joint=v["platform_joint"],
         frame_prefix=v["frame_prefix"],
         mismatch_warn=v["model_mismatch_warn"],

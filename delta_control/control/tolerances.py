@@ -89,6 +89,19 @@ def goal_tolerances(defaults: SegmentTolerances, names, path, goal, goal_time: f
     return SegmentTolerances(out["path_tolerance"], out["goal_tolerance"], gt), ""
 
 
+def within_window(goal_time: float, received: float, goal_duration: float, end: float, scaling: float,
+                  margin: float, latency: float) -> float:
+    """The goal-time window (s; 0: no limit) cut so that the result - at the latest the
+    reference's `end` + the goal time, then `latency` to the client - comes within the client's
+    execution window, scaling x goal_duration + margin from `received` (MoveIt's trajectory
+    execution manager cancels after it).  scaling 0: no window.  A start so late that no goal
+    time is left gets one check (1 us: decided at the first check after the end)."""
+    if scaling <= 0.0:
+        return goal_time
+    room = max(1e-6, received + scaling * goal_duration + margin - latency - end)
+    return room if goal_time <= 0.0 else min(goal_time, room)
+
+
 class MeasuredPlatform:
     """FK of the measured joints, once per feedback (the 1 kHz checks of supervision and
     constraints and the shell's ~/platform share it)."""

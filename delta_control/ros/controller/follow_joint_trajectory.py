@@ -26,9 +26,10 @@ from the loop's snapshot and its events (refused / dropped) at action_monitor_ra
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 
 from ...control.admission import TrajectoryRejected
-from ...control.tolerances import default_tolerances, goal_tolerances
+from ...control.tolerances import default_tolerances, goal_tolerances, within_window
 from ...shared.states import HOLD, STOPPING, TRACKING, TrajectoryResult
 from ..plumbing.msgs import joint_trajectory_arrays
 from ..plumbing.rclpy_tools import steady_timer
@@ -49,6 +50,7 @@ class FollowJointTrajectoryServer:
                                    execute_callback=self._execute, goal_callback=self._on_goal,
                                    cancel_callback=self._on_cancel)
         self.goals: dict = {}               # goal id -> _Running
+        self.monitor_rate = monitor_rate
         self._timer = steady_timer(node, 1.0 / monitor_rate, self._monitor)
         self._timer.cancel()                # runs only while a goal does
 
@@ -148,6 +150,16 @@ class FollowJointTrajectoryServer:
             raise _Refused(R.INVALID_GOAL, str(e)) from None
         except Exception as e:               # a malformed goal must not kill the node
             raise _Refused(R.INVALID_GOAL, f"{type(e).__name__}: {e}") from None
+        # MoveIt's execution window: the result (at the latest at the goal-time window's end, then
+        # up to 1.5 monitor periods) within scaling x duration + margin of the goal's receipt
+        scaling, margin = snap.shell.execution_window
+        end = ref.t0 + (ref.n - 1) / snap.cfg.update_rate
+        gt = within_window(tolerances.goal_time, now, float(t[-1]), end, scaling, margin,
+                           1.5 / self.monitor_rate)
+        if gt != tolerances.goal_time:
+            self.log.info(f"follow_joint_trajectory: goal time {gt:.3f} s (of {tolerances.goal_time:g} s): the "
+                          f"result within {scaling:g} x {float(t[-1]):.3f} s + {margin:g} s of the goal's receipt")
+            tolerances = replace(tolerances, goal_time=gt)
         ref.tolerances = None if tolerances == defaults else tolerances   # None: the parameters' (their names)
         ref.tag = tag
         return ref
