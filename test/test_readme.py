@@ -106,9 +106,10 @@ def test_a_readme_command_runs(cmd, tmp_path):
         assert r.returncode == 0, r.stderr
         mods = re.findall(r"-m (\S+)", r.stdout)
         assert mods, r.stdout                                   # it runs a Python module ...
-        import importlib.util
-        for m in mods:                                          # ... that exists
-            assert importlib.util.find_spec(m) is not None, f"{cmd}: python -m {m} does not exist"
+        for m in mods:                                          # ... that exists, where make runs it
+            found = subprocess.run([PY, "-c", f"import importlib.util, sys; sys.exit(importlib.util.find_spec({m!r}) "
+                                    "is None)"], cwd=REPO, capture_output=True)
+            assert found.returncode == 0, f"{cmd}: python -m {m} does not exist"
         return
     if argv[0] == "delta-control":
         argv = [PY, "-m", "delta_control.tools.cli", *argv[1:]]
@@ -149,7 +150,12 @@ def _translate(cmd: str, bag: Path) -> list[str]:
     if argv[:3] == ["ros2", "param", "set"]:
         return [PY, "-m", "delta_control.tools.cli", "param", "set", *argv[3:]]
     if argv[:3] == ["ros2", "bag", "record"]:
-        topics = [a for a in argv[3:] if a.startswith("/")]
+        rest = argv[3:]
+        if "--qos-profile-overrides-path" in rest:       # the shipped file (what it holds: test_bag_times.py)
+            i = rest.index("--qos-profile-overrides-path")
+            assert Path(rest[i + 1]).is_file(), rest[i + 1]
+            del rest[i:i + 2]
+        topics = [a for a in rest if a.startswith("/")]
         return [PY, "-m", "delta_control.tools.cli", "record", "-o", str(bag), "--topics", *topics]
     raise AssertionError(f"no translation for README command {cmd!r}")
 

@@ -4,11 +4,16 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
     bag_recorder -o out/run1 [--topics /a /b ...] [--storage mcap|sqlite3] [--duration S]
     bag_recorder --recover out/run1 [-o out/run1_recovered]
 
-* Subscriptions are raw (no deserialisation), RELIABLE with a deep queue, QoS matched to the
-  publisher's (durability included) and written into metadata.yaml as rosbag2 does.
+* Subscriptions are raw (no deserialisation) with a deep queue; their QoS is chosen per topic as
+  rosbag2 chooses it (its qos.cpp, adapt_request_to_offers): reliable only if every publisher
+  offers reliable, transient_local only if every publisher offers it (mixed offers: a warning,
+  and the weaker policy, so that every publisher matches); the offers go into metadata.yaml.
 * One thread waits on every subscription (an rcl wait set, GIL released), takes the bytes and
   writes them (sqlite3 wants one thread for the Writer); no executor, no queue per message.
-  A message's log time is its publisher's send time (the DDS source timestamp).
+* Times as rosbag2 writes them: a message's log time is when the recorder received it (the DDS
+  reception timestamp), its publish time the publisher's send time (the DDS source timestamp;
+  MCAP keeps both, sqlite3 the log time).  A latched message gets the time the recorder received
+  it, so the bag starts when the recording did and lasts as long.
 * SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
   no metadata.yaml: every COMPLETE chunk is still on disk.  Chunks are closed and flushed to the
   OS every ``CHUNK_SECONDS`` (0.25 s; rosbags on its own closes one per 1 MiB), so a SIGKILL
@@ -136,6 +141,65 @@ def _importable(typename: str) -> bool:
         return False
 
 
+def rosbag2_qos(offered, depth: int = 10000):
+    """The subscription rosbag2 makes for a topic with these publishers' QoS offers (qos.cpp's
+    adapt_request_to_offers): (QoSProfile, a warning or '')."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    n = len(offered)
+    reliable = sum(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = sum(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    warn = []
+    if 0 < reliable < n:
+        warn.append(f"{reliable} of {n} publishers offer reliable: recording best effort to match all")
+    if 0 < latched < n:
+        warn.append(f"{latched} of {n} publishers offer transient_local: recording volatile to match all "
+                    "(their latched messages are not recorded)")
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                     reliability=ReliabilityPolicy.RELIABLE if reliable == n else ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL if n and latched == n else DurabilityPolicy.VOLATILE)
+    return qos, "; ".join(warn)
+
+
+def _mcap_writer_class():
+    """rosbags' MCAP writer (pinned, requirements-base.txt) with a publish time of its own per
+    message: rosbag2 writes the receive time as log time and the send time as publish time."""
+    from io import BytesIO
+
+    from rosbags.rosbag2 import storage_mcap as m
+
+    class McapWriter(m.McapWriter):
+        publish_time = None              # the next message's publish time (ns); None: its log time
+
+        def write(self, connection, timestamp: int, data) -> None:
+            pub = timestamp if self.publish_time is None else self.publish_time
+            self.message_start_time = min(timestamp, self.message_start_time)
+            self.message_end_time = max(timestamp, self.message_end_time)
+            self.channel_stats[connection.id] += 1
+            ch = self.chunk
+            ch.message_start_time = min(timestamp, ch.message_start_time)
+            ch.message_end_time = max(timestamp, ch.message_end_time)
+            ch.msgs[connection.id].append((timestamp, ch.bio.tell()))
+            rec = BytesIO()
+            m.write_uint16(rec, connection.id)
+            m.write_uint32(rec, 0)
+            m.write_uint64(rec, timestamp)       # log_time
+            m.write_uint64(rec, pub)             # publish_time
+            rec.write(data)
+            m.write_record(ch.bio, 0x05, rec)
+            if ch.bio.tell() > 2 ** 20:
+                self.close_chunk()
+    return McapWriter
+
+
+def _writer(out: Path, storage: str):
+    """A rosbags Writer (version 9) whose MCAP storage keeps each message's publish time."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    class BagWriter(Writer):
+        STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _mcap_writer_class()}
+    return BagWriter(out, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+
+
 def _qos_rosbags(profile):
     """rclpy QoSProfile -> rosbags Qos (for metadata.yaml)."""
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -164,7 +228,6 @@ class Recorder:
     def __init__(self, node, out: Path, topics: dict, storage: str = "mcap", shared_filter=None):
         """topics: resolved name -> type; shared_filter: SharedTopicFilter for /tf, /tf_static,
         /diagnostics (None: keep every message)."""
-        from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
         self.node, self.out, self.topics = node, out, topics
         self.filter = shared_filter
@@ -172,8 +235,7 @@ class Recorder:
             raise FileExistsError(f"{out} exists; rosbag2 bags are never overwritten - choose another -o")
         if not out.parent.exists():
             raise FileNotFoundError(f"parent directory {out.parent} does not exist")
-        self.writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
-                             else StoragePlugin.SQLITE3)
+        self.writer = _writer(out, storage)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.counts = {t: 0 for t in topics}          # received
@@ -197,16 +259,15 @@ class Recorder:
         self._opened.wait(5.0)
         if self.error:
             raise self.error
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         known = {self.node.resolve_topic_name(t): q for t, q in _known_qos().items()}
         for topic, typename in self.topics.items():
             pubs = self.node.get_publishers_info_by_topic(topic)
+            # no publisher yet: this package's own QoS for its topics (rosbag2 would take the
+            # default, reliable and volatile, and miss a latched topic's message)
             offered = [p.qos_profile for p in pubs] or ([known[topic]] if topic in known else [])
-            durable = any(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-            best_effort_only = offered and all(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort_only else ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+            qos, warn = rosbag2_qos(offered)
+            if warn:
+                self.node.get_logger().warn(f"{topic}: {warn}")
             ensure_type(self.typestore, typename)
             conn = self._call_writer(lambda: self.writer.add_connection(
                 topic, typename, typestore=self.typestore,
@@ -296,9 +357,10 @@ class Recorder:
                             continue             # another robot's (a topic the robots share)
                         took += 1
                         counts[topic] += 1
-                        # log time: the publisher's send time (DDS source timestamp, system clock);
-                        # the batching would otherwise put up to 1 ms of recorder jitter into it
-                        w(conn, taker.source_timestamp_ns or time.time_ns(), m[0])
+                        # as rosbag2: log time = receipt (DDS reception timestamp, system clock:
+                        # not the batching's 1 ms of jitter), publish time = the send time
+                        st.publish_time = taker.source_timestamp_ns or None
+                        w(conn, taker.received_timestamp_ns or time.time_ns(), m[0])
                         now = time.monotonic()
                         if now - t_chunk > CHUNK_SECONDS:
                             t_chunk = now
@@ -369,7 +431,6 @@ def recover(broken: Path, out: Path) -> dict:
     order up to the torn end, write every complete message into a new bag."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.metadata import parse_qos
     from rosbags.typesys import Stores, get_typestore
     files = sorted(broken.glob("*.mcap")) if broken.is_dir() else [broken]
@@ -378,7 +439,7 @@ def recover(broken: Path, out: Path) -> dict:
     typestore = get_typestore(Stores.ROS2_JAZZY)
     counts: dict[str, int] = {}
     torn = ""
-    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with _writer(out, "mcap") as writer:
         conns, channels, schemas = {}, {}, {}
         for f in files:
             with open(f, "rb") as fh:
@@ -400,6 +461,7 @@ def recover(broken: Path, out: Path) -> dict:
                                 conns[ch.topic] = writer.add_connection(
                                     ch.topic, schemas[ch.schema_id].name, typestore=typestore,
                                     offered_qos_profiles=parse_qos(qos) if qos else [])
+                            writer.storage.publish_time = rec.publish_time
                             writer.write(conns[ch.topic], rec.log_time, rec.data)
                             counts[ch.topic] = counts.get(ch.topic, 0) + 1
                 except Exception as e:       # the torn tail: everything before it is kept

@@ -319,6 +319,7 @@ def main(argv=None) -> int:
     if composed:
         extra["samples_messages_published"] = _count(r"(\d+) samples messages published", sl)
         extra["samples_periods_published"] = _count(r"(\d+) periods from the first command", sl)
+        extra["samples_messages_from_first_command"] = _count(r"s, in (\d+) samples messages", sl)
         m = re.findall(r"periods from the first command at ([0-9.]+) s", sl)
         extra["first_command_sim_time_s"] = float(m[-1]) if m else 0.0
     else:
@@ -339,7 +340,7 @@ def main(argv=None) -> int:
     if composed:
         # every servo period is one row of /delta/servo/samples
         n_msgs, n_periods, gaps, per = _samples_in_bag(bag, extra["first_command_sim_time_s"])
-        s["bag_messages_published"] = -(-extra["samples_periods_published"] // per)     # from the first command
+        s["bag_messages_published"] = extra["samples_messages_from_first_command"]   # (counted by the servo)
         s["bag_messages_recorded"] = n_msgs
         s["samples_periods_recorded"], s["samples_gaps"] = n_periods, gaps
         s["samples_periods_published"] = extra["samples_periods_published"]

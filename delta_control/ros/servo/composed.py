@@ -60,6 +60,7 @@ class ComposedCycle:
         self.answered = 0                   # of those: periods the controller answered (their own feedback)
         self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
         self.first_cmd_t = None             # sim time of the period the controller first commanded
+        self.messages_from_first_cmd = 0    # samples messages handed over that hold a period from then on
         self.bus_report = None
         self._bus_key = None
         self._fb = w.sim.feedback()
@@ -218,6 +219,7 @@ class ComposedCycle:
         self.k = 0
         self.w.bus.outbox.put(self.samples_pub, m)
         self.samples_messages += 1
+        self.messages_from_first_cmd += self.first_cmd_t is not None
 
     def _record(self, fb, tau) -> None:
         b = self.batch
@@ -230,3 +232,4 @@ class ComposedCycle:
             self.k = 0
             self.w.bus.outbox.put(self.samples_pub, b.encode())
             self.samples_messages += 1
+            self.messages_from_first_cmd += self.first_cmd_t is not None     # (its last row is this period)

@@ -130,7 +130,8 @@ class ServoReporter:
             n = box.published_by.get(c.samples_pub, 0)
             if c.first_cmd_t is not None:           # what a recorder started with the run can have
                 after = w.sim.steps - int(round(c.first_cmd_t / w.cfg.period))
-                w.log.info(f"in process: {after} periods from the first command at {c.first_cmd_t:.4f} s")
+                w.log.info(f"in process: {after} periods from the first command at {c.first_cmd_t:.4f} s, in "
+                           f"{c.messages_from_first_cmd} samples messages")
             w.log.info(f"in process: {n} samples messages published ({n * c.batch.n} periods) of "
                        f"{c.samples_messages} handed over; outbox dropped {box.dropped}; {c.cycles} cycles, "
                        f"{c.answered} of {c.enabled_cycles} enabled periods answered; loop publish cost "
