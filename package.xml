@@ -35,6 +35,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mujoco-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-numba</exec_depend>          <!-- the compiled model (optional at run time) -->
   <!-- no rosdep key has ruckig's Python module (the key ruckig is the C++ library) nor mcap's reader:
        pip install -r requirements-base.txt installs them, pinned (README, "a full ROS 2 Jazzy install") -->
 

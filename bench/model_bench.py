@@ -12,39 +12,45 @@ from .common import machine, per_call_us, table
 
 
 def run():
+    from delta_control.model.compiled import status
+    from delta_control.model.fastpath import FastDelta
     r = DeltaRobot()
-    f = r.fast
+    f = r.fast                                   # compiled where numba is (model/compiled.py)
+    py = FastDelta(r.params)                     # the same kernels in CPython: the plain-Python reference
     p, v, a = (0.05, -0.03, 0.33), (1.0, 2.0, -0.5), (30.0, -20.0, 10.0)
     th = f.inverse_dynamics(p, v, a)
     rows = []
-    m, q = per_call_us(lambda: f.ik(*p), 100000)
-    rows.append(("IK, one sample (Eqs 4-5), float path", f"{m:.2f}", f"{q:.2f}"))
-    m, q = per_call_us(lambda: f.inverse_dynamics(p, v, a), 100000)
-    rows.append(("IK + rates + accel + inverse dynamics, one sample (Eqs 4-21)", f"{m:.2f}", f"{q:.2f}"))
-    m, q = per_call_us(lambda: f.joint_space(th[0], th[1]), 50000)
-    rows.append(("FK + M(theta) + h(theta, theta_dot), one sample", f"{m:.2f}", f"{q:.2f}"))
-    m, q = per_call_us(lambda: f.fk(*th[0]), 100000)
-    rows.append(("FK, one sample", f"{m:.2f}", f"{q:.2f}"))
     pn, vn, an = np.array(p), np.array(v), np.array(a)
-    m0, _ = per_call_us(lambda: f.inverse_dynamics(p, v, a), 100000)
-    m, q = per_call_us(lambda: r.inverse_dynamics(pn, vn, an), 100000)
-    rows.append((f"public DeltaRobot.inverse_dynamics, numpy (3,) inputs ({m / m0:.2f}x the float path "
-                 "measured next to it)", f"{m:.2f}", f"{q:.2f}"))
-    m0, _ = per_call_us(lambda: f.ik(*p), 100000)
-    m, q = per_call_us(lambda: r.inverse_kinematics(pn), 100000)
-    rows.append((f"public DeltaRobot.inverse_kinematics, numpy (3,) input ({m / m0:.2f}x)", f"{m:.2f}", f"{q:.2f}"))
+    # side by side, in one run: Python path, compiled path, the public call on numpy (3,) inputs
+    for what, ref_fn, fast_fn, public in (
+            ("IK, one sample (Eqs 4-5)", lambda: py.ik(*p), lambda: f.ik(*p), lambda: r.inverse_kinematics(pn)),
+            ("IK + rates + accel + inverse dynamics, one sample (Eqs 4-21)", lambda: py.inverse_dynamics(p, v, a),
+             lambda: f.inverse_dynamics(p, v, a), lambda: r.inverse_dynamics(pn, vn, an)),
+            ("FK, one sample", lambda: py.fk(*th[0]), lambda: f.fk(*th[0]), None)):
+        m_ref, q_ref = per_call_us(ref_fn, 100000)
+        m, q = per_call_us(fast_fn, 100000)
+        rows.append((f"{what}: Python path (the reference)", f"{m_ref:.2f}", f"{q_ref:.2f}", "1.00"))
+        rows.append((f"{what}: {'compiled' if f.compiled else 'Python (no numba)'}", f"{m:.2f}", f"{q:.2f}",
+                     f"{m / m_ref:.2f}"))
+        if public is not None:
+            m_ref2, _ = per_call_us(ref_fn, 100000)
+            m, q = per_call_us(public, 100000)
+            rows.append((f"{what}: public DeltaRobot call, numpy (3,) inputs", f"{m:.2f}", f"{q:.2f}",
+                         f"{m / (0.5 * (m_ref + m_ref2)):.2f}"))
+    m, q = per_call_us(lambda: f.joint_space(th[0], th[1]), 50000)
+    rows.append(("FK + M(theta) + h(theta, theta_dot), one sample (Python)", f"{m:.2f}", f"{q:.2f}", ""))
     P = np.array([p]); V = np.array([v]); A = np.array([a])
     m, q = per_call_us(lambda: r.inverse_dynamics(P, V, A), 5000)
-    rows.append(("same pipeline through the numpy batch path, N = 1", f"{m:.2f}", f"{q:.2f}"))
+    rows.append(("same pipeline through the numpy batch path, N = 1", f"{m:.2f}", f"{q:.2f}", ""))
     for variant in ("simplified", "full"):
         sim = MjDelta(r.params, variant)
         sim.set_configuration(np.array(th[0]), np.array(p))
         mujoco.mj_forward(sim.model, sim.data)
         sim.data.qacc[:] = 1.0
         m, q = per_call_us(lambda: mujoco.mj_inverse(sim.model, sim.data), 50000)
-        rows.append((f"MuJoCo mj_inverse, closed chain ({variant}, nv={sim.model.nv})", f"{m:.2f}", f"{q:.2f}"))
-    table(f"Model, single sample ({machine()}); paper: < 40 us compiled on a 2.16 GHz dual core",
-          ["call", "median us", "p99 us"], rows)
+        rows.append((f"MuJoCo mj_inverse, closed chain ({variant}, nv={sim.model.nv})", f"{m:.2f}", f"{q:.2f}", ""))
+    table(f"Model, single sample ({machine()}; {status()}); paper: < 40 us compiled on a 2.16 GHz dual core",
+          ["call", "median us", "p99 us", "x the Python reference"], rows)
     rows = []
     rng = np.random.default_rng(0)
     for n in (1000, 100000):

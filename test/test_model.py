@@ -191,6 +191,43 @@ def test_single_sample_path_equals_batch():
         assert np.allclose(M, Mb[0], atol=1e-12) and np.allclose(h, hb[0], atol=1e-10)
 
 
+def test_the_compiled_model_equals_its_python_path_to_1e_12_and_fails_alike():
+    """model/compiled.py runs fastpath's kernels compiled by numba; the Python path (the same
+    source in CPython) is the reference: every output within 1e-12, every error the same."""
+    from delta_control.model.compiled import CompiledDelta, status
+    from delta_control.model.fastpath import FastDelta
+    assert isinstance(ROBOT.fast, CompiledDelta), status()        # make venv installs numba: compiled here
+    ref = FastDelta(ROBOT.params)
+    rng = np.random.default_rng(11)
+    p = usable_grid(6)
+    v, a, f = rng.normal(0, 3.0, p.shape), rng.normal(0, 80.0, p.shape), rng.normal(0, 20.0, p.shape)
+    for i in range(len(p)):
+        x, y, z = p[i].tolist()
+        got, want = ROBOT.fast.inverse_dynamics(p[i], v[i], a[i], f[i]), ref.inverse_dynamics(p[i], v[i], a[i], f[i])
+        assert np.abs(np.array(got) - np.array(want)).max() <= 1e-12 * max(1.0, np.abs(np.array(want)).max())
+        assert np.abs(np.array(ROBOT.fast.ik(x, y, z)) - np.array(ref.ik(x, y, z))).max() <= 1e-12
+        th = ref.ik(x, y, z)
+        assert np.abs(np.array(ROBOT.fast.fk(*th)) - np.array(ref.fk(*th))).max() <= 1e-12
+    for bad in ((0.0, 0.0, 0.9), (0.5, 0.0, 0.3)):                   # unreachable: the same words
+        for m in (ROBOT.fast, ref):
+            with pytest.raises(WorkspaceError) as e:
+                m.ik(*bad)
+            with pytest.raises(WorkspaceError) as e2:
+                m.inverse_dynamics(bad, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        assert str(e.value) == str(e2.value) and "unreachable by leg" in str(e.value)
+
+
+def test_without_numba_the_python_path_runs_and_says_so():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", "from delta_control.model.robot import DeltaRobot; "
+                        "from delta_control.model.compiled import status; "
+                        "print(type(DeltaRobot().fast).__name__, '|', status())"],
+                       env={**__import__("os").environ, "DELTA_CONTROL_JIT": "0"}, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "FastDelta | DELTA_CONTROL_JIT=0: the model runs on its Python path"
+
+
 # ------------------------------------------------------------------ workspace and bad input
 def test_unreachable_point_raises_clear_error_single_and_batch():
     far = np.array([0.0, 0.0, 0.9])

@@ -8,7 +8,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 STDLIB_OR_OWN = {"__future__", "delta_control"}
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
-               "mujoco": "python3-mujoco-pip", "rosbags": "python3-rosbags-pip"}
+               "mujoco": "python3-mujoco-pip", "rosbags": "python3-rosbags-pip",
+               "numba": "python3-numba"}
 PIP_ONLY = {"ruckig", "mcap", "mcap_ros2"}          # no rosdep key: requirements-base.txt
 
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kinematics as kin
-from .fastpath import FastDelta, solve3
+from .compiled import fast_model
+from .fastpath import solve3
 from .kinematics import REASONS, WorkspaceError
 from .params import DeltaParams
 
@@ -57,7 +58,7 @@ class DeltaRobot:
 
     def __init__(self, params: DeltaParams | None = None):
         self.params = params if params is not None else DeltaParams.default()
-        self.fast = FastDelta(self.params)
+        self.fast = fast_model(self.params)      # compiled where numba can (model/compiled.py)
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> "DeltaRobot":
