@@ -266,11 +266,12 @@ class ServoDrives:
             ap[i] += a * (cmd[i] - ap[i])
         return tuple(ap)
 
-    def encoder(self, q: np.ndarray, qd_true: np.ndarray):
-        """(position, velocity estimate) the drive reports: quantised angle, filtered difference."""
+    def encoder(self, q, qd_true):
+        """(position, velocity estimate) the drive reports: quantised angle, filtered difference.
+        q, qd_true: 3 floats each (rad, rad/s)."""
         if self._res > 0:
-            r = self._res
-            pos = [math.floor(x / r + 0.5) * r for x in q]
+            r, fl = self._res, math.floor
+            pos = [fl(q[0] / r + 0.5) * r, fl(q[1] / r + 0.5) * r, fl(q[2] / r + 0.5) * r]
         else:
             pos = [float(x) for x in q]
         if self._res == 0 and self._beta == 1.0:
@@ -307,6 +308,8 @@ class DeltaSim:
         self.params, self.period = params, period
         self.mj = MjDelta(params, variant, settings)
         self.model, self.data = self.mj.model, self.mj.data
+        self._arm_q = tuple(int(i) for i in self.mj.arm_q)       # qpos / qvel addresses of the arms
+        self._arm_v = tuple(int(i) for i in self.mj.arm_v)
         self.mj.set_payload(params.payload)
         self.drives = ServoDrives(drive.for_robot(params), period)
         m = self.model
@@ -381,6 +384,7 @@ class DeltaSim:
         m, d, dr = self.model, self.data, self.drives
         cfg = dr.cfg
         arm_v = self.mj.arm_v
+        step, substeps = mujoco.mj_step, self.substeps
         for _ in range(n):
             tau = dr.torque(self.t)
             self._engage_brakes(dr.brake_engaged)
@@ -388,8 +392,8 @@ class DeltaSim:
             if cfg.viscous or cfg.coulomb:
                 qd = d.qvel[arm_v]
                 d.qfrc_applied[arm_v] = -cfg.viscous * qd - cfg.coulomb * np.tanh(qd / 1e-3)
-            for _ in range(self.substeps):
-                mujoco.mj_step(m, d)
+            for _ in range(substeps):
+                step(m, d)
             self.steps += 1
             self.t = self.steps * self.period
             self._last_tau = tau
@@ -398,8 +402,9 @@ class DeltaSim:
 
     def _sample_encoder(self) -> None:
         """Read the encoders once per servo period (the velocity estimator advances here only)."""
-        d = self.data
-        self._enc = self.drives.encoder(d.qpos[self.mj.arm_q], d.qvel[self.mj.arm_v])
+        d, (i, j, k), (u, v, w) = self.data, self._arm_q, self._arm_v
+        q, qd = d.qpos, d.qvel
+        self._enc = self.drives.encoder((q.item(i), q.item(j), q.item(k)), (qd.item(u), qd.item(v), qd.item(w)))
 
     def feedback(self) -> Feedback:
         """The drives' latest report; reading it has no side effects."""
