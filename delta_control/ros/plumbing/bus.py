@@ -20,3 +20,5 @@ class InProcessBus:
     def start(self, priority: int = 0) -> None:
         if not self.outbox.started:
             self.outbox.start(priority)
+        elif priority > self.outbox.priority:      # started first by the controller's link: raise it
+            self.outbox.set_priority(priority)

@@ -22,6 +22,7 @@ class Outbox:
 
     def __init__(self, name: str, period: float = 0.001, capacity: int = 50000):
         self.name, self.period, self.capacity = name, period, capacity
+        self.priority = 0               # SCHED_FIFO priority of its thread (0: normal)
         self._q: collections.deque = collections.deque()
         self.put_count = 0              # handed over by the loop
         self.published = 0              # published by the thread
@@ -54,13 +55,21 @@ class Outbox:
         self._thread.start()
         return self
 
+    def set_priority(self, priority: int) -> None:
+        """SCHED_FIFO `priority` for the running thread (whoever started it first)."""
+        self.priority = priority
+        self._apply_priority(self._thread.native_id)
+
+    def _apply_priority(self, tid: int) -> None:
+        import os
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(self.priority))
+        except OSError as e:
+            self.last_error = f"SCHED_FIFO {self.priority} not permitted ({e.strerror}): normal priority"
+
     def _run(self) -> None:
-        if getattr(self, "priority", 0) > 0:
-            import os
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-            except OSError as e:
-                self.last_error = f"SCHED_FIFO {self.priority} not permitted ({e.strerror}): normal priority"
+        if self.priority > 0:
+            self._apply_priority(0)
         sleep = time.sleep
         while not self._stop.is_set():
             sleep(self.period)

@@ -59,6 +59,11 @@ class ComposedCycle:
         self.enabled_cycles = 0             # periods with the drives enabled
         self.answered = 0                   # of those: periods the controller answered (their own feedback)
         self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
+        from .stage_times import StageTimes
+        self.stage_times = StageTimes.from_env()   # make bench's per-stage timing (off: None)
+        self._timed_ctrl = None
+        if self.stage_times is not None:
+            self.stage_times.instrument_servo(self, w.sim, w.bus.outbox)
         self.first_cmd_t = None             # sim time of the period the controller first commanded
         self.messages_from_first_cmd = 0    # samples messages handed over that hold a period from then on
         self.bus_report = None
@@ -178,6 +183,9 @@ class ComposedCycle:
         sim, drives = w.sim, w.sim.drives
         fb = self._fb
         ctrl = w.bus.controller
+        if self.stage_times is not None and ctrl is not None and ctrl is not self._timed_ctrl:
+            self._timed_ctrl = ctrl
+            self.stage_times.instrument_controller(ctrl)
         tau = ctrl.cycle(fb.t, fb.position, fb.velocity) if ctrl is not None else None
         self.update_bus_report()
         stopping = drives.stopping

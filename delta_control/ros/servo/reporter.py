@@ -97,7 +97,8 @@ class ServoReporter:
                 "fresh_periods_pct": 100.0 * t.fresh_periods / max(1, w.periods),
                 "command_lag_p50_periods": float(np.percentile(t.cmd_lag, 50)) if t.cmd_lag else math.nan,
                 "command_lag_p99_periods": float(np.percentile(t.cmd_lag, 99)) if t.cmd_lag else math.nan,
-                "loop_cycles": w.periods, "wall_time_s": wall, "stale_commands_dropped": t.stale_commands,
+                "loop_cycles": w.periods, "wall_time_s": wall,
+                "ticks_per_wall_s": w.periods / wall if wall > 0 else 0.0,   # deadline-loop wake-ups (5000: no bursts) "stale_commands_dropped": t.stale_commands,
                 "foreign_publishers": self._foreign_names(), "refused_requests": w.services.refused_requests}
         c = w.composed
         if c is not None:                      # the controller in this process
@@ -126,6 +127,9 @@ class ServoReporter:
         w = self.w
         c = w.composed
         if c is not None:
+            if c.stage_times is not None:
+                c.stage_times.write()
+                w.log.info(f"stage times per period written to {c.stage_times.path}")
             box = w.bus.outbox
             n = box.published_by.get(c.samples_pub, 0)
             if c.first_cmd_t is not None:           # what a recorder started with the run can have
