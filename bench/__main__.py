@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-ALL = ["model_bench", "sim_bench", "tracking_bench", "realtime_bench", "fault_bench", "stop_bench", "responsiveness_bench"]
+ALL = ["model_bench", "sim_bench", "tracking_bench", "realtime_bench", "fault_bench", "stop_bench", "responsiveness_bench", "stage_bench"]
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 

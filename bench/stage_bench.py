@@ -57,7 +57,8 @@ def run():
                                   f"{_f(s.get('empty_loop_real_time_factor'), '{:.2f}')}"),
                        ("periods answered in their period, %", lambda s: _f(s.get("fresh_periods_pct"))),
                        ("line x / y RMS error, mm", lambda s: " / ".join(
-                           _f(g.get("rms_tracking_error_mm"), "{:.3f}") for g in s.get("segments", [])[:2]))):
+                           _f(g.get("rms_tracking_error_mm"), "{:.3f}") for g in s.get("segments", [])
+                           if g.get("label") in ("line x, 7 m/s", "line y, 7 m/s")))):
         rows.append([label] + sum(([get(s), "", ""] for _st, s in runs), []))
     table(f"One composed 5 kHz period, us per period, demo with the recorder on ({machine()})",
           ["stage", "compiled model: p50", "p99", "mean", "Python model: p50", "p99", "mean"], rows)

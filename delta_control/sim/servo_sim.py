@@ -392,8 +392,7 @@ class DeltaSim:
             if cfg.viscous or cfg.coulomb:
                 qd = d.qvel[arm_v]
                 d.qfrc_applied[arm_v] = -cfg.viscous * qd - cfg.coulomb * np.tanh(qd / 1e-3)
-            for _ in range(substeps):
-                step(m, d)
+            step(m, d, substeps)               # one call: the GIL is released and taken back once a period
             self.steps += 1
             self.t = self.steps * self.period
             self._last_tau = tau
