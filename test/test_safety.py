@@ -43,10 +43,21 @@ def bring_up(rig, mode="lockstep", servo=None, link="topics", **ctrl):
 
 def watch(rig):
     """Joint speeds, tracking errors, true platform points and drive states as they arrive."""
-    w = {"v": [], "err": [], "p": [], "drive": []}
-    rig.node.create_subscription(JointState, "/joint_states", lambda m: len(m.name) == 3 and w["v"].append(np.abs(m.velocity).max()), 1000)
-    rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
-                                 lambda m: w["err"].append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
+    w = {"v": [], "err": [], "p": [], "drive": [], "v_at": [], "err_at": []}     # *_at: (sim time, value)
+
+    def stamp(m):
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    def on_state(m):
+        if len(m.name) == 3:
+            w["v"].append(np.abs(m.velocity).max())
+            w["v_at"].append((stamp(m), w["v"][-1]))
+
+    def on_error(m):
+        w["err"].append(math.hypot(m.vector.x, m.vector.y, m.vector.z))
+        w["err_at"].append((stamp(m), w["err"][-1]))
+    rig.node.create_subscription(JointState, "/joint_states", on_state, 1000)
+    rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error", on_error, 1000)
     rig.node.create_subscription(PointStamped, "/delta/servo/platform_position",
                                  lambda m: w["p"].append((m.point.x, m.point.y, m.point.z)), 1000)
     rig.node.create_subscription(DiagnosticStatus, "/delta/servo/drive_state",
@@ -84,10 +95,14 @@ def test_drives_disabled_behind_the_controllers_back_fault_it_and_reactivating_d
     n1 = len(rig.status)
     assert rig.transition("controller", "activate"), rig.status[-3:]          # the reset: explicit
     rig.wait_status("HOLD: fault reset", 10, n1)
-    w["v"].clear(), w["err"].clear()
-    rig.wait(lambda: len(w["v"]) > 100 and len(w["err"]) > 100, 60, "a hundred states after the reset")
-    assert max(w["v"]) < 0.5                   # rad/s: the arm stays where it stopped (was 52 rad/s)
-    assert max(w["err"]) < 0.1e-3              # m: the hold point is the measured position
+    rig.wait(lambda: w["drive"][-1]["state"] == "enabled", 10, "the drives' report of their enabling")
+    t_on = float(w["drive"][-1]["sim_time_s"])   # states stamped before it are the quick stop's, still queued
+
+    def after(key):
+        return [x for t, x in w[key] if t >= t_on]
+    rig.wait(lambda: len(after("v_at")) > 100 and len(after("err_at")) > 100, 60, "a hundred states after the reset")
+    assert max(after("v_at")) < 0.5            # rad/s: the arm stays where it stopped (was 52 rad/s)
+    assert max(after("err_at")) < 0.1e-3       # m: the hold point is the measured position
 
 
 def test_a_drive_fault_is_never_reported_as_hold(rig):

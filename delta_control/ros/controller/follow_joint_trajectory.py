@@ -144,8 +144,8 @@ class FollowJointTrajectoryServer:
                                                    f"ends before the controller's clock ({now:.3f} s, sim time)")
         try:
             t, q, qd, qdd = joint_trajectory_arrays(traj, names)
-            start = self.intake.start_time(traj.header)
-            ref = self.intake.admit("joint", t, q, qd, qdd, start, f"follow_joint_trajectory goal ({len(t)} points)")
+            ref = self.intake.admit_in_time(traj.header, lambda start: self.intake.admit(
+                "joint", t, q, qd, qdd, start, f"follow_joint_trajectory goal ({len(t)} points)"))
         except TrajectoryRejected as e:
             raise _Refused(R.INVALID_GOAL, str(e)) from None
         except Exception as e:               # a malformed goal must not kill the node

@@ -31,7 +31,13 @@ class InProcessDrives:
         return self.bus.servo is not None
 
     def enable(self, timeout: float = 2.0) -> tuple[bool, str]:
-        return self._servo_op("enable drives", lambda s: s.bus_enable(self.name), timeout)
+        """(a lifecycle transition's call: it may wait) Both nodes autostarting: the servo may be
+        activating in the same instant; its activation is waited for within `timeout`."""
+        t_end = time.monotonic() + timeout
+        while (self.bus.servo is not None and not self.bus.servo.servo_active()
+               and time.monotonic() < t_end):
+            time.sleep(0.005)
+        return self._servo_op("enable drives", lambda s: s.bus_enable(self.name), max(0.1, t_end - time.monotonic()))
 
     def disable(self, timeout: float = 2.0) -> tuple[bool, str]:
         return self._servo_op("disable drives", lambda s: s.bus_disable(), timeout)

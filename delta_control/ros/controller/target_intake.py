@@ -20,6 +20,10 @@ from ..plumbing.msgs import cartesian_trajectory_arrays, joint_trajectory_arrays
 from .status import StatusEvent
 
 
+# the loop installs a posted reference within a period or two; the lead must outlast that too
+_HANDOVER_MARGIN = 0.005          # s
+
+
 class TargetIntake:
     def __init__(self, node, loop, reporter, base_frame_id: str):
         """reporter: the StatusReporter (it counts what is refused here); base_frame_id: the
@@ -109,14 +113,14 @@ class TargetIntake:
         latest = self.loop.latest
         return latest.now if latest is not None else 0.0
 
-    def start_time(self, header) -> float:
-        """Controller (sim) time at which the trajectory starts: now + start_lead, or the
-        header.stamp if that is later (stamps are on the controller's clock: the servo's sim
+    def start_time(self, header, lead: float | None = None) -> float:
+        """Controller (sim) time at which the trajectory starts: now + start_lead (or `lead`), or
+        the header.stamp if that is later (stamps are on the controller's clock: the servo's sim
         time).  A stamp further than max_start_delay from that clock is rejected: it is on
         another clock (wall time?) or a mistake, and the robot would wait for it silently."""
         now = self.now()
-        t = now + self.shell.start_lead
-        st = header.stamp.sec + header.stamp.nanosec * 1e-9
+        t = now + (self.shell.start_lead if lead is None else lead)
+        st = 0.0 if header is None else header.stamp.sec + header.stamp.nanosec * 1e-9
         if st == 0:
             return t
         lim = self.shell.max_start_delay
@@ -126,6 +130,26 @@ class TargetIntake:
                 f"the servo's sim time); more than max_start_delay {lim:g} s apart - a stamp on another clock? "
                 "Send 0 to start now")
         return max(t, st)
+
+    def admit_in_time(self, header, plan):
+        """plan(start) -> Reference, with start from `header` (start_time).  A preemption that
+        starts "now" (header.stamp 0) must reach the loop before its splice point goes by, or
+        the late-start rule refuses it: on a loaded host the validation can outlast start_lead.
+        Then it is planned again from a fresh snapshot with a lead longer by twice what the
+        validation took (at most twice; the stamped and the HOLD cases never need it)."""
+        lead = self.shell.start_lead
+        for attempt in range(3):
+            t_begin = self.now()
+            ref = plan(self.start_time(header, lead))
+            took = self.now() - t_begin
+            stamped = header is not None and (header.stamp.sec or header.stamp.nanosec)
+            if stamped or not ref.after_tracking or self.now() + _HANDOVER_MARGIN < ref.t0 or attempt == 2:
+                return ref
+            longer = lead + 2.0 * took + _HANDOVER_MARGIN
+            self.log.warning(f"{ref.label}: its validation took {1e3 * took:.1f} ms of a {1e3 * lead:.1f} ms start "
+                             f"lead; planned again from the newest reference with {1e3 * longer:.1f} ms")
+            lead = longer
+        return ref
 
     def check_frame(self, header) -> None:
         if header.frame_id not in ("", self.shell.base_frame, self.base_frame_id):
@@ -167,20 +191,21 @@ class TargetIntake:
             if list(msg.joint_names) != [self.shell.platform_joint]:
                 raise TrajectoryRejected(f"joint_names must be [{self.shell.platform_joint!r}] (the platform, "
                                          f"platform_joint), got {list(msg.joint_names)}")
-            start = self.start_time(msg.header)
             t, p, v, a = cartesian_trajectory_arrays(msg)
-            return self.admit("cartesian", t, p, v, a, start, f"cartesian trajectory ({len(t)} points)")
+            return self.admit_in_time(msg.header, lambda start: self.admit(
+                "cartesian", t, p, v, a, start, f"cartesian trajectory ({len(t)} points)"))
         self._prepare("cartesian trajectory", fn)
 
     def _on_joint(self, msg):
         def fn():
             t, q, qd, qdd = joint_trajectory_arrays(msg, self.loop.snap.robot.params.joint_names)     # names checked first
-            start = self.start_time(msg.header)
-            return self.admit("joint", t, q, qd, qdd, start, f"joint trajectory ({len(t)} points)")
+            return self.admit_in_time(msg.header, lambda start: self.admit(
+                "joint", t, q, qd, qdd, start, f"joint trajectory ({len(t)} points)"))
         self._prepare("joint trajectory", fn)
 
     def _on_goal(self, msg):
         def fn():
             self.check_frame(msg.header)
-            return self.admit("goal", [msg.point.x, msg.point.y, msg.point.z], self.now() + self.shell.start_lead)
+            return self.admit_in_time(None, lambda start: self.admit("goal", [msg.point.x, msg.point.y, msg.point.z],
+                                                                     start))
         self._prepare("goal", fn)

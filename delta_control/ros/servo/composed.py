@@ -84,6 +84,10 @@ class ComposedCycle:
             self._bus_key = key
             self.bus_report = drive_report(dr, w.own.owner)
 
+    def servo_active(self) -> bool:
+        """Is the servo node lifecycle-active (the drives may be enabled)?  (any thread)"""
+        return self.w.active
+
     def bus_enable(self, name: str):
         """The controller in this process enables the drives for itself (loop thread)."""
         w = self.w

@@ -98,7 +98,8 @@ class ServoReporter:
                 "command_lag_p50_periods": float(np.percentile(t.cmd_lag, 50)) if t.cmd_lag else math.nan,
                 "command_lag_p99_periods": float(np.percentile(t.cmd_lag, 99)) if t.cmd_lag else math.nan,
                 "loop_cycles": w.periods, "wall_time_s": wall,
-                "ticks_per_wall_s": w.periods / wall if wall > 0 else 0.0,   # deadline-loop wake-ups (5000: no bursts) "stale_commands_dropped": t.stale_commands,
+                "ticks_per_wall_s": w.periods / wall if wall > 0 else 0.0,   # deadline-loop wake-ups (5000: no bursts)
+                "stale_commands_dropped": t.stale_commands,
                 "foreign_publishers": self._foreign_names(), "refused_requests": w.services.refused_requests}
         c = w.composed
         if c is not None:                      # the controller in this process
