@@ -6,6 +6,7 @@ import pytest
 
 from delta_control.closed_loop.lockstep import prepare_cartesian, prepare_goal, reset, submit_cartesian, submit_goal, submit_joint
 from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.admission import sample_index
 from delta_control.control.core import ControllerCore
 from delta_control.shared.states import FAULT, HOLD, IDLE, TRACKING
 from delta_control.control.supervision import SupervisionLimits
@@ -309,6 +310,42 @@ def test_a_preemption_whose_reference_was_replaced_meanwhile_is_refused_with_the
     assert not ok and "no longer runs" in msg and "another client's goal" in msg, msg
     run.run_until_idle(40000)
     assert core.state == HOLD
+
+
+@pytest.mark.parametrize("ending", ["finished", "aborted"])
+def test_a_preemption_planned_past_the_end_of_a_line_that_has_since_finished(ending):
+    """A second client's goal validated during the fast joint line with a lead that reaches past
+    the line's end (a loaded host lengthens it): by the hand-over the line has finished and HOLD
+    holds its last point - the point the goal was planned from.  It starts, without a jump (the
+    same step as the finish itself), and is reached.  Had the line been aborted meanwhile (HOLD
+    elsewhere), the goal is refused with the reason."""
+    t, q, qd, qdd = _joint_line()
+    sim, core, run = make(home=FAST_JOINT_LINE.sample_uniform(1000)[1][0])
+    assert submit_joint(core, t, q, qd, qdd, now=sim.t)[0]
+    run.run(150)
+    line = core.ref
+    end = line.t0 + (line.n - 1) * core.cfg.dt
+    snap = core.snapshot()
+    target = q[-1] + np.array([0.05, -0.05, 0.02])
+    ref = core.admit(core.admission.joint, snap, np.array([0.4]), target[None], None, None, end + 0.02,
+                     "second client's goal")
+    assert ref.after_tracking and np.array_equal(ref.q[0], line.q[-1])   # planned from the line's end
+    if ending == "aborted":
+        core.abort(sample_index(line.t0, sim.t, core.cfg.update_rate), sim.t, "an operator's stop")
+    run.run_until_idle(40000)
+    assert core.state == HOLD and sim.t < ref.t0
+    held = np.array(core.command.last_des[0])
+    ok, msg = _hand_over(core, run, sim, ref)
+    if ending == "aborted":
+        assert not ok and "validated while TRACKING but the controller is now HOLD" in msg, msg
+        return
+    assert ok and core.state == TRACKING, msg
+    run.run(1)
+    assert np.abs(np.array(core.command.last_des[0]) - held).max() < 1e-6             # no jump
+    run.run_until_idle(40000)
+    run.run(3000)
+    assert str(core.result) == "SUCCESSFUL" and not any(s == FAULT for s in run.log.state), core.reason
+    assert np.abs(np.array(sim.feedback().position) - target).max() < 0.005
 
 
 def test_stale_feedback_faults_and_reset_reseeds():

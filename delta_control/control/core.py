@@ -250,12 +250,13 @@ class ControllerCore:
 
     def install(self, ref: Reference, now: float):
         """Start a prepared reference (loop thread): (ok, message); handover.py has the rules."""
-        t, note = handover.start_time(ref, now, self.cfg.dt)
+        t, note = handover.start_time(ref, now, self.cfg.dt, self.state == TRACKING)
         return self._take(ref, t, note)
 
     def _take(self, ref: Reference, t: float | None, note: str = ""):
         """TRACKING `ref` from controller time t if handover allows it (t None: refused, `note` says why)."""
-        why = note if t is None else handover.refusal(ref, self.epoch, self.state, self.reason, self.ref)
+        why = note if t is None else handover.refusal(ref, self.epoch, self.state, self.reason, self.ref,
+                                                      self.command.hold_q, t, self.cfg.update_rate)
         if why:
             self.rejected += 1
             self.event(why)
