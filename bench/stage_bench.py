@@ -20,6 +20,7 @@ STAGES = [("period", "the whole period (read -> update -> write -> step -> recor
           ("supervision", "  of which supervision"), ("feedforward", "  of which the model term (feedforward)"),
           ("drives", "drive model (watchdog, current loop, encoder, command)"),
           ("physics", "physics: MuJoCo's 2 substeps and their Python"),
+          ("mj_step", "  of which the call into MuJoCo (mj_step, 2 substeps)"),
           ("recording", "recording (the sample batch, the 1 kHz topics)"),
           ("outbox hand-off", "  of which the hand-off to the outbox")]
 

@@ -177,10 +177,16 @@ def _own_names() -> set[str]:
     return own
 
 
+# the one private name used on purpose: MuJoCo's binding's pointers, for its mj_step with the GIL
+# kept, in the module that fences that FFI (and checks the call against the binding's at creation)
+ALLOWED_PRIVATE = {"sim.gil_step": {"m._address", "d._address"}}
+
+
 def test_no_private_attribute_of_rclpy_is_used():
     priv, own = _rclpy_private_names(), _own_names()
     assert "_state_machine" in priv and "_service_change_state" in priv
     bad = {_module(f): _private_uses(ast.parse(f.read_text()), priv, own) for f in PKG.rglob("*.py")}
+    bad = {m: [x for x in b if x not in ALLOWED_PRIVATE.get(m, ())] for m, b in bad.items()}
     bad = {m: b for m, b in bad.items() if b}
     assert not bad, bad
 
@@ -195,7 +201,8 @@ def test_the_class_and_api_checks_find_what_they_look_for():
 
 
 # ------------------------------------------------------------ the FFI in one module
-FFI_MODULE = "ros.plumbing.ffi"
+FFI_MODULES = ("ros.plumbing.ffi",      # rcl / rmw
+               "sim.gil_step")          # libmujoco's mj_step, the GIL kept
 FENCED = ("ctypes", "_ctypes", "rclpy.impl", "rclpy._rclpy_pybind11", "cffi")
 
 
@@ -221,7 +228,8 @@ def _ffi_uses(tree: ast.AST) -> list[str]:
 
 def test_every_ctypes_and_rclpy_impl_use_is_in_the_ffi_module():
     found = {_module(f): _ffi_uses(ast.parse(f.read_text())) for f in PKG.rglob("*.py")}
-    assert found.pop(FFI_MODULE), "the ffi module itself uses them"
+    for m in FFI_MODULES:
+        assert found.pop(m), f"the ffi module {m} itself uses them"
     assert not {m: b for m, b in found.items() if b}, {m: b for m, b in found.items() if b}
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from .gil_step import gil_held_stepper
 from .mjcf import MjDelta, SimSettings
 from ..model.params import DeltaParams
 from .servo_params import DEFAULTS as D
@@ -321,6 +322,8 @@ class DeltaSim:
             h = np.asarray(home, dtype=float)
             self.mj.set_configuration(DeltaRobot(params).inverse_kinematics(h), h)
         mujoco.mj_forward(m, self.data)
+        # mj_step with the GIL kept through the period (gil_step.py); step_note: why not, if not
+        self._mj_step, self.step_note = gil_held_stepper(m, self.data)
         self._engage_brakes(self.drives.brake_engaged)
         self._last_tau = (0.0, 0.0, 0.0)
         self._sample_encoder()
@@ -384,7 +387,7 @@ class DeltaSim:
         m, d, dr = self.model, self.data, self.drives
         cfg = dr.cfg
         arm_v = self.mj.arm_v
-        step, substeps = mujoco.mj_step, self.substeps
+        step, substeps = self._mj_step, self.substeps
         for _ in range(n):
             tau = dr.torque(self.t)
             self._engage_brakes(dr.brake_engaged)
@@ -392,7 +395,7 @@ class DeltaSim:
             if cfg.viscous or cfg.coulomb:
                 qd = d.qvel[arm_v]
                 d.qfrc_applied[arm_v] = -cfg.viscous * qd - cfg.coulomb * np.tanh(qd / 1e-3)
-            step(m, d, substeps)               # one call: the GIL is released and taken back once a period
+            step(m, d, substeps)               # the period's substeps, the GIL kept (gil_step.py)
             self.steps += 1
             self.t = self.steps * self.period
             self._last_tau = tau

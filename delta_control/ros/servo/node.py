@@ -207,6 +207,8 @@ class ServoNode(LoopNode):
         self.cfg = replace(cfg, command_owner=names.node_name(node, cfg.command_owner))   # relative: this namespace
         self.sim = DeltaSim(self.P, v["variant"], drive, period=self.cfg.period,
                             settings=SimSettings(timestep=v["physics_timestep"]))
+        if self.sim.step_note:
+            self.log.info(f"physics: {self.sim.step_note}")
         self.active = False                   # lifecycle active: the drives may be enabled
         # the hot path lives on a node no executor spins: polled from the loop thread
         self.rt_node = rclpy_tools.side_node(node, "_mujoco_servo_rt")

@@ -10,6 +10,7 @@ go to the file.  Stages:
     feedforward       - the model term (Feedforward.along / computed_torque)
   drives              the drive model: torque (watchdog, limits, current loop), encoder, command
   physics             the rest of sim.step: MuJoCo's substeps (mj_step) and their Python
+    mj_step           - the call into MuJoCo itself (the period's substeps)
   recording           the period's sample into its batch, the 1 kHz topics (ComposedCycle._record, observe)
     outbox hand-off   - Outbox.put (the hand-off of what the outbox thread publishes)
   period              the whole period (read -> update -> write -> step -> record)
@@ -25,7 +26,7 @@ import time
 from collections import deque
 
 ENV = "DELTA_STAGE_TIMES"
-STAGES = ("period", "controller update", "supervision", "feedforward", "drives", "physics", "recording",
+STAGES = ("period", "controller update", "supervision", "feedforward", "drives", "physics", "mj_step", "recording",
           "outbox hand-off")
 _IN_STEP = "_drives in sim.step"            # (subtracted from sim.step's time: physics)
 
@@ -62,6 +63,7 @@ class StageTimes:
         self.wrap(d, "encoder", "drives", _IN_STEP)
         self.wrap(sim, "command", "drives")
         self.wrap(sim, "step", "physics")
+        self.wrap(sim, "_mj_step", "mj_step")
         self.wrap(cycle, "_record", "recording")
         self.wrap(cycle, "observe", "recording")
         self.wrap(outbox, "put", "outbox hand-off")

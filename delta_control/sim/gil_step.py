@@ -1,0 +1,74 @@
+"""MuJoCo's mj_step with the GIL kept: the one call into libmujoco outside its Python binding
+(the package's other FFI, for rcl/rmw, is ros/plumbing/ffi.py).
+
+The binding releases the GIL around every mj_step.  In the 5 kHz servo loop that is the wrong
+trade: while the C code runs (~15 us), another Python thread of the node (the executor, the
+outbox) takes the GIL, and the loop waits to get it back - measured here, with one other busy
+Python thread, a period's two substeps went from 16 us p50 / 17 us mean to 18 us p50, 58 us mean
+and 184 us p99 (bench/sim_bench.py prints it side by side).  Holding the GIL for those 15 us costs
+the other threads nothing they would have done in time anyway.
+
+The call is libmujoco's own ``mj_step(const mjModel*, mjData*)`` on the library the binding
+loaded (the same file, so the same loaded library), through ``ctypes.PyDLL`` (which keeps the
+GIL) with the binding's own pointers (``MjModel._address``, ``MjData._address``): no struct is
+declared here, so no layout can drift.  It is fenced at creation: the library's mj_version must
+be the binding's, and two steps of a copy of the data through it must equal two steps through
+the binding bit for bit.  Anything else - no such library, no ``_address``, another version, a
+different result - and the binding is used, with the reason (``DELTA_MJ_STEP=binding`` chooses
+the binding too).
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import os
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+ENV = "DELTA_MJ_STEP"
+
+
+def _library():
+    pkg = Path(mujoco.__file__).resolve().parent
+    found = sorted(pkg.glob("libmujoco.so*")) + sorted(pkg.glob("libmujoco*.dylib")) + sorted(pkg.glob("mujoco.dll"))
+    if not found:
+        raise OSError(f"no libmujoco next to the binding in {pkg}")
+    lib = ctypes.PyDLL(str(found[0]))
+    lib.mj_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    lib.mj_step.restype = None
+    lib.mj_version.argtypes = []
+    lib.mj_version.restype = ctypes.c_int
+    return lib
+
+
+def _same_result(fn, model, data) -> bool:
+    a, b = copy.copy(data), copy.copy(data)
+    mujoco.mj_step(model, a, 2)
+    fn(model, b, 2)
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("qpos", "qvel", "qacc", "act")) \
+        and a.time == b.time
+
+
+def gil_held_stepper(model, data) -> tuple[Callable[[object, object, int], None], str]:
+    """(step(model, data, n), '') - mj_step n times with the GIL held - or (the binding's
+    mujoco.mj_step, why the GIL-held call is not used)."""
+    if os.environ.get(ENV, "") == "binding":
+        return mujoco.mj_step, f"{ENV}=binding"
+    try:
+        lib = _library()
+        if lib.mj_version() != mujoco.mj_version():
+            raise OSError(f"libmujoco says version {lib.mj_version()}, the binding {mujoco.mj_version()}")
+        mj_step = lib.mj_step
+
+        def step(m, d, n: int = 1, _f=mj_step):
+            pm, pd = m._address, d._address
+            for _ in range(n):
+                _f(pm, pd)
+        if not _same_result(step, model, data):
+            raise OSError("a step through libmujoco differs from the binding's")
+        return step, ""
+    except (OSError, AttributeError, TypeError) as e:
+        return mujoco.mj_step, f"the binding's mj_step (it releases the GIL each period): {e}"
