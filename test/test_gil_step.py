@@ -1,6 +1,7 @@
-"""sim/gil_step.py: MuJoCo's mj_step through libmujoco with the GIL kept equals the binding's
-step bit for bit along a driven trajectory, keeps the GIL while it runs, and falls back to the
-binding with the reason when asked to or when the library does not match."""
+"""sim/gil_step.py: MuJoCo's mj_step through libmujoco with the GIL kept (DELTA_MJ_STEP=gil_held)
+equals the binding's step bit for bit along a driven trajectory, keeps the GIL while it runs, and
+falls back to the binding with the reason when the library does not match; without the
+variable the binding runs."""
 import sys
 import threading
 import time
@@ -25,20 +26,22 @@ def _driven(sim, n=2000):
 
 
 def test_the_gil_held_step_equals_the_bindings_bit_for_bit(monkeypatch):
+    monkeypatch.delenv(gil_step.ENV, raising=False)
+    bound = DeltaSim(P)
+    assert bound._mj_step is mujoco.mj_step and bound.step_note == ""        # the default
+    monkeypatch.setenv(gil_step.ENV, "gil_held")
     held = DeltaSim(P)
     assert held.step_note == "" and held._mj_step is not mujoco.mj_step
-    monkeypatch.setenv(gil_step.ENV, "binding")
-    bound = DeltaSim(P)
-    assert bound._mj_step is mujoco.mj_step and gil_step.ENV in bound.step_note
     a, b = _driven(held), _driven(bound)
     assert a[2] == b[2] and np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
     assert np.abs(a[1]).max() > 0.1                       # it moved
 
 
-def test_no_other_python_thread_runs_while_it_steps():
+def test_no_other_python_thread_runs_while_it_steps(monkeypatch):
     """A counting thread advances only while it holds the GIL.  Through the binding it gets the GIL
     at every mj_step (which releases it), and the stepping thread waits a switch interval to get it
     back; through the GIL-held call the counter never runs, however many substeps."""
+    monkeypatch.setenv(gil_step.ENV, "gil_held")
     sim = DeltaSim(P)
     m, d = sim.model, sim.data
     count, stop = [0], [False]
@@ -53,8 +56,8 @@ def test_no_other_python_thread_runs_while_it_steps():
     try:
         time.sleep(0.05)
         c0 = count[0]
-        for _ in range(5):
-            mujoco.mj_step(m, d, 1)
+        for _ in range(3):
+            mujoco.mj_step(m, d, 200)                     # the GIL released for ~2-4 ms each
         bound = count[0] - c0
         time.sleep(0.001)
         c0 = count[0]
@@ -75,6 +78,7 @@ def test_a_library_that_does_not_match_falls_back_to_the_binding_with_the_reason
         @staticmethod
         def mj_version():
             return 1
+    monkeypatch.setenv(gil_step.ENV, "gil_held")
     real = gil_step._library
     monkeypatch.setattr(gil_step, "_library", lambda: Other(real()))
     sim = DeltaSim(P)

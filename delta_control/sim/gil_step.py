@@ -1,12 +1,14 @@
-"""MuJoCo's mj_step with the GIL kept: the one call into libmujoco outside its Python binding
-(the package's other FFI, for rcl/rmw, is ros/plumbing/ffi.py).
+"""MuJoCo's mj_step with the GIL kept, on request (``DELTA_MJ_STEP=gil_held``): the one call into
+libmujoco outside its Python binding (the package's other FFI, for rcl/rmw, is ros/plumbing/ffi.py).
 
-The binding releases the GIL around every mj_step.  In the 5 kHz servo loop that is the wrong
-trade: while the C code runs (~15 us), another Python thread of the node (the executor, the
-outbox) takes the GIL, and the loop waits to get it back - measured here, with one other busy
-Python thread, a period's two substeps went from 16 us p50 / 17 us mean to 18 us p50, 58 us mean
-and 184 us p99 (bench/sim_bench.py prints it side by side).  Holding the GIL for those 15 us costs
-the other threads nothing they would have done in time anyway.
+The binding releases the GIL around every mj_step.  In the realtime composed loop that costs the
+loop its turn: while the C code runs (~15 us) another Python thread takes the GIL, and the loop
+waits to get it back - in the composed demo with the recorder on, the call's p50 / p99 / mean
+went 45.9 / 607.5 / 65.1 us -> 32.3 / 122.7 / 38.6 us with the GIL kept.  But the release is also
+what lets the node's executor run while the loop runs flat out: in lockstep (the tests) and in a
+servo process whose switch interval is CPython's 5 ms, keeping the GIL starved the executor (FJT
+goals started 1.7-3.6 s of sim time late, diagnostics stopped).  So the binding is the default,
+and this is a measurement (bench/stage_bench.py) and an option for the realtime composed loop.
 
 The call is libmujoco's own ``mj_step(const mjModel*, mjData*)`` on the library the binding
 loaded (the same file, so the same loaded library), through ``ctypes.PyDLL`` (which keeps the
@@ -14,8 +16,7 @@ GIL) with the binding's own pointers (``MjModel._address``, ``MjData._address``)
 declared here, so no layout can drift.  It is fenced at creation: the library's mj_version must
 be the binding's, and two steps of a copy of the data through it must equal two steps through
 the binding bit for bit.  Anything else - no such library, no ``_address``, another version, a
-different result - and the binding is used, with the reason (``DELTA_MJ_STEP=binding`` chooses
-the binding too).
+different result - and the binding is used, with the reason.
 """
 from __future__ import annotations
 
@@ -53,10 +54,11 @@ def _same_result(fn, model, data) -> bool:
 
 
 def gil_held_stepper(model, data) -> tuple[Callable[[object, object, int], None], str]:
-    """(step(model, data, n), '') - mj_step n times with the GIL held - or (the binding's
-    mujoco.mj_step, why the GIL-held call is not used)."""
-    if os.environ.get(ENV, "") == "binding":
-        return mujoco.mj_step, f"{ENV}=binding"
+    """(step(model, data, n), '') - mj_step n times with the GIL held, if DELTA_MJ_STEP=gil_held
+    asks for it - or the binding's mujoco.mj_step with '' (the default) or why the GIL-held call
+    that was asked for is not used."""
+    if os.environ.get(ENV, "") != "gil_held":
+        return mujoco.mj_step, ""
     try:
         lib = _library()
         if lib.mj_version() != mujoco.mj_version():

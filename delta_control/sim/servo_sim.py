@@ -322,7 +322,7 @@ class DeltaSim:
             h = np.asarray(home, dtype=float)
             self.mj.set_configuration(DeltaRobot(params).inverse_kinematics(h), h)
         mujoco.mj_forward(m, self.data)
-        # mj_step with the GIL kept through the period (gil_step.py); step_note: why not, if not
+        # mj_step: the binding's, or with the GIL kept if asked for (gil_step.py); step_note: why not
         self._mj_step, self.step_note = gil_held_stepper(m, self.data)
         self._engage_brakes(self.drives.brake_engaged)
         self._last_tau = (0.0, 0.0, 0.0)
@@ -395,7 +395,7 @@ class DeltaSim:
             if cfg.viscous or cfg.coulomb:
                 qd = d.qvel[arm_v]
                 d.qfrc_applied[arm_v] = -cfg.viscous * qd - cfg.coulomb * np.tanh(qd / 1e-3)
-            step(m, d, substeps)               # the period's substeps, the GIL kept (gil_step.py)
+            step(m, d, substeps)               # the period's substeps in one call (gil_step.py)
             self.steps += 1
             self.t = self.steps * self.period
             self._last_tau = tau
