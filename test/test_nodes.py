@@ -143,7 +143,9 @@ def test_servo_rejects_malformed_effort_commands_and_keeps_running(rig):
 def test_servo_killed_mid_trajectory_controller_faults_then_activates_without_jump(rig):
     """Lockstep, so that load on the test machine cannot fake or hide a gap (the realtime
     detection time is measured in bench/fault_bench.py)."""
-    pub = bring_up(rig, mode="lockstep", lockstep_feedback_timeout=0.5)
+    # drive_enable_timeout: the activate after the restart waits for the new servo's endpoints,
+    # which a loaded host can take seconds to discover
+    pub = bring_up(rig, mode="lockstep", lockstep_feedback_timeout=0.5, drive_enable_timeout=8.0)
     servo = rig.procs[0]
     t, p, v, a = paper_line("x").sample_uniform(1000)
     n0 = len(rig.status)

@@ -175,13 +175,14 @@ class DriveSequences:
         if d.state == DriveState.ENABLED and not d.owned:
             return f"{d.describe()} ({loop.call(loop.link.owner)}): another controller owns the drives; not enabling"
         # one servo: feedback from one publisher, the drive state from its process (the drive
-        # state repeats every 0.5 s: a new servo's can take that long)
+        # state repeats every 0.5 s, but a restarted servo's can take longer to be discovered on
+        # a loaded host: waited for within the rest of this activate's budget)
         last = [""]
 
         def one_servo() -> bool:
             last[0] = loop.call(loop.link.one_servo)
             return not last[0]
-        self._wait(one_servo, 2.0)
+        self._wait(one_servo)
         return last[0]
 
     def _enable_sequence(self, after_reset: bool = False) -> tuple[bool, str]:
