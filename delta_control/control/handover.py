@@ -37,10 +37,11 @@ def continues_its_end(ref: Reference, hold_q, t0: float, rate: float) -> bool:
 
 
 def refusal(ref: Reference, epoch: int, state: ControllerState, reason: str, running: Reference | None,
-            hold_q=None, t0: float = 0.0, rate: float = 1.0) -> str:
+            hold_q, t0: float, rate: float) -> str:
     """Why `ref` may not become the running reference now ('' it may): validated in another
     epoch or state, or planned to continue a reference that no longer runs (unless planned from
-    its end, and it ended where HOLD now holds: continues_its_end)."""
+    its end, and it ended where HOLD now holds - hold_q rad, `ref` starting at t0 s, references
+    sampled at `rate` Hz: continues_its_end)."""
     if ref.epoch != epoch:
         return (f"rejected: {ref.label} was validated before the controller was last enabled, reset, disabled or "
                 "faulted; it is dropped (resend it)")

@@ -138,11 +138,11 @@ class TargetIntake:
         Then it is planned again from a fresh snapshot with a lead longer by twice what the
         validation took (at most twice; the stamped and the HOLD cases never need it)."""
         lead = self.shell.start_lead
+        stamped = header is not None and (header.stamp.sec or header.stamp.nanosec)
         for attempt in range(3):
             t_begin = self.now()
             ref = plan(self.start_time(header, lead))
             took = self.now() - t_begin
-            stamped = header is not None and (header.stamp.sec or header.stamp.nanosec)
             if stamped or not ref.after_tracking or self.now() + _HANDOVER_MARGIN < ref.t0 or attempt == 2:
                 return ref
             longer = lead + 2.0 * took + _HANDOVER_MARGIN
