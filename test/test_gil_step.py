@@ -87,3 +87,9 @@ def test_a_library_that_does_not_match_falls_back_to_the_binding_with_the_reason
     monkeypatch.setattr(gil_step, "_library", real)
     sim = DeltaSim(P)
     assert sim._mj_step is mujoco.mj_step and "differs from the binding" in sim.step_note, sim.step_note
+
+
+def test_an_unknown_choice_runs_the_binding_and_says_so(monkeypatch):
+    monkeypatch.setenv(gil_step.ENV, "fast")
+    sim = DeltaSim(P)
+    assert sim._mj_step is mujoco.mj_step and "'fast' is neither" in sim.step_note, sim.step_note

@@ -57,8 +57,11 @@ def gil_held_stepper(model, data) -> tuple[Callable[[object, object, int], None]
     """(step(model, data, n), '') - mj_step n times with the GIL held, if DELTA_MJ_STEP=gil_held
     asks for it - or the binding's mujoco.mj_step with '' (the default) or why the GIL-held call
     that was asked for is not used."""
-    if os.environ.get(ENV, "") != "gil_held":
+    asked = os.environ.get(ENV, "")
+    if asked in ("", "binding"):
         return mujoco.mj_step, ""
+    if asked != "gil_held":
+        return mujoco.mj_step, f"{ENV}={asked!r} is neither 'binding' nor 'gil_held': the binding's mj_step"
     try:
         lib = _library()
         if lib.mj_version() != mujoco.mj_version():
