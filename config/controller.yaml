@@ -11,7 +11,7 @@
     use_sim_time: false          # every stamp the controller sends is the sim time of the newest feedback anyway (no /clock subscription needed)
     update_rate: 5000            # Hz, PID
     dynamics_rate: 1000          # Hz, feedforward / M(q), h(q, q_dot); must divide update_rate
-    state_publish_rate: 1000     # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error
+    state_publish_rate: 100      # Hz, /joint_states, ~/reference, ~/platform, ~/tracking_error (every period: /delta/servo/samples)
     diagnostics_rate: 1.0        # Hz, /diagnostics
     action_monitor_rate: 20.0    # Hz, ~/follow_joint_trajectory feedback
     action:                      # the action client's execution window (MoveIt's defaults): the result within

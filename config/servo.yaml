@@ -7,7 +7,7 @@
     rate: 5000                   # Hz, servo period = feedback rate
     variant: full                # full (distributed rod mass) | simplified (the paper's point masses)
     physics_timestep: 0.0001     # s, MuJoCo step (2 per servo period; see docs/modelling.md)
-    platform_rate: 1000          # Hz, /delta/servo/platform_position
+    platform_rate: 100           # Hz, /delta/servo/platform_position
     clock_rate: 100              # Hz, /clock (sim time): every node runs on it (use_sim_time)
     diagnostics_rate: 1.0
     publish_clock: true          # /clock (sim time): every node runs on it

@@ -34,8 +34,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param("update_rate", 5000, "PID rate", "Hz", 1, 20000, integer=True),
     Param("dynamics_rate", 1000, "feedforward / M(q), h(q, q_dot) rate; must divide update_rate", "Hz", 1, 20000,
           integer=True),
-    Param("state_publish_rate", 1000, "joint_states (the actuated joints), ~/reference, ~/platform, ~/tracking_error; must divide "
-          "update_rate", "Hz", 1, 20000, integer=True),
+    Param("state_publish_rate", 100, "joint_states (the actuated joints), ~/reference, ~/platform, ~/tracking_error; must divide "
+          "update_rate (with the servo in this process every period is in /delta/servo/samples)", "Hz", 1, 20000, integer=True),
     Param("diagnostics_rate", 1.0, "/diagnostics", "Hz", 0.01, 100.0),
     Param("action_monitor_rate", 20.0, "~/follow_joint_trajectory feedback and its goal's checks (JTC's name)", "Hz",
           1.0, 200.0),

@@ -14,7 +14,7 @@ SERVO_PARAMS: tuple[Param, ...] = (
           choices=("full", "simplified")),
     Param("physics_timestep", 0.0001, "MuJoCo step; must divide the servo period (docs/modelling.md)", "s",
           1e-6, 1e-2),
-    Param("platform_rate", 1000, "delta/servo/platform_position (the true platform point); at most rate", "Hz",
+    Param("platform_rate", 100, "delta/servo/platform_position (the true platform point); at most rate", "Hz",
           1, 20000, integer=True),
     Param("publish_clock", True, "publish clock (sim time, in this node's namespace: /clock at the root): every node "
           "of this robot runs on the servo's time"),

@@ -96,11 +96,15 @@ def extract(bag: dict) -> dict:
     fb = M.get("/delta/servo/joint_feedback", [])
     d["fb_t"] = np.array([t for t, _ in fb])
     # the servo in the controller's process: every period in /delta/servo/samples batches (rows of
-    # t, position x3, velocity x3, effort x3, command x3; wire.SAMPLE_FIELDS)
-    rows, row_t, batch_t = [], [], []
+    # t, position x3, velocity x3, effort x3, command x3, reference x3, feedforward x3; wire.SAMPLE_FIELDS)
+    rows, row_t, batch_t, fields = [], [], [], None
     for t, m in M.get("/delta/servo/samples", []):
         n, w = (m.layout.dim[0].size, m.layout.dim[1].size) if len(m.layout.dim) > 1 else (len(m.data) // 13, 13)
+        if fields is None:
+            fields = m.layout.dim[1].label.split(",") if len(m.layout.dim) > 1 else []
         a = np.asarray(m.data, dtype=float).reshape(n, w)
+        if rows and w != rows[0].shape[1]:
+            continue                                    # (one layout per bag)
         rows.append(a)
         batch_t.append(t)
         row_t.append(a[:, 0])                           # each period's own sim time
@@ -132,7 +136,31 @@ def extract(bag: dict) -> dict:
         for st in m.status:
             diag[st.name] = {kv.key: kv.value for kv in st.values}
     d["diag"] = diag
+    if len(d["samples"]) and "reference_1" in (fields or []):
+        _from_samples(d, d["samples"], fields)      # every period, over the state topics' decimated views
     return d
+
+
+def _from_samples(d: dict, a: np.ndarray, fields: list) -> None:
+    """Every servo period from /delta/servo/samples (the servo in the controller's process): the
+    tracking error of each period the controller answered - FK of the reference it tracked minus
+    FK of the encoders (what ~/tracking_error carries at state_publish_rate) - and the joint
+    references and feedforward, instead of the state topics' decimated samples."""
+    from ..model.robot import DeltaRobot
+    col = {f: i for i, f in enumerate(fields)}
+    q = a[:, [col[f"position_{j}"] for j in (1, 2, 3)]]
+    r = a[:, [col[f"reference_{j}"] for j in (1, 2, 3)]]
+    ok = np.isfinite(r).all(axis=1)
+    t, q, r = a[ok, 0], q[ok], r[ok]
+    robot = DeltaRobot()
+    p = robot.forward_kinematics(q, strict=False) if len(q) else np.zeros((0, 3))
+    pd = robot.forward_kinematics(r, strict=False) if len(r) else np.zeros((0, 3))
+    tt = np.column_stack([t, t])
+    d["platform"], d["desired"], d["error"] = np.hstack([tt, p]), np.hstack([tt, pd]), np.hstack([tt, pd - p])
+    d["js_t"], d["q"] = a[:, 0], a[:, [col[f"position_{j}"] for j in (1, 2, 3)]]
+    d["ref_t"], d["q_ref"] = t, r
+    if "feedforward_1" in col:
+        d["ff"] = a[ok][:, [col[f"feedforward_{j}"] for j in (1, 2, 3)]]
 
 
 def segments(d) -> list[dict]:

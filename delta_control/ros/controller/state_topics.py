@@ -1,5 +1,5 @@
 """The controller's state topics, made on the loop thread from byte templates and handed to its
-outbox: ``joint_states``, ``~/reference`` (state_publish_rate, 1 kHz), ``~/platform``,
+outbox: ``joint_states``, ``~/reference`` (state_publish_rate, 100 Hz), ``~/platform``,
 ``~/platform_desired``, ``~/tracking_error``, and what goes out at controller_state_rate
 (controller_state.py, robot_model.py).  Lifecycle publishers: only while the node is active (the
 loop calls :meth:`publish_due` then only)."""

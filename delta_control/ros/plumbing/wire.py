@@ -260,7 +260,8 @@ class PatchTemplate:
 
 # ---------------------------------------------------------------- every servo period, in batches
 SAMPLE_FIELDS = ("t", "position_1", "position_2", "position_3", "velocity_1", "velocity_2", "velocity_3",
-                 "effort_1", "effort_2", "effort_3", "command_1", "command_2", "command_3")
+                 "effort_1", "effort_2", "effort_3", "command_1", "command_2", "command_3",
+                 "reference_1", "reference_2", "reference_3", "feedforward_1", "feedforward_2", "feedforward_3")
 
 
 class SampleBatchLayout:
@@ -268,8 +269,10 @@ class SampleBatchLayout:
     SAMPLE_FIELDS each (row-major): t = sim time (s) the feedback was sampled, position / velocity
     / effort = what the drives reported (rad, rad/s, applied N m), command = the torque the
     controller answered it with and the drives applied in the period that followed (N m; NaN when
-    none).  The layout is the standard MultiArrayLayout: dim[0] "samples" (size n, stride n*13),
-    dim[1] the field names joined by commas (size 13, stride 13).  rclpy serializes the template
+    none), reference = the joint position the controller's PID tracked in that answer (rad) and
+    feedforward = the model term it carried (N m; both NaN when none): the tracking error of every
+    period is in the bag.  The layout is the standard MultiArrayLayout: dim[0] "samples" (size n,
+    stride n*19), dim[1] the field names joined by commas (size 19, stride 19).  rclpy serializes the template
     once; :meth:`encode` appends the values' bytes to its head (the data is the message's tail)."""
 
     def __init__(self, n: int):

@@ -207,7 +207,7 @@ class ComposedCycle:
             w.commands += 1
             w.last_cmd_step = sim.steps
         t0 = time.perf_counter_ns()
-        self._record(fb, tau)
+        self._record(fb, tau, ctrl.core.command if tau is not None else None)
         self.observe(fb)
         self.publish_ns += time.perf_counter_ns() - t0
         was = drives.state
@@ -233,11 +233,16 @@ class ComposedCycle:
         self.samples_messages += 1
         self.messages_from_first_cmd += self.first_cmd_t is not None
 
-    def _record(self, fb, tau) -> None:
+    def _record(self, fb, tau, command) -> None:
+        """command: the controller's JointCommand when it answered (its reference, its model term)."""
         b = self.batch
         p, v, e = fb.position, fb.velocity, fb.effort
         c = tau if tau is not None else _NAN3
-        b.pack(self.k, fb.t, p[0], p[1], p[2], v[0], v[1], v[2], e[0], e[1], e[2], c[0], c[1], c[2])
+        r, f = (command.last_des[0], command.feedforward.ff) if command is not None else (_NAN3, _NAN3)
+        if r is None:
+            r = _NAN3
+        b.pack(self.k, fb.t, p[0], p[1], p[2], v[0], v[1], v[2], e[0], e[1], e[2], c[0], c[1], c[2],
+               r[0], r[1], r[2], f[0], f[1], f[2])
         self.k += 1
         self.samples += 1
         if self.k == b.n:
