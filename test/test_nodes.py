@@ -40,7 +40,7 @@ def test_lockstep_closed_loop_tracks_the_7ms_line(rig, link):
     errs = []
     rig.node.create_subscription(Vector3Stamped, "/controller/tracking_error",
                                  lambda m: errs.append(math.hypot(m.vector.x, m.vector.y, m.vector.z)), 1000)
-    pub = bring_up(rig, link=link)
+    pub = bring_up(rig, link=link, state_publish_rate=1000)      # every 5th period's error (default: every 50th)
     t, p, v, a = paper_line("x").sample_uniform(1000)
     n0 = len(rig.status)
     pub.publish(cartesian_trajectory_msg(t, p, v, a))
