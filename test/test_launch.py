@@ -49,7 +49,11 @@ def test_the_launch_file_brings_the_robot_up_tracks_the_line_and_ctrl_c_ends_it(
     status = _statuses(rig)
     launch = Launch(rig, workspace, "launch", **({} if composed else {"composed": False}))
     _hold(rig, status, launch)
-    assert rig.lifecycle_state("controller") == "active" and rig.lifecycle_state("mujoco_servo") == "active"
+    # HOLD is said from inside the controller's activate: its lifecycle reads active once that returns
+    t_end = time.monotonic() + 15.0
+    while (states := (rig.lifecycle_state("controller"), rig.lifecycle_state("mujoco_servo"))) != ("active", "active"):
+        assert time.monotonic() < t_end, f"controller, mujoco_servo: {states} 15 s after HOLD\n{launch.log()[-3000:]}"
+        time.sleep(0.2)
     r = run_tool(rig, workspace, "trajectory_publisher", "line", "--axis", "x", "--wait")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]          # exit 0: SUCCESSFUL
     log = _ctrl_c(launch)

@@ -11,6 +11,7 @@ import re
 import shlex
 import signal
 import subprocess
+import time
 import sys
 from pathlib import Path
 
@@ -160,6 +161,14 @@ def _translate(cmd: str, bag: Path) -> list[str]:
     raise AssertionError(f"no translation for README command {cmd!r}")
 
 
+def _wait_for_line(path: Path, text: str, timeout: float, proc) -> None:
+    t_end = time.monotonic() + timeout
+    while text not in path.read_text():
+        assert proc.poll() is None and time.monotonic() < t_end, \
+            f"no {text!r} within {timeout} s (rc {proc.poll()}):\n{path.read_text()[-1500:]}"
+        time.sleep(0.1)
+
+
 def test_the_deploy_block_runs_in_order_against_lockstep_nodes(tmp_path):
     env = ros_env(170 + (subprocess.os.getpid() % 9))
     bag = tmp_path / "run1"
@@ -173,6 +182,8 @@ def test_the_deploy_block_runs_in_order_against_lockstep_nodes(tmp_path):
                 log = open(tmp_path / f"bg{len(background)}.log", "w")
                 background.append((subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
                                                     cwd=tmp_path), log, cmd))
+                if cmd.startswith("ros2 bag record"):       # as a user does: the next line once it records
+                    _wait_for_line(Path(log.name), "[record] recording", 60, background[-1][0])
                 continue
             r = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=180, cwd=tmp_path)
             logs = "".join(f"--- {c}\n{Path(lg.name).read_text()[-1500:]}" for _p, lg, c in background)
