@@ -16,6 +16,7 @@ $(VENV)/.stamp: requirements.txt requirements-ros.txt requirements-base.txt inte
 	$(VPY) -m pip install -q -e . --no-deps
 	$(VPY) interfaces/build.py    # control_msgs (subset) and tf2_msgs where they do not import
 	$(VPY) -m delta_control.model.compiled    # numba compiles the model into its cache now, not at the first start
+	$(VPY) -m delta_control.control.pid       # and the PID's tick
 	touch $@
 
 venv: $(VENV)/.stamp

@@ -55,6 +55,43 @@ def test_pid_integral_does_not_wind_up_in_saturation():
     assert u[0] < 0
 
 
+def test_the_compiled_pid_equals_its_python_path_to_1e_12_through_saturation_gain_changes_and_resets():
+    """pid3 compiled by numba (the loop's) and the same function in CPython (the reference):
+    random references and measurements, both clamps hit, new gains and a bumpless reset between
+    ticks - every torque and the state within 1e-12."""
+    from delta_control.control.pid import status
+    rng = np.random.default_rng(5)
+    g = (PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 2e-4), PidGains(800.0, 9000.0, 5.0, 4.0, 15.0, 0.0),
+         PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 1e-3))
+    fast, ref = JointPID(g, 2e-4), JointPID(g, 2e-4, compiled=False)
+    assert fast.compiled and not ref.compiled, status()        # make venv installs numba: compiled here
+    saturated = 0
+    for k in range(6000):
+        if k == 2000:
+            for p_ in (fast, ref):
+                p_.set_gains(tuple(PidGains(x.p * 1.5, x.i, x.d, x.i_clamp * 0.5, x.u_clamp, x.d_filter) for x in g))
+        if k == 4000:
+            for p_ in (fast, ref):
+                p_.reset(v_meas=(0.3, -0.2, 0.1), integral=(5.0, -50.0, 1.0))
+        qr, vr = rng.normal(0, 0.5, 3), rng.normal(0, 4.0, 3)
+        q, v = qr + rng.normal(0, 0.02 if k % 500 else 0.5, 3), rng.normal(0, 4.0, 3)
+        a, b = fast.update(qr, vr, q, v), ref.update(qr, vr, q, v)
+        assert np.abs(np.array(a) - np.array(b)).max() <= 1e-12 * max(1.0, np.abs(b).max())
+        saturated += any(abs(x) >= c.u_clamp for x, c in zip(b, fast.g))
+    assert np.abs(np.array(fast.integ) - np.array(ref.integ)).max() <= 1e-12
+    assert np.abs(np.array(fast.vf) - np.array(ref.vf)).max() <= 1e-12
+    assert saturated > 100                                      # the clamps were exercised
+
+
+def test_without_numba_the_pid_runs_on_its_python_path_and_says_so():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "delta_control.control.pid"],
+                       env={**__import__("os").environ, "DELTA_CONTROL_JIT": "0"}, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[pid] DELTA_CONTROL_JIT=0: the PID runs on its Python path"
+
+
 def test_pid_derivative_acts_on_measurement_no_kick():
     g = PidGains(p=0.0, i=0.0, d=10.0, i_clamp=1.0, u_clamp=100.0, d_filter=1e-3)
     pid = JointPID((g, g, g), 2e-4)

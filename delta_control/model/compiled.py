@@ -8,11 +8,11 @@ which and why (:func:`status`).  Both give the same numbers (test_model.py: with
 """
 from __future__ import annotations
 
-import os
 import threading
 
 import numpy as np
 
+from ..shared.jit import jit_decorator
 from . import fastpath as fp
 from .params import DeltaParams
 
@@ -27,16 +27,11 @@ def _load():
     with _lock:
         if _kernels is not None:
             return _kernels
-        if os.environ.get("DELTA_CONTROL_JIT", "1") == "0":
-            _kernels, _why = False, "DELTA_CONTROL_JIT=0: the model runs on its Python path"
+        jit, version = jit_decorator()
+        if jit is None:
+            _kernels, _why = False, f"{version}: the model runs on its Python path"
             return _kernels
         try:
-            import numba
-        except ImportError:
-            _kernels, _why = False, "numba does not import: the model runs on its Python path (pip install numba)"
-            return _kernels
-        try:
-            jit = numba.njit(cache=True, nogil=True)
             ks = (jit(fp.ik3), jit(fp.inverse_dynamics3), jit(fp.fk3))
             K = np.array(fp.constants(DeltaParams.default()), dtype=np.float64)
             ks[0](K, 0.0, 0.0, 0.3)                       # compile (or load) each now, not in the loop
@@ -45,7 +40,7 @@ def _load():
         except Exception as e:                            # no compiler, an unwritable cache, ...
             _kernels, _why = False, f"numba could not compile the model ({type(e).__name__}: {e}): Python path"
             return _kernels
-        _kernels, _why = ks, f"model compiled by numba {numba.__version__}"
+        _kernels, _why = ks, f"model compiled by {version}"
         return _kernels
 
 

@@ -128,8 +128,10 @@ class ControllerNode:
         loop.topics.slow.append(self.robot_model.encode)
         from rcl_interfaces.msg import SetParametersResult
         self._SetParametersResult = SetParametersResult
+        from ...control.pid import status as pid_status
         from ...model.compiled import status as model_status
         (self.log.info if loop.core.fast.compiled else self.log.warn)(f"model: {model_status()}")
+        (self.log.info if loop.core.command.pid.compiled else self.log.warn)(f"PID: {pid_status()}")
         self.log.info(f"controller: mode {cfg.mode}, {shell.loop_mode} loop, PID {cfg.update_rate} Hz, "
                       f"dynamics {cfg.dynamics_rate} Hz, servo link {loop.link.name}; state {loop.core.state}")
 
