@@ -2,7 +2,7 @@
 controller in one process) running the full demo with the recorder on, its stages timed
 (ros/servo/stage_times.py, DELTA_STAGE_TIMES), p50 / p99 / mean per period, beside the loop's
 own figures from the same run (ticks per wall second, RTF against the empty loop).  The model
-compiled (numba) and its Python path, side by side in one run (DELTA_CONTROL_JIT=0).
+compiled (numba: the model and the PID) and their Python path, side by side in one run (DELTA_CONTROL_JIT=0).
 
     .venv/bin/python -m bench.stage_bench      (part of `make bench`; ~2 min)
 """
@@ -16,6 +16,7 @@ from pathlib import Path
 from .common import machine, table
 
 STAGES = [("period", "the whole period (read -> update -> write -> step -> record)"),
+          ("period on the CPU", "  of which the loop thread on the CPU (the rest: waiting for the GIL or a core)"),
           ("controller update", "controller update (its queued operations and tick)"),
           ("supervision", "  of which supervision"), ("feedforward", "  of which the model term (feedforward)"),
           ("drives", "drive model (watchdog, current loop, encoder, command)"),
@@ -62,7 +63,7 @@ def run():
                            if g.get("label") in ("line x, 7 m/s", "line y, 7 m/s")))):
         rows.append([label] + sum(([get(s), "", ""] for _st, s in runs), []))
     table(f"One composed 5 kHz period, us per period, demo with the recorder on ({machine()})",
-          ["stage", "compiled model: p50", "p99", "mean", "Python model: p50", "p99", "mean"], rows)
+          ["stage", "compiled (model, PID): p50", "p99", "mean", "Python path (DELTA_CONTROL_JIT=0): p50", "p99", "mean"], rows)
 
 
 if __name__ == "__main__":

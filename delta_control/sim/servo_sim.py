@@ -236,36 +236,38 @@ class ServoDrives:
     # ------------------------------------------------------------ one servo period
     def torque(self, now: float):
         """Joint torques (N m) to apply during the next period; runs the watchdog."""
+        cfg = self.cfg
         if self.state == ENABLED:
-            if now - self._last_cmd_t > self.cfg.command_timeout + 1e-12:
+            if now - self._last_cmd_t > cfg.command_timeout + 1e-12:
                 self.trip(f"command timeout: no valid command for {1e3 * (now - self._last_cmd_t):.1f} ms "
-                          f"(limit {1e3 * self.cfg.command_timeout:.1f} ms)", now)
+                          f"(limit {1e3 * cfg.command_timeout:.1f} ms)", now)
             else:
-                vmax = max(abs(v) for v in self._vel)
-                if vmax > self.cfg.overspeed:
+                w0, w1, w2 = self._vel
+                if max(abs(w0), abs(w1), abs(w2)) > cfg.overspeed:
                     j = max(range(3), key=lambda i: abs(self._vel[i]))
                     self.trip(f"overspeed: joint {j + 1} at {self._vel[j]:.1f} rad/s (limit "
-                              f"{self.cfg.overspeed:g} rad/s)", now)
+                              f"{cfg.overspeed:g} rad/s)", now)
         if self._qs is not None:
             return self._quick_stop_torque(now)
         if self.state != ENABLED:
             if self._delay is not None:
                 self._delay.extend([(0.0, 0.0, 0.0)] * len(self._delay))
             return (0.0, 0.0, 0.0)
-        lim = self.cfg.torque_limit
+        lim = cfg.torque_limit
         cmd = self._cmd
-        if any(abs(c) > lim for c in cmd):
+        c0, c1, c2 = cmd
+        if abs(c0) > lim or abs(c1) > lim or abs(c2) > lim:
             self.saturated += 1
-            cmd = tuple(max(-lim, min(lim, c)) for c in cmd)
+            cmd = c0, c1, c2 = max(-lim, min(lim, c0)), max(-lim, min(lim, c1)), max(-lim, min(lim, c2))
         if self._delay is not None:
             out = self._delay[0]
             self._delay.append(cmd)
-            cmd = out
-        a = self._alpha
-        ap = self._applied
-        for i in range(3):
-            ap[i] += a * (cmd[i] - ap[i])
-        return tuple(ap)
+            c0, c1, c2 = out
+        a, ap = self._alpha, self._applied          # the current loop's first-order lag
+        a0 = ap[0] = ap[0] + a * (c0 - ap[0])
+        a1 = ap[1] = ap[1] + a * (c1 - ap[1])
+        a2 = ap[2] = ap[2] + a * (c2 - ap[2])
+        return a0, a1, a2
 
     def encoder(self, q, qd_true):
         """(position, velocity estimate) the drive reports: quantised angle, filtered difference.
@@ -277,9 +279,10 @@ class ServoDrives:
             pos = [float(x) for x in q]
         if self._res == 0 and self._beta == 1.0:
             self._vel = [float(x) for x in qd_true]
-        elif self._enc_prev is not None:
-            b, dt = self._beta, self.period
-            self._vel = [v + b * ((p - pp) / dt - v) for v, p, pp in zip(self._vel, pos, self._enc_prev)]
+        elif self._enc_prev is not None:          # the filtered difference of the quantised angle
+            b, dt, (v0, v1, v2), pp = self._beta, self.period, self._vel, self._enc_prev
+            self._vel = [v0 + b * ((pos[0] - pp[0]) / dt - v0), v1 + b * ((pos[1] - pp[1]) / dt - v1),
+                         v2 + b * ((pos[2] - pp[2]) / dt - v2)]
         self._enc_prev = pos
         return pos, list(self._vel)
 

@@ -14,6 +14,7 @@ go to the file.  Stages:
   recording           the period's sample into its batch, the 1 kHz topics (ComposedCycle._record, observe)
     outbox hand-off   - Outbox.put (the hand-off of what the outbox thread publishes)
   period              the whole period (read -> update -> write -> step -> record)
+    period on the CPU - the loop thread's CPU time in it (the rest: waiting for the GIL or a core)
 
 The timing wraps the instances' methods (no change to the code measured); it costs ~0.1 us a
 timed call, which the `period` row includes.
@@ -26,7 +27,7 @@ import time
 from collections import deque
 
 ENV = "DELTA_STAGE_TIMES"
-STAGES = ("period", "controller update", "supervision", "feedforward", "drives", "physics", "mj_step", "recording",
+STAGES = ("period", "period on the CPU", "controller update", "supervision", "feedforward", "drives", "physics", "mj_step", "recording",
           "outbox hand-off")
 _IN_STEP = "_drives in sim.step"            # (subtracted from sim.step's time: physics)
 
@@ -67,11 +68,12 @@ class StageTimes:
         self.wrap(cycle, "_record", "recording")
         self.wrap(cycle, "observe", "recording")
         self.wrap(outbox, "put", "outbox hand-off")
-        fn, acc, now = cycle.one_period, self.acc, time.perf_counter_ns
+        fn, acc, now, cpu = cycle.one_period, self.acc, time.perf_counter_ns, time.thread_time_ns
 
         def period(*a, **k):                       # the whole period, then its row
-            t0 = now()
+            t0, c0 = now(), cpu()
             r = fn(*a, **k)
+            acc["period on the CPU"] += cpu() - c0
             acc["period"] += now() - t0
             self.end_period()
             return r
