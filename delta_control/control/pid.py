@@ -124,9 +124,13 @@ class JointPID:
             self._G = np.array(rows, dtype=np.float64)
 
     # the state (N m: the integral term's current contribution; rad/s: the filtered rate)
+    def _row(self, i: int) -> list:
+        r = self._S[i]
+        return r if isinstance(r, list) else r.tolist()     # (a fresh list of floats either way)
+
     @property
     def integ(self) -> list:
-        return [float(x) for x in self._S[1]]
+        return list(self._row(1))
 
     @integ.setter
     def integ(self, values) -> None:
@@ -135,7 +139,7 @@ class JointPID:
 
     @property
     def vf(self) -> list:
-        return [float(x) for x in self._S[0]]
+        return list(self._row(0))
 
     @vf.setter
     def vf(self, values) -> None:
@@ -155,7 +159,8 @@ class JointPID:
     def integral_peak(self) -> float:
         """N m, the largest integral term of the three joints (a sustained one means the model's
         gravity or inertia is off, e.g. the payload)."""
-        return max(abs(x) for x in self.integ)
+        i0, i1, i2 = self._row(1)
+        return max(abs(i0), abs(i1), abs(i2))
 
     def reset(self, v_meas=(0.0, 0.0, 0.0), integral=(0.0, 0.0, 0.0)) -> None:
         """Bumpless (re)start: filter state = measured rate, integral = given torque (clamped)."""
