@@ -1,5 +1,6 @@
 """Model benchmark: single-sample IK and the full IK + rates + accelerations + dynamics pipeline
-(the paper's < 0.04 ms claim), batch throughput, and MuJoCo's mj_inverse on the closed chain."""
+(the paper's < 0.04 ms claim), batch throughput, MuJoCo's mj_inverse on the closed chain, and
+the 5 kHz loop's own numerics per tick (the PID compiled and on its Python path, the drive model)."""
 import time
 
 import mujoco
@@ -74,6 +75,33 @@ def run():
         med = float(np.median(ts))
         rows.append((f"IK batch, N = {n}", f"{med * 1e3:.2f}", f"{n / med:.3g}"))
     table("Model, batches (vectorised numpy)", ["call", "median ms", "samples/s"], rows)
+    loop_numerics()
+
+
+def loop_numerics():
+    """Per tick, side by side: the PID (control/pid.py's pid3 compiled by numba, and the same
+    function in CPython: the reference), the drive model's period (plain Python) and, for scale,
+    MuJoCo's two substeps of a servo period."""
+    from delta_control.control.pid import JointPID, PidGains, status
+    from delta_control.sim.servo_sim import DeltaSim
+    g = (PidGains(3000.0, 60000.0, 20.0, 20.0, 60.0, 2e-4),) * 3
+    fast, ref = JointPID(g, 2e-4), JointPID(g, 2e-4, compiled=False)
+    qr, vr, q, v = [0.1, -0.2, 0.3], [1.0, 0.5, -0.2], (0.1001, -0.2002, 0.2999), [0.9, 0.4, -0.1]
+    m_ref, q_ref = per_call_us(lambda: ref.update(qr, vr, q, v), 100000)
+    m, q99 = per_call_us(lambda: fast.update(qr, vr, q, v), 100000)
+    rows = [("PID tick, 3 joints: Python path (the reference)", f"{m_ref:.2f}", f"{q_ref:.2f}", "1.00"),
+            (f"PID tick, 3 joints: {'compiled' if fast.compiled else 'Python (no numba)'}", f"{m:.2f}", f"{q99:.2f}",
+             f"{m / m_ref:.2f}")]
+    sim = DeltaSim(DeltaRobot().params)
+    sim.enable()
+    sim.command((0.1, 0.2, 0.3))
+    d = sim.drives
+    m, q99 = per_call_us(lambda: (d.torque(sim.t), d.encoder((0.1, 0.2, 0.3), (0.0, 0.0, 0.0))), 100000)
+    rows.append(("drive model's period: watchdog, current loop, encoder (plain Python)", f"{m:.2f}", f"{q99:.2f}", ""))
+    m, q99 = per_call_us(lambda: mujoco.mj_step(sim.model, sim.data, 2), 20000)
+    rows.append(("MuJoCo mj_step, the period's 2 substeps (full variant)", f"{m:.2f}", f"{q99:.2f}", ""))
+    table(f"The 5 kHz loop's numerics, per tick ({machine()}; PID {status()})",
+          ["call", "median us", "p99 us", "x the Python reference"], rows)
 
 
 if __name__ == "__main__":
