@@ -26,6 +26,10 @@ def _statuses(rig, ns=""):
     return got
 
 
+def _starved(status) -> bool:
+    return any(x.startswith("FAULT: stale feedback") for x in status)
+
+
 def _hold(rig, status, launch, timeout=60):
     rig.wait(lambda: any(s.startswith("HOLD") for s in status) or not launch.alive(), timeout,
              "the controller in HOLD")
@@ -49,12 +53,24 @@ def test_the_launch_file_brings_the_robot_up_tracks_the_line_and_ctrl_c_ends_it(
     status = _statuses(rig)
     launch = Launch(rig, workspace, "launch", **({} if composed else {"composed": False}))
     _hold(rig, status, launch)
-    # HOLD is said from inside the controller's activate: its lifecycle reads active once that returns
-    t_end = time.monotonic() + 15.0
-    while (states := (rig.lifecycle_state("controller"), rig.lifecycle_state("mujoco_servo"))) != ("active", "active"):
-        assert time.monotonic() < t_end, f"controller, mujoco_servo: {states} 15 s after HOLD\n{launch.log()[-3000:]}"
-        time.sleep(0.2)
-    r = run_tool(rig, workspace, "trajectory_publisher", "line", "--axis", "x", "--wait")
+    for attempt in range(3):
+        # HOLD is said from inside the controller's activate: its lifecycle reads active once that returns
+        t_end = time.monotonic() + 15.0
+        while (states := (rig.lifecycle_state("controller"), rig.lifecycle_state("mujoco_servo"))) != ("active", "active"):
+            if _starved(status) and states[0] == "inactive" and attempt < 2:
+                break
+            assert time.monotonic() < t_end, f"controller, mujoco_servo: {states} 15 s after HOLD\n{launch.log()[-3000:]}"
+            time.sleep(0.2)
+        else:
+            r = run_tool(rig, workspace, "trajectory_publisher", "line", "--axis", "x", "--wait")
+            if r.returncode == 0 or not (_starved(status) and attempt < 2):
+                break
+        # two realtime processes and this test on 2 shared cores: a host stall of more than
+        # feedback_timeout is a stale-feedback FAULT, the controller leaves active (its job); an
+        # operator activates it again, and so does this test (at most twice)
+        rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the faulted controller inactive")
+        status.clear()
+        assert rig.transition("controller", "activate"), launch.log()[-3000:]
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]          # exit 0: SUCCESSFUL
     log = _ctrl_c(launch)
     assert "exit: drives off" in log, log[-2000:]

@@ -421,7 +421,7 @@ def test_every_fresh_feedback_gets_exactly_one_command_and_every_stamp_is_sim_ti
     feedback it answered, /clock the same sim time."""
     from rosgraph_msgs.msg import Clock
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    bring_up(rig, diagnostics_rate=10.0)
+    bring_up(rig, diagnostics_rate=10.0, state_publish_rate=1000)     # joint_states every 5th period
     rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     fb, js, clock = [], [], []
     rig.node.create_subscription(JointState, "/delta/servo/joint_feedback",
@@ -464,7 +464,7 @@ def test_in_process_every_period_is_answered_and_recorded(rig):
     """bringup, lockstep: /delta/servo/samples holds every servo period once, each answered by a
     finite command while the controller holds; /joint_states carries the stamps of those periods."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    bring_up(rig, link="in_process")
+    bring_up(rig, link="in_process", state_publish_rate=1000)          # joint_states every 5th period
     rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     rows, js = [], []
     rig.node.create_subscription(Float64MultiArray, "/delta/servo/samples",
