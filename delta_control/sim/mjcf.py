@@ -32,6 +32,8 @@ import numpy as np
 from ..model import kinematics as kin
 from ..model.params import DeltaParams
 
+_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)     # (a plain int: see MjDelta._loop_rows)
+
 VARIANTS = ("simplified", "full")
 
 
@@ -194,6 +196,8 @@ class MjDelta:
             th_home = kin.inverse_kinematics_legs(params, p_home[None]).theta1[0]
             self._rod = [_rod_frame(params, i, th_home[i], p_home) for i in range(3)]
         self.loop_eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"loop_{i}") for i in (1, 2, 3)])
+        self._is_loop_eq = np.zeros(max(m.neq, 1), dtype=bool)       # equality id -> one of the loops?
+        self._is_loop_eq[self.loop_eq] = True
         self.payload_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")
         self.tcp_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         mujoco.mj_forward(m, self.data)
@@ -234,10 +238,19 @@ class MjDelta:
         self.model.body_mass[self.payload_body] = max(float(payload), 1e-9)
 
     # ---------------------------------------------------------------- measures
+    def _loop_rows(self, d) -> np.ndarray:
+        """The constraint rows of the three loop closures (a lookup against a plain int: numpy
+        compares an array with the binding's enum object by object, ~30 us; the servo reads the
+        closure error on its loop thread)."""
+        n = d.nefc
+        rows = d.efc_type[:n] == _EQUALITY
+        rows[rows] = self._is_loop_eq[d.efc_id[:n][rows]]
+        return rows
+
     def closure_error(self, data: mujoco.MjData | None = None) -> float:
         """Largest loop-closure violation (m) after mj_forward/mj_step: the equality residuals."""
         d = self.data if data is None else data
-        rows = (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & np.isin(d.efc_id[: d.nefc], self.loop_eq)
+        rows = self._loop_rows(d)
         if not rows.any():
             return 0.0
         r = d.efc_pos[: d.nefc][rows]
@@ -261,7 +274,7 @@ class MjDelta:
         Ma = np.zeros(m.nv)
         mujoco.mj_mulM(m, d, Ma, np.asarray(qacc, dtype=float))
         rhs = Ma + d.qfrc_bias
-        rows = (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & np.isin(d.efc_id[: d.nefc], self.loop_eq)
+        rows = self._loop_rows(d)
         Jc = d.efc_J[: d.nefc * m.nv].reshape(d.nefc, m.nv)[rows]
         S = np.zeros((3, m.nv))
         S[np.arange(3), self.arm_v] = 1.0
