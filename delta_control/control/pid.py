@@ -123,28 +123,18 @@ class JointPID:
             import numpy as np
             self._G = np.array(rows, dtype=np.float64)
 
-    # the state (N m: the integral term's current contribution; rad/s: the filtered rate)
+    # the state (N m: the integral term's current contribution; rad/s: the filtered rate): rows of _S
     def _row(self, i: int) -> list:
         r = self._S[i]
-        return r if isinstance(r, list) else r.tolist()     # (a fresh list of floats either way)
+        return list(r) if isinstance(r, list) else r.tolist()      # a fresh list of floats
 
-    @property
-    def integ(self) -> list:
-        return list(self._row(1))
-
-    @integ.setter
-    def integ(self, values) -> None:
+    def _put(self, i: int, values) -> None:
+        r = self._S[i]
         for j in range(3):
-            self._S[1][j] = float(values[j])
+            r[j] = float(values[j])
 
-    @property
-    def vf(self) -> list:
-        return list(self._row(0))
-
-    @vf.setter
-    def vf(self, values) -> None:
-        for j in range(3):
-            self._S[0][j] = float(values[j])
+    integ = property(lambda self: self._row(1), lambda self, v: self._put(1, v))
+    vf = property(lambda self: self._row(0), lambda self, v: self._put(0, v))
 
     def set_gains(self, gains: tuple[PidGains, PidGains, PidGains]) -> None:
         """New gains between two ticks, bumpless: the integral is kept as the torque it already

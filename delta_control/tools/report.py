@@ -148,16 +148,16 @@ def _from_samples(d: dict, a: np.ndarray, fields: list) -> None:
     references and feedforward, instead of the state topics' decimated samples."""
     from ..model.robot import DeltaRobot
     col = {f: i for i, f in enumerate(fields)}
-    q = a[:, [col[f"position_{j}"] for j in (1, 2, 3)]]
+    q_all = a[:, [col[f"position_{j}"] for j in (1, 2, 3)]]
     r = a[:, [col[f"reference_{j}"] for j in (1, 2, 3)]]
     ok = np.isfinite(r).all(axis=1)
-    t, q, r = a[ok, 0], q[ok], r[ok]
+    t, q, r = a[ok, 0], q_all[ok], r[ok]
     robot = DeltaRobot()
     p = robot.forward_kinematics(q, strict=False) if len(q) else np.zeros((0, 3))
     pd = robot.forward_kinematics(r, strict=False) if len(r) else np.zeros((0, 3))
     tt = np.column_stack([t, t])
     d["platform"], d["desired"], d["error"] = np.hstack([tt, p]), np.hstack([tt, pd]), np.hstack([tt, pd - p])
-    d["js_t"], d["q"] = a[:, 0], a[:, [col[f"position_{j}"] for j in (1, 2, 3)]]
+    d["js_t"], d["q"] = a[:, 0], q_all
     d["ref_t"], d["q_ref"] = t, r
     if "feedforward_1" in col:
         d["ff"] = a[ok][:, [col[f"feedforward_{j}"] for j in (1, 2, 3)]]
