@@ -46,9 +46,14 @@ def test_a_bag_of_a_running_system_starts_with_the_recording_and_lasts_as_long(r
         rec = subprocess.Popen([PY, "-m", "delta_control.tools.bag_recorder", "-o", str(bag), "--topics",
                                 "/latched", "/fast"], env=rig.env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
-        time.sleep(4.0)
+        head = []                                         # its start-up (seen: > 3 s on a loaded host)
+        while not (head and head[-1].startswith("[record] recording")):
+            head.append(rec.stdout.readline())
+            assert head[-1], "".join(head)                # (it ended before it recorded)
+        t_ready = time.time_ns()
+        time.sleep(3.0)
         rec.send_signal(signal.SIGINT)
-        out = rec.communicate(timeout=30)[0]
+        out = "".join(head) + rec.communicate(timeout=30)[0]
         t_end = time.time_ns()
         assert rec.returncode == 0, out
     finally:
@@ -64,7 +69,7 @@ def test_a_bag_of_a_running_system_starts_with_the_recording_and_lasts_as_long(r
     from rosbags.rosbag2 import Reader
     with Reader(bag) as r:                                                  # metadata.yaml, read by rosbags
         start, duration = r.start_time, r.duration
-    assert t_rec <= start <= t_rec + 2.5e9, (start - t_rec) / 1e9           # (the recorder's start-up)
+    assert t_rec <= start <= t_ready + 1e9, (start - t_rec) / 1e9           # its first message (every 10 ms), not 3 s before
     assert start + duration <= t_end and duration > 1.0e9, duration / 1e9
     logs = [log for ts in times.values() for log, _ in ts]
     assert start == min(logs) and abs(start + duration - max(logs)) <= 1   # the recording's span (rosbags: +1 ns)
