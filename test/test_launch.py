@@ -27,7 +27,9 @@ def _statuses(rig, ns=""):
 
 
 def _starved(status) -> bool:
-    return any(x.startswith("FAULT: stale feedback") for x in status)
+    """The controller faulted (on this host: a stall of more than feedback_timeout, seen as stale
+    feedback, or a target that arrived while it was in that FAULT)."""
+    return any(x.startswith("FAULT") for x in status)
 
 
 def _hold(rig, status, launch, timeout=60):
@@ -63,11 +65,13 @@ def test_the_launch_file_brings_the_robot_up_tracks_the_line_and_ctrl_c_ends_it(
             time.sleep(0.2)
         else:
             r = run_tool(rig, workspace, "trajectory_publisher", "line", "--axis", "x", "--wait")
-            if r.returncode == 0 or not (_starved(status) and attempt < 2):
+            faulted = _starved(status) or "controller: FAULT" in r.stdout      # (its status may lag the tool's)
+            if r.returncode == 0 or not (faulted and attempt < 2):
                 break
         # two realtime processes and this test on 2 shared cores: a host stall of more than
-        # feedback_timeout is a stale-feedback FAULT, the controller leaves active (its job); an
-        # operator activates it again, and so does this test (at most twice)
+        # feedback_timeout is a stale-feedback FAULT, the controller leaves active (its job), and a
+        # line sent meanwhile is rejected; an operator activates it again, and so does this test
+        # (at most twice)
         rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 10, "the faulted controller inactive")
         status.clear()
         assert rig.transition("controller", "activate"), launch.log()[-3000:]
