@@ -457,6 +457,23 @@ def test_drives_that_never_confirm_fault_the_enable():
     assert core.state == FAULT and "not enabled for this controller" in core.reason
 
 
+def test_a_report_made_before_the_enable_confirms_nothing():
+    """Over DDS the drives' report can arrive seconds late (a stalled controller): an "enabled"
+    made before the enable is no confirmation; one made at or after it is."""
+    from delta_control.shared.states import STARTING, DriveReport, DriveState
+    sim = DeltaSim(P, "full", DriveConfig())
+    core = ControllerCore(ROBOT, ControllerConfig())
+    fb = sim.feedback()
+    t_en = 1.0
+    core.set_drives(DriveReport(DriveState.ENABLED, "", True, made=t_en - 0.3))      # from before a stall
+    assert core.enable(t_en, fb.position, fb.velocity)[0] and core.state == STARTING
+    core.tick(t_en + 2e-4, fb.position, fb.velocity, t_en + 2e-4)
+    assert core.state == STARTING
+    core.set_drives(DriveReport(DriveState.ENABLED, "", True, made=t_en + 2e-4))
+    core.tick(t_en + 4e-4, fb.position, fb.velocity, t_en + 4e-4)
+    assert core.state == HOLD
+    assert DriveReport(DriveState.ENABLED, "", True, made=0.0) == DriveReport(DriveState.ENABLED, "", True, made=5.0)
+
 def test_enable_outside_the_usable_workspace_retreats_into_it_without_a_jump():
     start = np.array([0.0, 0.0, 0.5616])                       # arms nearly stretched, inside the stops
     from delta_control.model.kinematics import REASONS, workspace_check

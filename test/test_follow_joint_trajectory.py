@@ -69,7 +69,9 @@ def test_a_good_goal_moves_the_arm_and_succeeds_with_feedback(rig, moveit):
     assert "goal reached" in r.result.error_string
     assert feedback and list(feedback[-1].joint_names) == NAMES
     since = [f.desired.time_from_start.sec + f.desired.time_from_start.nanosec * 1e-9 for f in feedback]
-    assert since == sorted(since) and since[-1] > 0.2, since             # from acceptance, the time along it
+    # from acceptance, the time along the 0.25 s trajectory (feedback at 20 Hz of wall time: lockstep on an idle
+    # host runs faster than real time, so the last one can come ~0.1 s of sim time before the end)
+    assert since == sorted(since) and since[-1] > 0.1, since
     assert all(len(f.desired.accelerations) == 3 for f in feedback)
     assert max(np.abs(f.desired.accelerations).max() for f in feedback) > 0.1   # (the reference's, not zeros)
     rig.wait(lambda: got, 10, "~/controller_state")
@@ -258,6 +260,10 @@ def test_a_second_clients_goal_preempts_a_fast_goal_without_a_fault(rig, moveit,
     assert r.result.error_code == R.SUCCESSFUL, r.result.error_string
     seen = []
     rig.node.create_subscription(JointTrajectoryControllerState, "/controller/controller_state", seen.append, 10)
+    # the second client discovered before the fast goal goes (lockstep can run the whole line while a new
+    # client is still finding the server)
+    second = ActionClient(rig.node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
+    assert second.wait_for_server(timeout_sec=10)
     n0 = len(rig.status)
     f1 = moveit.send_goal_async(_dense_goal(t, q, qd, qdd))
     rig.wait(lambda: f1.done(), 10, "the fast goal's answer")
@@ -271,8 +277,6 @@ def test_a_second_clients_goal_preempts_a_fast_goal_without_a_fault(rig, moveit,
     goal = _goal([q_seen, target], dt=0.5) if first_point == "as_seen" else _goal([target], dt=0.5)
     if first_point == "none":
         goal.trajectory.points[0].time_from_start = Duration(sec=0, nanosec=500_000_000)
-    second = ActionClient(rig.node, FollowJointTrajectory, "/controller/follow_joint_trajectory")
-    assert second.wait_for_server(timeout_sec=10)
     _h2, res2 = _send(rig, second, goal)
     rig.wait(lambda: r1.done(), 10, "the fast goal's result")
     assert res2.status == 4 and res2.result.error_code == R.SUCCESSFUL, res2.result.error_string

@@ -125,6 +125,30 @@ def test_a_drive_fault_is_never_reported_as_hold(rig):
     assert rig.status[-1].startswith("FAULT")                                  # the latch stays
 
 
+def test_a_controller_stalled_mid_line_recovers_with_one_activate(rig):
+    """Realtime: the controller is stopped while it tracks a line until the drives' command
+    watchdog faults them (their owner's commands stopped).  When it runs again it reports FAULT
+    and leaves active; one activate is the reset: the drives it owned reset, then enabled,
+    HOLD at the measured position (no restart of either process)."""
+    pub = bring_up(rig, mode="realtime")
+    ctrl = rig.procs[1]
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 10, n0)
+    ctrl.p.send_signal(signal.SIGSTOP)
+    try:
+        rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "fault", 20, "drive fault")
+    finally:
+        ctrl.p.send_signal(signal.SIGCONT)
+    rig.wait(lambda: rig.lifecycle_state("controller") == "inactive", 20, "the FAULT to leave active")
+    assert any(x.startswith("FAULT") for x in rig.status[n0:]), rig.status[n0:]
+    n1 = len(rig.status)
+    assert rig.transition("controller", "activate"), rig.status[n1:]
+    rig.wait_status("HOLD: fault reset", 10, n1)
+    rig.wait(lambda: rig.diag.get(SERVO_DIAG, {}).get("state") == "enabled", 10, "the drives enabled again")
+
+
 @pytest.mark.parametrize("link", LINKS)
 def test_the_servo_deactivated_under_a_holding_controller_faults_it_and_refuses_to_enable(rig, link):
     """Deactivating the hardware's node (drives off, brakes) is a FAULT for its controller, which

@@ -110,7 +110,7 @@ class ControllerCore:
                              else "enabled: holding the measured position")
         self.state, self._starting_since = STARTING, now
         self.reason = "waiting for the drives to report enabled"
-        if self.drives.ready:
+        if self.drives.ready_since(now):         # (a report from before the enable confirms nothing)
             self._confirmed(now)
         else:
             self.event(f"{STARTING}: {self.reason}")
@@ -321,7 +321,7 @@ class ControllerCore:
             self.event(f"FAULT pending: {why}")
             st = STOPPING
         if st == STARTING:
-            if self.drives.ready:
+            if self.drives.ready_since(self._starting_since):
                 self._confirmed(now)
                 st = self.state
             elif now - self._starting_since > c.drive_enable_timeout:

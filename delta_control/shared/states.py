@@ -6,7 +6,8 @@ drives are in); ``TrajectoryResult`` uses joint_trajectory_controller's result n
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 
@@ -45,15 +46,24 @@ class DriveState(StrEnum):
 @dataclass(frozen=True)
 class DriveReport:
     """The drives' latest report as the controller sees it.  ``owned``: the drives take their
-    commands from this controller's publisher (and from no other)."""
+    commands from this controller's publisher (and from no other).  ``made``: the sim time the
+    drives made it (over DDS a report can arrive seconds late: a reliable reader that lost a
+    sample in a stall holds the newer ones until the writer's next heartbeat); inf for a report
+    read from the drives in this process, which is always now's.  Not part of the comparison:
+    two reports are the same when they say the same."""
     state: DriveState = DriveState.UNKNOWN
     reason: str = "no report from the drives yet"
     owned: bool = False
     brake_engaged: bool = True
+    made: float = field(default=math.inf, compare=False)
 
     @property
     def ready(self) -> bool:
         return self.state == DriveState.ENABLED and self.owned
+
+    def ready_since(self, t: float) -> bool:
+        """Enabled for this controller, said by a report made at sim time t or later."""
+        return self.ready and self.made >= t
 
     def describe(self) -> str:
         s = ("drives disabled, their quick stop under way" if self.state == DriveState.STOPPING

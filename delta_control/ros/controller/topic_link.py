@@ -89,15 +89,20 @@ class TopicLink:
         except ValueError:
             state = DriveState.UNKNOWN
         owned = vals.get("owner_gid", "") == self.cmd_gid.hex() if self.gids else bool(vals.get("owner_node"))
-        report = DriveReport(state, vals.get("fault_reason", ""), owned, vals.get("brake_engaged", "True") == "True")
+        try:
+            made = float(vals.get("sim_time_s", ""))
+        except ValueError:
+            made = -math.inf                      # a report of unknown age confirms no enable
+        report = DriveReport(state, vals.get("fault_reason", ""), owned, vals.get("brake_engaged", "True") == "True",
+                             made)
         self.drive_values = vals
         if self.bound is not None and self.gids and vals.get("feedback_gid") != self.bound[0].hex():
             self.conflict(f"the drive state names another feedback publisher ({vals.get('feedback_gid')})")
             return
         if report != self.loop.drive_report:
-            self.loop.drive_report = report       # the loop hands it to the core on its next tick
             self.loop.status.note(report.describe()
                                   + (f"; owner {vals.get('owner_node') or '-'}" if state == DriveState.ENABLED else ""))
+        self.loop.drive_report = report           # (the newest, also when it says the same: its age)
 
     def owner(self) -> str:
         v = self.drive_values
