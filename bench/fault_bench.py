@@ -181,6 +181,29 @@ def safety_rows():
                  f"drives off {1e3 * (t_off - t_int):.0f} ms after the signal" if t_off else "drives not turned off",
                  f"drives disabled, brakes on, before the controller exited (exit code {ctrl.p.returncode})", "-"))
     teardown(tmp, [servo], c)
+    # 8. the controller stopped (SIGSTOP) mid-trajectory until the drives' watchdog faults them, then
+    # SIGCONT: how soon it names the drives' fault, and one activate as the reset
+    tmp, env, servo, ctrl, c = rig(166)
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    c.traj.publish(cartesian_trajectory_msg(t, p, v, a))
+    c.wait(lambda: any(s.startswith("TRACKING") for s in c.status), 10)
+    n0 = len(c.status)
+    ctrl.p.send_signal(signal.SIGSTOP)
+    c.wait(lambda: c.diag.get("delta_control: servo drives", {}).get("state") == "fault", 10)
+    ctrl.p.send_signal(signal.SIGCONT)
+    t_cont = time.monotonic()
+    named = c.wait(lambda: any("drives fault" in s for s in c.status[n0:]), 10)
+    t_named = time.monotonic() - t_cont if named else None
+    c.spin(1.0)                                          # the FAULT leaves active on its own
+    n1 = len(c.status)
+    ok = c.transition("activate")
+    c.wait(lambda: any(s.startswith("HOLD") for s in c.status[n1:]), 5)
+    held = next((s for s in c.status[n1:] if s.startswith("HOLD")), "no HOLD")
+    rows.append(("controller SIGSTOPped mid-trajectory until the drives fault, then SIGCONT and activate",
+                 "SIGSTOP / SIGCONT", f"drives' fault named {1e3 * t_named:.0f} ms after SIGCONT" if named
+                 else "drives' fault not named within 10 s",
+                 f"activate {'ok' if ok else 'refused'}: {held[:60]}", "the trajectory"))
+    teardown(tmp, [ctrl, servo], c)
     return rows
 
 

@@ -134,17 +134,23 @@ class DriveSequences:
 
     def _reset_sequence(self) -> tuple[bool, str]:
         """Clear the drives' and the controller's faults, then enable (re-seeded from the
-        measured state).  The drives are asked to reset whatever their report here says (a
-        reset of drives without a fault changes nothing): after a stall of this process their
-        FAULT can reach it seconds late (DDS holds the newer reports behind a lost one)."""
+        measured state).  What the drives say is judged by a report made after the newest
+        feedback (the servo repeats it every 0.5 s): after a stall of this process the report it
+        has can be one from before, "enabled", while the drives faulted meanwhile.  Without a
+        current report within a second the drives are asked to reset anyway (a reset of drives
+        without a fault changes nothing)."""
         why = self._ready_to_enable(resetting=True)
         if why:
             return False, f"{why}; the FAULT stays latched"
-        ok_d, msg_d = self.drives.reset(timeout=max(0.1, self._left()))
-        if ok_d:                                 # the drives' new state arrives on its own topic
-            self._wait(lambda: self.snap.drives.state != DriveState.FAULT, 1.0)
-        if not ok_d or self.snap.drives.state == DriveState.FAULT:
-            return False, f"the drives were not reset ({msg_d}); the FAULT stays latched"
+        t_fb = self.loop.latest.now
+        current = self._wait(lambda: self.snap.drives.made >= t_fb, 1.0)
+        msg_d = "no fault"
+        if not current or self.snap.drives.state == DriveState.FAULT:
+            ok_d, msg_d = self.drives.reset(timeout=max(0.1, self._left()))
+            if ok_d:                             # the drives' new state arrives on its own topic
+                self._wait(lambda: self.snap.drives.state != DriveState.FAULT, 1.0)
+            if not ok_d or self.snap.drives.state == DriveState.FAULT:
+                return False, f"the drives were not reset ({msg_d}); the FAULT stays latched"
         old = self.snap.reason if self.snap.state == FAULT else ""
         self._core(lambda c: c.clear_fault())
         ok, msg = self._enable_sequence(after_reset=True)

@@ -15,6 +15,7 @@ import time
 from ...shared.states import COMMANDING, FAULT, DriveReport, DriveState
 from ..plumbing.wire import encode_float64_array
 from ..plumbing.ffi import BlockingTake
+from ..plumbing.newest import NewestBySequence
 
 from ..plumbing.names import COMMAND as CMD_TOPIC, DRIVE_STATE as DRIVE_STATE_TOPIC, FEEDBACK as FEEDBACK_TOPIC
 
@@ -45,9 +46,14 @@ class TopicLink:
         self.cmd_pub = node.create_publisher(Float64MultiArray, CMD_TOPIC, qos.HOT_PUB)
         self.cmd_gid = publisher_gid(self.cmd_pub, node)
         # the drives' latched state, taken raw with its sender's GID by the loop thread
-        # (wire.SenderTake; rclpy's MessageInfo has no GID)
-        self.drive_state_sub = SenderTake(rt_node.create_subscription(
-            DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, qos.LATCHED, raw=True))
+        # (wire.SenderTake; rclpy's MessageInfo has no GID), by two readers: the latched one (the
+        # newest for a late joiner, every sample in order) and a best-effort one (each sample as
+        # it arrives: after a stall of this process the latched reader can hold the newer ones
+        # for seconds behind a lost one); the newest by the servo's sequence wins
+        self.drive_state_subs = tuple(SenderTake(rt_node.create_subscription(
+            DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, profile, raw=True))
+            for profile in (qos.LATCHED, qos.LIVE))
+        self._ds_newest = NewestBySequence()
         self._DiagnosticStatus = DiagnosticStatus
         self.bound: tuple[bytes, bytes] | None = None     # (feedback GID, drive-state GID)
         self.fb_sender = b""               # sender of the newest feedback (before binding)
@@ -63,9 +69,13 @@ class TopicLink:
     # ------------------------------------------------------------ what the loop asks of a link
     def refresh(self) -> None:
         """The drives' latched state, taken raw with its sender (loop thread, between ticks)."""
+        for sub in self.drive_state_subs:
+            self._drain_drive_state(sub)
+
+    def _drain_drive_state(self, sub) -> None:
         from rclpy.serialization import deserialize_message
         while True:
-            m = self.drive_state_sub.take()
+            m = sub.take()
             if m is None:
                 return
             data, gid = m
@@ -80,10 +90,12 @@ class TopicLink:
             if gid != self.ds_sender:
                 self.loop.status.note(f"drive state from publisher {gid.hex()}")
             self.ds_sender = gid
-            self._on_drive_state(msg)
+            self._on_drive_state(msg, gid)
 
-    def _on_drive_state(self, msg) -> None:
+    def _on_drive_state(self, msg, gid: bytes = b"") -> None:
         vals = {kv.key: kv.value for kv in msg.values}
+        if not self._ds_newest.take(gid, vals.get("sequence", "")):
+            return                                # the other reader's copy, or older than one taken
         try:
             state = DriveState(vals.get("state", "unknown"))
         except ValueError:

@@ -22,5 +22,9 @@ HOT_SUB_LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliab
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# the drive state's second reader: what arrives now (a reliable reader that lost a sample holds the
+# newer ones until the writer's next heartbeat, ~2.4 s measured after a stall of the reader's process)
+LIVE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
+                  durability=DurabilityPolicy.VOLATILE)
 LATCHED_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)

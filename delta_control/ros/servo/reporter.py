@@ -31,6 +31,7 @@ class ServoReporter:
         self.hardware_id = w.node.get_fully_qualified_name()
         self.fb_gid_hex = publisher_gid(w.fb_pub, w.rt_node).hex()      # the controller takes feedback from it only
         self._key = None                  # last published (state, reason, brake, quick stop, owner)
+        self._seq = 0                     # publications so far: the reader keeps the newest of two paths
         self._pub_wall = 0.0
         self.closure_mm = 1e3 * w.sim.closure_error()       # the loop thread refreshes it
         self._closure_step = 0
@@ -66,7 +67,8 @@ class ServoReporter:
         vals = {"state": dr.state, "fault_reason": dr.fault_reason, "brake_engaged": str(dr.brake_engaged),
                 "quick_stop": str(dr.stopping), "owner_node": own.owner_name,
                 "owner_gid": own.owner.hex() if own.owner else "", "feedback_gid": self.fb_gid_hex,
-                "sim_time_s": f"{sim.t:.6f}"}
+                "sim_time_s": f"{sim.t:.6f}", "sequence": str(self._seq)}
+        self._seq += 1
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         if w.bus is not None:
             w.bus.outbox.put(self.drive_pub, st)
