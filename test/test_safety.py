@@ -548,3 +548,26 @@ def test_in_process_ctrl_c_stops_under_control_and_turns_the_drives_off(rig):
     assert "IDLE: exit requested" in log
     rig.wait(lambda: w["drive"][-1]["state"] == "disabled", 10, "the drives' last state: disabled")
     assert w["drive"][-1]["brake_engaged"] == "True", w["drive"][-1]
+
+
+def test_in_process_a_stall_of_the_whole_process_mid_line_pauses_it_without_a_fault(rig):
+    """Realtime, one process: the servo and its controller stopped together (SIGSTOP) for 0.6 s
+    while the line runs.  Sim time stops with them (the periods missed beyond max_catchup are
+    dropped from it and counted), every period that runs is answered: no FAULT, no stop, the drives
+    stay enabled, and the controller ends holding."""
+    pub = bring_up(rig, mode="realtime", link="in_process")
+    proc = rig.procs[0]
+    t, p, v, a = paper_line("x").sample_uniform(1000)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 10, n0)
+    rig.observe(0.7, "the approach move and the line under way")
+    dropped0 = int(rig.diag.get(SERVO_DIAG, {}).get("dropped_periods", 0))
+    proc.p.send_signal(signal.SIGSTOP)
+    time.sleep(0.6)
+    proc.p.send_signal(signal.SIGCONT)
+    rig.wait(lambda: any(x.startswith("HOLD") for x in rig.status[n0:]), 20, "the controller holding again")
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
+    d = rig.diag[SERVO_DIAG]
+    assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d      # the stall was real
