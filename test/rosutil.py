@@ -79,20 +79,34 @@ class RosRig:
         logs = "\n".join(f"--- {p.name}\n{p.log()[-1500:]}" for p in self.procs)
         raise AssertionError(f"timed out waiting for {what}\n{logs}")
 
-    def call(self, srv_type, name, req, timeout=20.0):
-        """Call a service; the request is sent again once if no answer came in half the time.
+    def call(self, srv_type, name, req, timeout=20.0, every=None):
+        """Call a service; the request is sent again once if no answer came in half the time
+        (or, `every` s given, every `every` s: for requests that may be repeated, as a query).
         A request sent just after discovery can be lost, and a killed node's server lingers in
         the graph for a while, so `service_is_ready` can be true before the live server matched."""
         cli = self.client(srv_type, name, timeout)
-        fut = cli.call_async(req)
-        t_half = time.monotonic() + timeout / 2
-        while not fut.done() and time.monotonic() < t_half:
-            self.ex.spin_once(timeout_sec=0.02)
-        if not fut.done():
-            cli.remove_pending_request(fut)
+        t_end = time.monotonic() + timeout
+        step = timeout / 2 if every is None else every
+        sent = 0
+        while True:
             fut = cli.call_async(req)
-        self.wait(fut.done, timeout / 2, f"answer from {name} (sent twice)")
+            sent += 1
+            t_next = min(t_end, time.monotonic() + step)
+            while not fut.done() and time.monotonic() < t_next:
+                self.ex.spin_once(timeout_sec=0.02)
+            if fut.done() or time.monotonic() >= t_end:
+                break
+            cli.remove_pending_request(fut)
+        if not fut.done():
+            self.wait(fut.done, 0.1, f"answer from {name} (sent {sent} times)")
         return fut.result()
+
+    def await_restarted(self, node, timeout=60.0) -> str:
+        """After /node was killed and started again: until the new process answers (get_state,
+        asked every 2 s: the killed one's server lingers in the graph and a request can reach
+        only it until the new one has matched); its lifecycle state."""
+        from lifecycle_msgs.srv import GetState
+        return self.call(GetState, f"/{node}/get_state", GetState.Request(), timeout, every=2.0).current_state.label
 
     def client(self, srv_type, name, timeout=20.0):
         """A client of `name`, matched (kept: later calls do not wait for discovery again)."""

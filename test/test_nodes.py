@@ -184,6 +184,7 @@ def test_controller_killed_drives_watchdog_brakes_and_need_an_explicit_activate(
     # a restarted controller: configuring it leaves the drives faulted and braked; only the
     # explicit activate resets them, and says so
     rig.start("controller2", "controller.node", ["controller.yaml"], loop_mode="realtime")
+    assert rig.await_restarted("controller") == "unconfigured"
     assert rig.transition("controller", "configure")
     rig.observe(2.0, "the drives' fault staying latched while a new controller is configured")
     assert rig.diag["delta_control: servo drives"]["state"] == "fault"

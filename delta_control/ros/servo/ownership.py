@@ -135,9 +135,12 @@ class DriveServices:
         return None, (f"no commands from a publisher of node {want} (command_owner) within {live} s; publishers "
                       f"of {CMD_TOPIC}: {names or 'none'}")
 
-    def _from_owner(self, guid: bytes, what: str) -> str:
+    def _from_owner(self, guid: bytes, what: str, live: float = 0.5) -> str:
         """'' if the request comes from the process (DDS participant) of the command publisher
-        the drives take commands from (or, unowned, of a publisher on node command_owner)."""
+        the drives take commands from while it commands (within the last `live` s), else of a
+        publisher on node command_owner: a crashed owner's publisher lingers in the graph until
+        its DDS lease ends (seen: ~30 s), and the controller restarted in its place must be able
+        to reset the fault its crash left."""
         from ..plumbing import ffi
         from ..plumbing.ffi import same_participant
         if not ffi.available():
@@ -145,8 +148,9 @@ class DriveServices:
         w = self.w
         infos = w.node.get_publishers_info_by_topic(CMD_TOPIC)
         owners = [bytes(i.endpoint_gid) for i in infos if fq_name(i) == w.cfg.command_owner]
-        if w.own.owner is not None and w.own.owner in owners:
-            owners = [w.own.owner]             # the owner is still there: only its process
+        own = w.own
+        if own.owner is not None and own.owner in owners and time.monotonic() - own.last_seen.get(own.owner, -1e9) < live:
+            owners = [own.owner]               # the owner is there and commanding: only its process
         if any(same_participant(guid, g) for g in owners):
             return ""
         self.refused_requests += 1
