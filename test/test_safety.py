@@ -571,3 +571,28 @@ def test_in_process_a_stall_of_the_whole_process_mid_line_pauses_it_without_a_fa
     assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
     d = rig.diag[SERVO_DIAG]
     assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d      # the stall was real
+
+
+def test_a_short_stall_of_the_servo_mid_trajectory_is_no_fault(rig):
+    """Realtime, two processes: the servo stopped (SIGSTOP) for 0.15 s while a trajectory runs, less
+    than the controller's feedback_timeout.  The stall is dropped from sim time (max_catchup 1:
+    counted), the drives run on: no FAULT, no stop, the drives stay enabled, the controller
+    ends holding."""
+    pub = bring_up(rig, mode="realtime")
+    servo = rig.procs[0]
+    # (a gentle one: the 7 m/s line can abort on a loaded host's own hiccups in two processes)
+    t, p, v, a = pick_and_place(center=(0.0, 0.0, 0.40), cycles=4).sample_uniform(500)
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    rig.wait_status("TRACKING", 10, n0)
+    rig.observe(0.5, "the trajectory under way")
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    dropped0 = int(rig.diag[SERVO_DIAG].get("dropped_periods", 0))
+    servo.p.send_signal(signal.SIGSTOP)
+    time.sleep(0.15)
+    servo.p.send_signal(signal.SIGCONT)
+    rig.wait(lambda: any(x.startswith("HOLD") for x in rig.status[n0:]), 20, "the controller holding again")
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
+    d = rig.diag[SERVO_DIAG]
+    assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d      # the stall was real
