@@ -550,49 +550,39 @@ def test_in_process_ctrl_c_stops_under_control_and_turns_the_drives_off(rig):
     assert w["drive"][-1]["brake_engaged"] == "True", w["drive"][-1]
 
 
-def test_in_process_a_stall_of_the_whole_process_mid_line_pauses_it_without_a_fault(rig):
-    """Realtime, one process: the servo and its controller stopped together (SIGSTOP) for 0.6 s
-    while the line runs.  Sim time stops with them (the periods missed beyond max_catchup are
-    dropped from it and counted), every period that runs is answered: no FAULT, no stop, the drives
-    stay enabled, and the controller ends holding."""
-    pub = bring_up(rig, mode="realtime", link="in_process")
-    proc = rig.procs[0]
-    t, p, v, a = paper_line("x").sample_uniform(1000)
+def _stalled_mid_trajectory_is_no_fault(rig, pub, proc, traj, stall: float):
+    """Publish `traj` (t, p, v, a); once it runs, stop `proc` (SIGSTOP) for `stall` s (wall):
+    no FAULT, no stop, the drives stay enabled, the controller ends holding, and the servo
+    counted the stall's periods as dropped from sim time (the stall was real)."""
     n0 = len(rig.status)
-    pub.publish(cartesian_trajectory_msg(t, p, v, a))
+    pub.publish(cartesian_trajectory_msg(*traj))
     rig.wait_status("TRACKING", 10, n0)
-    rig.observe(0.7, "the approach move and the line under way")
-    dropped0 = int(rig.diag.get(SERVO_DIAG, {}).get("dropped_periods", 0))
+    rig.observe(0.6, "the approach move and the trajectory under way")
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    dropped0 = int(rig.diag[SERVO_DIAG].get("dropped_periods", 0))
     proc.p.send_signal(signal.SIGSTOP)
-    time.sleep(0.6)
+    time.sleep(stall)
     proc.p.send_signal(signal.SIGCONT)
     rig.wait(lambda: any(x.startswith("HOLD") for x in rig.status[n0:]), 20, "the controller holding again")
     rig.wait_new_diagnostics(SERVO_DIAG)
     assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
     d = rig.diag[SERVO_DIAG]
-    assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d      # the stall was real
+    assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d
+
+
+def test_in_process_a_stall_of_the_whole_process_mid_line_pauses_it_without_a_fault(rig):
+    """Realtime, one process: the servo and its controller stopped together for 0.6 s while the
+    line runs.  Sim time stops with them (the periods missed beyond max_catchup are dropped from
+    it and counted), every period that runs is answered."""
+    pub = bring_up(rig, mode="realtime", link="in_process")
+    _stalled_mid_trajectory_is_no_fault(rig, pub, rig.procs[0], paper_line("x").sample_uniform(1000), 0.6)
 
 
 def test_a_short_stall_of_the_servo_mid_trajectory_is_no_fault(rig):
-    """Realtime, two processes: the servo stopped (SIGSTOP) for 0.15 s while a trajectory runs, less
-    than the controller's feedback_timeout.  The stall is dropped from sim time (max_catchup 1:
-    counted), the drives run on: no FAULT, no stop, the drives stay enabled, the controller
-    ends holding."""
+    """Realtime, two processes: the servo stopped for 0.15 s while a trajectory runs, less than
+    the controller's feedback_timeout.  The stall is dropped from sim time (max_catchup 1), the
+    drives run on.  (A gentle trajectory: the 7 m/s line can abort on a loaded host's own
+    hiccups in two processes.)"""
     pub = bring_up(rig, mode="realtime")
-    servo = rig.procs[0]
-    # (a gentle one: the 7 m/s line can abort on a loaded host's own hiccups in two processes)
-    t, p, v, a = pick_and_place(center=(0.0, 0.0, 0.40), cycles=4).sample_uniform(500)
-    n0 = len(rig.status)
-    pub.publish(cartesian_trajectory_msg(t, p, v, a))
-    rig.wait_status("TRACKING", 10, n0)
-    rig.observe(0.5, "the trajectory under way")
-    rig.wait_new_diagnostics(SERVO_DIAG)
-    dropped0 = int(rig.diag[SERVO_DIAG].get("dropped_periods", 0))
-    servo.p.send_signal(signal.SIGSTOP)
-    time.sleep(0.15)
-    servo.p.send_signal(signal.SIGCONT)
-    rig.wait(lambda: any(x.startswith("HOLD") for x in rig.status[n0:]), 20, "the controller holding again")
-    rig.wait_new_diagnostics(SERVO_DIAG)
-    assert not any(x.startswith(("FAULT", "STOPPING")) for x in rig.status[n0:]), rig.status[n0:]
-    d = rig.diag[SERVO_DIAG]
-    assert d["state"] == "enabled" and int(d["dropped_periods"]) > dropped0, d      # the stall was real
+    traj = pick_and_place(center=(0.0, 0.0, 0.40), cycles=4).sample_uniform(500)
+    _stalled_mid_trajectory_is_no_fault(rig, pub, rig.procs[0], traj, 0.15)
