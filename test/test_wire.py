@@ -124,16 +124,16 @@ def test_joint_feedback_serialized_in_another_process_takes_the_fast_path():
 
 def test_the_newest_drive_state_wins_across_its_two_readers():
     """Each sample of the servo's drive state comes twice (latched reader, best-effort reader):
-    taken once, never after a newer one of the same sender; a new sender starts its own count;
-    0 (a servo's first) is always new; a sample without a sequence is taken as it comes."""
+    taken once, never after a newer one of the same sender (the latched reader replays what it
+    held back, a late joiner's history too); a new sender starts its own count; a sample
+    without a sequence is taken as it comes."""
     from delta_control.ros.plumbing.newest import NewestBySequence
     n = NewestBySequence()
-    a, b = b"servo-a", b"servo-b"
+    a, b = (b"servo-a", "fb-a"), (b"servo-a", "fb-b")      # (GID, feedback GID): a restarted servo is b
     assert n.take(a, "0") and n.take(a, "3")
     assert not n.take(a, "3")                    # the other reader's copy
-    assert not n.take(a, "2")                    # held back by the latched reader, older than one taken
+    assert not n.take(a, "2") and not n.take(a, "0")     # held back by the latched reader: older
     assert n.take(a, "4")
-    assert n.take(b, "1")                        # another sender: its own count
-    assert n.take(a, "0")                        # a restarted servo (no GIDs to tell them apart)
-    assert n.take(a, "1")
+    assert n.take(b, "0") and n.take(b, "1")     # another sender: its own count
+    assert not n.take(a, "4")
     assert n.take(a, "") and n.take(a, "")       # no sequence (another publisher): as it comes

@@ -94,7 +94,9 @@ class TopicLink:
 
     def _on_drive_state(self, msg, gid: bytes = b"") -> None:
         vals = {kv.key: kv.value for kv in msg.values}
-        if not self._ds_newest.take(gid, vals.get("sequence", "")):
+        # (a restarted servo counts from 0 again: its publishers' GIDs are new, and it names its
+        # feedback publisher, which tells it apart where the GIDs are missing)
+        if not self._ds_newest.take((gid, vals.get("feedback_gid", "")), vals.get("sequence", "")):
             return                                # the other reader's copy, or older than one taken
         try:
             state = DriveState(vals.get("state", "unknown"))

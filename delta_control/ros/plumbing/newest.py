@@ -6,16 +6,16 @@ from __future__ import annotations
 
 class NewestBySequence:
     def __init__(self):
-        self._last: dict[bytes, int] = {}          # sender (GID) -> the newest sequence taken
+        self._last: dict = {}                       # sender -> the newest sequence taken
 
-    def take(self, sender: bytes, sequence: str) -> bool:
-        """Is this sample new?  sequence: the sample's own (decimal text); one without a
-        sequence is new (taken as it comes).  0 always is: a publisher's first (also one
-        restarted where no GIDs tell two senders apart)."""
+    def take(self, sender, sequence: str) -> bool:
+        """Is this sample new?  sender: what tells two publishers apart (hashable: a GID, with
+        more where GIDs may be missing); sequence: the sample's own (decimal text).  One without
+        a sequence is new (taken as it comes)."""
         if not sequence.isdigit():
             return True
         n = int(sequence)
-        if 0 < n <= self._last.get(sender, -1):
+        if n <= self._last.get(sender, -1):
             return False                            # the other reader's copy, or older than one taken
         self._last[sender] = n
         return True
