@@ -61,9 +61,14 @@ class DriveReport:
     def ready(self) -> bool:
         return self.state == DriveState.ENABLED and self.owned
 
+    def made_since(self, t: float) -> bool:
+        """Made at sim time t or later (to the microsecond its sim_time_s is written to; a report
+        from before is a servo period or more older)."""
+        return self.made >= t - 1e-6
+
     def ready_since(self, t: float) -> bool:
         """Enabled for this controller, said by a report made at sim time t or later."""
-        return self.ready and self.made >= t
+        return self.ready and self.made_since(t)
 
     def describe(self) -> str:
         s = ("drives disabled, their quick stop under way" if self.state == DriveState.STOPPING

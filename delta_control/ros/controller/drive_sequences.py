@@ -143,7 +143,7 @@ class DriveSequences:
         if why:
             return False, f"{why}; the FAULT stays latched"
         t_fb = self.loop.latest.now
-        current = self._wait(lambda: self.snap.drives.made >= t_fb, 1.0)
+        current = self._wait(lambda: self.snap.drives.made_since(t_fb), 1.0)
         msg_d = "no fault"
         if not current or self.snap.drives.state == DriveState.FAULT:
             ok_d, msg_d = self.drives.reset(timeout=max(0.1, self._left()))
