@@ -64,7 +64,7 @@ class InProcessLink:
     def __init__(self, loop, bus):
         self.loop, self.bus = loop, bus
 
-    def refresh(self) -> None:
+    def refresh(self, urgent: bool = False) -> None:
         servo = self.bus.servo
         self.loop.drive_report = servo.bus_report if servo is not None else DriveReport()
 

@@ -164,7 +164,7 @@ class ControllerLoop:
 
     # ------------------------------------------------------------ between two ticks (loop thread)
     def service_ops(self) -> None:
-        self.link.refresh()               # first: an op (enable) must see the newest report
+        self.link.refresh(urgent=not self.ops.empty())   # first: an op (enable) must see the newest report
         r = self.drive_report
         if r is not self.core.drives:
             self.core.set_drives(r)

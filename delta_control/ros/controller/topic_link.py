@@ -19,6 +19,8 @@ from ..plumbing.newest import NewestBySequence
 
 from ..plumbing.names import COMMAND as CMD_TOPIC, DRIVE_STATE as DRIVE_STATE_TOPIC, FEEDBACK as FEEDBACK_TOPIC
 
+LIVE_EVERY = 5       # ticks between two looks at the best-effort drive-state reader (1 ms at 5 kHz)
+
 
 class TopicLink:
     name = "topics"
@@ -54,6 +56,7 @@ class TopicLink:
             DiagnosticStatus, DRIVE_STATE_TOPIC, lambda _m: None, profile, raw=True))
             for profile in (qos.LATCHED, qos.LIVE))
         self._ds_newest = NewestBySequence()
+        self._refreshes = 0
         self._DiagnosticStatus = DiagnosticStatus
         self.bound: tuple[bytes, bytes] | None = None     # (feedback GID, drive-state GID)
         self.fb_sender = b""               # sender of the newest feedback (before binding)
@@ -67,10 +70,15 @@ class TopicLink:
         self._thread = None
 
     # ------------------------------------------------------------ what the loop asks of a link
-    def refresh(self) -> None:
-        """The drives' latched state, taken raw with its sender (loop thread, between ticks)."""
-        for sub in self.drive_state_subs:
-            self._drain_drive_state(sub)
+    def refresh(self, urgent: bool = False) -> None:
+        """The drives' state, taken raw with its sender (loop thread, between ticks): the latched
+        reader every tick, the best-effort one (for after a stall) every LIVE_EVERY ticks or when
+        `urgent` (an operation waits): an empty take costs ~2.5 us, and a period has 200."""
+        latched, live = self.drive_state_subs
+        self._drain_drive_state(latched)
+        self._refreshes += 1
+        if urgent or self._refreshes % LIVE_EVERY == 0:
+            self._drain_drive_state(live)
 
     def _drain_drive_state(self, sub) -> None:
         from rclpy.serialization import deserialize_message
