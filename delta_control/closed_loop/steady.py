@@ -42,7 +42,8 @@ def _mj_step_address() -> tuple[int, object]:
 
 
 def _register_for_numba() -> None:
-    """pid3 and mj_step_at callable from numba: pid3 as it is (its one source), mj_step_at as a
+    """The kernel's callees callable from numba: the PID and the model's kernels as they are (their
+    one source; model/compiled.py compiles the same functions), mj_step_at as a
     call of the function at an address (an llvmlite intrinsic: nothing process-specific is
     compiled in, so the kernel caches)."""
     from llvmlite import ir
@@ -50,7 +51,9 @@ def _register_for_numba() -> None:
     from numba.extending import intrinsic, overload, register_jitable
 
     from ..control.pid import pid3
-    register_jitable(pid3)
+    from ..model.fastpath import fk3, inverse_dynamics3
+    for fn in (pid3, fk3, inverse_dynamics3):
+        register_jitable(fn)
 
     @intrinsic
     def _call(typingctx, fn, model, data):
@@ -70,8 +73,12 @@ def kernel():
     """(steady_period compiled, or None; the line that says which and why)."""
     global _compiled
     if _compiled is None:
+        import os
+
         from ..shared.jit import jit_decorator
-        jit, why = jit_decorator(nogil=True)       # released like the binding's mj_step: the executor runs beside
+        jit, why = jit_decorator(nogil=os.environ.get("DELTA_STEADY_GIL", "") != "held")
+        if os.environ.get("DELTA_STEADY", "1") == "0":
+            jit, why = None, "DELTA_STEADY=0"
         if jit is None:
             _compiled = (None, f"{why}: every period on the Python path")
             return _compiled
@@ -81,10 +88,9 @@ def kernel():
             _register_for_numba()
             k = jit(sk.steady_period)
             C = np.zeros(sk.C_SIZE)
-            C[sk.C_SLOT] = -1.0                       # NEW_SLOT at once: compiled (or loaded), nothing stepped
-            z3, a6 = np.zeros((1, 3)), np.zeros(6, dtype=np.int64)
-            k(C, np.zeros(sk.D_SIZE), np.zeros((6, 3)), np.zeros((2, 3)), z3, z3, z3, np.zeros(12), np.zeros(12),
-              np.zeros(3), a6, np.zeros(19), addr, 0, 0)
+            C[sk.C_MODE] = sk.PID_MODE                # a reference of 0 samples: REFERENCE_END at once
+            k(C, np.zeros(sk.D_SIZE), np.zeros((6, 3)), np.zeros((2, 3)), np.zeros((1, 18)), np.zeros(40),
+              np.zeros(12), np.zeros(12), np.zeros(3), np.zeros((5, 19)), 0, addr, 0, 0)
         except Exception as e:                        # no compiler, llvmlite, libmujoco, an unwritable cache
             _compiled = (None, f"steady periods not compiled ({type(e).__name__}: {e}): every period on the Python path")
             return _compiled
@@ -110,70 +116,94 @@ class SteadyPeriods:
         self.armed = False
         self.ran = 0                      # steady periods since arm
         self.total = 0                    # steady periods in all
+        self.ff_updates = 0               # feedforward updates the last settled run made
         self.fallbacks = [0] * 6          # periods that ran on the Python path by the kernel's code
         d = sim.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
-        self._adr = np.array(sim._arm_q + sim._arm_v, dtype=np.int64)
+        self.D[sk.D_ADR:sk.D_ADR + 6] = sim._arm_q + sim._arm_v
         self._addr = _mj_step_address()[0] if k is not None else 0
         self._m, self._d = sim.model._address, d._address
-        self._ref = None
-        self._none = np.zeros((1, 3))      # the reference arrays' stand-in in HOLD
+        self._plan_key = None
+        self._ref = None                  # the reference the plan is for, and its rows packed (R)
+        self._R = self._R_hold = np.zeros((1, 18))
 
     @property
     def available(self) -> bool:
         return self.k is not None
 
     # ------------------------------------------------------------ the hand-off
+    def _plan(self, key, st, ref) -> None:
+        """What stays fixed while the controller's state, reference and configuration do."""
+        core = self.core
+        cfg, cmd = core.cfg, core.command
+        sv = cfg.supervision
+        C = self.C
+        C[sk.C_RATE], C[sk.C_DYN], C[sk.C_DEC] = cfg.update_rate, cfg.dynamics_rate, cfg.decimation
+        C[sk.C_INTERP], C[sk.C_LIM], C[sk.C_DT] = bool(cfg.ff_interpolation), cfg.torque_limit, cmd.pid.dt
+        C[sk.C_FE:sk.C_FE + 3] = sv.following_error
+        C[sk.C_VMAX], C[sk.C_AGE], C[sk.C_CF] = sv.max_joint_speed, sv.max_command_age, sv.cartesian_following_error
+        if st == TRACKING:
+            C[sk.C_MODE] = sk.PID_FF_MODE if cfg.mode == ControlMode.PID_FF else sk.PID_MODE
+            C[sk.C_T0], C[sk.C_N] = ref.t0, ref.n
+            tol = ref.tolerances.path if ref.tolerances is not None else core.constraints.defaults(cfg).path
+            C[sk.C_PATH] = not ref.stop_reason
+            C[sk.C_PTOL:sk.C_PTOL + 3] = tol.position
+            C[sk.C_VTOL:sk.C_VTOL + 3] = tol.velocity if tol.checks_velocity else (0.0, 0.0, 0.0)
+            C[sk.C_CTOL] = cfg.cartesian_trajectory_tolerance
+            C[sk.C_HASP] = ref.p is not None
+            self._acceleration_tolerances = tol.checks_acceleration
+            if ref is not self._ref:
+                cols = (ref.q, ref.qd, ref.qdd) + ((ref.p, ref.pd, ref.pdd) if ref.p is not None
+                                                   else (np.full((ref.n, 9), np.nan),))
+                self._R, self._ref = np.ascontiguousarray(np.hstack(cols), dtype=np.float64), ref
+        else:
+            C[sk.C_MODE] = sk.HOLD_MODE
+            C[sk.C_HOLDQ:sk.C_HOLDQ + 3] = cmd.hold_q
+            C[sk.C_HOLDTAU:sk.C_HOLDTAU + 3] = cmd.hold_tau
+            C[sk.C_HASP] = cmd.hold_p is not None
+            C[sk.C_HOLDP:sk.C_HOLDP + 3] = cmd.hold_p if cmd.hold_p is not None else (0.0, 0.0, 0.0)
+            C[sk.C_PATH] = 0.0
+        self._plan_key = key
+
     def arm(self, now: float) -> bool:
-        """After a period of the Python path at controller time `now`: can the next ones be
-        steady?  If so the state they change is copied into the kernel's arrays (owned by it until
-        :meth:`settle`)."""
+        """After a period of the Python path: can the next ones be steady?  If so the state they
+        change is copied into the kernel's arrays (owned by it until :meth:`settle`).  (`now`:
+        the controller's time of that period, for the caller's bookkeeping.)"""
         if self.armed or self.k is None:
             return self.armed
         core, sim = self.core, self.sim
         dr, cfg = sim.drives, core.cfg
-        cmd, pid = core.command, core.command.pid
+        cmd = core.command
         st = core.state
         if not (dr.state == DriveState.ENABLED and dr._qs is None and not dr.awaiting_command
                 and dr._delay is None and dr._enc_prev is not None and not dr.cfg.viscous and not dr.cfg.coulomb
-                and core.drives.ready and pid.compiled and not core.wants_drives_off):
+                and core.drives.ready and cmd.pid.compiled and not core.wants_drives_off
+                and getattr(core.robot.fast, "compiled", False)):
             return False
-        C = self.C
-        if st == TRACKING and core.ref is not None and cfg.mode in (ControlMode.PID, ControlMode.PID_FF):
-            ref = core.ref
-            C[sk.C_MODE] = sk.PID_FF_MODE if cfg.mode == ControlMode.PID_FF else sk.PID_MODE
-            C[sk.C_T0], C[sk.C_N] = ref.t0, ref.n
-            tol = ref.tolerances.path if ref.tolerances is not None else core.constraints.defaults(cfg).path
-            C[sk.C_PTOL:sk.C_PTOL + 3] = (0.0, 0.0, 0.0) if ref.stop_reason else tol.position
-            C[sk.C_VTOL:sk.C_VTOL + 3] = (0.0, 0.0, 0.0) if ref.stop_reason else tol.velocity
-            ff = cmd.feedforward
-            C[sk.C_FFK] = ff._k
-            C[sk.C_FF1:sk.C_FF1 + 3] = ff._next
-            self._ref = ref
+        ref = core.ref
+        if st == TRACKING and ref is not None and cfg.mode in (ControlMode.PID, ControlMode.PID_FF):
+            key = (st, cfg, ref, core.robot)
         elif st == HOLD and cmd.hold_q is not None:
-            C[sk.C_MODE] = sk.HOLD_MODE
-            C[sk.C_HOLDQ:sk.C_HOLDQ + 3] = cmd.hold_q
-            C[sk.C_HOLDTAU:sk.C_HOLDTAU + 3] = cmd.hold_tau
-            self._ref = None
+            key = (st, cfg, cmd.hold_q, cmd.hold_p, cmd.hold_tau, core.robot)
         else:
             return False
-        sv = cfg.supervision
-        C[sk.C_SLOT] = int(now * cfg.dynamics_rate + 1e-6)
-        C[sk.C_RATE], C[sk.C_DYN], C[sk.C_DEC] = cfg.update_rate, cfg.dynamics_rate, cfg.decimation
-        C[sk.C_INTERP], C[sk.C_LIM], C[sk.C_DT] = bool(cfg.ff_interpolation), cfg.torque_limit, pid.dt
-        C[sk.C_FE:sk.C_FE + 3] = sv.following_error
-        C[sk.C_VMAX], C[sk.C_AGE], C[sk.C_LASTCMD] = sv.max_joint_speed, sv.max_command_age, core._last_cmd_t
-        C[sk.C_FF0:sk.C_FF0 + 3] = cmd.feedforward.ff
-        D, dc = self.D, dr.cfg
+        if key != self._plan_key:
+            self._plan(key, st, ref)
+        C = self.C
+        C[sk.C_SLOT_PY] = (core.constraints.goal is not None) if st == HOLD else self._acceleration_tolerances
+        ff = cmd.feedforward
+        C[sk.C_SUPSLOT:sk.C_FF1 + 3] = [core.supervisor._slot, core.constraints.slot, core._last_cmd_t, ff._k,
+                                        ff._next_k, *ff.ff, *ff._next]
+        C[sk.C_FFN] = 0.0
+        D = self.D
         D[sk.D_T], D[sk.D_STEPS], D[sk.D_PERIOD], D[sk.D_SUBSTEPS] = sim.t, sim.steps, sim.period, sim.substeps
-        D[sk.D_LIM], D[sk.D_ALPHA], D[sk.D_RES], D[sk.D_BETA] = dc.torque_limit, dr._alpha, dr._res, dr._beta
-        D[sk.D_OVERSPEED], D[sk.D_LASTCMD] = dc.overspeed, dr._last_cmd_t
-        D[sk.D_APPLIED:sk.D_APPLIED + 3] = dr._applied
-        D[sk.D_VEL:sk.D_VEL + 3] = dr._vel
-        D[sk.D_ENC:sk.D_ENC + 3] = dr._enc_prev
-        D[sk.D_CMD:sk.D_CMD + 3] = dr._cmd
-        D[sk.D_LASTTAU:sk.D_LASTTAU + 3] = sim._last_tau
-        D[sk.D_ACCEPTED] = D[sk.D_SATURATED] = 0.0
+        dc = dr.cfg
+        D[sk.D_LIM], D[sk.D_ALPHA], D[sk.D_RES], D[sk.D_BETA], D[sk.D_OVERSPEED] = (
+            dc.torque_limit, dr._alpha, dr._res, dr._beta, dc.overspeed)
+        D[sk.D_LASTCMD:sk.D_SIZE] = [dr._last_cmd_t, *dr._applied, *dr._vel, *dr._enc_prev, *dr._cmd,
+                                     *sim._last_tau, 0.0, 0.0]
+        self._K = core.robot.fast.Ka
+        self._Rnow = self._R if st == TRACKING else self._R_hold
         self.armed, self.ran = True, 0
         return True
 
@@ -187,14 +217,13 @@ class SteadyPeriods:
         """s, sim time of the next period's feedback (armed: the kernel's)."""
         return float(self.D[sk.D_T]) if self.armed else self.sim.t
 
-    def period(self, row) -> int:
-        """One steady period (armed), its samples row written into `row` (19 float64): sk.RAN,
+    def period(self, rows, r: int) -> int:
+        """One steady period (armed), its samples row written into rows[r] (19 float64): sk.RAN,
         or the code of why it must run on the Python path (then nothing changed; :meth:`settle`
         before it runs)."""
-        ref = self._ref
-        R = (ref.q, ref.qd, ref.qdd) if ref is not None else (self._none,) * 3
-        code = self.k(self.C, self.D, self.core.command.pid._G, self.core.command.pid._S, R[0], R[1], R[2],
-                      self._qpos, self._qvel, self._ctrl, self._adr, row, self._addr, self._m, self._d)
+        pid = self.core.command.pid
+        code = self.k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel, self._ctrl,
+                      rows, r, self._addr, self._m, self._d)
         if code == sk.RAN:
             self.ran += 1
         else:
@@ -211,29 +240,32 @@ class SteadyPeriods:
         if n == 0:
             return 0
         self.total += n
-        C, D = self.C, self.D
+        c = self.C[sk.C_SUPSLOT:sk.C_SIZE].tolist()
+        d = self.D[sk.D_LASTCMD:sk.D_SIZE].tolist()
         core, sim = self.core, self.sim
         dr, cmd = sim.drives, core.command
-        dr._cmd = tuple(D[sk.D_CMD:sk.D_CMD + 3].tolist())
-        dr._last_cmd_t = float(D[sk.D_LASTCMD])
-        dr._applied = D[sk.D_APPLIED:sk.D_APPLIED + 3].tolist()
-        dr._vel = D[sk.D_VEL:sk.D_VEL + 3].tolist()
-        dr._enc_prev = D[sk.D_ENC:sk.D_ENC + 3].tolist()
-        dr.accepted += int(D[sk.D_ACCEPTED])
-        dr.saturated += int(D[sk.D_SATURATED])
-        sim.steps = int(D[sk.D_STEPS])
-        sim.t = float(D[sk.D_T])
-        sim._last_tau = tuple(D[sk.D_LASTTAU:sk.D_LASTTAU + 3].tolist())
+        dr._last_cmd_t, dr._applied, dr._vel, dr._enc_prev, dr._cmd = d[0], d[1:4], d[4:7], d[7:10], tuple(d[10:13])
+        dr.accepted += int(d[16])
+        dr.saturated += int(d[17])
+        sim.steps = int(self.D[sk.D_STEPS])
+        sim.t = float(self.D[sk.D_T])
+        sim._last_tau = tuple(d[13:16])
         sim._enc = (list(dr._enc_prev), list(dr._vel))
+        o = sk.C_SUPSLOT                      # c[i - o]: C[i]
+        core.supervisor._slot, core.constraints.slot = int(c[0]), int(c[1])
+        core._last_cmd_t = c[sk.C_LASTCMD - o]
         core.ticks += n
-        core._last_cmd_t = float(C[sk.C_LASTCMD])
-        u = C[sk.C_U:sk.C_U + 3].tolist()
+        ff = cmd.feedforward
+        if c[sk.C_FFN - o]:
+            ff._k, ff._next_k = int(c[sk.C_FFK - o]), int(c[sk.C_NEXTK - o])
+            ff.ff, ff._next = tuple(c[sk.C_FF0 - o:sk.C_FF0 - o + 3]), tuple(c[sk.C_FF1 - o:sk.C_FF1 - o + 3])
+        self.ff_updates = int(c[sk.C_FFN - o])
+        u = c[sk.C_U - o:sk.C_U - o + 3]
         cmd.pid.u = u
         cmd.last_u = tuple(u)
-        cmd.last_tau = tuple(C[sk.C_TAU:sk.C_TAU + 3].tolist())
-        cmd.did_ff = False
-        if C[sk.C_MODE] != sk.HOLD_MODE:
-            cmd.last_des = (C[sk.C_QR:sk.C_QR + 3].tolist(), C[sk.C_VR:sk.C_VR + 3].tolist())
-            cmd.last_acc = self._ref.qdd[int(C[sk.C_K])]
-        self._ref = None
+        cmd.last_tau = tuple(c[sk.C_TAU - o:sk.C_TAU - o + 3])
+        cmd.did_ff = bool(c[sk.C_DIDFF - o])
+        if self.C[sk.C_MODE] != sk.HOLD_MODE:
+            cmd.last_des = (c[sk.C_QR - o:sk.C_QR - o + 3], c[sk.C_VR - o:sk.C_VR - o + 3])
+            cmd.last_acc = self._ref.qdd[int(c[sk.C_K - o])]
         return n

@@ -277,6 +277,19 @@ class ControllerLoop:
                 self.topics.publish_due(stamp)
         return tau
 
+    def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int) -> None:
+        """servo_link in_process: `n` periods ran as steady ones (closed_loop/steady.py: the core's
+        tick inside the servo's compiled period, nothing due on the state topics), the last on
+        the feedback (stamp, q, v): what :meth:`cycle` counts and keeps, once for all of them."""
+        self._cycle_stamp = self._published_stamp = self.now = stamp
+        ns = int(round(stamp * 1e9))
+        self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.fb, self.last_fb_wall = (q, v, stamp), time.monotonic()
+        self.fb_count += n
+        self.commands += n
+        if self.core.state == TRACKING:
+            self.ff_updates += ff_updates
+
     def clock_restarted(self, old: float, new: float) -> None:
         """The servo's sim time went back (a new servo, or its sim rebuilt): a target waiting on
         the old clock is dropped and said so (it would wait, or start at once)."""

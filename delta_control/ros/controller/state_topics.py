@@ -32,27 +32,40 @@ class StateTopics:
         rate = loop.shell.controller_state_rate
         self.slow_decimation = max(1, int(round(loop.cfg.update_rate / rate))) if rate > 0 else 0
 
-    def publish_due(self, stamp: float) -> None:
-        """(loop thread) The three state groups go out once per state period, on different
-        periods when it is at least 3 long (spreading the cost), all at once otherwise; the slow
-        ones (controller_state_rate) on periods 3, 4, ... of their slot."""
+    def _due(self, stamp: float):
+        """(tick, the state group's phase or None, the slow encoder's index or None) at `stamp`:
+        the three state groups go out once per state period, on different periods when it is at
+        least 3 long (spreading the cost), all at once otherwise (phase -1); the slow ones
+        (controller_state_rate) on periods 3, 4, ... of their slot (-3: all at once)."""
         loop = self.loop
         tick = int(round(stamp * loop.cfg.update_rate))
         dec = loop.shell.state_decimation
         k = tick % dec if dec > 1 else 0
-        if dec >= 3:
-            if k < 3:
-                self._publish_states(k)
-        elif k == 0:
-            for phase in range(3):
-                self._publish_states(phase)
+        phase = (k if k < 3 else None) if dec >= 3 else (-1 if k == 0 else None)
+        j = None
         if self.slow_decimation and loop.fb is not None:
             j = tick % self.slow_decimation - 3
-            if 0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3):
-                fb, out, t = loop.fb, self.out, loop.sim_stamp
-                for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
-                    for pub, data in enc(t.sec, t.nanosec, fb[0], fb[1]):
-                        out(pub, data)
+            if not (0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3)):
+                j = None
+        return tick, phase, j
+
+    def idle_at(self, stamp: float) -> bool:
+        """Nothing goes out at `stamp` (a steady period may skip publish_due)."""
+        _, phase, j = self._due(stamp)
+        return phase is None and j is None
+
+    def publish_due(self, stamp: float) -> None:
+        """(loop thread) What is due at `stamp` (:meth:`_due`)."""
+        loop = self.loop
+        _, phase, j = self._due(stamp)
+        if phase is not None:
+            for ph in ((phase,) if phase >= 0 else range(3)):
+                self._publish_states(ph)
+        if j is not None:
+            fb, out, t = loop.fb, self.out, loop.sim_stamp
+            for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
+                for pub, data in enc(t.sec, t.nanosec, fb[0], fb[1]):
+                    out(pub, data)
 
     def _publish_states(self, phase: int):
         loop = self.loop

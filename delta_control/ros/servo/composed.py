@@ -70,6 +70,11 @@ class ComposedCycle:
         self._bus_key = None
         self._fb = w.sim.feedback()
         self.update_bus_report()
+        import numpy as np
+        self._rows = np.frombuffer(self.batch.buffer, dtype="<f8").reshape(self.batch.n, self.batch.width)
+        self.steady = None                  # the steady periods of the controller in this process (closed_loop/steady.py)
+        self._steady_ctrl = None
+        self.steady_note = ""               # which path the steady periods run on, and why
 
     # ------------------------------------------------------------ for the controller of this process
     def alive(self) -> bool:
@@ -148,17 +153,31 @@ class ComposedCycle:
 
     def tick(self, start_ns):
         """Realtime: the missed periods of a stall (up to in_process.max_catchup) run back to
-        back, each a full closed-loop cycle."""
+        back, each a full closed-loop cycle; steady ones as one compiled call each."""
         w = self.w
+        s = self.steady
+        n = None
+        if s is not None and s.armed:
+            n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, s.steps)))
+            while n and self.steady_period():
+                n -= 1
+            if n == 0:
+                if w.periods % 5 == 0:
+                    self._drain_foreign()
+                w.periods += 1
+                return
+            self.settle()
         w.drain_ops()
         self.update_bus_report()
         if w.periods % 5 == 0:
             self._drain_foreign()
-        due = w.periods_due(start_ns, w.cfg.in_process_max_catchup)
-        for _ in range(max(1, int(due))):
+        if n is None:
+            n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup)))
+        for _ in range(n):
             self.one_period()
         w.periods += 1
         w.reporter.publish_drive_state()
+        self.arm()
 
     def run_lockstep(self):
         """Lockstep: one period per command, as fast as the host runs; while nobody commands,
@@ -166,11 +185,16 @@ class ComposedCycle:
         w = self.w
         last_pub = 0.0
         while not w.stopped.is_set():
+            if self.steady is not None and self.steady.armed:
+                if self.steady_period():
+                    continue
+                self.settle()
             w.drain_ops()
             self.update_bus_report()
             self._drain_foreign()
             if self.one_period(lockstep=True):
                 w.reporter.publish_drive_state()
+                self.arm()
                 continue
             w.reporter.publish_drive_state()
             now = time.monotonic()
@@ -178,6 +202,67 @@ class ComposedCycle:
                 self.observe(w.sim.feedback(), force=True)
                 last_pub = now
             time.sleep(0.001)
+
+    # ------------------------------------------------------------ steady periods (closed_loop/steady.py)
+    def arm(self) -> None:
+        """After the Python path's periods: the next ones steady, if the controller here is
+        active and the period it ticked last allows it."""
+        ctrl = self.w.bus.controller
+        if ctrl is None or not ctrl.active or ctrl.fb is None:
+            return
+        if ctrl is not self._steady_ctrl:             # a controller (re)configured: its own core
+            from ...closed_loop.steady import SteadyPeriods
+            self._steady_ctrl = ctrl
+            self.steady = SteadyPeriods(ctrl.core, self.w.sim)
+            if self.steady.why != self.steady_note:
+                self.steady_note = self.steady.why
+                self.w.log.info(self.steady_note)
+        if self.steady.core is not ctrl.core:
+            return
+        self.steady.arm(ctrl.now)
+
+    def steady_period(self) -> bool:
+        """One period as a steady one, if nothing else is due in it: no operation waiting (the
+        servo's, the controller's), no target starting, nothing to publish but the samples
+        batch.  False: nothing ran (the Python path runs it, after :meth:`settle`)."""
+        w, s = self.w, self.steady
+        ctrl = w.bus.controller
+        if ctrl is not self._steady_ctrl or not (w.ops.empty() and ctrl.ops.empty()):
+            return False
+        pend = ctrl.pending
+        if pend is not None and pend.t0 <= s.now + 0.5 * ctrl.cfg.dt:       # it starts in this period
+            return False
+        steps, cfg = s.steps, w.cfg
+        if steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0 \
+                or steps % cfg.clock_decimation == 0 or not ctrl.topics.idle_at(s.now):
+            return False
+        if s.period(self._rows, self.k) != 0:
+            return False
+        self.cycles += 1
+        self.enabled_cycles += 1
+        self.answered += 1
+        w.commands += 1
+        self.samples += 1
+        self.k += 1
+        if self.k == self.batch.n:
+            self.k = 0
+            w.bus.outbox.put(self.samples_pub, self.batch.encode())
+            self.samples_messages += 1
+            self.messages_from_first_cmd += self.first_cmd_t is not None
+        return True
+
+    def settle(self) -> None:
+        """The steady periods' state back where the Python path keeps it (before it runs)."""
+        s = self.steady
+        if s is None or not s.armed:
+            return
+        n = s.settle()
+        if n:
+            w = self.w
+            w.last_cmd_step = w.sim.steps - 1
+            self._fb = w.sim.feedback()
+            row = self._rows[(self.k - 1) % self.batch.n]        # the last steady period's: its feedback
+            self._steady_ctrl.steady_ran(n, float(row[0]), row[1:4].tolist(), row[4:7].tolist(), self.steady.ff_updates)
 
     def one_period(self, lockstep: bool = False) -> bool:
         """read -> update -> write -> step; True if the period ran.  Lockstep: a period runs only
@@ -220,6 +305,7 @@ class ComposedCycle:
 
     def flush_partial(self) -> None:
         """The rows of a batch not yet full (at the end: the last periods are recorded too)."""
+        self.settle()
         k, b = self.k, self.batch
         if k == 0:
             return

@@ -263,12 +263,14 @@ class ServoNode(LoopNode):
     def reset(self):
         return self.own.reset(self.sim)
 
-    def periods_due(self, start_ns: int, max_catchup: int) -> int:
+    def periods_due(self, start_ns: int, max_catchup: int, steps: int | None = None) -> int:
         """Realtime: how many periods this cycle runs to keep sim time on the wall clock; more
-        than max_catchup are dropped from sim time (counted)."""
+        than max_catchup are dropped from sim time (counted).  steps: the sim's period count
+        where it is not yet in sim.steps (steady periods, composed.py)."""
+        steps = self.sim.steps if steps is None else steps
         if self._t0_ns is None:
-            self._t0_ns = start_ns - self.sim.steps * self._period_ns
-        due = (start_ns - self._t0_ns) // self._period_ns - self.sim.steps
+            self._t0_ns = start_ns - steps * self._period_ns
+        due = (start_ns - self._t0_ns) // self._period_ns - steps
         if due > max_catchup:
             drop = due - max_catchup
             self._t0_ns += drop * self._period_ns

@@ -113,6 +113,11 @@ class ServoReporter:
                          "loop_publish_us_per_period": c.publish_ns / 1e3 / max(1, c.cycles),
                          "outbox_published": box.published, "outbox_dropped": box.dropped,
                          "outbox_backlog": box.backlog})
+            st = c.steady
+            if st is not None:                 # periods run as one compiled call, and why the others were not
+                from ...closed_loop.steady_kernel import WHY
+                vals["steady_periods"] = st.total + st.ran
+                vals.update({f"steady_fallback {why}": st.fallbacks[code] for code, why in WHY.items()})
         if w.loop is not None:
             while w.loop.notes:                # what the loop thread could not set up (e.g. SCHED_FIFO)
                 w.log.warn(f"servo loop: {w.loop.notes.pop(0)}")
