@@ -17,6 +17,7 @@ $(VENV)/.stamp: requirements.txt requirements-ros.txt requirements-base.txt inte
 	$(VPY) interfaces/build.py    # control_msgs (subset) and tf2_msgs where they do not import
 	$(VPY) -m delta_control.model.compiled    # numba compiles the model into its cache now, not at the first start
 	$(VPY) -m delta_control.control.pid       # and the PID's tick
+	$(VPY) -m delta_control.closed_loop.steady    # and the steady period (the composed loop's)
 	touch $@
 
 venv: $(VENV)/.stamp

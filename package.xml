@@ -36,6 +36,7 @@
   <exec_depend>python3-mujoco-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-numba</exec_depend>          <!-- the compiled model (optional at run time) -->
+  <exec_depend>python3-llvmlite</exec_depend>       <!-- numba's code generator: the steady period's call of libmujoco's mj_step -->
   <!-- no rosdep key has ruckig's Python module (the key ruckig is the C++ library) nor mcap's reader:
        pip install -r requirements-base.txt installs them, pinned (README, "a full ROS 2 Jazzy install") -->
 

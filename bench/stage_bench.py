@@ -1,8 +1,9 @@
 """Where each microsecond of a 5 kHz period goes: the composed loop (bringup, the servo and the
 controller in one process) running the full demo with the recorder on, its stages timed
 (ros/servo/stage_times.py, DELTA_STAGE_TIMES), p50 / p99 / mean per period, beside the loop's
-own figures from the same run (ticks per wall second, RTF against the empty loop).  The model
-compiled (numba: the model and the PID) and their Python path, side by side in one run (DELTA_CONTROL_JIT=0).
+own figures from the same run (ticks per wall second, RTF against the empty loop).  Compiled
+(numba: steady periods as one call, the model and the PID elsewhere) and the Python path, side
+by side in one run (DELTA_CONTROL_JIT=0); each stage over the periods it ran in.
 
     .venv/bin/python -m bench.stage_bench      (part of `make bench`; ~2 min)
 """
@@ -15,9 +16,11 @@ from pathlib import Path
 
 from .common import machine, table
 
-STAGES = [("period", "the whole period (read -> update -> write -> step -> record)"),
+STAGES = [("period", "the whole period, either kind (read -> update -> write -> step -> record)"),
           ("period on the CPU", "  of which the loop thread on the CPU (the rest: waiting for the GIL or a core)"),
-          ("controller update", "controller update (its queued operations and tick)"),
+          ("steady period", "a steady period (closed_loop/steady.py), with its Python around the call"),
+          ("compiled call", "  of which the compiled call (tick, drives, mj_step, encoder, row)"),
+          ("controller update", "a Python-path period: controller update (its queued operations and tick)"),
           ("supervision", "  of which supervision"), ("feedforward", "  of which the model term (feedforward)"),
           ("drives", "drive model (watchdog, current loop, encoder, command)"),
           ("physics", "physics: MuJoCo's 2 substeps and their Python"),
@@ -58,12 +61,17 @@ def run():
                         lambda s: f"{_f(s.get('servo', {}).get('real_time_factor'), '{:.2f}')} / "
                                   f"{_f(s.get('empty_loop_real_time_factor'), '{:.2f}')}"),
                        ("periods answered in their period, %", lambda s: _f(s.get("fresh_periods_pct"))),
+                       ("periods run as steady ones (one compiled call), %", lambda s: _f(
+                           100.0 * s.get("servo", {}).get("steady_periods", 0) / max(1, s.get("servo", {}).get("loop_cycles", 1)))),
+                       ("loop work per tick p50 / p99, us", lambda s: f"{_f(s.get('servo', {}).get('loop_work_p50_us'))} / "
+                                                                   f"{_f(s.get('servo', {}).get('loop_work_p99_us'), '{:.0f}')}"),
                        ("line x / y RMS error, mm", lambda s: " / ".join(
                            _f(g.get("rms_tracking_error_mm"), "{:.3f}") for g in s.get("segments", [])
                            if g.get("label") in ("line x, 7 m/s", "line y, 7 m/s")))):
         rows.append([label] + sum(([get(s), "", ""] for _st, s in runs), []))
     table(f"One composed 5 kHz period, us per period, demo with the recorder on ({machine()})",
-          ["stage", "compiled (model, PID): p50", "p99", "mean", "Python path (DELTA_CONTROL_JIT=0): p50", "p99", "mean"], rows)
+          ["stage (over the periods it ran in)", "compiled (steady periods, model, PID): p50", "p99", "mean",
+           "Python path (DELTA_CONTROL_JIT=0): p50", "p99", "mean"], rows)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ LAYERS = ("shared", "model", "control", "sim", "closed_loop", "ros", "tools")
 # what each layer may import: shared vocabulary < robot model < {controller, simulator: neither
 # knows the other} < the closed loop without ROS < the ROS nodes < the tools
 MAY_IMPORT = {"shared": set(), "model": {"shared"}, "control": {"shared", "model"}, "sim": {"shared", "model"},
-              "closed_loop": {"shared", "model", "control", "sim"}, "ros": {"shared", "model", "control", "sim"},
+              "closed_loop": {"shared", "model", "control", "sim"},
+              "ros": {"shared", "model", "control", "sim", "closed_loop"},   # (the composed loop's steady periods)
               "tools": {"shared", "model", "control", "sim", "closed_loop", "ros"}}
 
 

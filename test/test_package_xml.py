@@ -9,7 +9,7 @@ REPO = Path(__file__).resolve().parents[1]
 STDLIB_OR_OWN = {"__future__", "delta_control"}
 PYTHON_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
                "mujoco": "python3-mujoco-pip", "rosbags": "python3-rosbags-pip",
-               "numba": "python3-numba"}
+               "numba": "python3-numba", "llvmlite": "python3-llvmlite"}
 PIP_ONLY = {"ruckig", "mcap", "mcap_ros2"}          # no rosdep key: requirements-base.txt
 
 

@@ -21,24 +21,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.controller_config import ControlMode
+from ..sim.gil_step import addresses, mj_step_address
 from ..shared.states import HOLD, TRACKING, DriveState
 from . import steady_kernel as sk
 
 _compiled = None                 # (the kernel compiled, why) or (None, why not)
-
-
-def _mj_step_address() -> tuple[int, object]:
-    """(libmujoco's mj_step address, its ctypes function with the GIL kept): the library the
-    binding loaded, as sim/gil_step.py finds it (and fences it: the same version)."""
-    import ctypes
-
-    import mujoco
-
-    from ..sim.gil_step import _library
-    lib = _library()
-    if lib.mj_version() != mujoco.mj_version():
-        raise OSError(f"libmujoco says version {lib.mj_version()}, the binding {mujoco.mj_version()}")
-    return ctypes.cast(lib.mj_step, ctypes.c_void_p).value, lib.mj_step
 
 
 def _register_for_numba() -> None:
@@ -83,8 +70,7 @@ def kernel():
             _compiled = (None, f"{why}: every period on the Python path")
             return _compiled
         try:
-            addr, fn = _mj_step_address()
-            sk._MJ_STEP[0] = fn
+            addr = mj_step_address()
             _register_for_numba()
             k = jit(sk.steady_period)
             C = np.zeros(sk.C_SIZE)
@@ -100,6 +86,13 @@ def kernel():
 
 def status() -> str:
     return kernel()[1]
+
+
+if __name__ == "__main__":       # make venv: compile into the cache now
+    import time
+    t0 = time.perf_counter()
+    line = status()
+    print(f"[steady] {line} ({time.perf_counter() - t0:.1f} s)")
 
 
 class SteadyPeriods:
@@ -121,8 +114,8 @@ class SteadyPeriods:
         d = sim.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
         self.D[sk.D_ADR:sk.D_ADR + 6] = sim._arm_q + sim._arm_v
-        self._addr = _mj_step_address()[0] if k is not None else 0
-        self._m, self._d = sim.model._address, d._address
+        self._addr = mj_step_address() if k is not None else 0
+        self._m, self._d = addresses(sim.model, d)
         self._plan_key = None
         self._ref = None                  # the reference the plan is for, and its rows packed (R)
         self._R = self._R_hold = np.zeros((1, 18))
@@ -229,6 +222,15 @@ class SteadyPeriods:
         else:
             self.fallbacks[code] += 1
         return code
+
+    def latest(self, rows, r: int):
+        """What the last steady period commanded, on the feedback of rows[r] (its row):
+        (t s, q, v, q_des, v_des, a_des, tau), as the Python path's tick leaves it."""
+        row, C = rows[r].tolist(), self.C
+        c = C[sk.C_QR:sk.C_TAU + 3].tolist()
+        hold = C[sk.C_MODE] == sk.HOLD_MODE
+        a = (0.0, 0.0, 0.0) if hold else self._Rnow[int(C[sk.C_K]), 6:9]
+        return row[0], row[1:4], row[4:7], c[0:3], c[3:6], a, tuple(c[9:12])
 
     def settle(self) -> int:
         """Disarm: the state the steady periods changed, back where the Python path keeps it.

@@ -25,6 +25,7 @@ import math
 
 from ..control.pid import pid3
 from ..model.fastpath import fk3, inverse_dynamics3
+from ..sim.gil_step import step_at
 
 RAN, NEW_SLOT, FF_UPDATE, REFERENCE_END, CHECK, NOT_FINITE = 0, 1, 2, 3, 4, 5
 WHY = {NEW_SLOT: "a 1 kHz goal check or acceleration tolerance check", FF_UPDATE: "a feedforward update of a joint reference",
@@ -61,11 +62,9 @@ D_SIZE = 33
 
 
 def mj_step_at(fn: int, model: int, data: int) -> None:
-    """libmujoco's mj_step(model, data) at address fn (CPython: through ctypes, steady.py sets it)."""
-    _MJ_STEP[0](model, data)
-
-
-_MJ_STEP = [None]          # the ctypes function of the Python path (steady.py)
+    """libmujoco's mj_step(model, data) at address fn (CPython: sim/gil_step.py's call; compiled:
+    steady.py's intrinsic)."""
+    step_at(fn, model, data)
 
 
 def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):

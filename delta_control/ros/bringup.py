@@ -77,6 +77,11 @@ def make_node(overrides=None):
     from .controller import node as controller_node
     from .servo import node as mujoco_servo_node
     from .plumbing.bus import InProcessBus
+    from ..closed_loop.steady import status as steady_status
+    # the steady periods' kernel compiled (or loaded from numba's cache, ~0.5 s) before either node
+    # starts: the first start after an install compiles it (~7 s here), and neither the servo's
+    # configure nor the controller's activation (it waits 3 s for feedback) may wait for that
+    steady_status()
     bus = InProcessBus()
     servo = mujoco_servo_node.make_node(bus, overrides)
     try:

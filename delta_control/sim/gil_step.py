@@ -77,3 +77,31 @@ def gil_held_stepper(model, data) -> tuple[Callable[[object, object, int], None]
         return step, ""
     except (OSError, AttributeError, TypeError) as e:
         return mujoco.mj_step, f"the binding's mj_step (it releases the GIL each period): {e}"
+
+
+def mj_step_address() -> int:
+    """The address of libmujoco's ``mj_step(const mjModel*, mjData*)`` in the library the binding
+    loaded (fenced: the same version), for a compiled caller (closed_loop/steady.py); OSError if
+    there is none."""
+    lib = _library()
+    if lib.mj_version() != mujoco.mj_version():
+        raise OSError(f"libmujoco says version {lib.mj_version()}, the binding {mujoco.mj_version()}")
+    return ctypes.cast(lib.mj_step, ctypes.c_void_p).value
+
+
+def addresses(m, d) -> tuple[int, int]:
+    """The binding's own pointers of an MjModel and an MjData (what libmujoco's functions take)."""
+    return m._address, d._address
+
+
+_BY_ADDRESS: dict = {}
+
+
+def step_at(fn: int, model: int, data: int) -> None:
+    """mj_step at address fn on (model, data) addresses, from Python (the GIL kept): a compiled
+    caller's reference path."""
+    f = _BY_ADDRESS.get(fn)
+    if f is None:
+        f = _BY_ADDRESS[fn] = ctypes.PYFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(fn)
+    f(model, data)
+

@@ -290,6 +290,11 @@ class ControllerLoop:
         if self.core.state == TRACKING:
             self.ff_updates += ff_updates
 
+    def steady_latest(self, now: float, q, v, q_des, v_des, a_des, tau) -> None:
+        """servo_link in_process, during steady periods: the newest tick's view for the executor
+        (:class:`Latest`), at the dynamics rate (the steady periods run the core's tick compiled)."""
+        self.latest = Latest(now, q, v, time.monotonic(), q_des, v_des, a_des, tau, self.core.command.pid.integral_peak)
+
     def clock_restarted(self, old: float, new: float) -> None:
         """The servo's sim time went back (a new servo, or its sim rebuilt): a target waiting on
         the old clock is dropped and said so (it would wait, or start at once)."""

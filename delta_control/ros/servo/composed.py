@@ -75,6 +75,10 @@ class ComposedCycle:
         self.steady = None                  # the steady periods of the controller in this process (closed_loop/steady.py)
         self._steady_ctrl = None
         self.steady_note = ""               # which path the steady periods run on, and why
+        if w.cfg.mode == "realtime":        # compiled before (bringup.make_node), never on the loop
+            from ...closed_loop.steady import status
+            self.steady_note = status()
+            w.log.info(self.steady_note)
 
     # ------------------------------------------------------------ for the controller of this process
     def alive(self) -> bool:
@@ -181,20 +185,19 @@ class ComposedCycle:
 
     def run_lockstep(self):
         """Lockstep: one period per command, as fast as the host runs; while nobody commands,
-        time stands still (the state is shown every lockstep.republish_period)."""
+        time stands still (the state is shown every lockstep.republish_period).  Every period on
+        the Python path (the reference; test_steady.py holds the steady periods to it): lockstep
+        runs as fast as the host lets it, and steady periods would run it 2-3x faster against
+        the executor's wall-clock timers (FollowJointTrajectory's result, a sim-time window, came
+        late for MoveIt's execution window in 3 of 6 runs)."""
         w = self.w
         last_pub = 0.0
         while not w.stopped.is_set():
-            if self.steady is not None and self.steady.armed:
-                if self.steady_period():
-                    continue
-                self.settle()
             w.drain_ops()
             self.update_bus_report()
             self._drain_foreign()
             if self.one_period(lockstep=True):
                 w.reporter.publish_drive_state()
-                self.arm()
                 continue
             w.reporter.publish_drive_state()
             now = time.monotonic()
@@ -208,15 +211,14 @@ class ComposedCycle:
         """After the Python path's periods: the next ones steady, if the controller here is
         active and the period it ticked last allows it."""
         ctrl = self.w.bus.controller
-        if ctrl is None or not ctrl.active or ctrl.fb is None:
+        if ctrl is None or not ctrl.active or ctrl.fb is None or not self.steady_note:
             return
         if ctrl is not self._steady_ctrl:             # a controller (re)configured: its own core
             from ...closed_loop.steady import SteadyPeriods
             self._steady_ctrl = ctrl
-            self.steady = SteadyPeriods(ctrl.core, self.w.sim)
-            if self.steady.why != self.steady_note:
-                self.steady_note = self.steady.why
-                self.w.log.info(self.steady_note)
+            self.steady = SteadyPeriods(ctrl.core, self.w.sim)     # (the kernel: compiled at configure)
+            if self.stage_times is not None:
+                self.stage_times.instrument_steady(self.steady)
         if self.steady.core is not ctrl.core:
             return
         self.steady.arm(ctrl.now)
@@ -238,6 +240,8 @@ class ComposedCycle:
             return False
         if s.period(self._rows, self.k) != 0:
             return False
+        if steps % ctrl.cfg.decimation == 0:          # the executor's view of the controller (Latest): 1 kHz
+            ctrl.steady_latest(*s.latest(self._rows, self.k))
         self.cycles += 1
         self.enabled_cycles += 1
         self.answered += 1

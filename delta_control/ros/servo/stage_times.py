@@ -13,11 +13,14 @@ go to the file.  Stages:
     mj_step           - the call into MuJoCo itself (the period's substeps)
   recording           the period's sample into its batch, the 1 kHz topics (ComposedCycle._record, observe)
     outbox hand-off   - Outbox.put (the hand-off of what the outbox thread publishes)
-  period              the whole period (read -> update -> write -> step -> record)
+  steady period       a steady period (closed_loop/steady.py): its checks, the compiled call, its counts
+    compiled call     - SteadyPeriods.period: the controller's tick, the drives, mj_step, the encoder, the row
+  period              the whole period, either kind (read -> update -> write -> step -> record)
     period on the CPU - the loop thread's CPU time in it (the rest: waiting for the GIL or a core)
 
-The timing wraps the instances' methods (no change to the code measured); it costs ~0.1 us a
-timed call, which the `period` row includes.
+Each stage's figures are over the periods it ran in (their number: `periods`).  The timing wraps
+the instances' methods (no change to the code measured); it costs ~0.1 us a timed call, which
+the `period` row includes.
 """
 from __future__ import annotations
 
@@ -27,8 +30,8 @@ import time
 from collections import deque
 
 ENV = "DELTA_STAGE_TIMES"
-STAGES = ("period", "period on the CPU", "controller update", "supervision", "feedforward", "drives", "physics", "mj_step", "recording",
-          "outbox hand-off")
+STAGES = ("period", "period on the CPU", "steady period", "compiled call", "controller update", "supervision", "feedforward",
+          "drives", "physics", "mj_step", "recording", "outbox hand-off")
 _IN_STEP = "_drives in sim.step"            # (subtracted from sim.step's time: physics)
 
 
@@ -78,6 +81,22 @@ class StageTimes:
             self.end_period()
             return r
         cycle.one_period = period
+        fs = cycle.steady_period
+
+        def steady(*a, **k):                       # a steady period; one that did not run counts into the next
+            t0, c0 = now(), cpu()
+            r = fs(*a, **k)
+            dt, dc = now() - t0, cpu() - c0
+            acc["period on the CPU"] += dc
+            acc["period"] += dt
+            if r:
+                acc["steady period"] += dt
+                self.end_period()
+            return r
+        cycle.steady_period = steady
+
+    def instrument_steady(self, steady) -> None:
+        self.wrap(steady, "period", "compiled call")
 
     def instrument_controller(self, loop) -> None:
         """Wrap the controller's update (ControllerLoop.cycle) and the parts of its tick."""
@@ -101,6 +120,7 @@ class StageTimes:
             a = np.asarray(self.rows[s], dtype=float) / 1e3
             if s == "physics":                      # sim.step minus the drive model inside it
                 a = a - np.asarray(self.rows[_IN_STEP], dtype=float) / 1e3
+            a = a[a > 0]                            # the periods it ran in
             out[s] = {"p50_us": float(np.median(a)) if len(a) else None,
                       "p99_us": float(np.percentile(a, 99)) if len(a) else None,
                       "mean_us": float(a.mean()) if len(a) else None, "periods": int(len(a))}

@@ -1,0 +1,178 @@
+"""Steady periods (closed_loop/steady.py): one compiled call for the controller's tick and the
+servo's period.  The oracle is the Python path (ControllerCore.tick, DeltaSim.step), run in
+another closed loop from the same start: every period's samples row and the state at the end
+must be the same bit for bit, through tracking, the 1 kHz checks and feedforward updates, a goal
+check, an abort on a path tolerance and its stop, and a fault."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from delta_control.closed_loop import steady_kernel as sk
+from delta_control.closed_loop.lockstep import LockstepRunner, drive_report, submit_cartesian, submit_joint
+from delta_control.closed_loop.steady import SteadyPeriods, status
+from delta_control.control.controller_config import ControllerConfig
+from delta_control.control.core import ControllerCore
+from delta_control.control.trajectory import paper_line
+from delta_control.model.robot import DeltaRobot
+from delta_control.sim.servo_sim import DeltaSim, DriveConfig
+
+ROBOT = DeltaRobot()
+P = ROBOT.params
+NAN3 = (np.nan,) * 3
+
+
+def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=DriveConfig(), poke=None, **cfg):
+    """steady: "" (the Python path), "compiled" or "cpython" (the kernel run by CPython).  The
+    rows ComposedCycle records, in the order it records them; the end state."""
+    tr = paper_line("x", center=P.home)
+    _, p, _, _ = tr.sample_uniform(1000)
+    sim = DeltaSim(P, "full", drive, home=p[0])
+    core = ControllerCore(ROBOT, ControllerConfig(mode=mode, **cfg))
+    run = LockstepRunner(sim, core)
+    assert run.enable()[0]
+    run.run(50, record=False)
+    S = SteadyPeriods(core, sim, compiled=steady == "compiled") if steady else None
+    rows, buf = [], np.zeros((5, 19))
+    ok, msg = submit(core, sim)
+    assert ok, msg
+    for i in range(periods):
+        if poke is not None:
+            poke(i, sim, core, S)
+        if S is not None and S.armed:
+            if S.period(buf, i % 5) == sk.RAN:
+                rows.append(buf[i % 5].copy())
+                continue
+            S.settle()
+        fb = sim.feedback()
+        core.set_drives(drive_report(sim))
+        now = sim.t
+        tau = core.tick(now, fb.position, fb.velocity, fb.t)
+        if tau is not None:
+            sim.command(tau)
+        if core.wants_drives_off and sim.drives.state == "enabled":
+            sim.disable()
+        c = core.command
+        r = c.last_des[0] if tau is not None and c.last_des[0] is not None else NAN3
+        rows.append(np.array([fb.t, *fb.position, *fb.velocity, *fb.effort, *(tau if tau is not None else NAN3),
+                              *r, *c.feedforward.ff]))
+        sim.step()
+        if S is not None:
+            S.arm(now)
+    if S is not None:
+        S.settle()
+    pid, ff = core.command.pid, core.command.feedforward
+    end = dict(state=core.state, reason=core.reason, result=core.result, ticks=core.ticks, t=sim.t, steps=sim.steps,
+               qpos=sim.data.qpos.tolist(), qvel=sim.data.qvel.tolist(), drives=sim.drives.state,
+               fault=sim.drives.fault_reason, accepted=sim.drives.accepted, enc=sim._enc, last_tau=sim._last_tau,
+               pid=pid._S.tolist(), ff=(ff.ff, ff._next, ff._k, ff._next_k), slots=(core.supervisor._slot,
+               core.constraints.slot), last_cmd=core._last_cmd_t, last=(core.command.last_tau, core.command.last_u),
+               aborted=core.constraints.aborted, reached=core.constraints.goals_reached)
+    return np.array(rows), end, S
+
+
+def line(core, sim, start=0.0013):
+    t, p, v, a = paper_line("x", center=P.home).sample_uniform(1000)
+    return submit_cartesian(core, t, p, v, a, now=sim.t + start)
+
+
+def assert_same(a, b):
+    ra, ea, _ = a
+    rb, eb, _ = b
+    assert ra.shape == rb.shape
+    assert np.array_equal(ra, rb, equal_nan=True), f"first differing period {np.where(~np.all((ra == rb) | np.isnan(ra), axis=1))[0][:1]}"
+    assert ea == eb
+
+
+def test_the_kernel_is_compiled_here():
+    assert "compiled by numba" in status(), status()       # make venv installs numba
+
+
+@pytest.mark.parametrize("mode", ["pid_ff", "pid"])
+def test_steady_periods_record_the_python_paths_rows_bit_for_bit_through_a_line_and_its_goal_check(mode):
+    """The paper's 7 m/s line, started off the 1 kHz grid (its feedforward updates fall between
+    two slots), then HOLD and the goal check: every period's row and the end state equal."""
+    ref = closed_loop("", line, 6000, mode)
+    fast = closed_loop("compiled", line, 6000, mode)
+    assert_same(ref, fast)
+    S = fast[2]
+    assert S.total > 0.95 * 6000, (S.total, S.fallbacks)
+    assert fast[1]["result"] == "SUCCESSFUL" and fast[1]["reached"] == 1
+    assert S.fallbacks[sk.NEW_SLOT] > 0 and S.fallbacks[sk.REFERENCE_END] == 1     # the goal check, the end: Python's
+
+
+def test_the_kernel_run_by_cpython_equals_the_compiled_one():
+    assert_same(closed_loop("cpython", line, 3000), closed_loop("compiled", line, 3000))
+
+
+def test_a_joint_trajectory_steady_between_its_feedforward_updates():
+    """A joint reference: the model term M(q_d) q_dd + h is the Python path's (FF_UPDATE), the
+    periods between are steady."""
+    q0 = ROBOT.inverse_kinematics(np.array(paper_line("x", center=P.home).sample_uniform(1000)[1][0]))
+
+    def joint(core, sim):
+        t = np.linspace(0.0, 0.4, 81)
+        q = q0[None, :] + 0.05 * np.sin(np.pi * t / 0.4)[:, None] ** 2 * np.array([1.0, -0.5, 0.3])
+        return submit_joint(core, t, q, now=sim.t + 0.0007)
+    ref, fast = closed_loop("", joint, 2500), closed_loop("compiled", joint, 2500)
+    assert_same(ref, fast)
+    assert fast[2].fallbacks[sk.FF_UPDATE] > 0 and fast[2].total > 0.7 * 2500
+
+
+def test_a_path_tolerance_crossed_mid_line_aborts_as_on_the_python_path_and_its_stop_runs_steady():
+    """A tight path tolerance: the period that crosses it is the Python path's (CHECK), which
+    aborts the line and stops on its path; the stop's periods are steady again."""
+    tight = dict(joint_trajectory_tolerance=(0.0004, 0.0004, 0.0004))
+    ref = closed_loop("", line, 3000, **tight)
+    fast = closed_loop("compiled", line, 3000, **tight)
+    assert_same(ref, fast)
+    assert fast[1]["aborted"] == 1 and fast[1]["result"] == "PATH_TOLERANCE_VIOLATED", fast[1]
+    assert fast[2].fallbacks[sk.CHECK] >= 1
+
+
+def test_a_push_that_trips_supervision_in_a_steady_run_faults_as_on_the_python_path():
+    """A shove on the arm (an external torque in MuJoCo) while holding: the following error
+    grows until supervision trips - the same period, the same controlled stop, the same FAULT."""
+    def shove(i, sim, core, S):
+        if 200 <= i < 600:
+            sim.data.qfrc_applied[sim.mj.arm_v[0]] = 400.0
+        elif i == 600:
+            sim.data.qfrc_applied[:] = 0.0
+
+    def hold(core, sim):
+        return True, ""
+    ref = closed_loop("", hold, 3000, poke=shove)
+    fast = closed_loop("compiled", hold, 3000, poke=shove)
+    assert_same(ref, fast)
+    assert fast[1]["state"] in ("FAULT", "STOPPING"), fast[1]
+    assert fast[2].fallbacks[sk.CHECK] >= 1 and fast[2].total > 100
+
+
+def test_without_numba_every_period_runs_on_the_python_path_and_says_so():
+    out = subprocess.run([sys.executable, "-c", "from delta_control.closed_loop.steady import status; print(status())"],
+                         capture_output=True, text=True, env={"DELTA_CONTROL_JIT": "0", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "DELTA_CONTROL_JIT=0: every period on the Python path"
+
+
+def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing():
+    """StateTopics.idle_at (what lets a steady period skip publish_due) against publish_due itself,
+    over every phase of several rates."""
+    from types import SimpleNamespace
+
+    from delta_control.ros.controller.state_topics import StateTopics
+    for dec, slow_dec, n_slow in ((50, 100, 2), (1, 1, 1), (2, 4, 3), (3, 0, 0), (5, 3, 1)):
+        st = object.__new__(StateTopics)
+        sent = []
+        st.loop = SimpleNamespace(cfg=SimpleNamespace(update_rate=5000), shell=SimpleNamespace(state_decimation=dec),
+                                  fb=([0.0] * 3, [0.0] * 3, 0.0), sim_stamp=SimpleNamespace(sec=0, nanosec=0))
+        st.out = lambda pub, data: sent.append(pub)
+        st.slow_decimation = slow_dec
+        st.slow = [lambda *a, i=i: [(f"slow{i}", b"")] for i in range(n_slow)]
+        st._publish_states = lambda phase: sent.append(phase)
+        for tick in range(400):
+            sent.clear()
+            stamp = tick / 5000
+            st.publish_due(stamp)
+            assert st.idle_at(stamp) == (not sent), (dec, slow_dec, tick, sent)
