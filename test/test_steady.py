@@ -157,12 +157,12 @@ def test_without_numba_every_period_runs_on_the_python_path_and_says_so():
 
 
 def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing():
-    """StateTopics.idle_at (what lets a steady period skip publish_due) against publish_due itself,
-    over every phase of several rates."""
+    """StateTopics.idle_at and next_busy (how long a steady run may last) against publish_due
+    itself, over every phase of several rates."""
     from types import SimpleNamespace
 
     from delta_control.ros.controller.state_topics import StateTopics
-    for dec, slow_dec, n_slow in ((50, 100, 2), (1, 1, 1), (2, 4, 3), (3, 0, 0), (5, 3, 1)):
+    for dec, slow_dec, n_slow in ((50, 100, 2), (1, 1, 1), (2, 4, 3), (3, 0, 0), (5, 3, 1), (50, 20, 30), (7, 9, 0)):
         st = object.__new__(StateTopics)
         sent = []
         st.loop = SimpleNamespace(cfg=SimpleNamespace(update_rate=5000), shell=SimpleNamespace(state_decimation=dec),
@@ -171,8 +171,12 @@ def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing()
         st.slow_decimation = slow_dec
         st.slow = [lambda *a, i=i: [(f"slow{i}", b"")] for i in range(n_slow)]
         st._publish_states = lambda phase: sent.append(phase)
+        busy = []
         for tick in range(400):
             sent.clear()
             stamp = tick / 5000
             st.publish_due(stamp)
             assert st.idle_at(stamp) == (not sent), (dec, slow_dec, tick, sent)
+            busy.append(bool(sent))
+        for tick in range(300):          # next_busy: the first busy tick from here, by arithmetic
+            assert st.next_busy(tick) == next(t for t in range(tick, 400) if busy[t]), (dec, slow_dec, n_slow, tick)

@@ -54,6 +54,25 @@ class StateTopics:
         _, phase, j = self._due(stamp)
         return phase is None and j is None
 
+    def next_busy(self, tick: int) -> int:
+        """The first tick >= `tick` at which something goes out (:meth:`_due`'s schedule, by
+        arithmetic: a steady run's end is known when it starts)."""
+        dec = self.loop.shell.state_decimation
+        if dec >= 3:
+            k = tick % dec
+            nxt = tick if k < 3 else tick + dec - k
+        else:
+            nxt = tick + (-tick % dec)
+        sd = self.slow_decimation
+        if sd and self.loop.fb is not None:
+            if sd <= 3:
+                nxt = min(nxt, tick + (-tick % sd))
+            elif self.slow:
+                j = tick % sd
+                width = min(len(self.slow), sd - 3)
+                nxt = min(nxt, tick if 3 <= j < 3 + width else tick + (3 - j if j < 3 else sd - j + 3))
+        return nxt
+
     def publish_due(self, stamp: float) -> None:
         """(loop thread) What is due at `stamp` (:meth:`_due`)."""
         loop = self.loop

@@ -75,6 +75,7 @@ class ComposedCycle:
         self.steady = None                  # the steady periods of the controller in this process (closed_loop/steady.py)
         self._steady_ctrl = None
         self.steady_note = ""               # which path the steady periods run on, and why
+        self._steps = self._quiet_until = 0   # armed: the sim's period count; the first not to be steady
         if w.cfg.mode == "realtime":        # compiled before (bringup.make_node), never on the loop
             from ...closed_loop.steady import status
             self.steady_note = status()
@@ -162,7 +163,7 @@ class ComposedCycle:
         s = self.steady
         n = None
         if s is not None and s.armed:
-            n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, s.steps)))
+            n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, self._steps)))
             while n and self.steady_period():
                 n -= 1
             if n == 0:
@@ -219,27 +220,36 @@ class ComposedCycle:
             self.steady = SteadyPeriods(ctrl.core, self.w.sim)     # (the kernel: compiled at configure)
             if self.stage_times is not None:
                 self.stage_times.instrument_steady(self.steady)
-        if self.steady.core is not ctrl.core:
+        s, sim = self.steady, self.w.sim
+        if s.core is not ctrl.core or abs(ctrl.cfg.update_rate * sim.period - 1.0) > 1e-12:
+            return                                    # (a tick per period: the state topics' schedule by steps)
+        if not s.arm(ctrl.now):
             return
-        self.steady.arm(ctrl.now)
+        # the periods until something on the Python side is due: the observers' topics, the
+        # controller's state topics, a waiting target's start
+        steps, cfg = sim.steps, self.w.cfg
+        until = min(steps + (-steps % d) for d in (cfg.feedback_decimation, cfg.platform_decimation,
+                                                   cfg.clock_decimation))
+        if ctrl.active:
+            until = min(until, ctrl.topics.next_busy(steps))
+        pend = ctrl.pending
+        if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
+            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
+        self._steps, self._quiet_until = steps, until
 
     def steady_period(self) -> bool:
         """One period as a steady one, if nothing else is due in it: no operation waiting (the
         servo's, the controller's), no target starting, nothing to publish but the samples
         batch.  False: nothing ran (the Python path runs it, after :meth:`settle`)."""
-        w, s = self.w, self.steady
+        w = self.w
         ctrl = w.bus.controller
-        if ctrl is not self._steady_ctrl or not (w.ops.empty() and ctrl.ops.empty()):
+        steps = self._steps
+        if steps >= self._quiet_until or ctrl is not self._steady_ctrl or not (w.ops.empty() and ctrl.ops.empty()):
             return False
-        pend = ctrl.pending
-        if pend is not None and pend.t0 <= s.now + 0.5 * ctrl.cfg.dt:       # it starts in this period
-            return False
-        steps, cfg = s.steps, w.cfg
-        if steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0 \
-                or steps % cfg.clock_decimation == 0 or not ctrl.topics.idle_at(s.now):
-            return False
+        s = self.steady
         if s.period(self._rows, self.k) != 0:
             return False
+        self._steps = steps + 1
         if steps % ctrl.cfg.decimation == 0:          # the executor's view of the controller (Latest): 1 kHz
             ctrl.steady_latest(*s.latest(self._rows, self.k))
         self.cycles += 1
