@@ -100,8 +100,43 @@ def loop_numerics():
     rows.append(("drive model's period: watchdog, current loop, encoder (plain Python)", f"{m:.2f}", f"{q99:.2f}", ""))
     m, q99 = per_call_us(lambda: mujoco.mj_step(sim.model, sim.data, 2), 20000)
     rows.append(("MuJoCo mj_step, the period's 2 substeps (full variant)", f"{m:.2f}", f"{q99:.2f}", ""))
+    rows += whole_periods()
     table(f"The 5 kHz loop's numerics, per tick ({machine()}; PID {status()})",
           ["call", "median us", "p99 us", "x the Python reference"], rows)
+
+
+def whole_periods():
+    """A whole servo period holding at home: the Python path (ControllerCore.tick, the drives'
+    command, DeltaSim.step) and the same period as one compiled call (closed_loop/steady.py)."""
+    import numpy as np
+
+    from delta_control.closed_loop.lockstep import LockstepRunner
+    from delta_control.closed_loop.steady import SteadyPeriods
+    from delta_control.control.controller_config import ControllerConfig
+    from delta_control.control.core import ControllerCore
+    from delta_control.sim.servo_sim import DeltaSim
+    robot = DeltaRobot()
+    out = []
+    for steady in (False, True):
+        sim = DeltaSim(robot.params, home=robot.params.home)
+        core = ControllerCore(robot, ControllerConfig())
+        run = LockstepRunner(sim, core)
+        run.enable()
+        run.run(50, record=False)
+        if not steady:
+            m, q99 = per_call_us(lambda: run.run(1, record=False), 20000)
+            ref = m
+            out.append(("a whole servo period holding (core.tick, drives, 2 substeps): Python path", f"{m:.2f}",
+                        f"{q99:.2f}", "1.00"))
+            continue
+        S, rows = SteadyPeriods(core, sim), np.zeros((5, 19))
+        if not S.arm(sim.t - sim.period):
+            out.append((f"the same period as one compiled call: not armed ({S.why})", "", "", ""))
+            continue
+        m, q99 = per_call_us(lambda: S.period(rows, 0), 20000)
+        out.append(("the same period as one compiled call (closed_loop/steady.py)", f"{m:.2f}", f"{q99:.2f}",
+                    f"{m / ref:.2f}"))
+    return out
 
 
 if __name__ == "__main__":
