@@ -180,3 +180,19 @@ def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing()
             busy.append(bool(sent))
         for tick in range(300):          # next_busy: the first busy tick from here, by arithmetic
             assert st.next_busy(tick) == next(t for t in range(tick, 400) if busy[t]), (dec, slow_dec, n_slow, tick)
+
+
+def test_a_new_reference_with_the_same_start_time_is_planned_anew_not_compared_by_its_arrays():
+    """The plan is kept per reference by identity: a second reference with the same t0 (a stamped
+    trajectory sent twice) once made arm compare two References with ==, whose arrays raise."""
+    from dataclasses import replace
+    _, end, S = closed_loop("compiled", line, 200)
+    core, sim = S.core, S.sim
+    assert core.state == "TRACKING" and S.arm(sim.t - sim.period) and S.C[sk.C_N] == core.ref.n
+    S.settle()
+    old = core.ref
+    core.ref = replace(old, q=old.q[:-7], qd=old.qd[:-7], qdd=old.qdd[:-7], p=old.p[:-7], pd=old.pd[:-7],
+                       pdd=old.pdd[:-7])
+    assert core.ref.t0 == old.t0
+    assert S.arm(sim.t - sim.period)
+    assert S.C[sk.C_N] == old.n - 7 and S._R.shape == (old.n - 7, 18)

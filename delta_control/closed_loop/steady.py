@@ -180,7 +180,8 @@ class SteadyPeriods:
             key = (st, cfg, cmd.hold_q, cmd.hold_p, cmd.hold_tau, core.robot)
         else:
             return False
-        if key != self._plan_key:
+        pk = self._plan_key                  # (by identity: a Reference's == would compare its arrays)
+        if pk is None or len(pk) != len(key) or not all(a is b for a, b in zip(key, pk)):
             self._plan(key, st, ref)
         C = self.C
         C[sk.C_SLOT_PY] = (core.constraints.goal is not None) if st == HOLD else self._acceleration_tolerances
