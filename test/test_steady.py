@@ -196,3 +196,19 @@ def test_a_new_reference_with_the_same_start_time_is_planned_anew_not_compared_b
     assert core.ref.t0 == old.t0
     assert S.arm(sim.t - sim.period)
     assert S.C[sk.C_N] == old.n - 7 and S._R.shape == (old.n - 7, 18)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")     # (CPython: numpy scalars give NaN)
+def test_a_division_by_zero_in_the_kernels_checks_leaves_the_period_to_the_python_path(compiled):
+    """FK with no solution that divides by zero (here: constants of a degenerate robot) raises
+    inside the compiled kernel (a NaN distance on CPython) before it changes anything; the period
+    is the Python path's (CHECK), the loop thread goes on."""
+    _, end, S = closed_loop("compiled" if compiled else "cpython", line, 200)
+    sim = S.sim
+    assert S.arm(sim.t - sim.period)
+    S._K = np.zeros_like(S._K)
+    S.C[sk.C_SUPSLOT] = -1.0                   # the Cartesian check is due in this period
+    D0, C0 = S.D.copy(), S.C.copy()
+    assert S.period(np.zeros((5, 19)), 0) == sk.CHECK
+    assert np.array_equal(S.D, D0) and np.array_equal(S.C, C0) and sim.t == D0[sk.D_T]

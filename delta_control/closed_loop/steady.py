@@ -216,8 +216,11 @@ class SteadyPeriods:
         or the code of why it must run on the Python path (then nothing changed; :meth:`settle`
         before it runs)."""
         pid = self.core.command.pid
-        code = self.k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel, self._ctrl,
-                      rows, r, self._addr, self._m, self._d)
+        try:
+            code = self.k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel, self._ctrl,
+                          rows, r, self._addr, self._m, self._d)
+        except ArithmeticError:       # (FK or the model dividing by zero: raised before anything changed)
+            code = sk.CHECK           # the Python path decides (MeasuredPlatform: no solution, a FAULT)
         if code == sk.RAN:
             self.ran += 1
         else:

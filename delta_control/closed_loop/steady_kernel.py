@@ -116,7 +116,7 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
         if st:
             return CHECK
         dist = math.sqrt((x - p0) ** 2 + (y - p1) ** 2 + (z - p2) ** 2)
-        if (sup_due and dist > C[C_CF]) or (cart_due and dist > C[C_CTOL]):
+        if not math.isfinite(dist) or (sup_due and dist > C[C_CF]) or (cart_due and dist > C[C_CTOL]):
             return CHECK
     if max(abs(v0), abs(v1), abs(v2)) > D[D_OVERSPEED]:     # the drives' overspeed trip (ServoDrives.torque)
         return CHECK
