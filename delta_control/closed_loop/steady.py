@@ -88,15 +88,8 @@ def status() -> str:
     return kernel()[1]
 
 
-if __name__ == "__main__":       # make venv: compile into the cache now
-    import time
-    t0 = time.perf_counter()
-    line = status()
-    print(f"[steady] {line} ({time.perf_counter() - t0:.1f} s)")
-
-
 class SteadyPeriods:
-    """The steady periods of one controller core and one sim (the composed loop, lockstep)."""
+    """The steady periods of one controller core and one sim (the composed loop in realtime; tests)."""
 
     def __init__(self, core, sim, compiled: bool = True):
         """compiled=False: the kernel on CPython (the tests' reference for the compiled one)."""
@@ -119,10 +112,6 @@ class SteadyPeriods:
         self._plan_key = None
         self._ref = None                  # the reference the plan is for, and its rows packed (R)
         self._R = self._R_hold = np.zeros((1, 18))
-
-    @property
-    def available(self) -> bool:
-        return self.k is not None
 
     # ------------------------------------------------------------ the hand-off
     def _plan(self, key, st, ref) -> None:
@@ -201,16 +190,6 @@ class SteadyPeriods:
         self.armed, self.ran = True, 0
         return True
 
-    @property
-    def steps(self) -> int:
-        """The sim's period count (armed: the kernel's; DeltaSim.steps is settled later)."""
-        return int(self.D[sk.D_STEPS]) if self.armed else self.sim.steps
-
-    @property
-    def now(self) -> float:
-        """s, sim time of the next period's feedback (armed: the kernel's)."""
-        return float(self.D[sk.D_T]) if self.armed else self.sim.t
-
     def period(self, rows, r: int) -> int:
         """One steady period (armed), its samples row written into rows[r] (19 float64): sk.RAN,
         or the code of why it must run on the Python path (then nothing changed; :meth:`settle`
@@ -275,3 +254,10 @@ class SteadyPeriods:
             cmd.last_des = (c[sk.C_QR - o:sk.C_QR - o + 3], c[sk.C_VR - o:sk.C_VR - o + 3])
             cmd.last_acc = self._ref.qdd[int(c[sk.C_K - o])]
         return n
+
+
+if __name__ == "__main__":       # make venv: compile into the cache now
+    import time
+    t0 = time.perf_counter()
+    line = status()
+    print(f"[steady] {line} ({time.perf_counter() - t0:.1f} s)")
