@@ -3,6 +3,7 @@ servo's period.  The oracle is the Python path (ControllerCore.tick, DeltaSim.st
 another closed loop from the same start: every period's samples row and the state at the end
 must be the same bit for bit, through tracking, the 1 kHz checks and feedforward updates, a goal
 check, an abort on a path tolerance and its stop, and a fault."""
+import itertools
 import subprocess
 import sys
 
@@ -162,8 +163,10 @@ def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing()
     from types import SimpleNamespace
 
     from delta_control.ros.controller.state_topics import StateTopics
-    for dec, slow_dec, n_slow in ((50, 100, 2), (1, 1, 1), (2, 4, 3), (3, 0, 0), (5, 3, 1), (50, 20, 30), (7, 9, 0)):
+    cases = ((50, 100, 2), (1, 1, 1), (2, 4, 3), (3, 0, 0), (5, 3, 1), (50, 20, 30), (7, 9, 0))
+    for (dec, slow_dec, n_slow), spread in itertools.product(cases, (True, False)):
         st = object.__new__(StateTopics)
+        st.spread = spread
         sent = []
         st.loop = SimpleNamespace(cfg=SimpleNamespace(update_rate=5000), shell=SimpleNamespace(state_decimation=dec),
                                   fb=([0.0] * 3, [0.0] * 3, 0.0), sim_stamp=SimpleNamespace(sec=0, nanosec=0))
@@ -180,6 +183,8 @@ def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing()
             busy.append(bool(sent))
         for tick in range(300):          # next_busy: the first busy tick from here, by arithmetic
             assert st.next_busy(tick) == next(t for t in range(tick, 400) if busy[t]), (dec, slow_dec, n_slow, tick)
+        if not spread:                   # together: only on the first period of a slot
+            assert busy == [t % dec == 0 or (n_slow > 0 and slow_dec > 0 and t % slow_dec == 0) for t in range(400)]
 
 
 def test_a_new_reference_with_the_same_start_time_is_planned_anew_not_compared_by_its_arrays():

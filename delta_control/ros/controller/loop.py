@@ -290,6 +290,12 @@ class ControllerLoop:
         if self.core.state == TRACKING:
             self.ff_updates += ff_updates
 
+    def steady_attached(self) -> None:
+        """servo_link in_process: steady periods run this controller's ticks from now on: its state
+        topics go out together, on the first period of their slot (StateTopics.spread), so the
+        periods on the Python path between the steady runs are as few as the topics' rates allow."""
+        self.topics.spread = False
+
     def steady_latest(self, now: float, q, v, q_des, v_des, a_des, tau) -> None:
         """servo_link in_process, during steady periods: the newest tick's view for the executor
         (:class:`Latest`), at the dynamics rate (the steady periods run the core's tick compiled)."""

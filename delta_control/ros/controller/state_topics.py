@@ -31,21 +31,27 @@ class StateTopics:
         self.slow: list = []
         rate = loop.shell.controller_state_rate
         self.slow_decimation = max(1, int(round(loop.cfg.update_rate / rate))) if rate > 0 else 0
+        # the groups on different periods of their slot (the cost spread over the loop's periods),
+        # or together in one (False: where steady periods run between them, composed.py - each
+        # busy period is one on the Python path, its hand-off included: the fewer the better)
+        self.spread = True
 
     def _due(self, stamp: float):
         """(tick, the state group's phase or None, the slow encoder's index or None) at `stamp`:
-        the three state groups go out once per state period, on different periods when it is at
-        least 3 long (spreading the cost), all at once otherwise (phase -1); the slow ones
-        (controller_state_rate) on periods 3, 4, ... of their slot (-3: all at once)."""
+        the three state groups go out once per state period, spread: on different periods when
+        it is at least 3 long, all at once otherwise (phase -1); the slow ones
+        (controller_state_rate) on periods 3, 4, ... of their slot (-3: all at once).  Not
+        spread: everything at once on the first period of its slot."""
         loop = self.loop
         tick = int(round(stamp * loop.cfg.update_rate))
         dec = loop.shell.state_decimation
         k = tick % dec if dec > 1 else 0
-        phase = (k if k < 3 else None) if dec >= 3 else (-1 if k == 0 else None)
+        spread = self.spread
+        phase = (k if k < 3 else None) if dec >= 3 and spread else (-1 if k == 0 else None)
         j = None
         if self.slow_decimation and loop.fb is not None:
             j = tick % self.slow_decimation - 3
-            if not (0 <= j < len(self.slow) or (self.slow_decimation <= 3 and j == -3)):
+            if not ((0 <= j < len(self.slow) and spread) or (j == -3 and (self.slow_decimation <= 3 or (self.slow and not spread)))):
                 j = None
         return tick, phase, j
 
@@ -57,15 +63,15 @@ class StateTopics:
     def next_busy(self, tick: int) -> int:
         """The first tick >= `tick` at which something goes out (:meth:`_due`'s schedule, by
         arithmetic: a steady run's end is known when it starts)."""
-        dec = self.loop.shell.state_decimation
-        if dec >= 3:
+        dec, spread = self.loop.shell.state_decimation, self.spread
+        if dec >= 3 and spread:
             k = tick % dec
             nxt = tick if k < 3 else tick + dec - k
         else:
             nxt = tick + (-tick % dec)
         sd = self.slow_decimation
         if sd and self.loop.fb is not None:
-            if sd <= 3:
+            if sd <= 3 or (self.slow and not spread):
                 nxt = min(nxt, tick + (-tick % sd))
             elif self.slow:
                 j = tick % sd

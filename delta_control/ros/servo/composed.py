@@ -218,6 +218,7 @@ class ComposedCycle:
             from ...closed_loop.steady import SteadyPeriods
             self._steady_ctrl = ctrl
             self.steady = SteadyPeriods(ctrl.core, self.w.sim)     # (the kernel: compiled at configure)
+            ctrl.steady_attached()
             if self.stage_times is not None:
                 self.stage_times.instrument_steady(self.steady)
         s, sim = self.steady, self.w.sim
