@@ -95,6 +95,11 @@ class Client:
             if time.monotonic() - t0 > 20.0:
                 raise RuntimeError("the configured controller has no trajectory subscription")
             self.spin(0.1)
+        for topic in ("/delta/servo/samples", "/controller/reference"):    # the recorder's, in the graph
+            while self.node.count_subscribers(topic) == 0:
+                if time.monotonic() - t0 > 20.0:
+                    raise RuntimeError(f"the bag recorder has not subscribed to {topic}; see its log")
+                self.spin(0.1)
         self.spin(settle)         # matched late, the recorder missed up to 3.4 % of the 5 kHz topics
         t0 = time.monotonic()
         while True:
