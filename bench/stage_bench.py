@@ -2,7 +2,7 @@
 controller in one process) running the full demo with the recorder on, its stages timed
 (ros/servo/stage_times.py, DELTA_STAGE_TIMES), p50 / p99 / mean per period, beside the loop's
 own figures from the same run (ticks per wall second, RTF against the empty loop).  Compiled
-(numba: steady periods as one call, the model and the PID elsewhere) and the Python path, side
+(numba: steady runs - the deadline loop and its steady periods in one call -, the model and the PID elsewhere) and the Python path, side
 by side in one run (DELTA_CONTROL_JIT=0); each stage over the periods it ran in.
 
     .venv/bin/python -m bench.stage_bench      (part of `make bench`; ~2 min)
@@ -18,8 +18,7 @@ from .common import machine, table
 
 STAGES = [("period", "the whole period, either kind (read -> update -> write -> step -> record)"),
           ("period on the CPU", "  of which the loop thread on the CPU (the rest: waiting for the GIL or a core)"),
-          ("steady period", "a steady period (closed_loop/steady.py), with its Python around the call"),
-          ("compiled call", "  of which the compiled call (tick, drives, mj_step, encoder, row)"),
+          ("steady period", "a tick of a steady run (the compiled deadline loop, no Python: steady_kernel.steady_run)"),
           ("controller update", "a Python-path period: controller update (its queued operations and tick)"),
           ("supervision", "  of which supervision"), ("feedforward", "  of which the model term (feedforward)"),
           ("drives", "drive model (watchdog, current loop, encoder, command)"),
@@ -61,7 +60,7 @@ def run():
                         lambda s: f"{_f(s.get('servo', {}).get('real_time_factor'), '{:.2f}')} / "
                                   f"{_f(s.get('empty_loop_real_time_factor'), '{:.2f}')}"),
                        ("periods answered in their period, %", lambda s: _f(s.get("fresh_periods_pct"))),
-                       ("periods run as steady ones (one compiled call), %", lambda s: _f(
+                       ("periods run as steady ones (in compiled runs), %", lambda s: _f(
                            100.0 * s.get("servo", {}).get("steady_periods", 0) / max(1, s.get("servo", {}).get("samples_recorded_periods", 1)))),
                        ("loop work per tick p50 / p99, us", lambda s: f"{_f(s.get('servo', {}).get('loop_work_p50_us'))} / "
                                                                    f"{_f(s.get('servo', {}).get('loop_work_p99_us'), '{:.0f}')}"),

@@ -203,7 +203,7 @@ def test_the_class_and_api_checks_find_what_they_look_for():
 
 # ------------------------------------------------------------ the FFI in one module
 FFI_MODULES = ("ros.plumbing.ffi",      # rcl / rmw
-               "sim.gil_step")          # libmujoco's mj_step, the GIL kept
+               "sim.gil_step")          # libmujoco's mj_step, the GIL kept; libc's clock for the compiled loop
 FENCED = ("ctypes", "_ctypes", "rclpy.impl", "rclpy._rclpy_pybind11", "cffi")
 
 

@@ -98,3 +98,36 @@ def test_the_fifo_spin_margin_applies_only_where_fifo_was_granted(monkeypatch):
     assert margin(LoopOptions(sched_fifo=30, **base)) == (20.0 if _fifo_permitted() else 150.0)
     monkeypatch.setattr(rt_loop.os, "sched_setscheduler", lambda *_a: (_ for _ in ()).throw(PermissionError(1, "no")))
     assert margin(LoopOptions(sched_fifo=30, **base)) == 150.0
+
+
+def test_a_work_that_runs_ticks_of_its_own_hands_the_loop_its_last_tick():
+    """DeadlineLoop: a work may run further ticks on the same deadlines (a compiled steady run),
+    record them (LoopStats.record_ticks, overruns' skipped deadlines counted) and return the
+    tick it ended in; the loop records that one and goes on one period after its deadline."""
+    import numpy as np
+
+    from delta_control.control.rt_loop import DeadlineLoop, OpQueue
+    P = 1_000_000
+    calls = []
+    loop = None
+
+    def work(start):
+        calls.append((start, loop.deadline))
+        if len(calls) == 2:              # "ran" 3 ticks itself; the third overran 2.5 periods
+            d = loop.deadline
+            loop.stats.record_ticks(np.array([[start, d, start + 10], [d + P, d + P, d + P + 10],
+                                              [d + 2 * P, d + 2 * P, d + 2 * P + int(2.5 * P)]]))
+            return d + 5 * P, d + 5 * P
+        if len(calls) == 4:
+            loop._stop.set()
+        return None
+    loop = DeadlineLoop(P / 1e9, work, LoopOptions(spin_margin_us=0, gc_mode="default"))
+    loop.run()
+    assert [d - calls[0][1] for _, d in calls] == [0, P, 7 * P, 8 * P]     # on from the returned tick
+    assert loop.stats.cycles == 1 + 3 + 1 + 1 + 1 and loop.stats.missed >= 2
+    q, flag = OpQueue(), np.zeros(1, dtype=np.int64)
+    q.put(1)
+    assert flag[0] == 0
+    q.wake = flag
+    q.put(2)
+    assert flag[0] == 1 and q.get_nowait() == 1 and q.get_nowait() == 2

@@ -6,6 +6,7 @@ check, an abort on a path tolerance and its stop, and a fault."""
 import itertools
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from delta_control.control.controller_config import ControllerConfig
 from delta_control.control.core import ControllerCore
 from delta_control.control.trajectory import paper_line
 from delta_control.model.robot import DeltaRobot
+from delta_control.sim.gil_step import libc_clock_addresses
 from delta_control.sim.servo_sim import DeltaSim, DriveConfig
 
 ROBOT = DeltaRobot()
@@ -24,9 +26,29 @@ P = ROBOT.params
 NAN3 = (np.nan,) * 3
 
 
-def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=DriveConfig(), poke=None, **cfg):
-    """steady: "" (the Python path), "compiled" or "cpython" (the kernel run by CPython).  The
-    rows ComposedCycle records, in the order it records them; the end state."""
+def run_loop(cap: int = 64, ticks: int = 16, max_catchup: int = 10):
+    """A steady run's loop state (L, T, its wake flag): 5 kHz, spinning the last 20 us."""
+    L, flag, T = np.zeros(sk.L_SIZE, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((ticks, 3), dtype=np.int64)
+    L[sk.L_CLOCK], L[sk.L_SLEEP] = libc_clock_addresses()
+    L[sk.L_WAKE], L[sk.L_CAP], L[sk.L_MAXCATCH] = flag.ctypes.data, cap, max_catchup
+    L[sk.L_PERIOD], L[sk.L_MARGIN] = 200_000, 20_000
+    return L, flag, T
+
+
+def start_run(L, S, until: int) -> None:
+    """The run's first tick now, one period due (the deadline loop's wait done)."""
+    now = time.perf_counter_ns()
+    steps = int(S.D[sk.D_STEPS])
+    L[sk.L_START] = L[sk.L_DEADLINE] = now
+    L[sk.L_T0] = now - (steps + 1) * L[sk.L_PERIOD]
+    L[sk.L_UNTIL], L[sk.L_ROW], L[sk.L_DUE] = until, 0, 0
+
+
+def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=DriveConfig(), poke=None,
+                runs: bool = False, **cfg):
+    """steady: "" (the Python path), "compiled" or "cpython" (the kernel run by CPython); runs:
+    the steady periods as steady runs on the wall clock's deadlines (sk.steady_run), not one call
+    each.  The rows ComposedCycle records, in the order it records them; the end state."""
     tr = paper_line("x", center=P.home)
     _, p, _, _ = tr.sample_uniform(1000)
     sim = DeltaSim(P, "full", drive, home=p[0])
@@ -36,14 +58,26 @@ def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=D
     run.run(50, record=False)
     S = SteadyPeriods(core, sim, compiled=steady == "compiled") if steady else None
     rows, buf = [], np.zeros((5, 19))
+    L, _, T = run_loop()
+    big = np.zeros((int(L[sk.L_CAP]), 19))
     ok, msg = submit(core, sim)
     assert ok, msg
-    for i in range(periods):
+    i = 0
+    while i < periods:
         if poke is not None:
             poke(i, sim, core, S)
         if S is not None and S.armed:
-            if S.period(buf, i % 5) == sk.RAN:
+            if runs:
+                start_run(L, S, int(S.D[sk.D_STEPS]) + periods - i)
+                code = S.run(big, L, T)
+                n = int(L[sk.L_ROW])
+                rows.extend(big[:n].copy())
+                i += n
+                if i == periods or (code == sk.RUN_END and (n == L[sk.L_CAP] or L[sk.L_TICKS] == len(T))):
+                    continue
+            elif S.period(buf, i % 5) == sk.RAN:
                 rows.append(buf[i % 5].copy())
+                i += 1
                 continue
             S.settle()
         fb = sim.feedback()
@@ -59,6 +93,7 @@ def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=D
         rows.append(np.array([fb.t, *fb.position, *fb.velocity, *fb.effort, *(tau if tau is not None else NAN3),
                               *r, *c.feedforward.ff]))
         sim.step()
+        i += 1
         if S is not None:
             S.arm(now)
     if S is not None:
@@ -101,6 +136,20 @@ def test_steady_periods_record_the_python_paths_rows_bit_for_bit_through_a_line_
     assert S.total > 0.95 * 6000, (S.total, S.fallbacks)
     assert fast[1]["result"] == "SUCCESSFUL" and fast[1]["reached"] == 1
     assert S.fallbacks[sk.NEW_SLOT] > 0 and S.fallbacks[sk.REFERENCE_END] == 1     # the goal check, the end: Python's
+
+
+@pytest.mark.parametrize("mode", ["pid_ff", "pid"])
+def test_steady_runs_on_the_wall_clocks_deadlines_record_the_same_rows_as_single_periods(mode):
+    """sk.steady_run (the periods on their deadlines, ticks and catch-up of its own) against one
+    call per period: the same rows and end state through the line, its end and the goal check."""
+    ref = closed_loop("compiled", line, 6000, mode)
+    fast = closed_loop("compiled", line, 6000, mode, runs=True)
+    assert_same(ref, fast)
+    assert fast[2].total > 0.95 * 6000, (fast[2].total, fast[2].fallbacks)
+
+
+def test_the_run_by_cpython_equals_the_compiled_one():
+    assert_same(closed_loop("cpython", line, 1500, runs=True), closed_loop("compiled", line, 1500, runs=True))
 
 
 def test_the_kernel_run_by_cpython_equals_the_compiled_one():
@@ -217,3 +266,74 @@ def test_a_division_by_zero_in_the_kernels_checks_leaves_the_period_to_the_pytho
     D0, C0 = S.D.copy(), S.C.copy()
     assert S.period(np.zeros((5, 19)), 0) == sk.CHECK
     assert np.array_equal(S.D, D0) and np.array_equal(S.C, C0) and sim.t == D0[sk.D_T]
+    L, _, T = run_loop()
+    start_run(L, S, int(S.D[sk.D_STEPS]) + 100)
+    assert S.run(np.zeros((64, 19)), L, T) == sk.CHECK        # the same inside a run: where it stopped is in L
+    assert L[sk.L_ROW] == 0 and L[sk.L_DUE] == 1 and np.array_equal(S.D, D0) and np.array_equal(S.C, C0)
+
+
+def armed_after(periods: int = 200):
+    """A SteadyPeriods armed in HOLD after the line's approach (the compiled kernel)."""
+    _, _, S = closed_loop("compiled", line, periods)
+    assert S.arm(S.sim.t - S.sim.period)
+    return S
+
+
+def test_an_operation_queued_while_a_run_goes_on_ends_it_before_its_next_period():
+    """OpQueue.put (another thread's operation: a stop, a new target, the drives disabled) sets
+    the wake flag; the run reads it every period and returns, the rest of its tick left to the
+    Python path; queued before the run, not one period runs."""
+    import threading
+
+    from delta_control.control.rt_loop import OpQueue
+    S = armed_after()
+    L, flag, T = run_loop(cap=10_000_000 // 200, ticks=60_000)
+    big = np.zeros((int(L[sk.L_CAP]), 19))
+    ops = OpQueue()
+    ops.wake = flag
+    ops.put(lambda: None)
+    start_run(L, S, int(S.D[sk.D_STEPS]) + 50_000)        # (10 s of periods)
+    D0 = S.D.copy()
+    assert S.run(big, L, T) == sk.RUN_END and L[sk.L_ROW] == 0 and L[sk.L_DUE] == 1 and np.array_equal(S.D, D0)
+    flag[0] = 0
+
+    def operator():
+        while L[sk.L_ROW] < 100:          # the run is under way (the GIL is not held by it)
+            time.sleep(0.001)
+        ops.put(lambda: None)
+        seen.append(int(L[sk.L_ROW]))
+    seen = []
+    th = threading.Thread(target=operator)
+    th.start()
+    code = S.run(big, L, T)
+    th.join()
+    n = int(L[sk.L_ROW])
+    assert code == sk.RUN_END and L[sk.L_DUE] >= 1
+    assert 100 <= seen[0] <= n < 50_000 and S.D[sk.D_STEPS] == D0[sk.D_STEPS] + n
+
+
+def test_a_runs_ticks_keep_the_deadline_loops_rules():
+    """Each tick on a deadline a whole number of periods after the first, started at or after
+    it; an overrun skips the deadlines it covered; more periods due than max_catchup are dropped
+    from sim time (its origin moves on) and each tick runs max_catchup of them."""
+    S = armed_after()
+    L, _, T = run_loop(cap=400, ticks=400)
+    start_run(L, S, int(S.D[sk.D_STEPS]) + 300)
+    assert S.run(np.zeros((400, 19)), L, T) == sk.RUN_END
+    n = int(L[sk.L_TICKS])
+    start, deadline, end = T[:n].T
+    p = L[sk.L_PERIOD]
+    assert n >= 2 and np.all((deadline - deadline[0]) % p == 0) and np.all(np.diff(deadline) > 0)
+    assert np.all(start >= deadline) and np.all(end >= start)
+    S2 = armed_after()
+    L, _, T = run_loop(cap=400, ticks=400, max_catchup=3)
+    start_run(L, S2, int(S2.D[sk.D_STEPS]) + 300)
+    L[sk.L_PERIOD] = 1000                                  # 1 us periods: every tick is behind
+    t0 = int(L[sk.L_T0])
+    assert S2.run(np.zeros((400, 19)), L, T) == sk.RUN_END
+    ticks = int(L[sk.L_TICKS])
+    assert int(L[sk.L_ROW]) == 300 == 3 * ticks and L[sk.L_DROPPED] > 0
+    _, deadline, end = T[:ticks].T
+    assert np.all(deadline[1:] > end[:-1]) and np.all((deadline - deadline[0]) % 1000 == 0)   # every tick overran
+    assert L[sk.L_T0] == t0 + L[sk.L_DROPPED] * 1000
+    assert L[sk.L_CATCHUP] == 2 * (ticks + 1) and L[sk.L_DUE] == 3     # (the last tick: left to the Python path)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.controller_config import ControlMode
-from ..sim.gil_step import addresses, mj_step_address
+from ..sim.gil_step import addresses, libc_clock_addresses, mj_step_address
 from ..shared.states import HOLD, TRACKING, DriveState
 from . import steady_kernel as sk
 
@@ -55,32 +55,88 @@ def _register_for_numba() -> None:
     def _mj_step_at(fn, model, data):
         return lambda fn, model, data: _call(fn, model, data)
 
+    i32, i64 = ir.IntType(32), ir.IntType(64)
+    timespec = ir.LiteralStructType([i64, i64])                  # (x86_64 / aarch64 Linux: time_t, long)
+
+    @intrinsic
+    def _clock(typingctx, fn):
+        def codegen(context, builder, signature, args):
+            ts = builder.alloca(timespec)
+            f = builder.inttoptr(args[0], ir.FunctionType(i32, [i32, timespec.as_pointer()]).as_pointer())
+            builder.call(f, [ir.Constant(i32, _CLOCK_MONOTONIC), ts])
+            sec = builder.load(builder.gep(ts, [ir.Constant(i32, 0), ir.Constant(i32, 0)]))
+            nsec = builder.load(builder.gep(ts, [ir.Constant(i32, 0), ir.Constant(i32, 1)]))
+            return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
+        return types.int64(types.int64), codegen
+
+    @intrinsic
+    def _nap(typingctx, fn, t):
+        def codegen(context, builder, signature, args):
+            ts = builder.alloca(timespec)
+            g = ir.Constant(i64, 1_000_000_000)
+            builder.store(builder.sdiv(args[1], g), builder.gep(ts, [ir.Constant(i32, 0), ir.Constant(i32, 0)]))
+            builder.store(builder.srem(args[1], g), builder.gep(ts, [ir.Constant(i32, 0), ir.Constant(i32, 1)]))
+            p = timespec.as_pointer()
+            f = builder.inttoptr(args[0], ir.FunctionType(i32, [i32, i32, p, p]).as_pointer())
+            builder.call(f, [ir.Constant(i32, _CLOCK_MONOTONIC), ir.Constant(i32, _TIMER_ABSTIME), ts,
+                             ir.Constant(p, None)])
+            return context.get_dummy_value()
+        return types.void(types.int64, types.int64), codegen
+
+    @intrinsic
+    def _flag(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            return builder.load_atomic(builder.inttoptr(args[0], i64.as_pointer()), "acquire", 8)
+        return types.int64(types.int64), codegen
+
+    overload(sk.now_ns)(lambda fn: lambda fn: _clock(fn))
+    overload(sk.sleep_until)(lambda fn, t: lambda fn, t: _nap(fn, t))
+    overload(sk.flag_at)(lambda addr: lambda addr: _flag(addr))
+    register_jitable(sk.steady_period)
+
+
+_CLOCK_MONOTONIC, _TIMER_ABSTIME = 1, 1     # <time.h> (Linux)
+
 
 def kernel():
     """(steady_period compiled, or None; the line that says which and why)."""
+    return _kernels()[0], _kernels()[2]
+
+
+def run_kernel():
+    """steady_run compiled (the composed loop's steady runs), or None."""
+    return _kernels()[1]
+
+
+def _kernels():
     global _compiled
     if _compiled is None:
         import os
 
         from ..shared.jit import jit_decorator
-        jit, why = jit_decorator(nogil=os.environ.get("DELTA_STEADY_GIL", "") != "held")
+        jit, why = jit_decorator(nogil=True)           # (a steady run sleeps to its deadlines: never with the GIL)
         if os.environ.get("DELTA_STEADY", "1") == "0":
             jit, why = None, "DELTA_STEADY=0"
         if jit is None:
-            _compiled = (None, f"{why}: every period on the Python path")
+            _compiled = (None, None, f"{why}: every period on the Python path")
             return _compiled
         try:
             addr = mj_step_address()
             _register_for_numba()
-            k = jit(sk.steady_period)
+            k, run = jit(sk.steady_period), jit(sk.steady_run)
             C = np.zeros(sk.C_SIZE)
             C[sk.C_MODE] = sk.PID_MODE                # a reference of 0 samples: REFERENCE_END at once
-            k(C, np.zeros(sk.D_SIZE), np.zeros((6, 3)), np.zeros((2, 3)), np.zeros((1, 18)), np.zeros(40),
-              np.zeros(12), np.zeros(12), np.zeros(3), np.zeros((5, 19)), 0, addr, 0, 0)
+            args = (C, np.zeros(sk.D_SIZE), np.zeros((6, 3)), np.zeros((2, 3)), np.zeros((1, 18)), np.zeros(40),
+                    np.zeros(12), np.zeros(12), np.zeros(3), np.zeros((5, 19)))
+            k(*args, 0, addr, 0, 0)
+            L, flag = np.zeros(sk.L_SIZE, dtype=np.int64), np.zeros(1, dtype=np.int64)
+            L[sk.L_CLOCK], L[sk.L_SLEEP] = libc_clock_addresses()
+            L[sk.L_WAKE], L[sk.L_CAP], L[sk.L_MAXCATCH], L[sk.L_PERIOD] = flag.ctypes.data, 5, 1, 200_000
+            run(*args, addr, 0, 0, L, np.zeros((4, 3), dtype=np.int64))
         except Exception as e:                        # no compiler, llvmlite, libmujoco, an unwritable cache
-            _compiled = (None, f"steady periods not compiled ({type(e).__name__}: {e}): every period on the Python path")
+            _compiled = (None, None, f"steady periods not compiled ({type(e).__name__}: {e}): every period on the Python path")
             return _compiled
-        _compiled = (k, f"steady periods compiled by {why}")
+        _compiled = (k, run, f"steady periods compiled by {why}")
     return _compiled
 
 
@@ -97,6 +153,7 @@ class SteadyPeriods:
         if not compiled and k is not None:
             k, self.why = sk.steady_period, "steady periods on CPython (the kernel's reference)"
         self.k = k
+        self.run_k = (run_kernel() if compiled else sk.steady_run) if k is not None else None
         self.core, self.sim = core, sim
         self.C, self.D = np.zeros(sk.C_SIZE), np.zeros(sk.D_SIZE)
         self.armed = False
@@ -203,6 +260,24 @@ class SteadyPeriods:
         if code == sk.RAN:
             self.ran += 1
         else:
+            self.fallbacks[code] += 1
+        return code
+
+    def run(self, rows, L, T) -> int:
+        """Steady periods on their deadlines (sk.steady_run; armed), their rows from rows[L[L_ROW]]
+        on: sk.RUN_END (something is due on the Python side), or the code of the period that must
+        run on the Python path (then nothing changed in it; :meth:`settle` before it runs).  L
+        says where the run ended (the tick, its periods left, the next row) and T holds the ticks
+        it completed."""
+        pid = self.core.command.pid
+        r0 = int(L[sk.L_ROW])
+        try:
+            code = self.run_k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel,
+                              self._ctrl, rows, self._addr, self._m, self._d, L, T)
+        except ArithmeticError:       # (in a period's FK or model: raised before that period changed anything)
+            code = sk.CHECK
+        self.ran += int(L[sk.L_ROW]) - r0
+        if code != sk.RUN_END:
             self.fallbacks[code] += 1
         return code
 

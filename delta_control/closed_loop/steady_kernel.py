@@ -22,10 +22,11 @@ batch (row `r` is this period's: wire.SAMPLE_FIELDS).
 from __future__ import annotations
 
 import math
+import time
 
 from ..control.pid import pid3
 from ..model.fastpath import fk3, inverse_dynamics3
-from ..sim.gil_step import step_at
+from ..sim.gil_step import int64_at, step_at
 
 RAN, NEW_SLOT, FF_UPDATE, REFERENCE_END, CHECK, NOT_FINITE = 0, 1, 2, 3, 4, 5
 WHY = {NEW_SLOT: "a 1 kHz goal check or acceleration tolerance check", FF_UPDATE: "a feedforward update of a joint reference",
@@ -223,3 +224,88 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
         D[D_VEL + 2] = v2 + b * ((x2 - q2) / dt - v2)
     D[D_ENC], D[D_ENC + 1], D[D_ENC + 2] = x0, x1, x2
     return RAN
+
+
+# ---------------------------------------------------------------- a steady run: the periods on their deadlines
+RUN_END = 6                # steady_run: something is due on the Python side (or the rows are full)
+
+# L (int64): a steady run's loop.  In: the first tick (its start and deadline: the deadline loop's,
+# rt_loop.DeadlineLoop), the period and the spin margin (ns, CLOCK_MONOTONIC: time.perf_counter_ns's
+# clock), ServoNode.periods_due's origin, the first period count not to run here, the most periods
+# a tick runs, libc's clock_gettime and clock_nanosleep, the address of the int64 another thread
+# sets to end the run (an operation queued), the rows' capacity.  Out: the tick the run ended in
+# (start, deadline, its periods not run here), the origin moved by dropped periods, the counts.
+L_START, L_DEADLINE, L_PERIOD, L_MARGIN, L_T0, L_UNTIL, L_MAXCATCH, L_CLOCK, L_SLEEP, L_WAKE, L_CAP = range(11)
+L_DUE, L_TICKS, L_DROPPED, L_CATCHUP, L_ROW = 11, 12, 13, 14, 15
+L_SIZE = 16
+
+
+def now_ns(fn: int) -> int:
+    """CLOCK_MONOTONIC in ns by libc's clock_gettime at address fn (CPython: time.perf_counter_ns)."""
+    return time.perf_counter_ns()
+
+
+def sleep_until(fn: int, t: int) -> None:
+    """Sleep until CLOCK_MONOTONIC time t ns (clock_nanosleep at address fn, TIMER_ABSTIME)."""
+    d = t - time.perf_counter_ns()
+    if d > 0:
+        time.sleep(d * 1e-9)
+
+
+def flag_at(addr: int) -> int:
+    """The int64 at addr, read anew each time (compiled: an atomic load; another thread sets it)."""
+    return int64_at(addr)
+
+
+def steady_run(C, D, G, S, R, K, qpos, qvel, ctrl, rows, fn, model, data, L, T):
+    """Steady periods on their deadlines (rt_loop.DeadlineLoop's: sleep to deadline - margin, spin
+    to it, run the periods due, skip the deadlines overrun), from the tick L describes (its wait
+    done by the caller) until something is due on the Python side: a period needs it (the
+    steady_period code: nothing changed in that period), the period count L_UNTIL is reached,
+    another thread set the flag at L_WAKE, or the rows or ticks would run out (RUN_END).  The
+    return is always inside a tick: L_START / L_DEADLINE are that tick's, L_DUE its periods left
+    for the Python path.  Periods due at a tick: ServoNode.periods_due's arithmetic, its excess
+    over L_MAXCATCH dropped from sim time (L_DUE > 0 on entry: the first tick's periods left, its
+    arithmetic done).  Rows from L_ROW on; T[i]: tick i's start, deadline, end (ns)."""
+    start, deadline, period, margin = L[L_START], L[L_DEADLINE], L[L_PERIOD], L[L_MARGIN]
+    clock, nap, wake, cap, maxc = L[L_CLOCK], L[L_SLEEP], L[L_WAKE], L[L_CAP], L[L_MAXCATCH]
+    until, nt = L[L_UNTIL], T.shape[0]
+    r = L[L_ROW]
+    L[L_TICKS] = 0
+    while True:
+        L[L_START], L[L_DEADLINE] = start, deadline       # (L is where the run is, whatever raises)
+        steps = int(D[D_STEPS])
+        due = L[L_DUE]                                     # (> 0: the rest of a tick begun before)
+        if due <= 0:
+            due = (start - L[L_T0]) // period - steps      # ServoNode.periods_due
+            if due > maxc:
+                L[L_DROPPED] += due - maxc
+                L[L_T0] += (due - maxc) * period
+                due = maxc
+            if due > 1:
+                L[L_CATCHUP] += due - 1
+            due = max(1, due)
+        for i in range(due):
+            L[L_DUE] = due - i
+            code = RUN_END
+            if steps + i < until and flag_at(wake) == 0 and r < cap:
+                code = steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data)
+            if code != RAN:
+                return code
+            r += 1
+            L[L_ROW] = r
+        L[L_DUE] = 0
+        end = now_ns(clock)
+        ticks = L[L_TICKS]
+        if ticks == nt:                  # (a full T: the caller records this tick)
+            return RUN_END
+        T[ticks, 0], T[ticks, 1], T[ticks, 2] = start, deadline, end
+        L[L_TICKS] = ticks + 1
+        deadline += period
+        if end > deadline:               # overran into the next slot(s): skip them
+            deadline += ((end - deadline) // period + 1) * period
+        if deadline - margin > now_ns(clock):
+            sleep_until(nap, deadline - margin)
+        while now_ns(clock) < deadline:
+            pass
+        start = now_ns(clock)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import os
+import queue
 import sys
 import threading
 import time
@@ -51,6 +52,16 @@ class LoopStats:
         self.t_last = start
         self.i = (i + 1) % self.size
         self.cycles += 1
+
+    def record_ticks(self, ticks) -> None:
+        """Ticks a work ran itself on these deadlines (rows: start, deadline, end ns), recorded as
+        the loop records its own, its overruns' skipped deadlines counted."""
+        p = self.period_ns
+        for start, deadline, end in ticks.tolist():
+            self.record(start, deadline, end)
+            nxt = deadline + p
+            if end > nxt:
+                self.missed += (end - nxt) // p + 1
 
     def reset_window(self) -> None:
         self.i, self.cycles, self.missed = 0, 0, 0
@@ -169,8 +180,23 @@ def raise_receive_threads(priority: int) -> tuple[int, list[str]]:
     return n, notes
 
 
+class OpQueue(queue.SimpleQueue):
+    """Operations for a loop thread from other threads; each put also sets ``wake[0]`` (when
+    given: an int64 array a compiled run of the loop reads every period, and ends on)."""
+
+    wake = None
+
+    def put(self, item, block=True, timeout=None):
+        super().put(item, block, timeout)
+        if self.wake is not None:
+            self.wake[0] = 1
+
+
 class DeadlineLoop:
-    """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``."""
+    """Run ``work(start_ns)`` every ``period_s`` on absolute deadlines until ``stop()``.  A work
+    may run further ticks itself on the same deadlines (a compiled run: ``self.deadline`` is the
+    one it was called at, ``self.stats`` takes the ticks it completed) and return the (start,
+    deadline) of the tick it ended in; the loop goes on from there."""
 
     def __init__(self, period_s: float, work, options: LoopOptions = LoopOptions(), name: str = "rt-loop",
                  set_timer_slack=None):
@@ -207,8 +233,11 @@ class DeadlineLoop:
                 while _now() < deadline:
                     pass
                 start = _now()
-                work(start)
+                self.deadline = deadline
+                last = work(start)
                 end = _now()
+                if last is not None:     # the work ran ticks of its own on these deadlines (recorded them): its last
+                    start, deadline = last
                 stats.record(start, deadline, end)
                 deadline += period
                 if end > deadline:                      # overran into the next slot(s): skip them

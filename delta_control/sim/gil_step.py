@@ -17,6 +17,10 @@ declared here, so no layout can drift.  It is fenced at creation: the library's 
 be the binding's, and two steps of a copy of the data through it must equal two steps through
 the binding bit for bit.  Anything else - no such library, no ``_address``, another version, a
 different result - and the binding is used, with the reason.
+
+The steady periods' compiled deadline loop (closed_loop/steady_kernel.steady_run) calls mj_step,
+libc's clock_gettime and clock_nanosleep by the addresses this module gives, and reads the flag
+another thread sets by address (:func:`int64_at` is that read on the reference path).
 """
 from __future__ import annotations
 
@@ -105,3 +109,16 @@ def step_at(fn: int, model: int, data: int) -> None:
         f = _BY_ADDRESS[fn] = ctypes.PYFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(fn)
     f(model, data)
 
+
+
+def libc_clock_addresses() -> tuple[int, int]:
+    """(clock_gettime, clock_nanosleep) in libc: the clock and the sleep of a compiled deadline
+    loop (closed_loop/steady_kernel.steady_run calls them by address)."""
+    libc = ctypes.CDLL(None)
+    return tuple(ctypes.cast(f, ctypes.c_void_p).value for f in (libc.clock_gettime, libc.clock_nanosleep))
+
+
+def int64_at(addr: int) -> int:
+    """The int64 at an address, read now (a flag another thread sets; the compiled caller's
+    reference path)."""
+    return ctypes.c_int64.from_address(int(addr)).value

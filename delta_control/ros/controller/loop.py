@@ -12,10 +12,10 @@ in_process) or the controller's own feedback thread (topic_link.py, servo_link t
 from __future__ import annotations
 
 import collections
-import queue
 import threading
 import time
 
+from ...control.rt_loop import OpQueue
 from ...shared.states import COMMANDING, FAULT, IDLE, STOPPING, TRACKING, DriveReport
 from .snapshot import ControllerSnapshot, Latest
 from .status import StatusEvent
@@ -43,7 +43,7 @@ class ControllerLoop:
         self.drives = None                 # the drives' client (set by the node)
         self.topics = None                 # StateTopics (set by the node)
         self.active = False                # the lifecycle node is active (posted by its transitions)
-        self.ops: queue.SimpleQueue = queue.SimpleQueue()
+        self.ops = OpQueue()              # (its put wakes a steady run: composed.py)
         self.stopped = threading.Event()
         self.pending = None                # the one hand-off slot: a validated Reference waiting for its start
         self.deferred = None               # (cfg, shell, robot) of a parameter change waiting for the trajectory's end

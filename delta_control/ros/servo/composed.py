@@ -22,14 +22,15 @@ period, and enable / reset come only from this controller (the DDS services refu
 disable stays open to anyone).
 """
 
-import math
 import time
+
+import numpy as np
 
 from ...shared.states import DriveReport, DriveState
 from ..plumbing.bus import IN_PROCESS_OWNER
 from ..plumbing.wire import SAMPLE_FIELDS
 
-_NAN3 = (math.nan, math.nan, math.nan)
+_NAN3 = (float("nan"),) * 3
 
 
 def drive_report(drives, owner) -> DriveReport:
@@ -59,6 +60,8 @@ class ComposedCycle:
         self.enabled_cycles = 0             # periods with the drives enabled
         self.answered = 0                   # of those: periods the controller answered (their own feedback)
         self.publish_ns = 0                 # loop time spent handing messages over (encode + put)
+        from .steady_runs import SteadyRuns
+        self.runs = SteadyRuns(self)        # the steady periods' runs (realtime; closed_loop/steady.py)
         from .stage_times import StageTimes
         self.stage_times = StageTimes.from_env()   # make bench's per-stage timing (off: None)
         self._timed_ctrl = None
@@ -70,16 +73,7 @@ class ComposedCycle:
         self._bus_key = None
         self._fb = w.sim.feedback()
         self.update_bus_report()
-        import numpy as np
         self._rows = np.frombuffer(self.batch.buffer, dtype="<f8").reshape(self.batch.n, self.batch.width)
-        self.steady = None                  # the steady periods of the controller in this process (closed_loop/steady.py)
-        self._steady_ctrl = None
-        self.steady_note = ""               # which path the steady periods run on, and why
-        self._steps = self._quiet_until = 0   # armed: the sim's period count; the first not to be steady
-        if w.cfg.mode == "realtime":        # compiled before (bringup.make_node), never on the loop
-            from ...closed_loop.steady import status
-            self.steady_note = status()
-            w.log.info(self.steady_note)
 
     # ------------------------------------------------------------ for the controller of this process
     def alive(self) -> bool:
@@ -158,20 +152,18 @@ class ComposedCycle:
 
     def tick(self, start_ns):
         """Realtime: the missed periods of a stall (up to in_process.max_catchup) run back to
-        back, each a full closed-loop cycle; steady ones as one compiled call each."""
+        back, each a full closed-loop cycle; while armed, a steady run (SteadyRuns.run) runs
+        this tick and the next ones on their deadlines until the Python side is due.  Returns the
+        (start, deadline) of the tick it ended in when a steady run ran further ticks."""
         w = self.w
-        s = self.steady
-        n = None
-        if s is not None and s.armed:
-            n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, self._steps)))
-            while n and self.steady_period():
-                n -= 1
+        n = last = None
+        if self.runs.armed:
+            last, n = self.runs.run(start_ns)
             if n == 0:
-                if w.periods % 5 == 0:
-                    self._drain_foreign()
                 w.periods += 1
-                return
-            self.settle()
+                return last
+            self.runs.settle()
+            start_ns = last[0] if last is not None else start_ns
         w.drain_ops()
         self.update_bus_report()
         if w.periods % 5 == 0:
@@ -182,7 +174,8 @@ class ComposedCycle:
             self.one_period()
         w.periods += 1
         w.reporter.publish_drive_state()
-        self.arm()
+        self.runs.arm()
+        return last
 
     def run_lockstep(self):
         """Lockstep: one period per command, as fast as the host runs; while nobody commands,
@@ -207,77 +200,23 @@ class ComposedCycle:
                 last_pub = now
             time.sleep(0.001)
 
-    # ------------------------------------------------------------ steady periods (closed_loop/steady.py)
-    def arm(self) -> None:
-        """After the Python path's periods: the next ones steady, if the controller here is
-        active and the period it ticked last allows it."""
-        ctrl = self.w.bus.controller
-        if ctrl is None or not ctrl.active or ctrl.fb is None or not self.steady_note:
-            return
-        if ctrl is not self._steady_ctrl:             # a controller (re)configured: its own core
-            from ...closed_loop.steady import SteadyPeriods
-            self._steady_ctrl = ctrl
-            self.steady = SteadyPeriods(ctrl.core, self.w.sim)     # (the kernel: compiled at configure)
-            ctrl.steady_attached()
-            if self.stage_times is not None:
-                self.stage_times.instrument_steady(self.steady)
-        s, sim = self.steady, self.w.sim
-        if s.core is not ctrl.core or abs(ctrl.cfg.update_rate * sim.period - 1.0) > 1e-12:
-            return                                    # (a tick per period: the state topics' schedule by steps)
-        if not s.arm(ctrl.now):
-            return
-        # the periods until something on the Python side is due: the observers' topics, the
-        # controller's state topics, a waiting target's start
-        steps, cfg = sim.steps, self.w.cfg
-        until = min(steps + (-steps % d) for d in (cfg.feedback_decimation, cfg.platform_decimation,
-                                                   cfg.clock_decimation))
-        if ctrl.active:
-            until = min(until, ctrl.topics.next_busy(steps))
-        pend = ctrl.pending
-        if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
-            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
-        self._steps, self._quiet_until = steps, until
-
-    def steady_period(self) -> bool:
-        """One period as a steady one, if nothing else is due in it: no operation waiting (the
-        servo's, the controller's), no target starting, nothing to publish but the samples
-        batch.  False: nothing ran (the Python path runs it, after :meth:`settle`)."""
-        w = self.w
-        ctrl = w.bus.controller
-        steps = self._steps
-        if steps >= self._quiet_until or ctrl is not self._steady_ctrl or not (w.ops.empty() and ctrl.ops.empty()):
-            return False
-        s = self.steady
-        if s.period(self._rows, self.k) != 0:
-            return False
-        self._steps = steps + 1
-        if steps % ctrl.cfg.decimation == 0:          # the executor's view of the controller (Latest): 1 kHz
-            ctrl.steady_latest(*s.latest(self._rows, self.k))
-        self.cycles += 1
-        self.enabled_cycles += 1
-        self.answered += 1
-        w.commands += 1
-        self.samples += 1
-        self.k += 1
-        if self.k == self.batch.n:
-            self.k = 0
-            w.bus.outbox.put(self.samples_pub, self.batch.encode())
-            self.samples_messages += 1
-            self.messages_from_first_cmd += self.first_cmd_t is not None
-        return True
-
+    # ------------------------------------------------------------ what the steady runs hand back
     def settle(self) -> None:
-        """The steady periods' state back where the Python path keeps it (before it runs)."""
-        s = self.steady
-        if s is None or not s.armed:
-            return
-        n = s.settle()
-        if n:
-            w = self.w
-            w.last_cmd_step = w.sim.steps - 1
-            self._fb = w.sim.feedback()
-            row = self._rows[(self.k - 1) % self.batch.n]        # the last steady period's: its feedback
-            self._steady_ctrl.steady_ran(n, float(row[0]), row[1:4].tolist(), row[4:7].tolist(), self.steady.ff_updates)
+        self.runs.settle()
+
+    def batch_full(self) -> None:
+        """The samples batch holds all its rows: handed to the outbox."""
+        self.w.bus.outbox.put(self.samples_pub, self.batch.encode())
+        self.samples_messages += 1
+        self.messages_from_first_cmd += self.first_cmd_t is not None     # (its last row is this period)
+
+    def count_steady(self, n: int) -> None:
+        """`n` periods ran as steady ones: answered, commanded, recorded."""
+        self.cycles += n
+        self.enabled_cycles += n
+        self.answered += n
+        self.w.commands += n
+        self.samples += n
 
     def one_period(self, lockstep: bool = False) -> bool:
         """read -> update -> write -> step; True if the period ran.  Lockstep: a period runs only
@@ -348,6 +287,4 @@ class ComposedCycle:
         self.samples += 1
         if self.k == b.n:
             self.k = 0
-            self.w.bus.outbox.put(self.samples_pub, b.encode())
-            self.samples_messages += 1
-            self.messages_from_first_cmd += self.first_cmd_t is not None     # (its last row is this period)
+            self.batch_full()

@@ -38,7 +38,6 @@ Modes
 """
 from __future__ import annotations
 
-import queue
 import sys
 import threading
 import time
@@ -130,7 +129,7 @@ class LoopNode:
     """The servo worker's real-time thread that owns the sim, and the queue through which other
     threads run work on it (transitions, services, parameter changes).
 
-    The subclass sets ``self.node`` (the lifecycle node, spun), ``self.ops`` (queue.Queue),
+    The subclass sets ``self.node`` (the lifecycle node, spun), ``self.ops`` (rt_loop.OpQueue),
     ``self.loop`` (DeadlineLoop or None), ``self._thread``, ``self._stop``, and lists the nodes
     it creates itself in ``side_nodes()`` (destroyed at cleanup)."""
 
@@ -219,7 +218,8 @@ class ServoNode(LoopNode):
         self.plat_layout = StampedVector3Layout(PointStamped, names.frame_prefix(node, v["frame_prefix"]) + "delta_base")
         self.clock_msg = Clock()
         self._SetParametersResult = SetParametersResult
-        self.ops: queue.Queue = queue.Queue()
+        from ...control.rt_loop import OpQueue
+        self.ops = OpQueue()
         self._stop = self.stopped = threading.Event()
         self.loop = None
         self._thread = None

@@ -13,8 +13,8 @@ go to the file.  Stages:
     mj_step           - the call into MuJoCo itself (the period's substeps)
   recording           the period's sample into its batch, the 1 kHz topics (ComposedCycle._record, observe)
     outbox hand-off   - Outbox.put (the hand-off of what the outbox thread publishes)
-  steady period       a steady period (closed_loop/steady.py): its checks, the compiled call, its counts
-    compiled call     - SteadyPeriods.period: the controller's tick, the drives, mj_step, the encoder, the row
+  steady period       a tick of a steady run (closed_loop/steady_kernel.steady_run, compiled, no Python in
+                      it): the controller's tick, the drives, mj_step, the encoder, the row - by the run's clock
   period              the whole period, either kind (read -> update -> write -> step -> record)
     period on the CPU - the loop thread's CPU time in it (the rest: waiting for the GIL or a core)
 
@@ -30,7 +30,7 @@ import time
 from collections import deque
 
 ENV = "DELTA_STAGE_TIMES"
-STAGES = ("period", "period on the CPU", "steady period", "compiled call", "controller update", "supervision", "feedforward",
+STAGES = ("period", "period on the CPU", "steady period", "controller update", "supervision", "feedforward",
           "drives", "physics", "mj_step", "recording", "outbox hand-off")
 _IN_STEP = "_drives in sim.step"            # (subtracted from sim.step's time: physics)
 
@@ -81,22 +81,21 @@ class StageTimes:
             self.end_period()
             return r
         cycle.one_period = period
-        fs = cycle.steady_period
+        runs = cycle.runs
+        fs = runs.run
 
-        def steady(*a, **k):                       # a steady period; one that did not run counts into the next
-            t0, c0 = now(), cpu()
+        def steady(*a, **k):                       # a steady run: its ticks' periods, from the run's own tick times
             r = fs(*a, **k)
-            dt, dc = now() - t0, cpu() - c0
-            acc["period on the CPU"] += dc
-            acc["period"] += dt
-            if r:
-                acc["steady period"] += dt
+            L, T = runs.L, runs.T
+            from ...closed_loop import steady_kernel as sk
+            ticks = T[:int(L[sk.L_TICKS])].tolist()
+            for start, _, end in ticks:            # (a tick of a run: its periods and nothing else)
+                acc["period"] += end - start
+                acc["steady period"] += end - start
                 self.end_period()
             return r
-        cycle.steady_period = steady
+        runs.run = steady
 
-    def instrument_steady(self, steady) -> None:
-        self.wrap(steady, "period", "compiled call")
 
     def instrument_controller(self, loop) -> None:
         """Wrap the controller's update (ControllerLoop.cycle) and the parts of its tick."""
