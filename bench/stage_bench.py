@@ -17,7 +17,7 @@ from pathlib import Path
 from .common import machine, table
 
 STAGES = [("period", "the whole period, either kind (read -> update -> write -> step -> record)"),
-          ("period on the CPU", "  of which the loop thread on the CPU (the rest: waiting for the GIL or a core)"),
+          ("period on the CPU", "  the loop thread on the CPU in a Python-path period (a steady run's ticks have no CPU clock)"),
           ("steady period", "a tick of a steady run (the compiled deadline loop, no Python: steady_kernel.steady_run)"),
           ("controller update", "a Python-path period: controller update (its queued operations and tick)"),
           ("supervision", "  of which supervision"), ("feedforward", "  of which the model term (feedforward)"),
