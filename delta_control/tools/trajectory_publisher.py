@@ -299,10 +299,13 @@ def publish(args, t, p, v, a, ref, P, ros_args) -> int:
                 return 4
             rclpy.spin_once(node, timeout_sec=0.05)
         # every subscriber, not only the first: a recorder matched a moment later would miss the
-        # one message.  Wait (at most 3 s) until this publisher has matched every subscription the
-        # ROS graph shows and the count has not changed for 1 s.
-        n_subs, t_same, t_end = pub.get_subscription_count(), time.monotonic(), time.monotonic() + 3.0
-        while time.monotonic() < t_end and (time.monotonic() - t_same < 1.0
+        # one message.  Wait (at most 5 s) until this publisher has matched every subscription the
+        # ROS graph shows and the count has not changed for 2.5 s: the reader's side of a match
+        # can come later than this side's under load, and a (volatile) reader that matches after
+        # the message never gets it - acknowledged, not delivered (README's deploy test: the
+        # recorder missed it in 4 of 10 runs at 1 s, 0 of 11 at 2.5 s).
+        n_subs, t_same, t_end = pub.get_subscription_count(), time.monotonic(), time.monotonic() + 5.0
+        while time.monotonic() < t_end and (time.monotonic() - t_same < 2.5
                                             or pub.get_subscription_count() < node.count_subscribers(topic)):
             rclpy.spin_once(node, timeout_sec=0.05)
             if pub.get_subscription_count() != n_subs:
