@@ -131,3 +131,31 @@ def test_a_work_that_runs_ticks_of_its_own_hands_the_loop_its_last_tick():
     q.wake = flag
     q.put(2)
     assert flag[0] == 1 and q.get_nowait() == 1 and q.get_nowait() == 2
+
+
+def test_record_ticks_records_as_one_record_per_tick_across_the_ring_end():
+    """LoopStats.record_ticks (a steady run's ticks at once) against record() tick by tick, the
+    overruns' skipped deadlines counted the same, the ring wrapping around in the middle."""
+    import numpy as np
+
+    from delta_control.control.rt_loop import LoopStats
+    P = 200_000
+    rng = np.random.default_rng(7)
+    d = np.cumsum(P * rng.integers(1, 4, 50)) + 10 ** 12
+    start = d + rng.integers(0, 30_000, 50)
+    ticks = np.c_[start, d, start + rng.integers(5_000, 3 * P, 50)].astype(np.int64)
+    a, b = LoopStats(P, size=32), LoopStats(P, size=32)
+    for s, dl, e in ticks[:20].tolist():
+        a.record(s, dl, e)
+        b.record(s, dl, e)
+    a.record_ticks(ticks[20:])
+    for s, dl, e in ticks[20:].tolist():
+        b.record(s, dl, e)
+        if e > dl + P:
+            b.missed += (e - dl - P) // P + 1
+    assert a.missed == b.missed > 0 and (a.i, a.cycles, a.t_first, a.t_last) == (b.i, b.cycles, b.t_first, b.t_last)
+    for x, y in ((a.period, b.period), (a.late, b.late), (a.work, b.work)):
+        assert np.array_equal(x, y)
+    c = LoopStats(P, size=32)                 # the first ticks of all
+    c.record_ticks(ticks[:3])
+    assert c.period[0] == P / 1e3 and c.t_first == ticks[0, 0] and c.cycles == 3

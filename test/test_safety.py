@@ -510,6 +510,68 @@ def test_in_process_every_period_is_answered_and_recorded(rig):
     assert d["in_process"] == "True" and float(d["fresh_periods_pct"]) == 100.0, d
 
 
+def test_in_process_realtime_every_state_message_carries_the_period_recorded_at_its_stamp(rig):
+    """bringup, realtime: the periods run as steady runs, the ones where topics go out included
+    (their messages made from the state the run leaves).  Each of /joint_states, ~/reference,
+    joint_feedback and ~/platform goes out on every period of its rate through the line and the
+    hold after it, and each message is the samples row of the period at its stamp: q, v and the
+    command; the reference and the feedforward; the drives' report; FK of q.  The true platform is
+    within 0.02 mm of FK of q (a period late: 1.4 mm at 7 m/s)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    pub = bring_up(rig, mode="realtime", link="in_process")
+    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    rows, got = {}, {k: [] for k in ("js", "ref", "fb", "plat", "true")}
+
+    def step(stamp):
+        return round((stamp.sec * 10 ** 9 + stamp.nanosec) / 200_000)
+
+    def on_rows(m):
+        a = np.asarray(m.data).reshape(m.layout.dim[0].size, m.layout.dim[1].size)
+        for r in a:
+            rows[round(r[0] / 2e-4)] = r
+
+    def joint(key):
+        return lambda m: len(m.name) == 3 and got[key].append(
+            (step(m.header.stamp), np.r_[m.position, m.velocity, m.effort]))
+
+    def point(key):
+        return lambda m: got[key].append((step(m.header.stamp), np.array([m.point.x, m.point.y, m.point.z])))
+    rig.node.create_subscription(Float64MultiArray, "/delta/servo/samples", on_rows, rel)
+    rig.node.create_subscription(JointState, "/joint_states", joint("js"), rel)
+    rig.node.create_subscription(JointState, "/controller/reference", joint("ref"), rel)
+    rig.node.create_subscription(JointState, "/delta/servo/joint_feedback", joint("fb"), rel)
+    rig.node.create_subscription(PointStamped, "/controller/platform", point("plat"), rel)
+    rig.node.create_subscription(PointStamped, "/delta/servo/platform_position", point("true"), rel)
+    rig.wait(lambda: len(rows) > 500, 30, "samples")
+    n0 = len(rig.status)
+    pub.publish(cartesian_trajectory_msg(*paper_line("x").sample_uniform(1000)))
+    rig.wait_status("TRACKING", 10, n0)
+    rig.wait(lambda: any(x.startswith("HOLD") for x in rig.status[n0 + 1:]), 30, "the line done: HOLD")
+    rig.observe(0.5, "the hold after the line")
+    from delta_control.model.robot import DeltaRobot
+    robot = DeltaRobot()
+    fast = 0
+    for key, cols in (("js", (1, 4, 10)), ("ref", (13, 16)), ("fb", (1, 4, 7)), ("plat", (1,)), ("true", (1,))):
+        seen = [(k, v) for k, v in got[key] if k in rows]
+        assert len(seen) > 100, (key, len(seen), len(got[key]))
+        gaps = np.diff([k for k, _ in seen])
+        assert np.all(gaps == gaps.min()), (key, "a message missing", sorted(set(gaps.tolist())))
+        for k, v in seen:
+            r = rows[k]
+            if key in ("plat", "true"):
+                fk = robot.forward_kinematics(r[1:4])
+                tol = 1e-9 if key == "plat" else 2e-5
+                assert np.abs(v - fk).max() < tol, (key, k, v, fk)
+                continue
+            want = np.concatenate([r[c:c + 3] for c in cols])
+            if key == "ref":                      # (position, feedforward; its velocity: the reference's)
+                v = np.r_[v[:3], v[6:9]]
+            assert np.array_equal(v, want), (key, k, v, want)
+            fast += key == "js" and np.abs(r[4:7]).max() > 1.0
+    assert fast > 5, "joint_states during the line's fast part"
+    assert float(rig.diag[SERVO_DIAG]["steady_topic_periods"]) > 50, rig.diag[SERVO_DIAG]
+
+
 def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):
     """A stray node publishing joint feedback 0.3 rad off and a drive state naming it, and
     effort commands of 60 N m: the controller in the servo's process reads neither, holds, and

@@ -279,6 +279,20 @@ def armed_after(periods: int = 200):
     return S
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_period_keeps_the_platform_position_it_started_from(compiled):
+    """D_PLAT: the platform as DeltaSim.platform_position reads it at the start of the last
+    period run (the observers' ~/platform_position of a period the kernel ran)."""
+    _, _, S = closed_loop("compiled" if compiled else "cpython", line, 300)
+    sim = S.sim
+    for _ in range(3):
+        assert S.arm(sim.t - sim.period)
+        p = sim.platform_position()
+        assert S.period(np.zeros((5, 19)), 0) == sk.RAN
+        assert S.D[sk.D_PLAT:sk.D_PLAT + 3].tolist() == p.tolist() != sim.platform_position().tolist()
+        S.settle()
+
+
 def test_an_operation_queued_while_a_run_goes_on_ends_it_before_its_next_period():
     """OpQueue.put (another thread's operation: a stop, a new target, the drives disabled) sets
     the wake flag; the run reads it every period and returns, the rest of its tick left to the

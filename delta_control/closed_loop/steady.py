@@ -164,6 +164,7 @@ class SteadyPeriods:
         d = sim.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
         self.D[sk.D_ADR:sk.D_ADR + 6] = sim._arm_q + sim._arm_v
+        self.D[sk.D_PADR:sk.D_PADR + 3] = sim.mj.plat_q
         self._addr = mj_step_address() if k is not None else 0
         self._m, self._d = addresses(sim.model, d)
         self._plan_key = None
@@ -240,7 +241,7 @@ class SteadyPeriods:
         dc = dr.cfg
         D[sk.D_LIM], D[sk.D_ALPHA], D[sk.D_RES], D[sk.D_BETA], D[sk.D_OVERSPEED] = (
             dc.torque_limit, dr._alpha, dr._res, dr._beta, dc.overspeed)
-        D[sk.D_LASTCMD:sk.D_SIZE] = [dr._last_cmd_t, *dr._applied, *dr._vel, *dr._enc_prev, *dr._cmd,
+        D[sk.D_LASTCMD:sk.D_STATE_END] = [dr._last_cmd_t, *dr._applied, *dr._vel, *dr._enc_prev, *dr._cmd,
                                      *sim._last_tau, 0.0, 0.0]
         self._K = core.robot.fast.Ka
         self._Rnow = self._R if st == TRACKING else self._R_hold
@@ -301,7 +302,7 @@ class SteadyPeriods:
             return 0
         self.total += n
         c = self.C[sk.C_SUPSLOT:sk.C_SIZE].tolist()
-        d = self.D[sk.D_LASTCMD:sk.D_SIZE].tolist()
+        d = self.D[sk.D_LASTCMD:sk.D_STATE_END].tolist()
         core, sim = self.core, self.sim
         dr, cmd = sim.drives, core.command
         dr._last_cmd_t, dr._applied, dr._vel, dr._enc_prev, dr._cmd = d[0], d[1:4], d[4:7], d[7:10], tuple(d[10:13])

@@ -59,7 +59,9 @@ D_ADR = 9                  # 6: the arms' qpos and qvel addresses
 D_LASTCMD = 15             # the drives' _last_cmd_t
 D_APPLIED, D_VEL, D_ENC, D_CMD, D_LASTTAU = 16, 19, 22, 25, 28   # 3 each
 D_ACCEPTED, D_SATURATED = 31, 32   # counted during the steady run
-D_SIZE = 33
+D_STATE_END = 33           # (D_LASTCMD up to here: the state handed back and forth)
+D_PADR, D_PLAT = 33, 36    # 3 + 3: the platform's qpos addresses; its position at the last period's start
+D_SIZE = 39
 
 
 def mj_step_at(fn: int, model: int, data: int) -> None:
@@ -198,7 +200,10 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     a0 = D[D_APPLIED] = D[D_APPLIED] + a * (c0 - D[D_APPLIED])
     a1 = D[D_APPLIED + 1] = D[D_APPLIED + 1] + a * (c1 - D[D_APPLIED + 1])
     a2 = D[D_APPLIED + 2] = D[D_APPLIED + 2] + a * (c2 - D[D_APPLIED + 2])
-    # the physics (DeltaSim.step; no joint friction: steady.py arms without it)
+    # the physics (DeltaSim.step; no joint friction: steady.py arms without it), from the platform here
+    D[D_PLAT] = qpos[int(D[D_PADR])]
+    D[D_PLAT + 1] = qpos[int(D[D_PADR + 1])]
+    D[D_PLAT + 2] = qpos[int(D[D_PADR + 2])]
     ctrl[0], ctrl[1], ctrl[2] = a0, a1, a2
     for _ in range(int(D[D_SUBSTEPS])):
         mj_step_at(fn, model, data)

@@ -56,12 +56,25 @@ class LoopStats:
     def record_ticks(self, ticks) -> None:
         """Ticks a work ran itself on these deadlines (rows: start, deadline, end ns), recorded as
         the loop records its own, its overruns' skipped deadlines counted."""
+        n = len(ticks)
+        if n == 0:
+            return
         p = self.period_ns
-        for start, deadline, end in ticks.tolist():
-            self.record(start, deadline, end)
-            nxt = deadline + p
-            if end > nxt:
-                self.missed += (end - nxt) // p + 1
+        start, deadline, end = ticks[:, 0], ticks[:, 1], ticks[:, 2]
+        prev = np.empty(n, dtype=np.int64)
+        prev[1:] = start[:-1]
+        prev[0] = start[0] - p if self._prev_start is None else self._prev_start
+        at = (self.i + np.arange(n)) % self.size
+        self.period[at] = (start - prev) / 1e3
+        self.late[at] = (start - deadline) / 1e3
+        self.work[at] = (end - start) / 1e3
+        if self._prev_start is None:
+            self.t_first = int(start[0])
+        self._prev_start = self.t_last = int(start[-1])
+        self.i = int(at[-1] + 1) % self.size
+        self.cycles += n
+        over = end - (deadline + p)
+        self.missed += int(((over[over > 0]) // p + 1).sum())
 
     def reset_window(self) -> None:
         self.i, self.cycles, self.missed = 0, 0, 0

@@ -277,10 +277,11 @@ class ControllerLoop:
                 self.topics.publish_due(stamp)
         return tau
 
-    def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int) -> None:
+    def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int, publish: bool = False) -> None:
         """servo_link in_process: `n` periods ran as steady ones (closed_loop/steady.py: the core's
-        tick inside the servo's compiled period, nothing due on the state topics), the last on
-        the feedback (stamp, q, v): what :meth:`cycle` counts and keeps, once for all of them."""
+        tick inside the servo's compiled period), the last on the feedback (stamp, q, v): what
+        :meth:`cycle` counts and keeps, once for all of them; publish: the state topics were due
+        in that last one (the core's state is its tick's now, as cycle publishes it)."""
         self._cycle_stamp = self._published_stamp = self.now = stamp
         ns = int(round(stamp * 1e9))
         self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
@@ -289,6 +290,8 @@ class ControllerLoop:
         self.commands += n
         if self.core.state == TRACKING:
             self.ff_updates += ff_updates
+        if publish and self.active:
+            self.topics.publish_due(stamp)
 
     def steady_attached(self) -> None:
         """servo_link in_process: steady periods run this controller's ticks from now on: its state

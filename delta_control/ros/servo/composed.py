@@ -115,10 +115,13 @@ class ComposedCycle:
         return r
 
     # ------------------------------------------------------------ the loop bodies
-    def observe(self, fb, force: bool = False) -> None:
-        """What observers see of one period, handed to the outbox (decimated)."""
+    def observe(self, fb, force: bool = False, steps: int | None = None, platform=None) -> None:
+        """What observers see of one period, handed to the outbox (decimated).  After a steady
+        run: its last period's count and the platform position at its start."""
         w = self.w
-        steps, cfg, box = w.sim.steps, w.cfg, w.bus.outbox
+        cfg, box = w.cfg, w.bus.outbox
+        if steps is None:
+            steps = w.sim.steps
         if not (force or steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0
                 or steps % cfg.clock_decimation == 0):
             return
@@ -133,7 +136,7 @@ class ComposedCycle:
             c.clock.sec, c.clock.nanosec = sec, nsec
             box.put(w.clock_pub, c)
         if steps % cfg.platform_decimation == 0:
-            x, y, z = w.sim.platform_position()
+            x, y, z = w.sim.platform_position() if platform is None else platform
             box.put(w.plat_pub, w.plat_layout.encode(sec, nsec, float(x), float(y), float(z)))
 
     def _drain_foreign(self) -> None:
@@ -159,14 +162,14 @@ class ComposedCycle:
         n = last = None
         if self.runs.armed:
             last, n = self.runs.run(start_ns)
-            if n == 0:
+            if n == 0 and self.runs.busy is None:
                 w.periods += 1
                 return last
             self.runs.settle()
             start_ns = last[0] if last is not None else start_ns
         w.drain_ops()
         self.update_bus_report()
-        if w.periods % 5 == 0:
+        if n is None and w.periods % 5 == 0:         # (a steady run drains them at its end)
             self._drain_foreign()
         if n is None:
             n = max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup)))

@@ -117,6 +117,7 @@ class ServoReporter:
             if st is not None:                 # periods run as one compiled call, and why the others were not
                 from ...closed_loop.steady_kernel import WHY
                 vals["steady_periods"] = st.total + st.ran
+                vals["steady_topic_periods"] = c.runs.topic_periods     # (of those: with topics made after)
                 vals.update({f"steady_fallback {why}": st.fallbacks[code] for code, why in WHY.items()})
         if w.loop is not None:
             while w.loop.notes:                # what the loop thread could not set up (e.g. SCHED_FIFO)

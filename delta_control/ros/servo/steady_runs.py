@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from ...closed_loop import steady_kernel as sk
+from ...sim.servo_sim import Feedback
 
 
 class SteadyRuns:
@@ -29,6 +30,9 @@ class SteadyRuns:
         self.ctrl = None                    # ... that controller
         self.note = ""                      # which path the steady periods run on, and why
         self.steps = self.until = 0         # armed: the sim's period count; the first not to be steady
+        self.through = False                # ... which may run in the kernel too (its topics made after it)
+        self.busy = None                    # such a period ran: (its period count, the platform at its start)
+        self.topic_periods = 0              # periods run so
         self.L = np.zeros(sk.L_SIZE, dtype=np.int64)      # the run's loop state (steady_kernel.L_*)
         self.T = np.zeros((256, 3), dtype=np.int64)       # the ticks it completed: start, deadline, end
         self.rows = np.zeros((cycle.batch.n * 24, cycle.batch.width))   # its samples rows
@@ -70,10 +74,13 @@ class SteadyRuns:
                                                    cfg.clock_decimation))
         if ctrl.active:
             until = min(until, ctrl.topics.next_busy(steps))
+        through = True
         pend = ctrl.pending
         if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
-            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
-        self.steps, self.until = steps, until
+            start = max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period)))
+            if start <= until:      # (the target starts on the Python path)
+                until, through = start, False
+        self.steps, self.until, self.through = steps, until, through
 
     def run(self, start_ns: int):
         """(armed) Steady periods from this tick (started at start_ns) on, on their deadlines,
@@ -96,6 +103,13 @@ class SteadyRuns:
             L[sk.L_ROW] = k
             code = s.run(big, L, T)
             r = int(L[sk.L_ROW])
+            if (code == sk.RUN_END and self.through and L[sk.L_DUE] > 0 and r < len(big)
+                    and int(s.D[sk.D_STEPS]) == self.until and self.wake[0] == 0):
+                if s.period(big, r) == sk.RAN:            # the topics' period itself, in the kernel
+                    self.busy = (self.until, s.D[sk.D_PLAT:sk.D_PLAT + 3].tolist())   # (the platform at its start)
+                    self.topic_periods += 1
+                    r += 1
+                    L[sk.L_ROW], L[sk.L_DUE] = r, L[sk.L_DUE] - 1
             ran += r - k
             full = r - r % b.n                    # whole batches: handed over
             for j in range(0, full, b.n):
@@ -123,14 +137,20 @@ class SteadyRuns:
         return (int(L[sk.L_START]), int(L[sk.L_DEADLINE])), int(L[sk.L_DUE])
 
     def settle(self) -> None:
-        """The steady periods' state back where the Python path keeps it (before it runs)."""
+        """The steady periods' state back where the Python path keeps it (before it runs); the
+        topics of a period the run ran where they were due made now, from that state, as the
+        Python path makes them after its period (the controller's, then the observers')."""
         s = self.periods
         if s is None or not s.armed:
             return
         n = s.settle()
+        busy, self.busy = self.busy, None
         if n:
             w, c = self.w, self.cycle
             w.last_cmd_step = w.sim.steps - 1
             c._fb = w.sim.feedback()
-            row = c._rows[(c.k - 1) % c.batch.n]           # the last steady period's: its feedback
-            self.ctrl.steady_ran(n, float(row[0]), row[1:4].tolist(), row[4:7].tolist(), s.ff_updates)
+            row = c._rows[(c.k - 1) % c.batch.n].tolist()      # the last steady period's: its feedback
+            q, v = row[1:4], row[4:7]
+            self.ctrl.steady_ran(n, row[0], q, v, s.ff_updates, publish=busy is not None)
+            if busy is not None:
+                c.observe(Feedback(row[0], q, v, row[7:10], w.sim.drives.state), steps=busy[0], platform=busy[1])
