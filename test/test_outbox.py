@@ -48,6 +48,27 @@ def test_a_full_outbox_drops_the_newest_and_counts_them_and_errors_are_counted_n
     assert box.errors == 1 and "destroyed" in box.last_error
 
 
+def test_a_job_is_called_on_the_outbox_thread_and_its_messages_published_in_its_place_and_order():
+    a, b = FakePublisher(), FakePublisher()
+    where = []
+    box = Outbox("test-outbox", period=0.001)
+
+    def job():
+        where.append(threading.current_thread().name)
+        return [(a, "j1"), (b, "j2"), (a, "j3")]
+    box.put(a, 0)
+    box.put(None, job)
+    box.put(a, 4)
+    box.put(None, lambda: 1 / 0)                       # a failing job: counted, the rest go on
+    box.put(b, 5)
+    assert where == []                                  # nothing made on the loop thread
+    box.start()
+    time.sleep(0.05)
+    box.stop()
+    assert a.got == [0, "j1", "j3", 4] and b.got == ["j2", 5] and where == ["test-outbox"]
+    assert box.published == 6 and box.errors == 1 and "ZeroDivisionError" in box.last_error
+
+
 def test_raw_publish_delivers_the_same_bytes_as_rclpys_publish():
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=211)

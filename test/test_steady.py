@@ -217,12 +217,16 @@ def test_the_state_topics_are_idle_exactly_where_publish_due_publishes_nothing()
         st = object.__new__(StateTopics)
         st.spread = spread
         sent = []
+        cmd = SimpleNamespace(last_tau=(0.0,) * 3, last_des=(None, None), last_acc=(0.0,) * 3,
+                              feedforward=SimpleNamespace(ff=(0.0,) * 3))
+        core = SimpleNamespace(command=cmd, state="HOLD", snapshot=lambda: None, robot=None, admission=None)
         st.loop = SimpleNamespace(cfg=SimpleNamespace(update_rate=5000), shell=SimpleNamespace(state_decimation=dec),
-                                  fb=([0.0] * 3, [0.0] * 3, 0.0), sim_stamp=SimpleNamespace(sec=0, nanosec=0))
-        st.out = lambda pub, data: sent.append(pub)
+                                  fb=([0.0] * 3, [0.0] * 3, 0.0), sim_stamp=SimpleNamespace(sec=0, nanosec=0),
+                                  core=core, now=0.0)
+        st.out = lambda pub, job: sent.extend(job())     # (the outbox's job: the messages it makes)
         st.slow_decimation = slow_dec
-        st.slow = [lambda *a, i=i: [(f"slow{i}", b"")] for i in range(n_slow)]
-        st._publish_states = lambda phase: sent.append(phase)
+        st.slow = [lambda s, i=i: [(f"slow{i}", b"")] for i in range(n_slow)]
+        st._states = lambda phase, s, out: out.append(phase)
         busy = []
         for tick in range(400):
             sent.clear()

@@ -102,6 +102,15 @@ def within_window(goal_time: float, received: float, goal_duration: float, end: 
     return room if goal_time <= 0.0 else min(goal_time, room)
 
 
+def platform_point(fast, q):
+    """m, the platform point for joints q (rad) by the model's FK kernel `fast`, or None where FK
+    has no solution (any thread)."""
+    try:
+        return fast.fk(*q)
+    except (WorkspaceError, ValueError, ZeroDivisionError):
+        return None
+
+
 class MeasuredPlatform:
     """FK of the measured joints, once per feedback (the 1 kHz checks of supervision and
     constraints and the shell's ~/platform share it)."""
@@ -113,10 +122,7 @@ class MeasuredPlatform:
     def point(self, q):
         """m, the platform point for joints q (rad), or None where FK has no solution."""
         if q is not self._q:
-            try:
-                self._p = self.fast.fk(*q)
-            except (WorkspaceError, ValueError, ZeroDivisionError):
-                self._p = None
+            self._p = platform_point(self.fast, q)
             self._q = q
         return self._p
 

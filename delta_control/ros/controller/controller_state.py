@@ -1,6 +1,6 @@
 """``~/controller_state`` (control_msgs/JointTrajectoryControllerState, as joint_trajectory_controller
 publishes it) at controller_state_rate while the node is active, stamped with sim time: the
-reference, the measured feedback, their error and the output torques.  Made on the loop thread
+reference, the measured feedback, their error and the output torques.  Made on the outbox's thread
 from a byte template (wire.PatchTemplate).  Built only where control_msgs imports (make venv
 builds it; a ROS install has it)."""
 from __future__ import annotations
@@ -30,15 +30,16 @@ class ControllerState:
             return m
         self.template = PatchTemplate(build)
 
-    def encode(self, sec: int, nanosec: int, q, v) -> list:
-        """(loop thread) [(publisher, bytes)]: reference (with its accelerations), feedback, error
-        (the drives report no acceleration: feedback and error carry none, as JTC's without an
-        acceleration state interface), output torques now."""
-        cmd = self.loop.core.command
-        qd, vd = cmd.last_des
+    def encode(self, s) -> list:
+        """(the outbox's thread) [(publisher, bytes)] for a tick's values (state_topics.TopicValues):
+        reference (with its accelerations), feedback, error (the drives report no acceleration:
+        feedback and error carry none, as JTC's without an acceleration state interface), output
+        torques."""
+        q, v = s.q, s.v
+        qd, vd = s.q_des, s.v_des
         if qd is None:
             qd, vd = q, v
         err = [a - b for a, b in zip(qd, q)] + [a - b for a, b in zip(vd, v)]
-        a = cmd.last_acc
-        return [(self.pub, self.template.encode(sec, nanosec, (*qd, *vd, a[0], a[1], a[2], *q, *v, *err,
-                                                               *cmd.last_tau)))]
+        a = s.a_des
+        return [(self.pub, self.template.encode(s.sec, s.nanosec, (*qd, *vd, a[0], a[1], a[2], *q, *v, *err,
+                                                                   *s.tau)))]

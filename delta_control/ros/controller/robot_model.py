@@ -9,7 +9,7 @@
                      forearms (the actuated joints alone also go out at state_publish_rate)
 
 Frames carry the controller's frame_prefix ('robot1/delta_base').  The two latched ones go out
-once, at configure; the two at controller_state_rate are made on the loop thread from byte
+once, at configure; the two at controller_state_rate are made on the outbox's thread from byte
 templates (wire.PatchTemplate: rclpy takes ~0.9 ms to serialize an 11-transform TFMessage) and
 leave through the loop's output (the outbox in process).  /tf needs tf2_msgs; the rest does not.
 A user who runs robot_state_publisher instead sets publish_tf false.
@@ -77,18 +77,20 @@ class RobotModel:
                 transform(j.parent, j.child, j.xyz, (f(4 * k), f(4 * k + 1), f(4 * k + 2), f(4 * k + 3)), st(0))
                 for k, j in enumerate(moving)]))
 
-    def encode(self, sec: int, nanosec: int, q, v) -> list:
-        """(loop thread) [(publisher, bytes)] of every joint's state and /tf for measured arm
-        angles q and rates v; [] where the pose has no solution."""
-        passive = description.passive_joints(self.loop.robot.fast, tuple(q), tuple(v))
+    def encode(self, s) -> list:
+        """(the outbox's thread) [(publisher, bytes)] of every joint's state and /tf for a tick's
+        values (state_topics.TopicValues: the measured arm angles and rates); [] where the pose
+        has no solution."""
+        q, v = s.q, s.v
+        passive = description.passive_joints(s.robot.fast, tuple(q), tuple(v))
         if passive is None:
             return []
         pos = (*q, *passive[0])
-        effort = (*self.loop.core.command.last_tau, *(0.0,) * len(passive[0]))       # the passive joints carry none
-        out = [(self.js_pub, self.js.encode(sec, nanosec, (*pos, *v, *passive[1], *effort)))]
+        effort = (*s.tau, *(0.0,) * len(passive[0]))       # the passive joints carry none
+        out = [(self.js_pub, self.js.encode(s.sec, s.nanosec, (*pos, *v, *passive[1], *effort)))]
         if self.tf is not None:
             rotated, quats = description.rotated, []
             for k, q0, axis in self._moving:
                 quats.extend(rotated(q0, axis, pos[k]))
-            out.append((self.tf_pub, self.tf.encode(sec, nanosec, quats)))
+            out.append((self.tf_pub, self.tf.encode(s.sec, s.nanosec, quats)))
         return out

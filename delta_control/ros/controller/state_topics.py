@@ -1,10 +1,14 @@
-"""The controller's state topics, made on the loop thread from byte templates and handed to its
-outbox: ``joint_states``, ``~/reference`` (state_publish_rate, 100 Hz), ``~/platform``,
+"""The controller's state topics: their values taken on the loop thread, their bytes made from
+templates on its outbox's thread: ``joint_states``, ``~/reference`` (state_publish_rate, 100 Hz), ``~/platform``,
 ``~/platform_desired``, ``~/tracking_error``, and what goes out at controller_state_rate
 (controller_state.py, robot_model.py).  Lifecycle publishers: only while the node is active (the
 loop calls :meth:`publish_due` then only)."""
 from __future__ import annotations
 
+from functools import partial
+from typing import NamedTuple
+
+from ...control.tolerances import platform_point
 from ...shared.states import HOLD, STOPPING, TRACKING
 
 
@@ -80,40 +84,68 @@ class StateTopics:
         return nxt
 
     def publish_due(self, stamp: float) -> None:
-        """(loop thread) What is due at `stamp` (:meth:`_due`)."""
+        """(loop thread) What is due at `stamp` (:meth:`_due`): the values it needs taken now, its
+        messages made from them on the output's thread (an Outbox job: the loop spends a few us)."""
         loop = self.loop
         _, phase, j = self._due(stamp)
+        fb = loop.fb
+        if fb is None or (phase is None and j is None):
+            return
+        core = loop.core
+        cmd = core.command
+        moving = core.state in (HOLD, TRACKING, STOPPING)
+        t = loop.sim_stamp
+        snap = core.snapshot() if moving and phase in (0, -1) else None
+        v = TopicValues(t.sec, t.nanosec, fb[0], fb[1], cmd.last_tau, cmd.last_des[0], cmd.last_des[1], cmd.last_acc,
+                        cmd.feedforward.ff, moving, core.robot, core.admission, snap, loop.now)
+        self.out(None, partial(self.encode, v, phase, j))
+
+    def encode(self, s: "TopicValues", phase, j) -> list:
+        """(the output's thread) [(publisher, bytes)] of the groups due (:meth:`_due`) for `s`."""
+        out = []
         if phase is not None:
             for ph in ((phase,) if phase >= 0 else range(3)):
-                self._publish_states(ph)
+                self._states(ph, s, out)
         if j is not None:
-            fb, out, t = loop.fb, self.out, loop.sim_stamp
             for enc in (self.slow[j:j + 1] if j >= 0 else self.slow):
-                for pub, data in enc(t.sec, t.nanosec, fb[0], fb[1]):
-                    out(pub, data)
+                out.extend(enc(s))
+        return out
 
-    def _publish_states(self, phase: int):
-        loop = self.loop
-        core, fb = loop.core, loop.fb
-        if fb is None:
-            return
+    def _states(self, phase: int, s: "TopicValues", out: list) -> None:
         # the feedback's sim time: one clock in every bag; bytes from templates (bench: about half
         # the cost of a message publish)
-        sec, nsec = loop.sim_stamp.sec, loop.sim_stamp.nanosec
-        out = self.out
-        moving = core.state in (HOLD, TRACKING, STOPPING)
+        sec, nsec = s.sec, s.nanosec
         if phase == 2:
-            out(self.js_pub, self.js_layout.encode(sec, nsec, fb[0], fb[1], core.command.last_tau))
-        elif phase == 1 and core.command.last_des[0] is not None and moving:
-            out(self.ref_pub, self.js_layout.encode(sec, nsec, core.command.last_des[0], core.command.last_des[1], core.command.feedforward.ff))
-        elif phase == 0:            # the first period of the 1 kHz slot: FK shared with the core's check
-            p = core.platform.point(fb[0])
+            out.append((self.js_pub, self.js_layout.encode(sec, nsec, s.q, s.v, s.tau)))
+        elif phase == 1 and s.q_des is not None and s.moving:
+            out.append((self.ref_pub, self.js_layout.encode(sec, nsec, s.q_des, s.v_des, s.ff)))
+        elif phase == 0:            # the first period of the 1 kHz slot
+            p = platform_point(s.robot.fast, s.q)
             if p is None:
                 return
             x, y, z = p
-            out(self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z))
-            d = core.admission.desired_cartesian(core.snapshot(), loop.now) if moving else None
+            out.append((self.plat_pub, self.point_layout.encode(sec, nsec, x, y, z)))
+            d = s.admission.desired_cartesian(s.snap, s.now) if s.snap is not None else None
             if d is not None:
                 px, py, pz = (float(c) for c in d[0])
-                out(self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz))
-                out(self.err_pub, self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z))
+                out.append((self.pdes_pub, self.point_layout.encode(sec, nsec, px, py, pz)))
+                out.append((self.err_pub, self.vector_layout.encode(sec, nsec, px - x, py - y, pz - z)))
+
+
+class TopicValues(NamedTuple):
+    """What the state topics of one tick are made from, taken on the loop thread (every field
+    is replaced, never changed in place, by the tick that follows)."""
+    sec: int
+    nanosec: int
+    q: list                 # rad, measured
+    v: list                 # rad/s
+    tau: tuple              # N m, the command
+    q_des: object           # the reference sample commanded (None: none yet)
+    v_des: object
+    a_des: object
+    ff: tuple               # N m, the model term
+    moving: bool            # HOLD, TRACKING or STOPPING
+    robot: object           # the DeltaRobot (its model's kernels)
+    admission: object       # the core's, with snap: the desired Cartesian point (None: not due)
+    snap: object
+    now: float

@@ -17,8 +17,8 @@ import time
 
 
 class Outbox:
-    """(publisher, message, serialized bytes, or a function that builds the message) pairs,
-    published in order by one thread."""
+    """(publisher, message, serialized bytes, or a function that builds the message) pairs, and
+    jobs that make several, published in order by one thread."""
 
     def __init__(self, name: str, period: float = 0.001, capacity: int = 50000):
         self.name, self.period, self.capacity = name, period, capacity
@@ -36,7 +36,8 @@ class Outbox:
         self._lock = threading.Lock()   # flush from the thread and from a worker's teardown
 
     def put(self, publisher, msg) -> None:
-        """Loop thread: hand a message over (never blocks)."""
+        """Loop thread: hand a message over (never blocks).  publisher None: msg is a job, a
+        function returning [(publisher, message or bytes)] to publish, called on this thread."""
         if len(self._q) >= self.capacity:
             self.dropped += 1
             return
@@ -80,25 +81,40 @@ class Outbox:
             self._flush()
 
     def _flush(self) -> None:
-        q, raw = self._q, self._raw
+        q = self._q
         while q:
             pub, msg = q.popleft()
-            try:
-                if callable(msg):              # a message built here, off the loop thread
-                    msg = msg()
-                if isinstance(msg, bytes):
-                    r = raw.get(pub)
-                    if r is None:
-                        from .ffi import RawPublish
-                        r = raw[pub] = RawPublish(pub)
-                    r.publish(msg)             # the GIL is free while the middleware works
-                else:
-                    pub.publish(msg)
-                self.published += 1
-                self.published_by[pub] = self.published_by.get(pub, 0) + 1
-            except Exception as e:       # a publisher destroyed at teardown: counted, not fatal
-                self.errors += 1
-                self.last_error = f"{type(e).__name__}: {e}"
+            if pub is None:                    # a job: the messages it makes here, in its order
+                try:
+                    made = msg()
+                except Exception as e:
+                    self._failed(e)
+                    continue
+                for p, m in made:
+                    self._publish(p, m)
+            else:
+                self._publish(pub, msg)
+
+    def _publish(self, pub, msg) -> None:
+        try:
+            if callable(msg):              # a message built here, off the loop thread
+                msg = msg()
+            if isinstance(msg, bytes):
+                r = self._raw.get(pub)
+                if r is None:
+                    from .ffi import RawPublish
+                    r = self._raw[pub] = RawPublish(pub)
+                r.publish(msg)             # the GIL is free while the middleware works
+            else:
+                pub.publish(msg)
+            self.published += 1
+            self.published_by[pub] = self.published_by.get(pub, 0) + 1
+        except Exception as e:       # a publisher destroyed at teardown: counted, not fatal
+            self._failed(e)
+
+    def _failed(self, e: Exception) -> None:
+        self.errors += 1
+        self.last_error = f"{type(e).__name__}: {e}"
 
     def stop(self, timeout: float = 1.0) -> None:
         """Publish what is left, then end the thread."""

@@ -23,6 +23,7 @@ disable stays open to anyone).
 """
 
 import time
+from functools import partial
 
 import numpy as np
 
@@ -116,28 +117,41 @@ class ComposedCycle:
 
     # ------------------------------------------------------------ the loop bodies
     def observe(self, fb, force: bool = False, steps: int | None = None, platform=None) -> None:
-        """What observers see of one period, handed to the outbox (decimated).  After a steady
-        run: its last period's count and the platform position at its start."""
+        """What observers see of one period (decimated): taken now, made into messages on the
+        outbox's thread.  After a steady run: its last period's count and the platform position
+        at its start."""
         w = self.w
-        cfg, box = w.cfg, w.bus.outbox
+        cfg = w.cfg
         if steps is None:
             steps = w.sim.steps
-        if not (force or steps % cfg.feedback_decimation == 0 or steps % cfg.platform_decimation == 0
-                or steps % cfg.clock_decimation == 0):
+        feedback = force or steps % cfg.feedback_decimation == 0
+        clock = w.clock_pub is not None and steps % cfg.clock_decimation == 0
+        plat = steps % cfg.platform_decimation == 0
+        if not (feedback or clock or plat):
             return
-        s = int(round(fb.t * 1e9))
+        if plat and platform is None:
+            platform = w.sim.platform_position().tolist()
+        w.published += feedback
+        w.bus.outbox.put(None, partial(self._observed, fb.t, fb.position, fb.velocity, fb.effort, feedback, clock,
+                                       platform if plat else None))
+
+    def _observed(self, t, q, v, e, feedback, clock, platform) -> list:
+        """(the outbox's thread) The observers' messages of one period."""
+        w = self.w
+        s = int(round(t * 1e9))
         sec, nsec = s // 1_000_000_000, s % 1_000_000_000
-        if force or steps % cfg.feedback_decimation == 0:
-            box.put(w.fb_pub, w.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort))
-            w.published += 1
-        if w.clock_pub is not None and steps % cfg.clock_decimation == 0:
+        out = []
+        if feedback:
+            out.append((w.fb_pub, w.fb_layout.encode(sec, nsec, q, v, e)))
+        if clock:
             from rosgraph_msgs.msg import Clock
             c = Clock()
             c.clock.sec, c.clock.nanosec = sec, nsec
-            box.put(w.clock_pub, c)
-        if steps % cfg.platform_decimation == 0:
-            x, y, z = w.sim.platform_position() if platform is None else platform
-            box.put(w.plat_pub, w.plat_layout.encode(sec, nsec, float(x), float(y), float(z)))
+            out.append((w.clock_pub, c))
+        if platform is not None:
+            x, y, z = platform
+            out.append((w.plat_pub, w.plat_layout.encode(sec, nsec, float(x), float(y), float(z))))
+        return out
 
     def _drain_foreign(self) -> None:
         """The drives take commands from the controller here only: effort commands that arrive
@@ -212,6 +226,17 @@ class ComposedCycle:
         self.w.bus.outbox.put(self.samples_pub, self.batch.encode())
         self.samples_messages += 1
         self.messages_from_first_cmd += self.first_cmd_t is not None     # (its last row is this period)
+
+    def batches_full(self, rows: np.ndarray) -> None:
+        """Whole batches of rows (a steady run's: a multiple of the batch's) handed to the outbox
+        at once: the bytes copied now, the messages made on its thread."""
+        b = self.batch
+        nb = len(rows) // b.n
+        data, head, size, pub = rows.astype("<f8", copy=False).tobytes(), b.head, 8 * b.n * b.width, self.samples_pub
+        self.w.bus.outbox.put(None, lambda: [(pub, head + data[i * size:(i + 1) * size]) for i in range(nb)])
+        self.samples_messages += nb
+        self.messages_from_first_cmd += nb * (self.first_cmd_t is not None)
+        self._rows[:] = rows[-b.n:]                       # (the last one: as batch_full leaves it)
 
     def count_steady(self, n: int) -> None:
         """`n` periods ran as steady ones: answered, commanded, recorded."""

@@ -112,9 +112,8 @@ class SteadyRuns:
                     L[sk.L_ROW], L[sk.L_DUE] = r, L[sk.L_DUE] - 1
             ran += r - k
             full = r - r % b.n                    # whole batches: handed over
-            for j in range(0, full, b.n):
-                c._rows[:] = big[j:j + b.n]
-                c.batch_full()
+            if full:
+                c.batches_full(big[:full])
             k = r - full
             big[:k] = big[full:r]
             if not (code == sk.RUN_END and r == len(big) and L[sk.L_DUE] > 0):
