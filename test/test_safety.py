@@ -21,6 +21,7 @@ from delta_control.ros.plumbing.qos import LATCHED
 from delta_control.control.trajectory import paper_line, pick_and_place
 
 SERVO_DIAG = "delta_control: servo drives"
+CONTROLLER_DIAG = "delta_control: controller"
 
 
 LINKS = ["topics", "in_process"]       # two processes over DDS | one process (bringup)
@@ -570,6 +571,9 @@ def test_in_process_realtime_every_state_message_carries_the_period_recorded_at_
             fast += key == "js" and np.abs(r[4:7]).max() > 1.0
     assert fast > 5, "joint_states during the line's fast part"
     assert float(rig.diag[SERVO_DIAG]["steady_topic_periods"]) > 50, rig.diag[SERVO_DIAG]
+    rig.wait_new_diagnostics(CONTROLLER_DIAG)
+    c = rig.diag[CONTROLLER_DIAG]               # (its counts kept through the runs: no more updates
+    assert 0 < float(c["ff_rate_hz"]) < 1.5 * 1000, c       # per wall second of TRACKING than 1 kHz allows)
 
 
 def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):

@@ -57,9 +57,9 @@ def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=D
     assert run.enable()[0]
     run.run(50, record=False)
     S = SteadyPeriods(core, sim, compiled=steady == "compiled") if steady else None
-    rows, buf = [], np.zeros((5, 19))
+    rows, buf = [], np.zeros((5, sk.ROW_WIDTH))
     L, _, T = run_loop()
-    big = np.zeros((int(L[sk.L_CAP]), 19))
+    big = np.zeros((int(L[sk.L_CAP]), sk.ROW_WIDTH))
     ok, msg = submit(core, sim)
     assert ok, msg
     i = 0
@@ -71,12 +71,12 @@ def closed_loop(steady: str, submit, periods: int, mode: str = "pid_ff", drive=D
                 start_run(L, S, int(S.D[sk.D_STEPS]) + periods - i)
                 code = S.run(big, L, T)
                 n = int(L[sk.L_ROW])
-                rows.extend(big[:n].copy())
+                rows.extend(big[:n, :19].copy())
                 i += n
                 if i == periods or (code == sk.RUN_END and (n == L[sk.L_CAP] or L[sk.L_TICKS] == len(T))):
                     continue
             elif S.period(buf, i % 5) == sk.RAN:
-                rows.append(buf[i % 5].copy())
+                rows.append(buf[i % 5, :19].copy())
                 i += 1
                 continue
             S.settle()
@@ -268,11 +268,11 @@ def test_a_division_by_zero_in_the_kernels_checks_leaves_the_period_to_the_pytho
     S._K = np.zeros_like(S._K)
     S.C[sk.C_SUPSLOT] = -1.0                   # the Cartesian check is due in this period
     D0, C0 = S.D.copy(), S.C.copy()
-    assert S.period(np.zeros((5, 19)), 0) == sk.CHECK
+    assert S.period(np.zeros((5, sk.ROW_WIDTH)), 0) == sk.CHECK
     assert np.array_equal(S.D, D0) and np.array_equal(S.C, C0) and sim.t == D0[sk.D_T]
     L, _, T = run_loop()
     start_run(L, S, int(S.D[sk.D_STEPS]) + 100)
-    assert S.run(np.zeros((64, 19)), L, T) == sk.CHECK        # the same inside a run: where it stopped is in L
+    assert S.run(np.zeros((64, sk.ROW_WIDTH)), L, T) == sk.CHECK        # the same inside a run: where it stopped is in L
     assert L[sk.L_ROW] == 0 and L[sk.L_DUE] == 1 and np.array_equal(S.D, D0) and np.array_equal(S.C, C0)
 
 
@@ -284,17 +284,26 @@ def armed_after(periods: int = 200):
 
 
 @pytest.mark.parametrize("compiled", [True, False])
-def test_a_period_keeps_the_platform_position_it_started_from(compiled):
-    """D_PLAT: the platform as DeltaSim.platform_position reads it at the start of the last
-    period run (the observers' ~/platform_position of a period the kernel ran)."""
+def test_a_periods_row_carries_the_platform_it_started_from_and_the_reference_sample_it_commanded(compiled):
+    """Past the samples row: the platform as DeltaSim.platform_position reads it at the period's
+    start (the observers'), the reference's sample admission.sample_index plays then and its
+    velocity (the state topics'); in HOLD the held point's: sample 0, at rest."""
+    from delta_control.control.admission import sample_index
     _, _, S = closed_loop("compiled" if compiled else "cpython", line, 300)
-    sim = S.sim
+    sim, core = S.sim, S.core
+    rows = np.zeros((5, sk.ROW_WIDTH))
     for _ in range(3):
-        assert S.arm(sim.t - sim.period)
-        p = sim.platform_position()
-        assert S.period(np.zeros((5, 19)), 0) == sk.RAN
-        assert S.D[sk.D_PLAT:sk.D_PLAT + 3].tolist() == p.tolist() != sim.platform_position().tolist()
+        assert core.state == "TRACKING" and S.arm(sim.t - sim.period)
+        p, t = sim.platform_position(), sim.t
+        assert S.period(rows, 0) == sk.RAN
+        k = sample_index(core.ref.t0, t, core.cfg.update_rate, core.ref.n)
+        assert rows[0, sk.ROW_PLAT:sk.ROW_PLAT + 3].tolist() == p.tolist() != sim.platform_position().tolist()
+        assert rows[0, sk.ROW_K] == k > 0 and rows[0, sk.ROW_VREF:sk.ROW_VREF + 3].tolist() == core.ref.qd[k].tolist()
         S.settle()
+    _, _, S = closed_loop("compiled" if compiled else "cpython", line, 4000)
+    assert S.core.state == "HOLD" and S.arm(S.sim.t - S.sim.period) and S.period(rows, 1) == sk.RAN
+    assert rows[1, sk.ROW_K] == 0 and rows[1, sk.ROW_VREF:sk.ROW_VREF + 3].tolist() == [0.0] * 3
+    assert S.period(np.zeros((5, 19)), 0) == sk.CHECK       # (a row too narrow: the Python path's, nothing written)
 
 
 def test_an_operation_queued_while_a_run_goes_on_ends_it_before_its_next_period():
@@ -306,7 +315,7 @@ def test_an_operation_queued_while_a_run_goes_on_ends_it_before_its_next_period(
     from delta_control.control.rt_loop import OpQueue
     S = armed_after()
     L, flag, T = run_loop(cap=10_000_000 // 200, ticks=60_000)
-    big = np.zeros((int(L[sk.L_CAP]), 19))
+    big = np.zeros((int(L[sk.L_CAP]), sk.ROW_WIDTH))
     ops = OpQueue()
     ops.wake = flag
     ops.put(lambda: None)
@@ -337,7 +346,7 @@ def test_a_runs_ticks_keep_the_deadline_loops_rules():
     S = armed_after()
     L, _, T = run_loop(cap=400, ticks=400)
     start_run(L, S, int(S.D[sk.D_STEPS]) + 300)
-    assert S.run(np.zeros((400, 19)), L, T) == sk.RUN_END
+    assert S.run(np.zeros((400, sk.ROW_WIDTH)), L, T) == sk.RUN_END
     n = int(L[sk.L_TICKS])
     start, deadline, end = T[:n].T
     p = L[sk.L_PERIOD]
@@ -348,10 +357,17 @@ def test_a_runs_ticks_keep_the_deadline_loops_rules():
     start_run(L, S2, int(S2.D[sk.D_STEPS]) + 300)
     L[sk.L_PERIOD] = 1000                                  # 1 us periods: every tick is behind
     t0 = int(L[sk.L_T0])
-    assert S2.run(np.zeros((400, 19)), L, T) == sk.RUN_END
+    assert S2.run(np.zeros((400, sk.ROW_WIDTH)), L, T) == sk.RUN_END
     ticks = int(L[sk.L_TICKS])
-    assert int(L[sk.L_ROW]) == 300 == 3 * ticks and L[sk.L_DROPPED] > 0
+    assert int(L[sk.L_ROW]) == 300 == 3 * (ticks + 1) and L[sk.L_DROPPED] > 0
     _, deadline, end = T[:ticks].T
     assert np.all(deadline[1:] > end[:-1]) and np.all((deadline - deadline[0]) % 1000 == 0)   # every tick overran
     assert L[sk.L_T0] == t0 + L[sk.L_DROPPED] * 1000
-    assert L[sk.L_CATCHUP] == 2 * (ticks + 1) and L[sk.L_DUE] == 3     # (the last tick: left to the Python path)
+    assert L[sk.L_CATCHUP] == 2 * (ticks + 1) and L[sk.L_DUE] == 0     # (the count reached at the last tick's end:
+    assert L[sk.L_DEADLINE] == deadline[-1] + 1000 * ((end[-1] - deadline[-1]) // 1000 + 1)   # the caller's to record)
+    S3 = armed_after()                    # the count reached inside a tick: the rest of it left to the Python path
+    L, _, T = run_loop(cap=400, ticks=400, max_catchup=3)
+    start_run(L, S3, int(S3.D[sk.D_STEPS]) + 301)
+    L[sk.L_PERIOD] = 1000
+    assert S3.run(np.zeros((400, sk.ROW_WIDTH)), L, T) == sk.RUN_END
+    assert int(L[sk.L_ROW]) == 301 == 3 * int(L[sk.L_TICKS]) + 1 and L[sk.L_DUE] == 2

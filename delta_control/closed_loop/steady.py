@@ -127,7 +127,7 @@ def _kernels():
             C = np.zeros(sk.C_SIZE)
             C[sk.C_MODE] = sk.PID_MODE                # a reference of 0 samples: REFERENCE_END at once
             args = (C, np.zeros(sk.D_SIZE), np.zeros((6, 3)), np.zeros((2, 3)), np.zeros((1, 18)), np.zeros(40),
-                    np.zeros(12), np.zeros(12), np.zeros(3), np.zeros((5, 19)))
+                    np.zeros(12), np.zeros(12), np.zeros(3), np.zeros((5, sk.ROW_WIDTH)))
             k(*args, 0, addr, 0, 0)
             L, flag = np.zeros(sk.L_SIZE, dtype=np.int64), np.zeros(1, dtype=np.int64)
             L[sk.L_CLOCK], L[sk.L_SLEEP] = libc_clock_addresses()
@@ -249,7 +249,7 @@ class SteadyPeriods:
         return True
 
     def period(self, rows, r: int) -> int:
-        """One steady period (armed), its samples row written into rows[r] (19 float64): sk.RAN,
+        """One steady period (armed), its row written into rows[r] (sk.ROW_WIDTH float64): sk.RAN,
         or the code of why it must run on the Python path (then nothing changed; :meth:`settle`
         before it runs)."""
         pid = self.core.command.pid

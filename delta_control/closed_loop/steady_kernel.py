@@ -16,8 +16,8 @@ runs the period and returns RAN.
 
 Arrays (float64): C the controller's plan and state (C_* indices), D the drives' and the sim's
 (D_* indices), G / S the PID's gains and state (pid3's), R the reference packed by row (q, qd,
-qdd, p, pd, pdd: 18 columns), K the model's constants (fastpath.constants), rows the samples
-batch (row `r` is this period's: wire.SAMPLE_FIELDS).
+qdd, p, pd, pdd: 18 columns), K the model's constants (fastpath.constants), rows the periods' rows
+(row `r` is this period's: wire.SAMPLE_FIELDS, then ROW_PLAT, ROW_VREF, ROW_K).
 """
 from __future__ import annotations
 
@@ -60,8 +60,14 @@ D_LASTCMD = 15             # the drives' _last_cmd_t
 D_APPLIED, D_VEL, D_ENC, D_CMD, D_LASTTAU = 16, 19, 22, 25, 28   # 3 each
 D_ACCEPTED, D_SATURATED = 31, 32   # counted during the steady run
 D_STATE_END = 33           # (D_LASTCMD up to here: the state handed back and forth)
-D_PADR, D_PLAT = 33, 36    # 3 + 3: the platform's qpos addresses; its position at the last period's start
-D_SIZE = 39
+D_PADR = 33                # 3: the platform's qpos addresses
+D_SIZE = 36
+
+# a period's row: the samples row (wire.SAMPLE_FIELDS), then what its topics need besides
+ROW_PLAT = 19              # 3: the platform's position at the period's start (the observers' ~/platform_position)
+ROW_VREF = 22              # 3: the reference's velocity commanded (rad/s)
+ROW_K = 25                 # the reference's sample commanded (0 in HOLD)
+ROW_WIDTH = 26
 
 
 def mj_step_at(fn: int, model: int, data: int) -> None:
@@ -72,6 +78,8 @@ def mj_step_at(fn: int, model: int, data: int) -> None:
 
 def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     """One steady period, or (having changed nothing) the code of why not."""
+    if rows.shape[1] < ROW_WIDTH or r >= rows.shape[0]:
+        return CHECK                              # (no room for its row: the Python path's)
     now = D[D_T]
     q0, q1, q2 = D[D_ENC], D[D_ENC + 1], D[D_ENC + 2]
     v0, v1, v2 = D[D_VEL], D[D_VEL + 1], D[D_VEL + 2]
@@ -188,6 +196,8 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     row[10], row[11], row[12] = c0, c1, c2
     row[13], row[14], row[15] = r0, r1, r2
     row[16], row[17], row[18] = f0, f1, f2          # Feedforward.ff (in HOLD: the held point's gravity torque)
+    row[ROW_VREF], row[ROW_VREF + 1], row[ROW_VREF + 2] = w0, w1, w2
+    row[ROW_K] = k
     # the drives: the command taken (ServoDrives.command), the period's torque (ServoDrives.torque)
     D[D_CMD], D[D_CMD + 1], D[D_CMD + 2] = c0, c1, c2
     D[D_LASTCMD] = now
@@ -201,9 +211,9 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     a1 = D[D_APPLIED + 1] = D[D_APPLIED + 1] + a * (c1 - D[D_APPLIED + 1])
     a2 = D[D_APPLIED + 2] = D[D_APPLIED + 2] + a * (c2 - D[D_APPLIED + 2])
     # the physics (DeltaSim.step; no joint friction: steady.py arms without it), from the platform here
-    D[D_PLAT] = qpos[int(D[D_PADR])]
-    D[D_PLAT + 1] = qpos[int(D[D_PADR + 1])]
-    D[D_PLAT + 2] = qpos[int(D[D_PADR + 2])]
+    row[ROW_PLAT] = qpos[int(D[D_PADR])]
+    row[ROW_PLAT + 1] = qpos[int(D[D_PADR + 1])]
+    row[ROW_PLAT + 2] = qpos[int(D[D_PADR + 2])]
     ctrl[0], ctrl[1], ctrl[2] = a0, a1, a2
     for _ in range(int(D[D_SUBSTEPS])):
         mj_step_at(fn, model, data)
@@ -269,7 +279,7 @@ def steady_run(C, D, G, S, R, K, qpos, qvel, ctrl, rows, fn, model, data, L, T):
     steady_period code: nothing changed in that period), the period count L_UNTIL is reached,
     another thread set the flag at L_WAKE, or the rows or ticks would run out (RUN_END).  The
     return is always inside a tick: L_START / L_DEADLINE are that tick's, L_DUE its periods left
-    for the Python path.  Periods due at a tick: ServoNode.periods_due's arithmetic, its excess
+    for the Python path (0: at its end, the count reached or T full; not in T).  Periods due at a tick: ServoNode.periods_due's arithmetic, its excess
     over L_MAXCATCH dropped from sim time (L_DUE > 0 on entry: the first tick's periods left, its
     arithmetic done).  Rows from L_ROW on; T[i]: tick i's start, deadline, end (ns)."""
     start, deadline, period, margin = L[L_START], L[L_DEADLINE], L[L_PERIOD], L[L_MARGIN]
@@ -300,10 +310,10 @@ def steady_run(C, D, G, S, R, K, qpos, qvel, ctrl, rows, fn, model, data, L, T):
             r += 1
             L[L_ROW] = r
         L[L_DUE] = 0
-        end = now_ns(clock)
         ticks = L[L_TICKS]
-        if ticks == nt:                  # (a full T: the caller records this tick)
+        if ticks == nt or D[D_STEPS] >= until:    # (T full, or the count reached: the caller records this tick)
             return RUN_END
+        end = now_ns(clock)
         T[ticks, 0], T[ticks, 1], T[ticks, 2] = start, deadline, end
         L[L_TICKS] = ticks + 1
         deadline += period

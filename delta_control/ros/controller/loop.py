@@ -237,14 +237,7 @@ class ControllerLoop:
         tau = core.tick(stamp, q, v, stamp)
         if core.state != self._last_state or core.reason is not self._last_reason or core.events:
             self.after_core()
-        if tracking:
-            self.ff_updates += core.command.did_ff
-            w = time.monotonic()
-            if self._track_prev is not None and w - self._track_prev < 0.1:
-                self.tracking_wall += w - self._track_prev
-            self._track_prev = w
-        else:
-            self._track_prev = None
+        self._count_tracking(tracking, core.command.did_ff)
         des = core.command.last_des
         cmd = core.command
         self.latest = Latest(stamp, q, v, self.last_fb_wall, des[0], des[1], cmd.last_acc, cmd.last_tau,
@@ -254,6 +247,18 @@ class ControllerLoop:
         if core.command.did_ff:
             self.ff_us.append(dt)
         return tau
+
+    def _count_tracking(self, tracking: bool, ff_updates: int) -> None:
+        """Feedforward updates and the wall time spent TRACKING (ff_rate_hz: gaps over 0.1 s are
+        not tracking time)."""
+        if tracking:
+            self.ff_updates += ff_updates
+            w = time.monotonic()
+            if self._track_prev is not None and w - self._track_prev < 0.1:
+                self.tracking_wall += w - self._track_prev
+            self._track_prev = w
+        else:
+            self._track_prev = None
 
     def cycle(self, stamp: float, q, v):
         """servo_link in_process: the servo's loop thread calls this every period with the
@@ -277,21 +282,18 @@ class ControllerLoop:
                 self.topics.publish_due(stamp)
         return tau
 
-    def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int, publish: bool = False) -> None:
+    def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int) -> None:
         """servo_link in_process: `n` periods ran as steady ones (closed_loop/steady.py: the core's
-        tick inside the servo's compiled period), the last on the feedback (stamp, q, v): what
-        :meth:`cycle` counts and keeps, once for all of them; publish: the state topics were due
-        in that last one (the core's state is its tick's now, as cycle publishes it)."""
+        tick inside the servo's compiled period; their state topics made from their rows,
+        StateTopics.publish_at), the last on the feedback (stamp, q, v): what :meth:`cycle`
+        counts and keeps, once for all of them."""
         self._cycle_stamp = self._published_stamp = self.now = stamp
         ns = int(round(stamp * 1e9))
         self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         self.fb, self.last_fb_wall = (q, v, stamp), time.monotonic()
         self.fb_count += n
         self.commands += n
-        if self.core.state == TRACKING:
-            self.ff_updates += ff_updates
-        if publish and self.active:
-            self.topics.publish_due(stamp)
+        self._count_tracking(self.core.state == TRACKING, ff_updates)
 
     def steady_attached(self) -> None:
         """servo_link in_process: steady periods run this controller's ticks from now on: its state

@@ -100,6 +100,13 @@ class StateTopics:
                         cmd.feedforward.ff, moving, core.robot, core.admission, snap, loop.now)
         self.out(None, partial(self.encode, v, phase, j))
 
+    def publish_at(self, s: "TopicValues") -> None:
+        """(loop thread) What is due at a steady period's stamp (s.now), from the values its row
+        holds (the servo's steady runs: what :meth:`publish_due` takes after such a tick)."""
+        _, phase, j = self._due(s.now)
+        if phase is not None or j is not None:
+            self.out(None, partial(self.encode, s, phase, j))
+
     def encode(self, s: "TopicValues", phase, j) -> list:
         """(the output's thread) [(publisher, bytes)] of the groups due (:meth:`_due`) for `s`."""
         out = []

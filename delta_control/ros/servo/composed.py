@@ -170,13 +170,14 @@ class ComposedCycle:
     def tick(self, start_ns):
         """Realtime: the missed periods of a stall (up to in_process.max_catchup) run back to
         back, each a full closed-loop cycle; while armed, a steady run (SteadyRuns.run) runs
-        this tick and the next ones on their deadlines until the Python side is due.  Returns the
-        (start, deadline) of the tick it ended in when a steady run ran further ticks."""
+        this tick and the next ones on their deadlines until the Python side is due (then the
+        rest of the tick it ended in, if any, runs here).  Returns the (start, deadline) of the
+        tick it ended in when a steady run ran further ticks."""
         w = self.w
         n = last = None
         if self.runs.armed:
             last, n = self.runs.run(start_ns)
-            if n == 0 and self.runs.busy is None:
+            if n == 0 and not self.runs.ended:      # (its ticks filled T: it goes on at the next tick)
                 w.periods += 1
                 return last
             self.runs.settle()

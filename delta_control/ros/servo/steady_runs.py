@@ -2,15 +2,17 @@
 
 After a period of the Python path, :meth:`SteadyRuns.arm` hands the state to the steady periods
 of the controller in this process (closed_loop/steady.py) when the controller and the drives
-allow it, and counts the periods until the Python side is due again: the observers' topics, the
-controller's state topics, a waiting target's start.  :meth:`SteadyRuns.run` then runs the
-deadline loop itself in one compiled call without the GIL (steady_kernel.steady_run): each tick
-sleeps to its deadline, runs its periods, and the call returns inside the tick where something
-is due - that count reached, an operation another thread queued (its OpQueue sets the wake
-flag, read every period), a period the Python path must run.  What the run did is then handed
-back: its ticks to the deadline loop's statistics, its rows to the samples batches, its counts,
-the controller's newest tick to the executor's view (Latest).  :meth:`settle` writes the state
-back before anything on the Python path runs.
+allow it, and counts the periods the run may last: RUN_PERIODS at most, ending just after a
+period where topics go out, or before a waiting target's start.  :meth:`SteadyRuns.run` then
+runs the deadline loop itself in one compiled call without the GIL (steady_kernel.steady_run):
+each tick sleeps to its deadline, runs its periods, and the call returns inside the tick where
+something is due - that count reached, an operation another thread queued (its OpQueue sets the
+wake flag, read every period), a period the Python path must run.  What the run did is then
+handed back: its ticks to the deadline loop's statistics, its rows to the samples batches and,
+for each period where topics were due, to the observers' and the controller's topics (made from
+the row: its feedback, command, reference sample and platform position - what the Python path
+publishes after such a period), its counts, the controller's newest tick to the executor's view
+(Latest).  :meth:`settle` writes the state back before anything on the Python path runs.
 """
 from __future__ import annotations
 
@@ -20,6 +22,13 @@ import numpy as np
 
 from ...closed_loop import steady_kernel as sk
 from ...sim.servo_sim import Feedback
+from ..controller.state_topics import TopicValues
+
+# the longest steady run (periods; 20 ms at 5 kHz): the topics of its periods leave at its end, so
+# at most this late (the runs end just after a period where they are due); fewer runs, fewer
+# hand-offs: each costs the loop ~0.3-0.5 ms of Python, a cold cache's (make bench)
+RUN_PERIODS = 100
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class SteadyRuns:
@@ -30,12 +39,12 @@ class SteadyRuns:
         self.ctrl = None                    # ... that controller
         self.note = ""                      # which path the steady periods run on, and why
         self.steps = self.until = 0         # armed: the sim's period count; the first not to be steady
-        self.through = False                # ... which may run in the kernel too (its topics made after it)
-        self.busy = None                    # such a period ran: (its period count, the platform at its start)
-        self.topic_periods = 0              # periods run so
+        self.snap = None                    # the controller's reference snapshot while armed (its topics)
+        self.ended = False                  # the last run reached its count (at a tick's end)
+        self.topic_periods = 0              # steady periods whose topics were made from their rows
         self.L = np.zeros(sk.L_SIZE, dtype=np.int64)      # the run's loop state (steady_kernel.L_*)
         self.T = np.zeros((256, 3), dtype=np.int64)       # the ticks it completed: start, deadline, end
-        self.rows = np.zeros((cycle.batch.n * 24, cycle.batch.width))   # its samples rows
+        self.rows = np.zeros((cycle.batch.n * 24, sk.ROW_WIDTH))   # its periods' rows
         self.wake = np.zeros(1, dtype=np.int64)           # set by a put on the servo's or controller's ops
         w.ops.wake = self.wake
         if w.cfg.mode == "realtime":        # compiled before (bringup.make_node), never on the loop
@@ -69,26 +78,40 @@ class SteadyRuns:
             return                                    # (a tick per period: the state topics' schedule by steps)
         if not s.arm(ctrl.now):
             return
-        steps, cfg = sim.steps, w.cfg
-        until = min(steps + (-steps % d) for d in (cfg.feedback_decimation, cfg.platform_decimation,
-                                                   cfg.clock_decimation))
-        if ctrl.active:
-            until = min(until, ctrl.topics.next_busy(steps))
-        through = True
+        steps = sim.steps
+        until, nxt = steps + RUN_PERIODS, self.next_busy(steps)
+        if nxt < until:             # just after the last period with topics in the window
+            while True:
+                after = self.next_busy(nxt + 1)
+                if after >= until:
+                    break
+                nxt = after
+            until = nxt + 1
         pend = ctrl.pending
         if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
-            start = max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period)))
-            if start <= until:      # (the target starts on the Python path)
-                until, through = start, False
-        self.steps, self.until, self.through = steps, until, through
+            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
+        self.steps, self.until = steps, until
+        self.snap = ctrl.core.snapshot()
+
+    def next_busy(self, steps: int) -> int:
+        """The first period >= steps where topics go out: the observers' (decimations of the
+        period count) or the controller's (StateTopics.next_busy; while it is active)."""
+        cfg = self.w.cfg
+        nxt = min(steps + (-steps % d) for d in (cfg.feedback_decimation, cfg.platform_decimation,
+                                                 cfg.clock_decimation))
+        if self.ctrl.active:
+            nxt = min(nxt, self.ctrl.topics.next_busy(steps))
+        return nxt
 
     def run(self, start_ns: int):
         """(armed) Steady periods from this tick (started at start_ns) on, on their deadlines,
         until something is due on the Python side.  Returns ((start, deadline) of the tick it
-        ended in, or None if none ran; the periods of that tick left to the Python path)."""
+        ended in, or None if none ran; the periods of that tick left to the Python path: 0 at
+        the tick's end, where :attr:`ended` says whether the run is over or goes on)."""
         w, c = self.w, self.cycle
         ctrl = w.bus.controller
         self.wake[0] = 0
+        self.ended = False
         if (self.steps >= self.until or ctrl is not self.ctrl
                 or not (w.ops.empty() and ctrl.ops.empty())):
             return None, max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, self.steps)))
@@ -97,28 +120,23 @@ class SteadyRuns:
         L[sk.L_UNTIL], L[sk.L_MARGIN] = self.until, int(w.loop.spin_margin_us * 1e3)
         L[sk.L_DUE] = L[sk.L_DROPPED] = L[sk.L_CATCHUP] = 0
         k = c.k
-        big[:k] = c._rows[:k]                     # the batch begun
+        big[:k, :b.width] = c._rows[:k]           # the batch begun
         ran = 0
         while True:
             L[sk.L_ROW] = k
             code = s.run(big, L, T)
             r = int(L[sk.L_ROW])
-            if (code == sk.RUN_END and self.through and L[sk.L_DUE] > 0 and r < len(big)
-                    and int(s.D[sk.D_STEPS]) == self.until and self.wake[0] == 0):
-                if s.period(big, r) == sk.RAN:            # the topics' period itself, in the kernel
-                    self.busy = (self.until, s.D[sk.D_PLAT:sk.D_PLAT + 3].tolist())   # (the platform at its start)
-                    self.topic_periods += 1
-                    r += 1
-                    L[sk.L_ROW], L[sk.L_DUE] = r, L[sk.L_DUE] - 1
+            if r > k:
+                self._topics(big, k, r, int(s.D[sk.D_STEPS]) - (r - k))
             ran += r - k
             full = r - r % b.n                    # whole batches: handed over
             if full:
-                c.batches_full(big[:full])
+                c.batches_full(big[:full, :b.width])
             k = r - full
             big[:k] = big[full:r]
             if not (code == sk.RUN_END and r == len(big) and L[sk.L_DUE] > 0):
                 break                             # (the rows were full in mid-tick: on with the rest of it)
-        c._rows[:k] = big[:k]
+        c._rows[:k] = big[:k, :b.width]
         c.k = k
         ticks = int(L[sk.L_TICKS])
         w.loop.stats.record_ticks(T[:ticks])
@@ -133,23 +151,40 @@ class SteadyRuns:
             ctrl.steady_latest(*s.latest(last[None, :], 0))   # the executor's view of the controller
         if ticks:
             c._drain_foreign()
+        self.ended = int(s.D[sk.D_STEPS]) >= self.until      # (its count reached: hand the state back)
         return (int(L[sk.L_START]), int(L[sk.L_DEADLINE])), int(L[sk.L_DUE])
 
+    def _topics(self, rows, k: int, r: int, first: int) -> None:
+        """The topics due in the periods of rows[k:r] (the first one is period `first`), made
+        from their rows: the observers' and, while it is active, the controller's."""
+        end, p = first + r - k, self.next_busy(first)
+        if p >= end:
+            return
+        c, core, s = self.cycle, self.ctrl.core, self.periods
+        topics = self.ctrl.topics if self.ctrl.active else None
+        hold = s.C[sk.C_MODE] == sk.HOLD_MODE
+        while p < end:
+            x = rows[k + p - first].tolist()
+            t, q, v = x[0], x[1:4], x[4:7]
+            c.observe(Feedback(t, q, v, x[7:10], "enabled"), steps=p, platform=x[sk.ROW_PLAT:sk.ROW_PLAT + 3])
+            if topics is not None:
+                ns = int(round(t * 1e9))
+                a = _ZERO3 if hold else s._Rnow[int(x[sk.ROW_K]), 6:9]
+                topics.publish_at(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q, v, tuple(x[10:13]),
+                                              x[13:16], x[sk.ROW_VREF:sk.ROW_VREF + 3], a, tuple(x[16:19]), True,
+                                              core.robot, core.admission, self.snap, t))
+            self.topic_periods += 1
+            p = self.next_busy(p + 1)
+
     def settle(self) -> None:
-        """The steady periods' state back where the Python path keeps it (before it runs); the
-        topics of a period the run ran where they were due made now, from that state, as the
-        Python path makes them after its period (the controller's, then the observers')."""
+        """The steady periods' state back where the Python path keeps it (before it runs)."""
         s = self.periods
         if s is None or not s.armed:
             return
         n = s.settle()
-        busy, self.busy = self.busy, None
         if n:
             w, c = self.w, self.cycle
             w.last_cmd_step = w.sim.steps - 1
             c._fb = w.sim.feedback()
             row = c._rows[(c.k - 1) % c.batch.n].tolist()      # the last steady period's: its feedback
-            q, v = row[1:4], row[4:7]
-            self.ctrl.steady_ran(n, row[0], q, v, s.ff_updates, publish=busy is not None)
-            if busy is not None:
-                c.observe(Feedback(row[0], q, v, row[7:10], w.sim.drives.state), steps=busy[0], platform=busy[1])
+            self.ctrl.steady_ran(n, row[0], row[1:4], row[4:7], s.ff_updates)
