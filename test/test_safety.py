@@ -576,6 +576,42 @@ def test_in_process_realtime_every_state_message_carries_the_period_recorded_at_
     assert 0 < float(c["ff_rate_hz"]) < 1.5 * 1000, c       # per wall second of TRACKING than 1 kHz allows)
 
 
+def test_in_process_realtime_the_servos_periods_run_idle_until_the_controller_is_active_and_it_activates(rig):
+    """bringup, realtime, the controller configured but not active, the drives disabled: the
+    servo's periods run as idle runs (compiled, nothing commanded).  Every period is recorded
+    unanswered, every joint_feedback message is the samples row at its stamp, none missing; the
+    controller then activates on that feedback and holds."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    rig.start_bringup(servo=dict(mode="realtime", diagnostics_rate=10.0, autostart=True),
+                      controller=dict(loop_mode="realtime"))
+    assert rig.transition("controller", "configure")
+    rel = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    rows, fb = {}, []
+
+    def on_rows(m):
+        for r in np.asarray(m.data).reshape(m.layout.dim[0].size, m.layout.dim[1].size):
+            rows[round(r[0] / 2e-4)] = r
+    rig.node.create_subscription(Float64MultiArray, "/delta/servo/samples", on_rows, rel)
+    rig.node.create_subscription(JointState, "/delta/servo/joint_feedback", lambda m: fb.append(
+        (round((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) / 200_000), np.r_[m.position, m.velocity, m.effort])),
+        rel)
+    rig.wait(lambda: len(rows) > 3000, 30, "3000 periods recorded")
+    steps = sorted(rows)
+    assert np.all(np.diff(steps) == 1), "a period missing or repeated"
+    assert np.isnan(np.array([rows[k][10:19] for k in steps])).all()           # nothing commanded
+    seen = [(k, v) for k, v in fb if k in rows]
+    assert len(seen) > 30 and np.all(np.diff([k for k, _ in seen]) == np.diff([k for k, _ in seen]).min())
+    for k, v in seen:
+        assert np.array_equal(v, rows[k][1:10]), (k, v, rows[k][1:10])
+    rig.wait_new_diagnostics(SERVO_DIAG)
+    d = rig.diag[SERVO_DIAG]
+    assert d["state"] == "disabled" and float(d["steady_idle_periods"]) > 1000, d
+    rig.wait_new_diagnostics(CONTROLLER_DIAG)                # the inactive controller was handed them all
+    assert float(rig.diag[CONTROLLER_DIAG]["feedback_received"]) > 1000, rig.diag[CONTROLLER_DIAG]
+    assert rig.transition("controller", "activate"), rig.status[-3:]
+    rig.wait_status("HOLD", 10)
+
+
 def test_in_process_a_stray_servo_and_stray_commands_cannot_reach_the_arm(rig):
     """A stray node publishing joint feedback 0.3 rad off and a drive state naming it, and
     effort commands of 60 N m: the controller in the servo's process reads neither, holds, and

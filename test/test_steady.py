@@ -306,6 +306,43 @@ def test_a_periods_row_carries_the_platform_it_started_from_and_the_reference_sa
     assert S.period(np.zeros((5, 19)), 0) == sk.CHECK       # (a row too narrow: the Python path's, nothing written)
 
 
+@pytest.mark.parametrize("how", ["compiled", "cpython", "run"])
+def test_idle_periods_record_the_python_paths_rows_and_end_state_bit_for_bit_with_the_drives_disabled(how):
+    """IDLE_MODE (no controller commanding, the drives disabled, the brakes on): DeltaSim.step's
+    period and the row ComposedCycle records without an answer (NaN command, reference and
+    feedforward), period by period or as a run on the wall clock's deadlines."""
+    def sim():
+        s = DeltaSim(P, "full", DriveConfig(), home=P.home)
+        s.data.qvel[s.mj.arm_v] = (3.0, -2.0, 1.0)          # (moving against the brakes)
+        s.step()
+        assert s.drives.state == "disabled" and s.drives.brake_engaged
+        return s
+    n = 300
+    a, b = sim(), sim()
+    want = []
+    for _ in range(n):
+        fb = a.feedback()
+        want.append([fb.t, *fb.position, *fb.velocity, *fb.effort, *(np.nan,) * 9])
+        a.step()
+    S = SteadyPeriods(None, b, compiled=how != "cpython")
+    assert S.arm_idle()
+    rows = np.zeros((n, sk.ROW_WIDTH))
+    if how == "run":
+        L, _, T = run_loop(cap=n, ticks=n + 1)
+        start_run(L, S, int(S.D[sk.D_STEPS]) + n)
+        assert S.run(rows, L, T) == sk.RUN_END and L[sk.L_ROW] == n
+    else:
+        for i in range(n):
+            assert S.period(rows, i) == sk.RAN
+    assert S.settle() == n
+    assert np.array_equal(rows[:, :19], np.array(want), equal_nan=True)
+    assert (b.t, b.steps, b._enc, b._last_tau, b.data.qpos.tolist(), b.data.qvel.tolist()) == \
+        (a.t, a.steps, a._enc, a._last_tau, a.data.qpos.tolist(), a.data.qvel.tolist())
+    assert np.abs(np.diff(np.array(want)[:, 1:4], axis=0)).max() > 0          # (the arm moved: not a trivial case)
+    b.enable()
+    assert not S.arm_idle()                               # (the drives enabled: not idle)
+
+
 def test_an_operation_queued_while_a_run_goes_on_ends_it_before_its_next_period():
     """OpQueue.put (another thread's operation: a stop, a new target, the drives disabled) sets
     the wake flag; the run reads it every period and returns, the rest of its tick left to the

@@ -92,6 +92,7 @@ def _register_for_numba() -> None:
     overload(sk.now_ns)(lambda fn: lambda fn: _clock(fn))
     overload(sk.sleep_until)(lambda fn, t: lambda fn, t: _nap(fn, t))
     overload(sk.flag_at)(lambda addr: lambda addr: _flag(addr))
+    register_jitable(sk.servo_period)
     register_jitable(sk.steady_period)
 
 
@@ -145,7 +146,8 @@ def status() -> str:
 
 
 class SteadyPeriods:
-    """The steady periods of one controller core and one sim (the composed loop in realtime; tests)."""
+    """The steady periods of one controller core and one sim (the composed loop in realtime; tests);
+    core None: the sim's idle periods only (:meth:`arm_idle`)."""
 
     def __init__(self, core, sim, compiled: bool = True):
         """compiled=False: the kernel on CPython (the tests' reference for the compiled one)."""
@@ -170,6 +172,9 @@ class SteadyPeriods:
         self._plan_key = None
         self._ref = None                  # the reference the plan is for, and its rows packed (R)
         self._R = self._R_hold = np.zeros((1, 18))
+        self.idle = False                 # armed in IDLE_MODE (arm_idle)
+        self._G0, self._S0, self._K0 = np.zeros((6, 3)), np.zeros((2, 3)), np.zeros(40)   # (its kernel's unused)
+        self._G, self._S, self._K, self._Rnow = self._G0, self._S0, self._K0, self._R_hold
 
     # ------------------------------------------------------------ the hand-off
     def _plan(self, key, st, ref) -> None:
@@ -236,25 +241,47 @@ class SteadyPeriods:
         C[sk.C_SUPSLOT:sk.C_FF1 + 3] = [core.supervisor._slot, core.constraints.slot, core._last_cmd_t, ff._k,
                                         ff._next_k, *ff.ff, *ff._next]
         C[sk.C_FFN] = 0.0
+        self._arm_drives()
+        self._G, self._S, self._K = cmd.pid._G, cmd.pid._S, core.robot.fast.Ka
+        self._Rnow = self._R if st == TRACKING else self._R_hold
+        self.armed, self.ran, self.idle = True, 0, False
+        return True
+
+    def arm_idle(self) -> bool:
+        """After a period of the Python path with the drives disabled and no controller commanding
+        (none in the process, or one that is not active: its tick does nothing): can the next
+        ones be the servo's periods alone (IDLE_MODE)?  The drives' and the sim's state copied in
+        as by :meth:`arm`; the core, if any, is not touched."""
+        if self.armed or self.k is None:
+            return self.armed
+        dr = self.sim.drives
+        if not (dr.state == DriveState.DISABLED and dr._qs is None and dr._delay is None
+                and dr._enc_prev is not None and not dr.cfg.viscous and not dr.cfg.coulomb):
+            return False
+        self._plan_key = None                 # (C holds no controller's plan now)
+        self.C[sk.C_MODE] = sk.IDLE_MODE
+        self._arm_drives()
+        self._G, self._S, self._K, self._Rnow = self._G0, self._S0, self._K0, self._R_hold
+        self.armed, self.ran, self.idle = True, 0, True
+        return True
+
+    def _arm_drives(self) -> None:
+        sim = self.sim
+        dr = sim.drives
         D = self.D
         D[sk.D_T], D[sk.D_STEPS], D[sk.D_PERIOD], D[sk.D_SUBSTEPS] = sim.t, sim.steps, sim.period, sim.substeps
         dc = dr.cfg
         D[sk.D_LIM], D[sk.D_ALPHA], D[sk.D_RES], D[sk.D_BETA], D[sk.D_OVERSPEED] = (
             dc.torque_limit, dr._alpha, dr._res, dr._beta, dc.overspeed)
         D[sk.D_LASTCMD:sk.D_STATE_END] = [dr._last_cmd_t, *dr._applied, *dr._vel, *dr._enc_prev, *dr._cmd,
-                                     *sim._last_tau, 0.0, 0.0]
-        self._K = core.robot.fast.Ka
-        self._Rnow = self._R if st == TRACKING else self._R_hold
-        self.armed, self.ran = True, 0
-        return True
+                                          *sim._last_tau, 0.0, 0.0]
 
     def period(self, rows, r: int) -> int:
         """One steady period (armed), its row written into rows[r] (sk.ROW_WIDTH float64): sk.RAN,
         or the code of why it must run on the Python path (then nothing changed; :meth:`settle`
         before it runs)."""
-        pid = self.core.command.pid
         try:
-            code = self.k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel, self._ctrl,
+            code = self.k(self.C, self.D, self._G, self._S, self._Rnow, self._K, self._qpos, self._qvel, self._ctrl,
                           rows, r, self._addr, self._m, self._d)
         except ArithmeticError:       # (FK or the model dividing by zero: raised before anything changed)
             code = sk.CHECK           # the Python path decides (MeasuredPlatform: no solution, a FAULT)
@@ -270,10 +297,9 @@ class SteadyPeriods:
         run on the Python path (then nothing changed in it; :meth:`settle` before it runs).  L
         says where the run ended (the tick, its periods left, the next row) and T holds the ticks
         it completed."""
-        pid = self.core.command.pid
         r0 = int(L[sk.L_ROW])
         try:
-            code = self.run_k(self.C, self.D, pid._G, pid._S, self._Rnow, self._K, self._qpos, self._qvel,
+            code = self.run_k(self.C, self.D, self._G, self._S, self._Rnow, self._K, self._qpos, self._qvel,
                               self._ctrl, rows, self._addr, self._m, self._d, L, T)
         except ArithmeticError:       # (in a period's FK or model: raised before that period changed anything)
             code = sk.CHECK
@@ -301,10 +327,9 @@ class SteadyPeriods:
         if n == 0:
             return 0
         self.total += n
-        c = self.C[sk.C_SUPSLOT:sk.C_SIZE].tolist()
         d = self.D[sk.D_LASTCMD:sk.D_STATE_END].tolist()
-        core, sim = self.core, self.sim
-        dr, cmd = sim.drives, core.command
+        sim = self.sim
+        dr = sim.drives
         dr._last_cmd_t, dr._applied, dr._vel, dr._enc_prev, dr._cmd = d[0], d[1:4], d[4:7], d[7:10], tuple(d[10:13])
         dr.accepted += int(d[16])
         dr.saturated += int(d[17])
@@ -312,6 +337,11 @@ class SteadyPeriods:
         sim.t = float(self.D[sk.D_T])
         sim._last_tau = tuple(d[13:16])
         sim._enc = (list(dr._enc_prev), list(dr._vel))
+        if self.idle:
+            return n
+        c = self.C[sk.C_SUPSLOT:sk.C_SIZE].tolist()
+        core = self.core
+        cmd = core.command
         o = sk.C_SUPSLOT                      # c[i - o]: C[i]
         core.supervisor._slot, core.constraints.slot = int(c[0]), int(c[1])
         core._last_cmd_t = c[sk.C_LASTCMD - o]

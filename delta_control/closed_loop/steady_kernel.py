@@ -34,6 +34,7 @@ WHY = {NEW_SLOT: "a 1 kHz goal check or acceleration tolerance check", FF_UPDATE
        NOT_FINITE: "a value that is not finite"}
 
 HOLD_MODE, PID_MODE, PID_FF_MODE = 0.0, 1.0, 2.0
+IDLE_MODE = 3.0            # the drives disabled, no controller commanding: the servo's period alone
 
 # C: the controller.  The plan (set by arm) ...
 C_MODE, C_RATE, C_DYN, C_T0, C_N, C_DEC, C_INTERP, C_LIM, C_DT = range(9)
@@ -83,8 +84,20 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     now = D[D_T]
     q0, q1, q2 = D[D_ENC], D[D_ENC + 1], D[D_ENC + 2]
     v0, v1, v2 = D[D_VEL], D[D_VEL + 1], D[D_VEL + 2]
-    slot = int(now * C[C_DYN] + 1e-6)             # the 1 kHz slot (ControllerCore.tick)
     mode = C[C_MODE]
+    if mode == IDLE_MODE:                         # (ComposedCycle.one_period without an answer: nothing commanded)
+        nan = math.nan
+        row = rows[r]
+        row[0] = now
+        row[1], row[2], row[3] = q0, q1, q2
+        row[4], row[5], row[6] = v0, v1, v2
+        row[7], row[8], row[9] = D[D_LASTTAU], D[D_LASTTAU + 1], D[D_LASTTAU + 2]
+        for i in range(10, 19):
+            row[i] = nan
+        row[ROW_VREF], row[ROW_VREF + 1], row[ROW_VREF + 2], row[ROW_K] = nan, nan, nan, 0.0
+        servo_period(D, qpos, qvel, ctrl, fn, model, data, row, 0.0, 0.0, 0.0)   # (ServoDrives.torque: 0 disabled)
+        return RAN
+    slot = int(now * C[C_DYN] + 1e-6)             # the 1 kHz slot (ControllerCore.tick)
     con_due = slot != C[C_CONSLOT] and (mode == HOLD_MODE or C[C_PATH])   # the constraints' 1 kHz checks
     if con_due and C[C_SLOT_PY]:
         return NEW_SLOT
@@ -210,7 +223,16 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
     a0 = D[D_APPLIED] = D[D_APPLIED] + a * (c0 - D[D_APPLIED])
     a1 = D[D_APPLIED + 1] = D[D_APPLIED + 1] + a * (c1 - D[D_APPLIED + 1])
     a2 = D[D_APPLIED + 2] = D[D_APPLIED + 2] + a * (c2 - D[D_APPLIED + 2])
-    # the physics (DeltaSim.step; no joint friction: steady.py arms without it), from the platform here
+    servo_period(D, qpos, qvel, ctrl, fn, model, data, row, a0, a1, a2)
+    return RAN
+
+
+def servo_period(D, qpos, qvel, ctrl, fn, model, data, row, a0, a1, a2):
+    """The servo's period with the torques (a0, a1, a2) applied (DeltaSim.step: MuJoCo's substeps,
+    then the encoders), the platform's position at its start into the row."""
+    q0, q1, q2 = D[D_ENC], D[D_ENC + 1], D[D_ENC + 2]
+    v0, v1, v2 = D[D_VEL], D[D_VEL + 1], D[D_VEL + 2]
+    # the physics (no joint friction: steady.py arms without it), from the platform here
     row[ROW_PLAT] = qpos[int(D[D_PADR])]
     row[ROW_PLAT + 1] = qpos[int(D[D_PADR + 1])]
     row[ROW_PLAT + 2] = qpos[int(D[D_PADR + 2])]
@@ -238,7 +260,6 @@ def steady_period(C, D, G, S, R, K, qpos, qvel, ctrl, rows, r, fn, model, data):
         D[D_VEL + 1] = v1 + b * ((x1 - q1) / dt - v1)
         D[D_VEL + 2] = v2 + b * ((x2 - q2) / dt - v2)
     D[D_ENC], D[D_ENC + 1], D[D_ENC + 2] = x0, x1, x2
-    return RAN
 
 
 # ---------------------------------------------------------------- a steady run: the periods on their deadlines

@@ -295,6 +295,20 @@ class ControllerLoop:
         self.commands += n
         self._count_tracking(self.core.state == TRACKING, ff_updates)
 
+    def idle_ran(self, n: int, stamp: float, q, v) -> None:
+        """servo_link in_process, while this controller is not active (IDLE): `n` of the servo's
+        periods ran as idle ones (steady_runs.py; its tick would have done nothing), the last on
+        the feedback (stamp, q, v): what :meth:`cycle` keeps of them (the feedback, fresh for an
+        activation; the executor's view)."""
+        self._cycle_stamp = self._published_stamp = self.now = stamp
+        ns = int(round(stamp * 1e9))
+        self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.fb, self.last_fb_wall = (q, v, stamp), time.monotonic()
+        self.fb_count += n
+        cmd = self.core.command
+        self.latest = Latest(stamp, q, v, self.last_fb_wall, cmd.last_des[0], cmd.last_des[1], cmd.last_acc,
+                             cmd.last_tau, cmd.pid.integral_peak)
+
     def steady_attached(self) -> None:
         """servo_link in_process: steady periods run this controller's ticks from now on: its state
         topics go out together, on the first period of their slot (StateTopics.spread), so the

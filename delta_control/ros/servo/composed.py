@@ -239,6 +239,11 @@ class ComposedCycle:
         self.messages_from_first_cmd += nb * (self.first_cmd_t is not None)
         self._rows[:] = rows[-b.n:]                       # (the last one: as batch_full leaves it)
 
+    def count_idle(self, n: int) -> None:
+        """`n` periods ran as idle ones (the servo's alone, the drives disabled): recorded."""
+        self.cycles += n
+        self.samples += n
+
     def count_steady(self, n: int) -> None:
         """`n` periods ran as steady ones: answered, commanded, recorded."""
         self.cycles += n

@@ -113,6 +113,9 @@ class ServoReporter:
                          "loop_publish_us_per_period": c.publish_ns / 1e3 / max(1, c.cycles),
                          "outbox_published": box.published, "outbox_dropped": box.dropped,
                          "outbox_backlog": box.backlog})
+            idle = c.runs.idle_periods
+            if idle is not None:               # the servo's periods alone (no controller commanding), compiled
+                vals["steady_idle_periods"] = idle.total + idle.ran
             st = c.runs.periods
             if st is not None:                 # periods run as one compiled call, and why the others were not
                 from ...closed_loop.steady_kernel import WHY

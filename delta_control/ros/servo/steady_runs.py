@@ -22,6 +22,7 @@ import numpy as np
 
 from ...closed_loop import steady_kernel as sk
 from ...sim.servo_sim import Feedback
+from ...shared.states import IDLE
 from ..controller.state_topics import TopicValues
 
 # the longest steady run (periods; 20 ms at 5 kHz): the topics of its periods leave at its end, so
@@ -37,6 +38,9 @@ class SteadyRuns:
         self.cycle, self.w = cycle, w
         self.periods = None                 # SteadyPeriods of the controller in this process
         self.ctrl = None                    # ... that controller
+        self.idle_periods = None            # the servo's periods alone, no controller commanding (IDLE_MODE)
+        self.cur = None                     # the one armed (or last armed)
+        self.run_ctrl = None                # the controller in the process when it was armed (or None)
         self.note = ""                      # which path the steady periods run on, and why
         self.steps = self.until = 0         # armed: the sim's period count; the first not to be steady
         self.snap = None                    # the controller's reference snapshot while armed (its topics)
@@ -58,14 +62,25 @@ class SteadyRuns:
 
     @property
     def armed(self) -> bool:
-        return self.periods is not None and self.periods.armed
+        return self.cur is not None and self.cur.armed
+
+    @property
+    def commanding(self) -> bool:
+        """Armed for the controller's periods (not the idle ones)."""
+        return self.cur is not None and self.cur is self.periods
 
     def arm(self) -> None:
         """After the Python path's periods: the next ones steady, if the controller here is
-        active and the period it ticked last allows it."""
+        active and the period it ticked last allows it; idle (the servo's periods alone) if the
+        drives are disabled and no controller here commands (none, or one not active, IDLE)."""
         w = self.w
         ctrl = w.bus.controller
-        if ctrl is None or not ctrl.active or ctrl.fb is None or not self.note:
+        if not self.note:
+            return
+        if ctrl is None or (not ctrl.active and ctrl.core.state == IDLE and ctrl.pending is None):
+            self._arm_idle(ctrl)
+            return
+        if not ctrl.active or ctrl.fb is None:
             return
         if ctrl is not self.ctrl:                     # a controller (re)configured: its own core
             from ...closed_loop.steady import SteadyPeriods
@@ -78,7 +93,30 @@ class SteadyRuns:
             return                                    # (a tick per period: the state topics' schedule by steps)
         if not s.arm(ctrl.now):
             return
+        self.cur, self.run_ctrl = s, ctrl
         steps = sim.steps
+        until = self._until(steps)
+        pend = ctrl.pending
+        if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
+            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
+        self.steps, self.until = steps, until
+        self.snap = ctrl.core.snapshot()
+
+    def _arm_idle(self, ctrl) -> None:
+        if self.idle_periods is None:
+            from ...closed_loop.steady import SteadyPeriods
+            self.idle_periods = SteadyPeriods(None, self.w.sim)
+        if not self.idle_periods.arm_idle():
+            return
+        if ctrl is not None:
+            ctrl.ops.wake = self.wake                 # (its operations end a run: an activation)
+        self.cur, self.run_ctrl = self.idle_periods, ctrl
+        self.steps = self.w.sim.steps
+        self.until = self._until(self.steps)
+
+    def _until(self, steps: int) -> int:
+        """Where a run from period `steps` ends: RUN_PERIODS on, or just after the last period
+        with topics before that."""
         until, nxt = steps + RUN_PERIODS, self.next_busy(steps)
         if nxt < until:             # just after the last period with topics in the window
             while True:
@@ -87,11 +125,7 @@ class SteadyRuns:
                     break
                 nxt = after
             until = nxt + 1
-        pend = ctrl.pending
-        if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
-            until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
-        self.steps, self.until = steps, until
-        self.snap = ctrl.core.snapshot()
+        return until
 
     def next_busy(self, steps: int) -> int:
         """The first period >= steps where topics go out: the observers' (decimations of the
@@ -99,7 +133,7 @@ class SteadyRuns:
         cfg = self.w.cfg
         nxt = min(steps + (-steps % d) for d in (cfg.feedback_decimation, cfg.platform_decimation,
                                                  cfg.clock_decimation))
-        if self.ctrl.active:
+        if self.commanding and self.ctrl.active:
             nxt = min(nxt, self.ctrl.topics.next_busy(steps))
         return nxt
 
@@ -112,10 +146,10 @@ class SteadyRuns:
         ctrl = w.bus.controller
         self.wake[0] = 0
         self.ended = False
-        if (self.steps >= self.until or ctrl is not self.ctrl
-                or not (w.ops.empty() and ctrl.ops.empty())):
+        if (self.steps >= self.until or ctrl is not self.run_ctrl or not w.ops.empty()
+                or (ctrl is not None and not ctrl.ops.empty())):
             return None, max(1, int(w.periods_due(start_ns, w.cfg.in_process_max_catchup, self.steps)))
-        s, L, T, big, b = self.periods, self.L, self.T, self.rows, c.batch
+        s, L, T, big, b = self.cur, self.L, self.T, self.rows, c.batch
         L[sk.L_START], L[sk.L_DEADLINE], L[sk.L_T0] = start_ns, w.loop.deadline, w._t0_ns
         L[sk.L_UNTIL], L[sk.L_MARGIN] = self.until, int(w.loop.spin_margin_us * 1e3)
         L[sk.L_DUE] = L[sk.L_DROPPED] = L[sk.L_CATCHUP] = 0
@@ -146,9 +180,12 @@ class SteadyRuns:
         w.catchup_periods += int(L[sk.L_CATCHUP])
         if ran:
             self.steps += ran
-            c.count_steady(ran)
-            last = big[k - 1] if k else c._rows[b.n - 1]
-            ctrl.steady_latest(*s.latest(last[None, :], 0))   # the executor's view of the controller
+            if s is self.periods:
+                c.count_steady(ran)
+                last = big[k - 1] if k else c._rows[b.n - 1]
+                ctrl.steady_latest(*s.latest(last[None, :], 0))   # the executor's view of the controller
+            else:
+                c.count_idle(ran)
         if ticks:
             c._drain_foreign()
         self.ended = int(s.D[sk.D_STEPS]) >= self.until      # (its count reached: hand the state back)
@@ -160,8 +197,9 @@ class SteadyRuns:
         end, p = first + r - k, self.next_busy(first)
         if p >= end:
             return
-        c, core, s = self.cycle, self.ctrl.core, self.periods
-        topics = self.ctrl.topics if self.ctrl.active else None
+        c, s = self.cycle, self.cur
+        topics = self.ctrl.topics if self.commanding and self.ctrl.active else None
+        core = self.ctrl.core if topics is not None else None
         hold = s.C[sk.C_MODE] == sk.HOLD_MODE
         while p < end:
             x = rows[k + p - first].tolist()
@@ -178,13 +216,16 @@ class SteadyRuns:
 
     def settle(self) -> None:
         """The steady periods' state back where the Python path keeps it (before it runs)."""
-        s = self.periods
+        s = self.cur
         if s is None or not s.armed:
             return
         n = s.settle()
         if n:
             w, c = self.w, self.cycle
-            w.last_cmd_step = w.sim.steps - 1
             c._fb = w.sim.feedback()
             row = c._rows[(c.k - 1) % c.batch.n].tolist()      # the last steady period's: its feedback
-            self.ctrl.steady_ran(n, row[0], row[1:4], row[4:7], s.ff_updates)
+            if s is self.periods:
+                w.last_cmd_step = w.sim.steps - 1
+                self.ctrl.steady_ran(n, row[0], row[1:4], row[4:7], s.ff_updates)
+            elif self.run_ctrl is not None:
+                self.run_ctrl.idle_ran(n, row[0], row[1:4], row[4:7])
