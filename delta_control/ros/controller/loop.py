@@ -295,6 +295,19 @@ class ControllerLoop:
         self.commands += n
         self._count_tracking(self.core.state == TRACKING, ff_updates)
 
+    def publish_steady(self, stamp: float, q, v, tau, q_des, v_des, a_des, ff, snap) -> None:
+        """servo_link in_process: the state topics due at a steady period (stamp s), from what its
+        row holds - the feedback (q, v), the command tau, the reference sample (q_des, v_des,
+        a_des), the model term ff - and the reference snapshot of the run: what :meth:`cycle`
+        publishes after such a tick (StateTopics.publish_at)."""
+        if not self.active:
+            return
+        from .state_topics import TopicValues
+        ns = int(round(stamp * 1e9))
+        core = self.core
+        self.topics.publish_at(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q, v, tau, q_des, v_des, a_des,
+                                           ff, True, core.robot, core.admission, snap, stamp))
+
     def idle_ran(self, n: int, stamp: float, q, v) -> None:
         """servo_link in_process, while this controller is not active (IDLE): `n` of the servo's
         periods ran as idle ones (steady_runs.py; its tick would have done nothing), the last on

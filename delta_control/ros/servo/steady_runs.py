@@ -23,7 +23,6 @@ import numpy as np
 from ...closed_loop import steady_kernel as sk
 from ...sim.servo_sim import Feedback
 from ...shared.states import IDLE
-from ..controller.state_topics import TopicValues
 
 # the longest steady run (periods; 20 ms at 5 kHz): the topics of its periods leave at its end, so
 # at most this late (the runs end just after a period where they are due); fewer runs, fewer
@@ -198,19 +197,16 @@ class SteadyRuns:
         if p >= end:
             return
         c, s = self.cycle, self.cur
-        topics = self.ctrl.topics if self.commanding and self.ctrl.active else None
-        core = self.ctrl.core if topics is not None else None
+        ctrl = self.ctrl if self.commanding and self.ctrl.active else None
         hold = s.C[sk.C_MODE] == sk.HOLD_MODE
         while p < end:
             x = rows[k + p - first].tolist()
             t, q, v = x[0], x[1:4], x[4:7]
             c.observe(Feedback(t, q, v, x[7:10], "enabled"), steps=p, platform=x[sk.ROW_PLAT:sk.ROW_PLAT + 3])
-            if topics is not None:
-                ns = int(round(t * 1e9))
+            if ctrl is not None:
                 a = _ZERO3 if hold else s._Rnow[int(x[sk.ROW_K]), 6:9]
-                topics.publish_at(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q, v, tuple(x[10:13]),
-                                              x[13:16], x[sk.ROW_VREF:sk.ROW_VREF + 3], a, tuple(x[16:19]), True,
-                                              core.robot, core.admission, self.snap, t))
+                ctrl.publish_steady(t, q, v, tuple(x[10:13]), x[13:16], x[sk.ROW_VREF:sk.ROW_VREF + 3], a,
+                                    tuple(x[16:19]), self.snap)
             self.topic_periods += 1
             p = self.next_busy(p + 1)
 
