@@ -60,8 +60,9 @@ def run():
                         lambda s: f"{_f(s.get('servo', {}).get('real_time_factor'), '{:.2f}')} / "
                                   f"{_f(s.get('empty_loop_real_time_factor'), '{:.2f}')}"),
                        ("periods answered in their period, %", lambda s: _f(s.get("fresh_periods_pct"))),
-                       ("periods run as steady ones (in compiled runs), %", lambda s: _f(
-                           100.0 * s.get("servo", {}).get("steady_periods", 0) / max(1, s.get("servo", {}).get("samples_recorded_periods", 1)))),
+                       ("periods run in compiled runs (the controller's steady ones + the idle ones before it), %", lambda s: _f(
+                           100.0 * (s.get("servo", {}).get("steady_periods", 0) + s.get("servo", {}).get("steady_idle_periods", 0))
+                           / max(1, s.get("servo", {}).get("samples_recorded_periods", 1)))),
                        ("loop work per tick p50 / p99, us", lambda s: f"{_f(s.get('servo', {}).get('loop_work_p50_us'))} / "
                                                                    f"{_f(s.get('servo', {}).get('loop_work_p99_us'), '{:.0f}')}"),
                        ("line x / y RMS error, mm", lambda s: " / ".join(

@@ -17,6 +17,7 @@ publishes after such a period), its counts, the controller's newest tick to the 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -159,12 +160,14 @@ class SteadyRuns:
             L[sk.L_ROW] = k
             code = s.run(big, L, T)
             r = int(L[sk.L_ROW])
+            t0 = time.perf_counter_ns()
             if r > k:
                 self._topics(big, k, r, int(s.D[sk.D_STEPS]) - (r - k))
             ran += r - k
             full = r - r % b.n                    # whole batches: handed over
             if full:
                 c.batches_full(big[:full, :b.width])
+            c.publish_ns += time.perf_counter_ns() - t0      # (what the Python path's _record and observe count)
             k = r - full
             big[:k] = big[full:r]
             if not (code == sk.RUN_END and r == len(big) and L[sk.L_DUE] > 0):
