@@ -570,7 +570,10 @@ def test_in_process_realtime_every_state_message_carries_the_period_recorded_at_
             assert np.array_equal(v, want), (key, k, v, want)
             fast += key == "js" and np.abs(r[4:7]).max() > 1.0
     assert fast > 5, "joint_states during the line's fast part"
-    assert float(rig.diag[SERVO_DIAG]["steady_topic_periods"]) > 50, rig.diag[SERVO_DIAG]
+    d = rig.diag[SERVO_DIAG]
+    assert float(d["steady_topic_periods"]) > 50, d
+    periods = round(float(d["sim_time_s"]) * 5000)         # every tick counted once, its catch-up apart
+    assert abs(periods - float(d["loop_cycles"]) - float(d["catchup_periods"])) <= 150, d   # (a run: 100)
     rig.wait_new_diagnostics(CONTROLLER_DIAG)
     c = rig.diag[CONTROLLER_DIAG]               # (its counts kept through the runs: no more updates
     assert 0 < float(c["ff_rate_hz"]) < 1.5 * 1000, c       # per wall second of TRACKING than 1 kHz allows)

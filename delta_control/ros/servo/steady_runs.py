@@ -155,11 +155,14 @@ class SteadyRuns:
         L[sk.L_DUE] = L[sk.L_DROPPED] = L[sk.L_CATCHUP] = 0
         k = c.k
         big[:k, :b.width] = c._rows[:k]           # the batch begun
-        ran = 0
+        ran = ticks = 0
         while True:
             L[sk.L_ROW] = k
             code = s.run(big, L, T)
-            r = int(L[sk.L_ROW])
+            r, n = int(L[sk.L_ROW]), int(L[sk.L_TICKS])
+            if n:                                 # (each call's own: the kernel counts them from 0)
+                w.loop.stats.record_ticks(T[:n])
+                ticks += n
             t0 = time.perf_counter_ns()
             if r > k:
                 self._topics(big, k, r, int(s.D[sk.D_STEPS]) - (r - k))
@@ -174,8 +177,6 @@ class SteadyRuns:
                 break                             # (the rows were full in mid-tick: on with the rest of it)
         c._rows[:k] = big[:k, :b.width]
         c.k = k
-        ticks = int(L[sk.L_TICKS])
-        w.loop.stats.record_ticks(T[:ticks])
         w.periods += ticks
         w._t0_ns = int(L[sk.L_T0])
         w.dropped_periods += int(L[sk.L_DROPPED])
