@@ -129,11 +129,15 @@ def whole_periods():
             out.append(("a whole servo period holding (core.tick, drives, 2 substeps): Python path", f"{m:.2f}",
                         f"{q99:.2f}", "1.00"))
             continue
-        S, rows = SteadyPeriods(core, sim), np.zeros((5, 19))
+        from delta_control.closed_loop.steady_kernel import ROW_WIDTH
+        S, rows = SteadyPeriods(core, sim), np.zeros((5, ROW_WIDTH))
         if not S.arm(sim.t - sim.period):
             out.append((f"the same period as one compiled call: not armed ({S.why})", "", "", ""))
             continue
         m, q99 = per_call_us(lambda: S.period(rows, 0), 20000)
+        if sum(S.fallbacks):                  # (a period it left to the Python path measures nothing)
+            out.append((f"the same period as one compiled call: {sum(S.fallbacks)} left to the Python path", "", "", ""))
+            continue
         out.append(("the same period as one compiled call (closed_loop/steady.py)", f"{m:.2f}", f"{q99:.2f}",
                     f"{m / ref:.2f}"))
     return out
