@@ -571,7 +571,7 @@ def test_in_process_realtime_every_state_message_carries_the_period_recorded_at_
             fast += key == "js" and np.abs(r[4:7]).max() > 1.0
     assert fast > 5, "joint_states during the line's fast part"
     d = rig.diag[SERVO_DIAG]
-    assert float(d["steady_topic_periods"]) > 50, d
+    assert float(d["steady_topic_periods"]) > 50 and float(d["outbox_errors"]) == 0, d
     periods = round(float(d["sim_time_s"]) * 5000)         # every tick counted once, its catch-up apart
     assert abs(periods - float(d["loop_cycles"]) - float(d["catchup_periods"])) <= 150, d   # (a run: 100)
     rig.wait_new_diagnostics(CONTROLLER_DIAG)

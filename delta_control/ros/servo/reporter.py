@@ -112,6 +112,7 @@ class ServoReporter:
                          "samples_messages": c.samples_messages,
                          "loop_publish_us_per_period": c.publish_ns / 1e3 / max(1, c.cycles),
                          "outbox_published": box.published, "outbox_dropped": box.dropped,
+                         "outbox_errors": box.errors, "outbox_last_error": box.last_error,
                          "outbox_backlog": box.backlog})
             idle = c.runs.idle_periods
             if idle is not None:               # the servo's periods alone (no controller commanding), compiled
