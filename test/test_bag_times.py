@@ -44,7 +44,7 @@ def test_a_bag_of_a_running_system_starts_with_the_recording_and_lasts_as_long(r
         bag = tmp_path / "bag"
         t_rec = time.time_ns()
         rec = subprocess.Popen([PY, "-m", "delta_control.tools.bag_recorder", "-o", str(bag), "--topics",
-                                "/latched", "/fast"], env=rig.env, stdout=subprocess.PIPE,
+                                "/latched", "/fast", "/joint_states"], env=rig.env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         head = []                                         # its start-up (seen: > 3 s on a loaded host)
         while not (head and head[-1].startswith("[record] recording")):
@@ -60,6 +60,10 @@ def test_a_bag_of_a_running_system_starts_with_the_recording_and_lasts_as_long(r
         pub.send_signal(signal.SIGINT)
         pub.wait(10)
     times = _mcap_times(bag)
+    # it says when a topic's first message is in (its publisher and it have matched both ways), and
+    # only then: nobody publishes /joint_states here
+    said = [ln.split()[-1] for ln in out.splitlines() if ln.startswith("[record] receiving ")]
+    assert sorted(said) == ["/fast", "/latched"] and "/joint_states" not in times, out
     (latched_log, latched_pub), = times["/latched"]
     assert latched_pub <= t_sent + 5e8 and latched_pub < t_rec - 2e9        # sent 3 s before the recording
     assert t_rec <= latched_log <= t_end                                    # logged when the recorder got it

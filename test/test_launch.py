@@ -113,6 +113,11 @@ def test_two_robots_in_namespaces_share_a_domain_each_tracking_its_own_line_into
                      Launch(rig, workspace, f"robot{n}", namespace=f"robot{n}", record=True, bag=tmp_path / f"bag{n}"))
     for ns, _axis, status, launch in robots.values():
         _hold(rig, status, launch, timeout=90)
+        # a recorder sees a subscription in the graph before the publisher has matched it (on this
+        # host once after the line had run: robot1's bag held no motion); a topic it has taken a
+        # message of has matched both ways
+        for topic in (f"{ns}/controller/platform", f"{ns}/delta/servo/samples"):
+            rig.wait(lambda: f"receiving {topic}\n" in launch.log(), 30, f"{ns}'s recorder receiving {topic}")
     # both lines at once, each to its own robot
     import subprocess
     from rosutil import install_env

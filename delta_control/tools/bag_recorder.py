@@ -14,6 +14,10 @@ metadata version 9) with the ``rosbags`` library, taking messages as serialized 
   reception timestamp), its publish time the publisher's send time (the DDS source timestamp;
   MCAP keeps both, sqlite3 the log time).  A latched message gets the time the recorder received
   it, so the bag starts when the recording did and lasts as long.
+* ``[record] receiving /topic`` is printed once a topic's first message is in: its publisher and
+  the recorder have matched both ways (the graph shows the subscription earlier than that; a
+  publisher in a busy process has matched it over 1.5 s later).  Start what must be recorded
+  from its first message after that line.
 * SIGINT / SIGTERM close the bag cleanly.  SIGKILL leaves the MCAP file without its summary and
   no metadata.yaml: every COMPLETE chunk is still on disk.  Chunks are closed and flushed to the
   OS every ``CHUNK_SECONDS`` (0.25 s; rosbags on its own closes one per 1 MiB), so a SIGKILL
@@ -561,8 +565,12 @@ def main(argv=None) -> int:
         print(f"[record] recording {len(topics)} topics into {out} ({args.storage}); Ctrl-C to stop", flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float("inf")
         last_print = time.monotonic()
+        heard: set = set()
         while not stop.is_set() and time.monotonic() < t_end and rec.error is None:
             stop.wait(min(0.2, max(0.0, t_end - time.monotonic())))    # the writer thread does the work
+            for t in [t for t, n in rec.counts.items() if n and t not in heard]:
+                heard.add(t)       # a topic's first message is in: its publishers and this reader have matched
+                print(f"[record] receiving {t}", flush=True)
             if time.monotonic() - last_print > 5.0:
                 last_print = time.monotonic()
                 print(f"[record] {sum(rec.counts.values())} messages so far", flush=True)

@@ -83,9 +83,10 @@ class Client:
                 raise RuntimeError("the controller did not come up in time")
             self.spin(0.1)
 
-    def bring_up(self, settle: float) -> str:
+    def bring_up(self, settle: float, recorder, heard: tuple[str, ...]) -> str:
         """The controller through its lifecycle: configure, `settle` s for the recorder to match
-        the publishers configure created, then activate (drives on, HOLD)."""
+        the publishers configure created and until it is receiving the `heard` topics (the ones
+        whose counts the report compares), then activate (drives on, HOLD)."""
         from ..ros.plumbing.lifecycle import request_transition
         ok, st = request_transition(self.node, "/controller", "configure")
         if not ok:
@@ -101,6 +102,15 @@ class Client:
                     raise RuntimeError(f"the bag recorder has not subscribed to {topic}; see its log")
                 self.spin(0.1)
         self.spin(settle)         # matched late, the recorder missed up to 3.4 % of the 5 kHz topics
+        # the graph shows the recorder's subscription before the publisher's side has matched it: on
+        # a loaded host that took over 1.5 s more (the bag began 406 samples messages after the first
+        # command); a topic the recorder has taken a message of has matched both ways
+        t0 = time.monotonic()
+        for topic in heard:
+            while f"[record] receiving {topic}\n" not in recorder.log():
+                if not recorder.alive() or time.monotonic() - t0 > 20.0:
+                    raise RuntimeError(f"the bag recorder receives nothing on {topic}; see its log")
+                self.spin(0.1)
         t0 = time.monotonic()
         while True:
             ok, st = request_transition(self.node, "/controller", "activate")
@@ -280,7 +290,9 @@ def main(argv=None) -> int:
         say("waiting for the nodes ...")
         client.wait_ready(procs)
         client.spin(0.5)
-        say(f"lifecycle: {client.bring_up(settle=1.0 if lock else 1.5)}")   # the recorder matches meanwhile
+        # (in lockstep the sim stands still until commands come: only its feedback is republished)
+        heard = ("/delta/servo/samples",) if composed and not lock else ("/delta/servo/joint_feedback",)
+        say(f"lifecycle: {client.bring_up(1.0 if lock else 1.5, procs[0], heard)}")   # the recorder matches meanwhile
         client.spin(0.3)
         for label, traj in plan(args.cycles, args.quick):
             p0 = traj.sample(np.array([0.0]))[0][0]
