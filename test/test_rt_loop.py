@@ -4,6 +4,8 @@ import ctypes
 import os
 import threading
 
+import pytest
+
 from delta_control.control import rt_loop
 from delta_control.control.rt_loop import LoopOptions, apply_thread_options, raise_receive_threads
 
@@ -159,3 +161,25 @@ def test_record_ticks_records_as_one_record_per_tick_across_the_ring_end():
     c = LoopStats(P, size=32)                 # the first ticks of all
     c.record_ticks(ticks[:3])
     assert c.period[0] == P / 1e3 and c.t_first == ticks[0, 0] and c.cycles == 3
+
+
+def test_the_compiled_ring_records_the_ticks_as_the_python_one():
+    """ring_ticks compiled (compile_ring: what a steady run's hand-off calls) against the same
+    source in Python, on ticks with overruns, across the ring's end."""
+    import numpy as np
+
+    from delta_control.control import rt_loop
+    pytest.importorskip("numba")
+    fn = rt_loop.ring_ticks
+    assert rt_loop.compile_ring().startswith("compiled by numba")
+    P = 200_000
+    rng = np.random.default_rng(3)
+    d = np.cumsum(P * rng.integers(1, 4, 90)) + 10 ** 12
+    start = d + rng.integers(0, 30_000, 90)
+    ticks = np.c_[start, d, start + rng.integers(5_000, 3 * P, 90)].astype(np.int64)
+    rings = [[np.full(64, -1.0) for _ in range(3)] for _ in range(2)]
+    got = [f(ticks, 90, int(ticks[0, 0]) - P, 50, P, *r) for f, r in zip((fn, rt_loop._ring), rings)]
+    assert got[0] == got[1] and got[0][0] == (50 + 90) % 64 and got[0][1] > 0
+    assert rt_loop._ring is not fn
+    for x, y in zip(*rings):
+        assert np.array_equal(x, y)

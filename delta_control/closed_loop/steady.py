@@ -137,7 +137,10 @@ def _kernels():
         except Exception as e:                        # no compiler, llvmlite, libmujoco, an unwritable cache
             _compiled = (None, None, f"steady periods not compiled ({type(e).__name__}: {e}): every period on the Python path")
             return _compiled
-        _compiled = (k, run, f"steady periods compiled by {why}")
+        from ..control.rt_loop import compile_ring
+        ring = compile_ring()                         # (the runs' ticks into the loop's statistics)
+        _compiled = (k, run, f"steady periods compiled by {why}"
+                     + ("" if ring.startswith("compiled") else f"; their ticks recorded in Python ({ring})"))
     return _compiled
 
 
@@ -313,9 +316,14 @@ class SteadyPeriods:
         (t s, q, v, q_des, v_des, a_des, tau), as the Python path's tick leaves it."""
         row, C = rows[r].tolist(), self.C
         c = C[sk.C_QR:sk.C_TAU + 3].tolist()
-        hold = C[sk.C_MODE] == sk.HOLD_MODE
-        a = (0.0, 0.0, 0.0) if hold else self._Rnow[int(C[sk.C_K]), 6:9]
-        return row[0], row[1:4], row[4:7], c[0:3], c[3:6], a, tuple(c[9:12])
+        return row[0], row[1:4], row[4:7], c[0:3], c[3:6], self.reference_acc(int(C[sk.C_K])), tuple(c[9:12])
+
+    def reference_acc(self, k):
+        """The reference's acceleration at its sample(s) k (rad/s^2; a copy for an index array),
+        zero while holding: what the periods commanded as a_des."""
+        if self.C[sk.C_MODE] == sk.HOLD_MODE:
+            return np.zeros(np.shape(k) + (3,))
+        return self._Rnow[k, 6:9]
 
     def settle(self) -> int:
         """Disarm: the state the steady periods changed, back where the Python path keeps it.

@@ -23,6 +23,38 @@ import numpy as np
 _now = time.perf_counter_ns
 
 
+def ring_ticks(ticks, n, prev, i, period_ns, per, late, work):
+    """Ticks (start, deadline, end ns) into the rings per/late/work (us) from slot i, each
+    tick's period from the previous start `prev`: (the next slot, the deadlines the overruns
+    skipped).  One copy: compile_ring compiles this source."""
+    size = len(per)
+    missed = 0
+    for k in range(n):
+        start, deadline, end = ticks[k, 0], ticks[k, 1], ticks[k, 2]
+        per[i] = (start - prev) / 1e3
+        late[i] = (start - deadline) / 1e3
+        work[i] = (end - start) / 1e3
+        over = end - (deadline + period_ns)
+        if over > 0:
+            missed += over // period_ns + 1
+        prev = start
+        i = (i + 1) % size
+    return i, missed
+
+
+_ring = ring_ticks
+
+
+def compile_ring() -> str:
+    """LoopStats.record_ticks on ring_ticks compiled (~100 ticks: a few us, against ~60-180 us of
+    numpy at a steady run's hand-off); where it does not compile, the Python function: the line."""
+    global _ring
+    from ..shared.jit import compile_kernel
+    z = np.zeros(2)
+    _ring, why = compile_kernel(ring_ticks, np.zeros((1, 3), dtype=np.int64), 1, 0, 0, 1, z, z.copy(), z.copy())
+    return why
+
+
 class LoopStats:
     """Ring buffers (last `size` cycles) plus running counters."""
 
@@ -54,27 +86,21 @@ class LoopStats:
         self.cycles += 1
 
     def record_ticks(self, ticks) -> None:
-        """Ticks a work ran itself on these deadlines (rows: start, deadline, end ns), recorded as
-        the loop records its own, its overruns' skipped deadlines counted."""
+        """Ticks a work ran itself on these deadlines (rows: start, deadline, end ns, int64),
+        recorded as the loop records its own, its overruns' skipped deadlines counted
+        (ring_ticks: compiled by compile_ring, a steady run's hand-off)."""
         n = len(ticks)
         if n == 0:
             return
-        p = self.period_ns
-        start, deadline, end = ticks[:, 0], ticks[:, 1], ticks[:, 2]
-        prev = np.empty(n, dtype=np.int64)
-        prev[1:] = start[:-1]
-        prev[0] = start[0] - p if self._prev_start is None else self._prev_start
-        at = (self.i + np.arange(n)) % self.size
-        self.period[at] = (start - prev) / 1e3
-        self.late[at] = (start - deadline) / 1e3
-        self.work[at] = (end - start) / 1e3
         if self._prev_start is None:
-            self.t_first = int(start[0])
-        self._prev_start = self.t_last = int(start[-1])
-        self.i = int(at[-1] + 1) % self.size
+            self.t_first = int(ticks[0, 0])
+            prev = self.t_first - self.period_ns
+        else:
+            prev = self._prev_start
+        self.i, missed = _ring(ticks, n, prev, self.i, self.period_ns, self.period, self.late, self.work)
+        self.missed += missed
+        self._prev_start = self.t_last = int(ticks[n - 1, 0])
         self.cycles += n
-        over = end - (deadline + p)
-        self.missed += int(((over[over > 0]) // p + 1).sum())
 
     def reset_window(self) -> None:
         self.i, self.cycles, self.missed = 0, 0, 0

@@ -285,7 +285,7 @@ class ControllerLoop:
     def steady_ran(self, n: int, stamp: float, q, v, ff_updates: int) -> None:
         """servo_link in_process: `n` periods ran as steady ones (closed_loop/steady.py: the core's
         tick inside the servo's compiled period; their state topics made from their rows,
-        StateTopics.publish_at), the last on the feedback (stamp, q, v): what :meth:`cycle`
+        StateTopics.publish_rows), the last on the feedback (stamp, q, v): what :meth:`cycle`
         counts and keeps, once for all of them."""
         self._cycle_stamp = self._published_stamp = self.now = stamp
         ns = int(round(stamp * 1e9))
@@ -295,18 +295,13 @@ class ControllerLoop:
         self.commands += n
         self._count_tracking(self.core.state == TRACKING, ff_updates)
 
-    def publish_steady(self, stamp: float, q, v, tau, q_des, v_des, a_des, ff, snap) -> None:
-        """servo_link in_process: the state topics due at a steady period (stamp s), from what its
-        row holds - the feedback (q, v), the command tau, the reference sample (q_des, v_des,
-        a_des), the model term ff - and the reference snapshot of the run: what :meth:`cycle`
-        publishes after such a tick (StateTopics.publish_at)."""
-        if not self.active:
-            return
-        from .state_topics import TopicValues
-        ns = int(round(stamp * 1e9))
-        core = self.core
-        self.topics.publish_at(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q, v, tau, q_des, v_des, a_des,
-                                           ff, True, core.robot, core.admission, snap, stamp))
+    def publish_steady(self, stamps: list, cols: tuple, snap) -> None:
+        """servo_link in_process: the state topics due at a steady run's periods (stamps s), from
+        what their rows hold - cols: the feedback (q, v), the command tau, the reference sample
+        (q_des, v_des, a_des), the model term ff, a row per stamp - and the reference snapshot
+        of the run: what :meth:`cycle` publishes after such ticks (StateTopics.publish_rows)."""
+        if self.active:
+            self.topics.publish_rows(stamps, cols, self.core.robot, self.core.admission, snap)
 
     def idle_ran(self, n: int, stamp: float, q, v) -> None:
         """servo_link in_process, while this controller is not active (IDLE): `n` of the servo's

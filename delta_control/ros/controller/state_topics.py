@@ -100,12 +100,24 @@ class StateTopics:
                         cmd.feedforward.ff, moving, core.robot, core.admission, snap, loop.now)
         self.out(None, partial(self.encode, v, phase, j))
 
-    def publish_at(self, s: "TopicValues") -> None:
-        """(loop thread) What is due at a steady period's stamp (s.now), from the values its row
-        holds (the servo's steady runs: what :meth:`publish_due` takes after such a tick)."""
-        _, phase, j = self._due(s.now)
-        if phase is not None or j is not None:
-            self.out(None, partial(self.encode, s, phase, j))
+    def publish_rows(self, stamps: list, cols: tuple, robot, admission, snap) -> None:
+        """(loop thread) What is due at a steady run's periods (the servo's steady runs: what
+        :meth:`publish_due` takes after such ticks), at once: decided now for each stamp, their messages made in one job on the output's thread from
+        cols (q, v, tau, q_des, v_des, a_des, ff: one row per stamp, copies)."""
+        due = [(i, ph, j) for i, st in enumerate(stamps) for _, ph, j in (self._due(st),)
+               if ph is not None or j is not None]
+        if due:
+            self.out(None, partial(self._encode_rows, due, stamps, cols, robot, admission, snap))
+
+    def _encode_rows(self, due, stamps, cols, robot, admission, snap) -> list:
+        q, v, tau, q_des, v_des, a_des, ff = (c.tolist() for c in cols)
+        out = []
+        for i, phase, j in due:
+            ns = int(round(stamps[i] * 1e9))
+            out.extend(self.encode(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q[i], v[i], tuple(tau[i]),
+                                               q_des[i], v_des[i], a_des[i], tuple(ff[i]), True, robot, admission,
+                                               snap, stamps[i]), phase, j))
+        return out
 
     def encode(self, s: "TopicValues", phase, j) -> list:
         """(the output's thread) [(publisher, bytes)] of the groups due (:meth:`_due`) for `s`."""

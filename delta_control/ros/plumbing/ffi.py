@@ -156,6 +156,11 @@ def _load():
     rcl.rcl_take_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_U8Array),
                                                  ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
     rcl.rcl_take_serialized_message.restype = ctypes.c_int
+    # the same take with the GIL held through it (PyDLL): a few us, on a loop thread; a release
+    # there lets another thread take the GIL, and the loop waits until that one lets it go
+    take = ctypes.PyDLL(rcl._name).rcl_take_serialized_message
+    take.argtypes, take.restype = rcl.rcl_take_serialized_message.argtypes, ctypes.c_int
+    _state["take_holding_gil"] = take
     rcl.rcl_publisher_get_rmw_handle.argtypes = [ctypes.c_void_p]
     rcl.rcl_publisher_get_rmw_handle.restype = ctypes.c_void_p
     rcl.rcl_take_request_with_info.argtypes = [ctypes.c_void_p, ctypes.POINTER(_ServiceInfo), ctypes.c_void_p]
@@ -191,7 +196,9 @@ def publisher_gid(publisher, node=None) -> bytes:
 
 class SenderTake:
     """Serialized messages of an rclpy subscription (created with ``raw=True`` on a node no
-    executor spins) with the sender's GID; :meth:`take` from one thread only."""
+    executor spins) with the sender's GID; :meth:`take` from one thread only, the GIL held
+    (the loops take from the middleware's queue, ~2 us: the GIL released there cost the
+    composed loop's hand-off up to ~1 ms waiting for the outbox thread to let it go)."""
 
     def __init__(self, subscription, capacity: int = 512):
         self._sub = subscription
@@ -204,7 +211,7 @@ class SenderTake:
             if rcutils.rcutils_uint8_array_init(ctypes.byref(self._arr), capacity, ctypes.byref(self._alloc)) != 0:
                 raise MemoryError("rcutils_uint8_array_init failed")
             self._info = _MessageInfo()
-            self._take_c = rcl.rcl_take_serialized_message
+            self._take_c = _state["take_holding_gil"]
             self._args = (ctypes.byref(self._arr), ctypes.byref(self._info), None)
             self._string_at = ctypes.string_at
             self.take = self._take_fast

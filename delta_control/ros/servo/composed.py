@@ -116,24 +116,38 @@ class ComposedCycle:
         return r
 
     # ------------------------------------------------------------ the loop bodies
-    def observe(self, fb, force: bool = False, steps: int | None = None, platform=None) -> None:
+    def observe(self, fb, force: bool = False) -> None:
         """What observers see of one period (decimated): taken now, made into messages on the
-        outbox's thread.  After a steady run: its last period's count and the platform position
-        at its start."""
+        outbox's thread."""
         w = self.w
         cfg = w.cfg
-        if steps is None:
-            steps = w.sim.steps
+        steps = w.sim.steps
         feedback = force or steps % cfg.feedback_decimation == 0
         clock = w.clock_pub is not None and steps % cfg.clock_decimation == 0
         plat = steps % cfg.platform_decimation == 0
         if not (feedback or clock or plat):
             return
-        if plat and platform is None:
-            platform = w.sim.platform_position().tolist()
         w.published += feedback
         w.bus.outbox.put(None, partial(self._observed, fb.t, fb.position, fb.velocity, fb.effort, feedback, clock,
-                                       platform if plat else None))
+                                       w.sim.platform_position().tolist() if plat else None))
+
+    def observe_rows(self, steps: list, fb, platform) -> None:
+        """What observers see of a steady run's periods `steps` (their rows' feedback t, q, v,
+        effort and platform position, copies): counted now, made into messages in one job on
+        the outbox's thread (the periods where nothing of theirs is due: skipped there)."""
+        fd = self.w.cfg.feedback_decimation
+        self.w.published += sum(1 for p in steps if p % fd == 0)
+        self.w.bus.outbox.put(None, partial(self._observed_rows, steps, fb, platform))
+
+    def _observed_rows(self, steps, fb, platform) -> list:
+        w, cfg = self.w, self.w.cfg
+        out = []
+        for p, x, xyz in zip(steps, fb.tolist(), platform.tolist()):
+            feedback, plat = p % cfg.feedback_decimation == 0, p % cfg.platform_decimation == 0
+            clock = w.clock_pub is not None and p % cfg.clock_decimation == 0
+            if feedback or clock or plat:
+                out.extend(self._observed(x[0], x[1:4], x[4:7], x[7:10], feedback, clock, xyz if plat else None))
+        return out
 
     def _observed(self, t, q, v, e, feedback, clock, platform) -> list:
         """(the outbox's thread) The observers' messages of one period."""

@@ -22,14 +22,15 @@ import time
 import numpy as np
 
 from ...closed_loop import steady_kernel as sk
-from ...sim.servo_sim import Feedback
 from ...shared.states import IDLE
 
 # the longest steady run (periods; 20 ms at 5 kHz): the topics of its periods leave at its end, so
 # at most this late (the runs end just after a period where they are due); fewer runs, fewer
 # hand-offs: each costs the loop ~0.3-0.5 ms of Python, a cold cache's (make bench)
 RUN_PERIODS = 100
-_ZERO3 = (0.0, 0.0, 0.0)
+# the effort commands that arrive over DDS (never applied: counted, named) are taken after every
+# FOREIGN_EVERY-th run (100 ms; their queue keeps the newest 10): ~60 us of a hand-off, cold
+FOREIGN_EVERY = 5
 
 
 class SteadyRuns:
@@ -46,6 +47,7 @@ class SteadyRuns:
         self.snap = None                    # the controller's reference snapshot while armed (its topics)
         self.ended = False                  # the last run reached its count (at a tick's end)
         self.topic_periods = 0              # steady periods whose topics were made from their rows
+        self.runs = 0                       # runs that ran ticks
         self.L = np.zeros(sk.L_SIZE, dtype=np.int64)      # the run's loop state (steady_kernel.L_*)
         self.T = np.zeros((256, 3), dtype=np.int64)       # the ticks it completed: start, deadline, end
         self.rows = np.zeros((cycle.batch.n * 24, sk.ROW_WIDTH))   # its periods' rows
@@ -190,29 +192,31 @@ class SteadyRuns:
             else:
                 c.count_idle(ran)
         if ticks:
-            c._drain_foreign()
+            self.runs += 1
+            if self.runs % FOREIGN_EVERY == 0:
+                c._drain_foreign()
         self.ended = int(s.D[sk.D_STEPS]) >= self.until      # (its count reached: hand the state back)
         return (int(L[sk.L_START]), int(L[sk.L_DEADLINE])), int(L[sk.L_DUE])
 
     def _topics(self, rows, k: int, r: int, first: int) -> None:
         """The topics due in the periods of rows[k:r] (the first one is period `first`), made
-        from their rows: the observers' and, while it is active, the controller's."""
+        from their rows: the observers' and, while it is active, the controller's.  What is due
+        is decided here, the messages are made on the outbox's thread from copies of the rows."""
         end, p = first + r - k, self.next_busy(first)
         if p >= end:
             return
-        c, s = self.cycle, self.cur
-        ctrl = self.ctrl if self.commanding and self.ctrl.active else None
-        hold = s.C[sk.C_MODE] == sk.HOLD_MODE
+        steps = []
         while p < end:
-            x = rows[k + p - first].tolist()
-            t, q, v = x[0], x[1:4], x[4:7]
-            c.observe(Feedback(t, q, v, x[7:10], "enabled"), steps=p, platform=x[sk.ROW_PLAT:sk.ROW_PLAT + 3])
-            if ctrl is not None:
-                a = _ZERO3 if hold else s._Rnow[int(x[sk.ROW_K]), 6:9]
-                ctrl.publish_steady(t, q, v, tuple(x[10:13]), x[13:16], x[sk.ROW_VREF:sk.ROW_VREF + 3], a,
-                                    tuple(x[16:19]), self.snap)
-            self.topic_periods += 1
+            steps.append(p)
             p = self.next_busy(p + 1)
+        x = rows[[k + p - first for p in steps]]          # (a copy: the next run writes over the rows)
+        self.cycle.observe_rows(steps, x[:, 0:10], x[:, sk.ROW_PLAT:sk.ROW_PLAT + 3])
+        if self.commanding and self.ctrl.active:
+            s = self.cur
+            a = s.reference_acc(x[:, sk.ROW_K].astype(np.intp))
+            self.ctrl.publish_steady(x[:, 0].tolist(), (x[:, 1:4], x[:, 4:7], x[:, 10:13], x[:, 13:16],
+                                                        x[:, sk.ROW_VREF:sk.ROW_VREF + 3], a, x[:, 16:19]), self.snap)
+        self.topic_periods += len(steps)
 
     def settle(self) -> None:
         """The steady periods' state back where the Python path keeps it (before it runs)."""
