@@ -129,10 +129,10 @@ def available() -> bool:
 
 
 def _load():
-    def lib(name):
+    def lib(name, kind=ctypes.CDLL):
         for d in (os.path.join(sys.prefix, "lib"), ""):
             try:
-                return ctypes.CDLL(os.path.join(d, name) if d else name)
+                return kind(os.path.join(d, name) if d else name)
             except OSError:
                 continue
         raise OSError(f"cannot load {name} (the library rclpy uses)")
@@ -158,7 +158,7 @@ def _load():
     rcl.rcl_take_serialized_message.restype = ctypes.c_int
     # the same take with the GIL held through it (PyDLL): a few us, on a loop thread; a release
     # there lets another thread take the GIL, and the loop waits until that one lets it go
-    take = ctypes.PyDLL(rcl._name).rcl_take_serialized_message
+    take = lib("librcl.so", ctypes.PyDLL).rcl_take_serialized_message
     take.argtypes, take.restype = rcl.rcl_take_serialized_message.argtypes, ctypes.c_int
     _state["take_holding_gil"] = take
     rcl.rcl_publisher_get_rmw_handle.argtypes = [ctypes.c_void_p]
