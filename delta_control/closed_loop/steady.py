@@ -311,12 +311,13 @@ class SteadyPeriods:
             self.fallbacks[code] += 1
         return code
 
-    def latest(self, rows, r: int):
-        """What the last steady period commanded, on the feedback of rows[r] (its row):
-        (t s, q, v, q_des, v_des, a_des, tau), as the Python path's tick leaves it."""
-        row, C = rows[r].tolist(), self.C
-        c = C[sk.C_QR:sk.C_TAU + 3].tolist()
-        return row[0], row[1:4], row[4:7], c[0:3], c[3:6], self.reference_acc(int(C[sk.C_K])), tuple(c[9:12])
+    def latest(self, row):
+        """What a steady period commanded, on its feedback, from its row (the kernel's state
+        not read: a run may be going on): (t s, q, v, q_des, v_des, a_des, tau), as the Python
+        path's tick leaves it."""
+        x = row.tolist()
+        return (x[0], x[1:4], x[4:7], x[13:16], x[sk.ROW_VREF:sk.ROW_VREF + 3], self.reference_acc(int(x[sk.ROW_K])),
+                tuple(x[10:13]))
 
     def reference_acc(self, k):
         """The reference's acceleration at its sample(s) k (rad/s^2; a copy for an index array),

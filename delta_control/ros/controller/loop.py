@@ -249,12 +249,12 @@ class ControllerLoop:
         return tau
 
     def _count_tracking(self, tracking: bool, ff_updates: int) -> None:
-        """Feedforward updates and the wall time spent TRACKING (ff_rate_hz: gaps over 0.1 s are
-        not tracking time)."""
+        """Feedforward updates and the wall time spent TRACKING (ff_rate_hz: gaps over 0.5 s - a
+        host's stall, not a steady run's 0.1 s counted at its end - are not tracking time)."""
         if tracking:
             self.ff_updates += ff_updates
             w = time.monotonic()
-            if self._track_prev is not None and w - self._track_prev < 0.1:
+            if self._track_prev is not None and w - self._track_prev < 0.5:
                 self.tracking_wall += w - self._track_prev
             self._track_prev = w
         else:

@@ -34,6 +34,7 @@ class Outbox:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()   # flush from the thread and from a worker's teardown
+        self.poll = None                # called on the thread before each flush (what it hands over goes out then)
 
     def put(self, publisher, msg) -> None:
         """Loop thread: hand a message over (never blocks).  publisher None: msg is a job, a
@@ -74,6 +75,11 @@ class Outbox:
         sleep = time.sleep
         while not self._stop.is_set():
             sleep(self.period)
+            if self.poll is not None:
+                try:
+                    self.poll()
+                except Exception as e:
+                    self._failed(e)
             self.flush()
 
     def flush(self) -> None:

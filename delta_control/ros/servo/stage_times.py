@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from collections import deque
 
@@ -40,6 +41,7 @@ class StageTimes:
         self.path = path
         self.acc = dict.fromkeys((*STAGES, _IN_STEP), 0)
         self.rows = {s: deque(maxlen=periods) for s in self.acc}
+        self.loop_ident = None              # the loop's thread: only its calls are timed
 
     @classmethod
     def from_env(cls):
@@ -51,6 +53,8 @@ class StageTimes:
         fn, acc, now = getattr(obj, method), self.acc, time.perf_counter_ns
 
         def timed(*a, **k):
+            if threading.get_ident() != self.loop_ident:     # (e.g. the outbox's thread making a run's topics)
+                return fn(*a, **k)
             t0 = now()
             try:
                 return fn(*a, **k)
@@ -74,6 +78,7 @@ class StageTimes:
         fn, acc, now, cpu = cycle.one_period, self.acc, time.perf_counter_ns, time.thread_time_ns
 
         def period(*a, **k):                       # the whole period, then its row
+            self.loop_ident = threading.get_ident()
             t0, c0 = now(), cpu()
             r = fn(*a, **k)
             acc["period on the CPU"] += cpu() - c0

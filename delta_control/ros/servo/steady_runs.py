@@ -2,21 +2,23 @@
 
 After a period of the Python path, :meth:`SteadyRuns.arm` hands the state to the steady periods
 of the controller in this process (closed_loop/steady.py) when the controller and the drives
-allow it, and counts the periods the run may last: RUN_PERIODS at most, ending just after a
-period where topics go out, or before a waiting target's start.  :meth:`SteadyRuns.run` then
-runs the deadline loop itself in one compiled call without the GIL (steady_kernel.steady_run):
-each tick sleeps to its deadline, runs its periods, and the call returns inside the tick where
-something is due - that count reached, an operation another thread queued (its OpQueue sets the
-wake flag, read every period), a period the Python path must run.  What the run did is then
-handed back: its ticks to the deadline loop's statistics, its rows to the samples batches and,
-for each period where topics were due, to the observers' and the controller's topics (made from
-the row: its feedback, command, reference sample and platform position - what the Python path
-publishes after such a period), its counts, the controller's newest tick to the executor's view
-(Latest).  :meth:`settle` writes the state back before anything on the Python path runs.
+allow it, and counts the periods the run may last: RUN_PERIODS at most, or up to a waiting
+target's start.  :meth:`SteadyRuns.run` then runs the deadline loop itself in one compiled call
+without the GIL (steady_kernel.steady_run): each tick sleeps to its deadline, runs its periods,
+and the call returns inside the tick where something is due - that count reached, an operation
+another thread queued (its OpQueue sets the wake flag, read every period), a period the Python
+path must run.  While it runs, the outbox's thread (:meth:`consume`, every ms) makes the topics
+of the periods it has run from their rows - the observers' and the controller's: its feedback,
+command, reference sample and platform position, what the Python path publishes after such a
+period - and their samples batches, and gives the executor's view the controller's newest tick
+(Latest).  At the run's end the loop hands over the rest, records the run's ticks in the
+deadline loop's statistics and counts its periods; :meth:`settle` writes the state back before
+anything on the Python path runs.
 """
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -24,13 +26,11 @@ import numpy as np
 from ...closed_loop import steady_kernel as sk
 from ...shared.states import IDLE
 
-# the longest steady run (periods; 20 ms at 5 kHz): the topics of its periods leave at its end, so
-# at most this late (the runs end just after a period where they are due); fewer runs, fewer
-# hand-offs: each costs the loop ~0.3-0.5 ms of Python, a cold cache's (make bench)
-RUN_PERIODS = 100
-# the effort commands that arrive over DDS (never applied: counted, named) are taken after every
-# FOREIGN_EVERY-th run (100 ms; their queue keeps the newest 10): ~60 us of a hand-off, cold
-FOREIGN_EVERY = 5
+# the longest steady run (periods; 100 ms at 5 kHz): its topics and samples leave while it runs
+# (consume, on the outbox's thread, every ms), its end hands the state back (~0.2-0.3 ms of
+# Python on the loop, a cold cache's): the drive state's repeat, the foreign commands, the
+# closure error are the loop's at most this late
+RUN_PERIODS = 500
 
 
 class SteadyRuns:
@@ -47,10 +47,15 @@ class SteadyRuns:
         self.snap = None                    # the controller's reference snapshot while armed (its topics)
         self.ended = False                  # the last run reached its count (at a tick's end)
         self.topic_periods = 0              # steady periods whose topics were made from their rows
-        self.runs = 0                       # runs that ran ticks
         self.L = np.zeros(sk.L_SIZE, dtype=np.int64)      # the run's loop state (steady_kernel.L_*)
-        self.T = np.zeros((256, 3), dtype=np.int64)       # the ticks it completed: start, deadline, end
-        self.rows = np.zeros((cycle.batch.n * 24, sk.ROW_WIDTH))   # its periods' rows
+        self.T = np.zeros((RUN_PERIODS + 16, 3), dtype=np.int64)   # the ticks it completed: start, deadline, end
+        b = cycle.batch.n
+        self.rows = np.zeros(((RUN_PERIODS + w.cfg.in_process_max_catchup) // b * b + 2 * b, sk.ROW_WIDTH))  # its periods'
+        # what consume() hands over while the kernel runs: rows[:made] have their topics,
+        # rows[:batched] are in samples batches, row i is period row0 + i; all under `lock`
+        self.lock = threading.Lock()
+        self.live = False                   # the kernel is writing rows (consume may read them)
+        self.made = self.batched = self.row0 = 0
         self.wake = np.zeros(1, dtype=np.int64)           # set by a put on the servo's or controller's ops
         w.ops.wake = self.wake
         if w.cfg.mode == "realtime":        # compiled before (bringup.make_node), never on the loop
@@ -61,6 +66,7 @@ class SteadyRuns:
             L[sk.L_CLOCK], L[sk.L_SLEEP] = libc_clock_addresses()
             L[sk.L_WAKE], L[sk.L_CAP] = self.wake.ctypes.data, len(self.rows)
             L[sk.L_PERIOD], L[sk.L_MAXCATCH] = w._period_ns, w.cfg.in_process_max_catchup
+            w.bus.outbox.poll = self.consume
 
     @property
     def armed(self) -> bool:
@@ -97,7 +103,7 @@ class SteadyRuns:
             return
         self.cur, self.run_ctrl = s, ctrl
         steps = sim.steps
-        until = self._until(steps)
+        until = steps + RUN_PERIODS
         pend = ctrl.pending
         if pend is not None:        # the first period with pend.t0 <= t + dt / 2 (ControllerLoop.service_ops)
             until = min(until, max(steps, int(math.floor((pend.t0 - 0.5 * ctrl.cfg.dt) / sim.period))))
@@ -114,20 +120,7 @@ class SteadyRuns:
             ctrl.ops.wake = self.wake                 # (its operations end a run: an activation)
         self.cur, self.run_ctrl = self.idle_periods, ctrl
         self.steps = self.w.sim.steps
-        self.until = self._until(self.steps)
-
-    def _until(self, steps: int) -> int:
-        """Where a run from period `steps` ends: RUN_PERIODS on, or just after the last period
-        with topics before that."""
-        until, nxt = steps + RUN_PERIODS, self.next_busy(steps)
-        if nxt < until:             # just after the last period with topics in the window
-            while True:
-                after = self.next_busy(nxt + 1)
-                if after >= until:
-                    break
-                nxt = after
-            until = nxt + 1
-        return until
+        self.until = self.steps + RUN_PERIODS
 
     def next_busy(self, steps: int) -> int:
         """The first period >= steps where topics go out: the observers' (decimations of the
@@ -159,20 +152,22 @@ class SteadyRuns:
         big[:k, :b.width] = c._rows[:k]           # the batch begun
         ran = ticks = 0
         while True:
-            L[sk.L_ROW] = k
+            with self.lock:
+                L[sk.L_ROW] = self.made = k
+                self.batched, self.row0 = 0, int(s.D[sk.D_STEPS]) - k
+                self.live = True
             code = s.run(big, L, T)
-            r, n = int(L[sk.L_ROW]), int(L[sk.L_TICKS])
+            with self.lock:
+                self.live = False
+                r, n = int(L[sk.L_ROW]), int(L[sk.L_TICKS])
+                t0 = time.perf_counter_ns()
+                self._hand_over(r)                # (what consume has not: the last ms or so)
+                c.publish_ns += time.perf_counter_ns() - t0      # (what the Python path's _record and observe count)
             if n:                                 # (each call's own: the kernel counts them from 0)
                 w.loop.stats.record_ticks(T[:n])
                 ticks += n
-            t0 = time.perf_counter_ns()
-            if r > k:
-                self._topics(big, k, r, int(s.D[sk.D_STEPS]) - (r - k))
             ran += r - k
-            full = r - r % b.n                    # whole batches: handed over
-            if full:
-                c.batches_full(big[:full, :b.width])
-            c.publish_ns += time.perf_counter_ns() - t0      # (what the Python path's _record and observe count)
+            full = self.batched
             k = r - full
             big[:k] = big[full:r]
             if not (code == sk.RUN_END and r == len(big) and L[sk.L_DUE] > 0):
@@ -187,16 +182,36 @@ class SteadyRuns:
             self.steps += ran
             if s is self.periods:
                 c.count_steady(ran)
-                last = big[k - 1] if k else c._rows[b.n - 1]
-                ctrl.steady_latest(*s.latest(last[None, :], 0))   # the executor's view of the controller
             else:
                 c.count_idle(ran)
         if ticks:
-            self.runs += 1
-            if self.runs % FOREIGN_EVERY == 0:
-                c._drain_foreign()
+            c._drain_foreign()
         self.ended = int(s.D[sk.D_STEPS]) >= self.until      # (its count reached: hand the state back)
         return (int(L[sk.L_START]), int(L[sk.L_DEADLINE])), int(L[sk.L_DUE])
+
+    def consume(self) -> None:
+        """(the outbox's thread, before each flush) While a run goes on: the topics and the whole
+        samples batches of the periods it has run since, made from their rows - they leave
+        within a ms or two, not at the run's end - and the controller's newest tick for the
+        executor's view."""
+        with self.lock:
+            if self.live:
+                self._hand_over(int(self.L[sk.L_ROW]))
+
+    def _hand_over(self, r: int) -> None:
+        """(under lock) rows[made:r]'s topics, rows[batched:]'s whole batches, the newest row to
+        the executor's view of the controller."""
+        if r <= self.made:
+            return
+        big, c = self.rows, self.cycle
+        self._topics(big, self.made, r, self.row0 + self.made)
+        self.made = r
+        full = r - r % c.batch.n
+        if full > self.batched:
+            c.batches_full(big[self.batched:full, :c.batch.width])
+            self.batched = full
+        if self.cur is self.periods:
+            self.run_ctrl.steady_latest(*self.cur.latest(big[r - 1]))
 
     def _topics(self, rows, k: int, r: int, first: int) -> None:
         """The topics due in the periods of rows[k:r] (the first one is period `first`), made
