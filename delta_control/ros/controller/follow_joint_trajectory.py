@@ -151,11 +151,14 @@ class FollowJointTrajectoryServer:
         except Exception as e:               # a malformed goal must not kill the node
             raise _Refused(R.INVALID_GOAL, f"{type(e).__name__}: {e}") from None
         # MoveIt's execution window: the result (at the latest at the goal-time window's end, then
-        # up to 1.5 monitor periods) within scaling x duration + margin of the goal's receipt
+        # up to 1.5 monitor periods) within scaling x duration + margin of the goal's sending - one
+        # monitor period before its receipt here, for its way in (a 0.2 s goal in lockstep, where
+        # the executor's wall-clock latencies take 2-3 x as much sim time: its result came 0.69-0.73 s
+        # after the sending against a window of 0.72 with 1.5 periods in all)
         scaling, margin = snap.shell.execution_window
         end = ref.t0 + (ref.n - 1) / snap.cfg.update_rate
         gt = within_window(tolerances.goal_time, now, float(t[-1]), end, scaling, margin,
-                           1.5 / self.monitor_rate)
+                           2.5 / self.monitor_rate)
         if gt != tolerances.goal_time:
             self.log.info(f"follow_joint_trajectory: goal time {gt:.3f} s (of {tolerances.goal_time:g} s): the "
                           f"result within {scaling:g} x {float(t[-1]):.3f} s + {margin:g} s of the goal's receipt")
