@@ -27,9 +27,9 @@ from ...closed_loop import steady_kernel as sk
 from ...shared.states import IDLE
 
 # the longest steady run (periods; 100 ms at 5 kHz): its topics and samples leave while it runs
-# (consume, on the outbox's thread, every ms), its end hands the state back (~0.2-0.3 ms of
-# Python on the loop, a cold cache's): the drive state's repeat, the foreign commands, the
-# closure error are the loop's at most this late
+# (consume, on the outbox's thread, every ms), its end hands the state back (the tick it ends in:
+# 111 us at p50 in a demo's tick profile, a cold cache's): the drive state's repeat, the foreign
+# commands, the closure error are the loop's at most this late
 RUN_PERIODS = 500
 
 
