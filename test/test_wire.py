@@ -137,3 +137,16 @@ def test_the_newest_drive_state_wins_across_its_two_readers():
     assert n.take(b, "0") and n.take(b, "1")     # another sender: its own count
     assert not n.take(a, "4")
     assert n.take(a, "") and n.take(a, "")       # no sequence (another publisher): as it comes
+
+
+def test_a_sim_time_becomes_the_stamp_rclpy_makes_of_its_nanoseconds():
+    """msgs.sec_nsec (every stamp the nodes write) against rclpy's Time.to_msg, ns by ns near whole
+    seconds too."""
+    import numpy as np
+    from rclpy.time import Time
+
+    from delta_control.ros.plumbing.msgs import sec_nsec
+    ts = np.r_[np.random.default_rng(5).uniform(0, 1e4, 200), [0.0, 0.9999999996, 1.0000000004, 2.0 - 1e-10, 123.0002]]
+    for t in ts:
+        m = Time(nanoseconds=int(round(t * 1e9))).to_msg()
+        assert sec_nsec(float(t)) == (m.sec, m.nanosec), t

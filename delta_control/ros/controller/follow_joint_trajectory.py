@@ -31,7 +31,7 @@ from dataclasses import replace
 from ...control.admission import TrajectoryRejected
 from ...control.tolerances import default_tolerances, goal_tolerances, within_window
 from ...shared.states import HOLD, STOPPING, TRACKING, TrajectoryResult
-from ..plumbing.msgs import joint_trajectory_arrays
+from ..plumbing.msgs import joint_trajectory_arrays, sec_nsec
 from ..plumbing.rclpy_tools import steady_timer
 
 
@@ -222,8 +222,8 @@ class FollowJointTrajectoryServer:
             return
         f = self.Action.Feedback()
         f.joint_names = list(self.loop.snap.robot.params.joint_names)
-        ns = int(round(latest.now * 1e9))
-        f.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        sec, nsec = sec_nsec(latest.now)
+        f.header.stamp = Time(sec=sec, nanosec=nsec)
         el = max(0, int(round((latest.now - run.ref.t0) * 1e9)))
         since = Duration(sec=el // 1_000_000_000, nanosec=el % 1_000_000_000)
         q, v, qd, vd, ad = latest.q, latest.v, latest.q_des, latest.v_des, latest.a_des

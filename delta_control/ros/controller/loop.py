@@ -15,6 +15,7 @@ import collections
 import threading
 import time
 
+from ..plumbing.msgs import sec_nsec
 from ...control.rt_loop import OpQueue
 from ...shared.states import COMMANDING, FAULT, IDLE, STOPPING, TRACKING, DriveReport
 from .snapshot import ControllerSnapshot, Latest
@@ -228,8 +229,7 @@ class ControllerLoop:
     def tick_at(self, stamp: float, q, v):
         """One tick at the feedback's sim time, after the queued operations: the torque or None."""
         self.now = stamp
-        ns = int(round(stamp * 1e9))
-        self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.sim_stamp.sec, self.sim_stamp.nanosec = sec_nsec(stamp)
         self.service_ops()
         t0 = time.perf_counter_ns()
         core = self.core
@@ -288,8 +288,7 @@ class ControllerLoop:
         StateTopics.publish_rows), the last on the feedback (stamp, q, v): what :meth:`cycle`
         counts and keeps, once for all of them."""
         self._cycle_stamp = self._published_stamp = self.now = stamp
-        ns = int(round(stamp * 1e9))
-        self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.sim_stamp.sec, self.sim_stamp.nanosec = sec_nsec(stamp)
         self.fb, self.last_fb_wall = (q, v, stamp), time.monotonic()
         self.fb_count += n
         self.commands += n
@@ -309,8 +308,7 @@ class ControllerLoop:
         the feedback (stamp, q, v): what :meth:`cycle` keeps of them (the feedback, fresh for an
         activation; the executor's view)."""
         self._cycle_stamp = self._published_stamp = self.now = stamp
-        ns = int(round(stamp * 1e9))
-        self.sim_stamp.sec, self.sim_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.sim_stamp.sec, self.sim_stamp.nanosec = sec_nsec(stamp)
         self.fb, self.last_fb_wall = (q, v, stamp), time.monotonic()
         self.fb_count += n
         cmd = self.core.command

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..plumbing.msgs import sec_nsec
 from ...model import kinematics as kin
 from ...model.params import DeltaParams
 
@@ -88,8 +89,8 @@ class MarkerPublisher:
                                                           or now - self._desired_sent[1] > 2.0):
                 desired = ref.p[:: max(1, ref.n // 100)]
                 self._desired_sent = (ref, now)
-            ns = int(round(latest.now * 1e9))
+            sec, nsec = sec_nsec(latest.now)
             self.pub.publish(robot_markers(robot.params, latest.q, desired, list(self._trail), self.frame,
-                                           Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+                                           Time(sec=sec, nanosec=nsec)))
         except Exception as e:       # a pose FK cannot close: skip the frame, say why once
             loop.status.note(f"markers skipped: {e}")

@@ -8,6 +8,7 @@ from __future__ import annotations
 from functools import partial
 from typing import NamedTuple
 
+from ..plumbing.msgs import sec_nsec
 from ...control.tolerances import platform_point
 from ...shared.states import HOLD, STOPPING, TRACKING
 
@@ -113,8 +114,7 @@ class StateTopics:
         q, v, tau, q_des, v_des, a_des, ff = (c.tolist() for c in cols)
         out = []
         for i, phase, j in due:
-            ns = int(round(stamps[i] * 1e9))
-            out.extend(self.encode(TopicValues(ns // 1_000_000_000, ns % 1_000_000_000, q[i], v[i], tuple(tau[i]),
+            out.extend(self.encode(TopicValues(*sec_nsec(stamps[i]), q[i], v[i], tuple(tau[i]),
                                                q_des[i], v_des[i], a_des[i], tuple(ff[i]), True, robot, admission,
                                                snap, stamps[i]), phase, j))
         return out

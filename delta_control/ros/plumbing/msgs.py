@@ -5,10 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def sec_nsec(t: float) -> tuple[int, int]:
+    """A time in seconds (sim time: every stamp's clock) as ROS's (sec, nanosec), to the ns."""
+    return divmod(int(round(t * 1e9)), 1_000_000_000)
+
+
 def _duration(t: float):
     from builtin_interfaces.msg import Duration
-    ns = int(round(t * 1e9))
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nsec = sec_nsec(t)
+    return Duration(sec=sec, nanosec=nsec)
 
 
 def cartesian_trajectory_msg(t, p, v=None, a=None, frame_id: str = "delta_base", joint: str = "platform"):

@@ -29,6 +29,7 @@ import numpy as np
 
 from ...shared.states import DriveReport, DriveState
 from ..plumbing.bus import IN_PROCESS_OWNER
+from ..plumbing.msgs import sec_nsec
 from ..plumbing.wire import SAMPLE_FIELDS
 
 _NAN3 = (float("nan"),) * 3
@@ -152,8 +153,7 @@ class ComposedCycle:
     def _observed(self, t, q, v, e, feedback, clock, platform) -> list:
         """(the outbox's thread) The observers' messages of one period."""
         w = self.w
-        s = int(round(t * 1e9))
-        sec, nsec = s // 1_000_000_000, s % 1_000_000_000
+        sec, nsec = sec_nsec(t)
         out = []
         if feedback:
             out.append((w.fb_pub, w.fb_layout.encode(sec, nsec, q, v, e)))

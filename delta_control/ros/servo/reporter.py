@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from ..plumbing.msgs import sec_nsec
 from ..plumbing import rclpy_tools
 from ...shared.states import DriveState
 from .ownership import CMD_TOPIC
@@ -129,8 +130,7 @@ class ServoReporter:
             vals.update({f"loop_{k}": v for k, v in w.loop.stats.summary().items()})
         level = 2 if dr.state == DriveState.FAULT else (1 if dr.rejected or w.own.foreign else 0)
         arr = self._DiagArray()
-        ns = int(round(sim.t * 1e9))            # sim time: the one clock of every stamp in a bag
-        arr.header.stamp.sec, arr.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        arr.header.stamp.sec, arr.header.stamp.nanosec = sec_nsec(sim.t)   # sim time: every stamp's clock in a bag
         arr.status = [rclpy_tools.diag_status(self.diag_name, self.hardware_id, level,
                                            f"drives {dr.state}" + (f": {dr.fault_reason}" if dr.fault_reason else ""),
                                            vals)]

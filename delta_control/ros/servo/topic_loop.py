@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 import time
 
+from ..plumbing.msgs import sec_nsec
 from ...shared.states import DriveState
 from .ownership import CMD_TOPIC
 
@@ -98,8 +99,7 @@ class ServoTopicLoop:
     def _publish(self, fb):
         """Feedback as bytes, stamped with sim time (the clock of the whole system)."""
         w = self.w
-        s = int(round(fb.t * 1e9))
-        sec, nsec = s // 1_000_000_000, s % 1_000_000_000
+        sec, nsec = sec_nsec(fb.t)
         data = w.fb_layout.encode(sec, nsec, fb.position, fb.velocity, fb.effort)
         # the time BEFORE the publish: an answer can be sent before publish() has returned
         self._fb_sent.append((w.periods if self._rt else w.sim.steps, time.time_ns(), w.sim.steps))
