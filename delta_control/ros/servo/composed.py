@@ -239,8 +239,7 @@ class ComposedCycle:
     def batch_full(self) -> None:
         """The samples batch holds all its rows: handed to the outbox."""
         self.w.bus.outbox.put(self.samples_pub, self.batch.encode())
-        self.samples_messages += 1
-        self.messages_from_first_cmd += self.first_cmd_t is not None     # (its last row is this period)
+        self._handed(1)
 
     def batches_full(self, rows: np.ndarray) -> None:
         """Whole batches of rows (a steady run's: a multiple of the batch's) handed to the outbox
@@ -249,9 +248,13 @@ class ComposedCycle:
         nb = len(rows) // b.n
         data, head, size, pub = rows.astype("<f8", copy=False).tobytes(), b.head, 8 * b.n * b.width, self.samples_pub
         self.w.bus.outbox.put(None, lambda: [(pub, head + data[i * size:(i + 1) * size]) for i in range(nb)])
-        self.samples_messages += nb
-        self.messages_from_first_cmd += nb * (self.first_cmd_t is not None)
+        self._handed(nb)
         self._rows[:] = rows[-b.n:]                       # (the last one: as batch_full leaves it)
+
+    def _handed(self, n: int) -> None:
+        """`n` samples messages handed to the outbox (after the first command: their last rows are)."""
+        self.samples_messages += n
+        self.messages_from_first_cmd += n * (self.first_cmd_t is not None)
 
     def count_idle(self, n: int) -> None:
         """`n` periods ran as idle ones (the servo's alone, the drives disabled): recorded."""
@@ -318,8 +321,7 @@ class ComposedCycle:
                         MultiArrayDimension(label=",".join(SAMPLE_FIELDS), size=b.width, stride=b.width)]
         self.k = 0
         self.w.bus.outbox.put(self.samples_pub, m)
-        self.samples_messages += 1
-        self.messages_from_first_cmd += self.first_cmd_t is not None
+        self._handed(1)
 
     def _record(self, fb, tau, command) -> None:
         """command: the controller's JointCommand when it answered (its reference, its model term)."""
