@@ -102,9 +102,10 @@ class StateTopics:
         self.out(None, partial(self.encode, v, phase, j))
 
     def publish_rows(self, stamps: list, cols: tuple, robot, admission, snap) -> None:
-        """(loop thread) What is due at a steady run's periods (the servo's steady runs: what
-        :meth:`publish_due` takes after such ticks), at once: decided now for each stamp, their messages made in one job on the output's thread from
-        cols (q, v, tau, q_des, v_des, a_des, ff: one row per stamp, copies)."""
+        """(loop thread, or the outbox's during a steady run) What is due at a steady run's
+        periods (what :meth:`publish_due` takes after such ticks), at once: decided now for each
+        stamp, their messages made in one job on the output's thread from cols (q, v, tau,
+        q_des, v_des, a_des, ff: one row per stamp, copies)."""
         due = [(i, ph, j) for i, st in enumerate(stamps) for _, ph, j in (self._due(st),)
                if ph is not None or j is not None]
         if due:

@@ -121,11 +121,8 @@ class ComposedCycle:
         """What observers see of one period (decimated): taken now, made into messages on the
         outbox's thread."""
         w = self.w
-        cfg = w.cfg
-        steps = w.sim.steps
-        feedback = force or steps % cfg.feedback_decimation == 0
-        clock = w.clock_pub is not None and steps % cfg.clock_decimation == 0
-        plat = steps % cfg.platform_decimation == 0
+        feedback, clock, plat = self._observers_due(w.sim.steps)
+        feedback = feedback or force
         if not (feedback or clock or plat):
             return
         w.published += feedback
@@ -140,12 +137,16 @@ class ComposedCycle:
         self.w.published += sum(1 for p in steps if p % fd == 0)
         self.w.bus.outbox.put(None, partial(self._observed_rows, steps, fb, platform))
 
-    def _observed_rows(self, steps, fb, platform) -> list:
+    def _observers_due(self, steps: int) -> tuple[bool, bool, bool]:
+        """What observers get after period `steps`: (joint_feedback, /clock, platform_position)."""
         w, cfg = self.w, self.w.cfg
+        return (steps % cfg.feedback_decimation == 0, w.clock_pub is not None and steps % cfg.clock_decimation == 0,
+                steps % cfg.platform_decimation == 0)
+
+    def _observed_rows(self, steps, fb, platform) -> list:
         out = []
         for p, x, xyz in zip(steps, fb.tolist(), platform.tolist()):
-            feedback, plat = p % cfg.feedback_decimation == 0, p % cfg.platform_decimation == 0
-            clock = w.clock_pub is not None and p % cfg.clock_decimation == 0
+            feedback, clock, plat = self._observers_due(p)
             if feedback or clock or plat:
                 out.extend(self._observed(x[0], x[1:4], x[4:7], x[7:10], feedback, clock, xyz if plat else None))
         return out
